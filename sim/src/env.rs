@@ -1,0 +1,545 @@
+//! The multi-drone environment: one decision step of the whole swarm, as a pure function of
+//! the state and the actions (no clock, no I/O; every random draw from the scenario seed).
+//!
+//! Per step, for each drone in index order: discrete actions (save location, drop seed,
+//! decided on the last observation), flight (the PID layer and physics for `dt`), battery
+//! drain, the return-progress reward, station service, and terminal events (out of energy,
+//! crash). Then, for the swarm: the radio exchange and the camera frames.
+
+use std::sync::Arc;
+
+use nalgebra::Vector3;
+use reforest_bridge::SimTime;
+use reforest_bridge::time::SimDuration;
+
+use crate::camera::{CAMERA_PX, Frame};
+use crate::config::{ConfigError, ScenarioConfig};
+use crate::flight::{self, Command, FlightLimits, FlightState};
+use crate::hash::{Fnv1a, sub_seed};
+use crate::radio::{Message, RadioMedium};
+use crate::reward::{DropReward, ReturnTracker, drop_reward};
+use crate::world::{STATION_SERVICE_MAX_AGL_M, STATION_SERVICE_RADIUS_M, World};
+
+/// Battery charge in integer units so that lifetimes are exact: full = 2000 units, a step
+/// costs 2 units with a seed (0.001) and 1 without (0.0005).
+pub const BATTERY_FULL_UNITS: u32 = 2000;
+/// Drain per step carrying a seed, as a fraction of a full battery.
+pub const DRAIN_WITH_SEED: f64 = 0.001;
+/// Drain per step without a seed.
+pub const DRAIN_WITHOUT_SEED: f64 = 0.0005;
+/// Descent rate of a depleted drone being forced down (SITL behaviour), m/s.
+pub const FORCED_DESCENT_M_S: f64 = 1.0;
+/// Drones spawn on a ring of this radius around the pad centre, m.
+pub const SPAWN_RING_M: f64 = 3.0;
+
+const STREAM_RADIO: u64 = 16;
+
+/// One drone's decision: the paper's three continuous and two discrete actions.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Action {
+    /// Forward (+) / backward (-), -1..1 of the forward speed limit.
+    pub forward: f32,
+    /// Turn right (+) / left (-), -1..1 of the yaw-rate limit.
+    pub yaw: f32,
+    /// Climb (+) / descend (-), -1..1 of the climb limit.
+    pub climb: f32,
+    /// Release the seed (discrete action 0).
+    pub drop_seed: bool,
+    /// Store the current position in the memory slot (discrete action 1).
+    pub save_location: bool,
+}
+
+/// Why a drone's agent episode ended this step.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Terminal {
+    /// The battery reached zero.
+    OutOfEnergy,
+    /// It hit the ground faster than the crash speed.
+    Crashed,
+}
+
+/// One drone's dynamic state.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Drone {
+    /// Position, attitude, rates.
+    pub flight: FlightState,
+    /// Height above the ground under the drone, m.
+    pub agl_m: f64,
+    /// Battery charge in units of 1/[`BATTERY_FULL_UNITS`].
+    pub battery_units: u32,
+    /// Carrying a seed.
+    pub has_seed: bool,
+    /// The memory slot: a saved location, m, ENU.
+    pub memory_enu_m: Option<Vector3<f64>>,
+    /// Return-reward bookkeeping.
+    pub ret: ReturnTracker,
+    /// Depleted and forced down (only without respawn).
+    pub depleted: bool,
+    /// Crashed and out of action (only without respawn).
+    pub wrecked: bool,
+}
+
+impl Drone {
+    /// Battery charge, 0..1.
+    pub fn battery_frac(&self) -> f64 {
+        f64::from(self.battery_units) / f64::from(BATTERY_FULL_UNITS)
+    }
+}
+
+/// Counters of one drone since the last reset (the paper's metrics and ours).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct DroneCounters {
+    /// Sum of every reward term.
+    pub cumulative_reward: f64,
+    /// Seeds released.
+    pub drops: u64,
+    /// Sum of drop proximity rewards (`20 f(d)`).
+    pub drop_proximity_reward: f64,
+    /// Sum of distance bonuses (`10 f(d) min(s/600, 1)`): the paper's "distance reward".
+    pub distance_bonus_reward: f64,
+    /// Sum of return rewards.
+    pub return_reward: f64,
+    /// Sum of battery terms (negative).
+    pub battery_reward: f64,
+    /// Batteries run flat.
+    pub out_of_energy: u64,
+    /// Station services (recharge + new seed).
+    pub recharges: u64,
+    /// Crashes.
+    pub crashes: u64,
+    /// Steps that ended pressed against the map edge.
+    pub fence_hits: u64,
+    /// Path length flown, m.
+    pub distance_flown_m: f64,
+    /// Each drop's distance to the nearest tree, m (infinite on a treeless map).
+    pub drop_tree_distances_m: Vec<f64>,
+}
+
+/// A seed released.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DropRecord {
+    /// Decision step (0-based, within the episode).
+    pub step: u64,
+    /// Drone index.
+    pub drone: usize,
+    /// Where it landed: the ground under the drone, m, ENU.
+    pub pos_enu_m: Vector3<f64>,
+    /// Distance to the nearest tree, m.
+    pub tree_distance_m: f64,
+    /// Horizontal distance to the station, m.
+    pub station_distance_m: f64,
+    /// Reward earned.
+    pub reward: DropReward,
+}
+
+/// What one step did to one drone.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct DroneStep {
+    /// Reward of this step.
+    pub reward: f64,
+    /// Set when the drone's agent episode ended; with respawn on, the drone is already back
+    /// at the station (its state is the first of the next agent episode).
+    pub terminal: Option<Terminal>,
+    /// Released its seed.
+    pub dropped: bool,
+    /// Saved its location.
+    pub saved: bool,
+    /// Serviced at the station.
+    pub serviced: bool,
+    /// Touched down gently.
+    pub touched_down: bool,
+    /// Pressed against the map edge.
+    pub fence_hit: bool,
+}
+
+/// The result of [`Env::step`], borrowed from the env.
+#[derive(Debug)]
+pub struct StepResult<'a> {
+    /// Steps taken in this episode, this one included.
+    pub step: u64,
+    /// The episode's length has been reached (the env keeps stepping if asked).
+    pub episode_done: bool,
+    /// Per drone.
+    pub drones: &'a [DroneStep],
+    /// Per drone camera frames (all zeros when the camera is off).
+    pub frames: &'a [Frame],
+    /// Per drone radio inboxes of this step.
+    pub inboxes: &'a [Vec<Message>],
+}
+
+/// The environment of N drones over one world.
+#[derive(Debug)]
+pub struct Env {
+    cfg: ScenarioConfig,
+    world: Arc<World>,
+    limits: FlightLimits,
+    substeps: u32,
+    dt_sub_s: f64,
+    dt: SimDuration,
+    drones: Vec<Drone>,
+    counters: Vec<DroneCounters>,
+    outputs: Vec<DroneStep>,
+    frames: Vec<Frame>,
+    inboxes: Vec<Vec<Message>>,
+    radio: RadioMedium,
+    drops: Vec<DropRecord>,
+    step: u64,
+    time: SimTime,
+    positions: Vec<Vector3<f64>>,
+    memories: Vec<Option<Vector3<f64>>>,
+}
+
+impl Env {
+    /// Validates `cfg`, generates its world and spawns the swarm.
+    pub fn new(cfg: ScenarioConfig) -> Result<Env, ConfigError> {
+        cfg.validate()?;
+        let world = Arc::new(World::generate(&cfg.world));
+        Env::with_world(cfg, world)
+    }
+
+    /// As [`Env::new`] over an already generated world (shared between envs); the world's
+    /// seed and difficulty replace the config's.
+    pub fn with_world(mut cfg: ScenarioConfig, world: Arc<World>) -> Result<Env, ConfigError> {
+        cfg.world.seed = world.seed;
+        cfg.world.difficulty = world.difficulty;
+        cfg.validate()?;
+        let n = cfg.drones.count;
+        let substeps = cfg.substeps();
+        let mut env = Env {
+            limits: FlightLimits::from_config(&cfg.drones),
+            substeps,
+            dt_sub_s: cfg.drones.decision_dt_s / f64::from(substeps),
+            dt: SimDuration::from_secs_f64(cfg.drones.decision_dt_s),
+            drones: Vec::with_capacity(n),
+            counters: vec![DroneCounters::default(); n],
+            outputs: vec![DroneStep::default(); n],
+            frames: vec![[0.0; CAMERA_PX * CAMERA_PX]; n],
+            inboxes: vec![Vec::new(); n],
+            radio: RadioMedium::new(cfg.radio.clone(), sub_seed(world.seed, STREAM_RADIO)),
+            drops: Vec::new(),
+            step: 0,
+            time: SimTime::ZERO,
+            positions: vec![Vector3::zeros(); n],
+            memories: vec![None; n],
+            world,
+            cfg,
+        };
+        env.reset();
+        Ok(env)
+    }
+
+    /// Starts a new episode on the same world: every drone at the station with a full
+    /// battery and a seed, counters zeroed, the radio re-seeded.
+    pub fn reset(&mut self) {
+        let n = self.cfg.drones.count;
+        self.drones = (0..n).map(|i| self.spawn(i)).collect();
+        self.counters = vec![DroneCounters::default(); n];
+        self.outputs = vec![DroneStep::default(); n];
+        self.inboxes.iter_mut().for_each(Vec::clear);
+        self.radio = RadioMedium::new(
+            self.cfg.radio.clone(),
+            sub_seed(self.world.seed, STREAM_RADIO),
+        );
+        self.drops.clear();
+        self.step = 0;
+        self.time = SimTime::ZERO;
+        self.render_frames();
+    }
+
+    /// Starts a new episode on the world of `(seed, difficulty)`, generating it if it is not
+    /// the current one.
+    pub fn reset_to(&mut self, seed: u64, difficulty: u8) -> Result<(), ConfigError> {
+        if seed != self.world.seed || difficulty != self.world.difficulty {
+            let mut wc = self.cfg.world.clone();
+            wc.seed = seed;
+            wc.difficulty = difficulty;
+            let mut check = self.cfg.clone();
+            check.world = wc.clone();
+            check.validate()?;
+            self.cfg.world = wc;
+            self.world = Arc::new(World::generate(&self.cfg.world));
+        }
+        self.reset();
+        Ok(())
+    }
+
+    /// Drone `i` as it spawns: landed on the pad ring, facing outward.
+    fn spawn(&self, i: usize) -> Drone {
+        let n = self.cfg.drones.count.max(1);
+        let angle = flight::wrap_pi(std::f64::consts::TAU * i as f64 / n as f64);
+        let (s, c) = libm::sincos(angle);
+        let st = self.world.station.pos_enu_m;
+        let (x, y) = (st.x + SPAWN_RING_M * s, st.y + SPAWN_RING_M * c);
+        let ground = self.world.terrain.height_at(x, y);
+        Drone {
+            flight: FlightState::landed_at(Vector3::new(x, y, ground), angle),
+            agl_m: 0.0,
+            battery_units: BATTERY_FULL_UNITS,
+            has_seed: true,
+            memory_enu_m: None,
+            ret: ReturnTracker::default(),
+            depleted: false,
+            wrecked: false,
+        }
+    }
+
+    /// Advances the swarm by one decision step. `actions[i]` is drone `i`'s action.
+    ///
+    /// # Panics
+    /// If `actions.len()` is not the number of drones (a caller bug, not a user error).
+    pub fn step(&mut self, actions: &[Action]) -> StepResult<'_> {
+        assert_eq!(actions.len(), self.drones.len(), "one action per drone");
+        for i in 0..self.drones.len() {
+            self.step_drone(i, &actions[i]);
+        }
+        for (i, d) in self.drones.iter().enumerate() {
+            self.positions[i] = d.flight.pos_enu_m;
+            self.memories[i] = d.memory_enu_m;
+        }
+        self.radio.exchange(
+            self.step,
+            &self.positions,
+            &self.memories,
+            &mut self.inboxes,
+            None,
+        );
+        self.render_frames();
+        self.step += 1;
+        self.time += self.dt;
+        StepResult {
+            step: self.step,
+            episode_done: self.step >= self.cfg.episode.steps,
+            drones: &self.outputs,
+            frames: &self.frames,
+            inboxes: &self.inboxes,
+        }
+    }
+
+    fn step_drone(&mut self, i: usize, action: &Action) {
+        let world = &*self.world;
+        let station = world.station.pos_enu_m;
+        let d = &mut self.drones[i];
+        let c = &mut self.counters[i];
+        let mut out = DroneStep::default();
+        if d.wrecked {
+            self.outputs[i] = out;
+            return;
+        }
+
+        // Discrete actions, decided on the observation before this step.
+        let active = !d.depleted;
+        if active && action.save_location {
+            d.memory_enu_m = Some(d.flight.pos_enu_m);
+            out.saved = true;
+        }
+        if active && action.drop_seed && d.has_seed {
+            let p = d.flight.pos_enu_m;
+            let ground = Vector3::new(p.x, p.y, world.terrain.height_at(p.x, p.y));
+            let tree_m = world.trees.nearest_distance_m(p.x, p.y);
+            let station_m = (ground.xy() - station.xy()).norm();
+            let r = drop_reward(tree_m, station_m);
+            d.has_seed = false;
+            if r.total() > 0.0 {
+                d.ret.arm(station_m);
+            }
+            out.reward += r.total();
+            out.dropped = true;
+            c.drops += 1;
+            c.drop_proximity_reward += r.proximity;
+            c.distance_bonus_reward += r.distance_bonus;
+            c.drop_tree_distances_m.push(tree_m);
+            self.drops.push(DropRecord {
+                step: self.step,
+                drone: i,
+                pos_enu_m: ground,
+                tree_distance_m: tree_m,
+                station_distance_m: station_m,
+                reward: r,
+            });
+        }
+
+        // Flight.
+        let cmd = if d.depleted {
+            Command {
+                climb_m_s: -FORCED_DESCENT_M_S,
+                ..Command::default()
+            }
+        } else {
+            self.limits
+                .command(action.forward, action.yaw, action.climb)
+        };
+        let f = flight::fly(
+            &mut d.flight,
+            &cmd,
+            &self.limits,
+            &world.terrain,
+            self.substeps,
+            self.dt_sub_s,
+        );
+        let p = d.flight.pos_enu_m;
+        d.agl_m = p.z - world.terrain.height_at(p.x, p.y);
+        c.distance_flown_m += f.distance_m;
+        out.touched_down = f.touched_down;
+        out.fence_hit = f.fence_hit;
+        c.fence_hits += u64::from(f.fence_hit);
+
+        // Battery.
+        let mut terminal = None;
+        if !d.depleted {
+            let (units, drain) = if d.has_seed {
+                (2, DRAIN_WITH_SEED)
+            } else {
+                (1, DRAIN_WITHOUT_SEED)
+            };
+            d.battery_units = d.battery_units.saturating_sub(units);
+            out.reward -= drain;
+            c.battery_reward -= drain;
+            if d.battery_units == 0 {
+                terminal = Some(Terminal::OutOfEnergy);
+            }
+        }
+        if f.crash_speed_m_s.is_some() {
+            terminal = Some(Terminal::Crashed);
+        }
+
+        // Return progress and station service.
+        let station_m = (p.xy() - station.xy()).norm();
+        let mut ret = d.ret.progress(station_m);
+        if terminal.is_none()
+            && !d.has_seed
+            && station_m <= STATION_SERVICE_RADIUS_M
+            && d.agl_m <= STATION_SERVICE_MAX_AGL_M
+        {
+            ret += d.ret.arrive();
+            d.battery_units = BATTERY_FULL_UNITS;
+            d.has_seed = true;
+            out.serviced = true;
+            c.recharges += 1;
+        }
+        out.reward += ret;
+        c.return_reward += ret;
+
+        // Terminal events.
+        if let Some(t) = terminal {
+            out.terminal = Some(t);
+            d.ret.disarm();
+            match t {
+                Terminal::OutOfEnergy => c.out_of_energy += 1,
+                Terminal::Crashed => c.crashes += 1,
+            }
+            if self.cfg.episode.respawn {
+                let fresh = self.spawn(i);
+                self.drones[i] = fresh;
+            } else {
+                match t {
+                    Terminal::OutOfEnergy => self.drones[i].depleted = true,
+                    Terminal::Crashed => self.drones[i].wrecked = true,
+                }
+            }
+        }
+        self.counters[i].cumulative_reward += out.reward;
+        self.outputs[i] = out;
+    }
+
+    fn render_frames(&mut self) {
+        if !self.cfg.drones.camera {
+            return;
+        }
+        let world = &*self.world;
+        for (d, frame) in self.drones.iter().zip(self.frames.iter_mut()) {
+            let p = &d.flight.pos_enu_m;
+            world
+                .texture
+                .render(p, d.flight.yaw_rad, p.z - d.agl_m, frame);
+        }
+    }
+
+    /// The scenario config in force.
+    pub fn config(&self) -> &ScenarioConfig {
+        &self.cfg
+    }
+
+    /// The world.
+    pub fn world(&self) -> &Arc<World> {
+        &self.world
+    }
+
+    /// Every drone's state.
+    pub fn drones(&self) -> &[Drone] {
+        &self.drones
+    }
+
+    /// Every drone's counters since the last reset.
+    pub fn counters(&self) -> &[DroneCounters] {
+        &self.counters
+    }
+
+    /// The latest camera frames.
+    pub fn frames(&self) -> &[Frame] {
+        &self.frames
+    }
+
+    /// The latest radio inboxes.
+    pub fn inboxes(&self) -> &[Vec<Message>] {
+        &self.inboxes
+    }
+
+    /// Every seed released since the last reset.
+    pub fn drops(&self) -> &[DropRecord] {
+        &self.drops
+    }
+
+    /// Decision steps taken since the last reset.
+    pub fn step_count(&self) -> u64 {
+        self.step
+    }
+
+    /// Simulated time since the last reset.
+    pub fn time(&self) -> SimTime {
+        self.time
+    }
+
+    /// Radio statistics: (delivered, lost).
+    pub fn radio_stats(&self) -> (u64, u64) {
+        (self.radio.delivered, self.radio.lost)
+    }
+
+    /// Fingerprint of the dynamic state: every drone's exact bits, counters, frames, inboxes.
+    pub fn state_hash(&self) -> u64 {
+        let mut h = Fnv1a::default();
+        h.u64(self.step);
+        for (d, c) in self.drones.iter().zip(&self.counters) {
+            let f = &d.flight;
+            for v in f
+                .pos_enu_m
+                .iter()
+                .chain(f.vel_enu_m_s.iter())
+                .chain(f.accel_enu_m_s2.iter())
+            {
+                h.f64(*v);
+            }
+            h.f64(f.yaw_rad);
+            h.f64(f.yaw_rate_rad_s);
+            h.u64(
+                u64::from(d.battery_units)
+                    | (u64::from(d.has_seed) << 32)
+                    | (u64::from(f.landed) << 33),
+            );
+            if let Some(m) = d.memory_enu_m {
+                m.iter().for_each(|v| h.f64(*v));
+            }
+            h.f64(c.cumulative_reward);
+            h.u64(c.drops + (c.recharges << 16) + (c.out_of_energy << 32) + (c.crashes << 48));
+        }
+        for frame in &self.frames {
+            frame.iter().for_each(|v| h.f32(*v));
+        }
+        for inbox in &self.inboxes {
+            for m in inbox {
+                h.u64(m.from as u64);
+                m.location_enu_m.iter().for_each(|v| h.f64(*v));
+            }
+        }
+        h.finish()
+    }
+}

@@ -1,0 +1,208 @@
+//! The paper's reward terms as pure functions (DESIGN.md section 3).
+//!
+//! | term | when | amount |
+//! |---|---|---|
+//! | battery | every step | minus that step's drain (0.001 with a seed, 0.0005 without) |
+//! | drop | seed released | `f(d) * (20 + 10 * min(s / 600 m, 1))`: proximity part + distance bonus |
+//! | return | after a planting, per step | progress toward the station; exactly +20 in all on arrival |
+//!
+//! One deliberate refinement where DESIGN.md and the paper are silent: the return term is
+//! armed only by a drop with `f(d) > 0` (a real planting). Otherwise dropping the seed on the
+//! station pad would be serviced at once and earn +20 every couple of steps, and the policy
+//! would learn that instead of reforesting.
+
+/// Value is 1 at this distance from the nearest tree, metres (closer is too crowded: 0).
+pub const VALUE_NEAR_M: f64 = 2.5;
+/// Value falls linearly to 0 at this distance, metres (farther is too exposed: 0).
+pub const VALUE_FAR_M: f64 = 75.0;
+/// Drop reward at value 1, before the distance bonus.
+pub const DROP_BASE_REWARD: f64 = 20.0;
+/// Distance bonus at value 1 for a drop at least [`BONUS_FULL_DISTANCE_M`] from the station.
+pub const DROP_DISTANCE_BONUS: f64 = 10.0;
+/// Drop distance from the station that earns the full bonus, metres.
+pub const BONUS_FULL_DISTANCE_M: f64 = 600.0;
+/// Total return reward of one task, paid in increments on the way back.
+pub const RETURN_REWARD_TOTAL: f64 = 20.0;
+
+/// Reforestation value `f(d)` of a point whose nearest tree is `d` metres away.
+pub fn reforestation_value(tree_distance_m: f64) -> f64 {
+    if (VALUE_NEAR_M..=VALUE_FAR_M).contains(&tree_distance_m) {
+        1.0 - (tree_distance_m - VALUE_NEAR_M) / (VALUE_FAR_M - VALUE_NEAR_M)
+    } else {
+        0.0
+    }
+}
+
+/// The two parts of a drop's reward.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DropReward {
+    /// `20 * f(d)`.
+    pub proximity: f64,
+    /// `10 * f(d) * min(s / 600, 1)`: the paper's "distance reward".
+    pub distance_bonus: f64,
+}
+
+impl DropReward {
+    /// Proximity plus bonus.
+    pub fn total(&self) -> f64 {
+        self.proximity + self.distance_bonus
+    }
+}
+
+/// Reward for dropping a seed `tree_distance_m` from the nearest tree and
+/// `station_distance_m` (horizontal) from the station.
+pub fn drop_reward(tree_distance_m: f64, station_distance_m: f64) -> DropReward {
+    let f = reforestation_value(tree_distance_m);
+    let far = (station_distance_m / BONUS_FULL_DISTANCE_M).clamp(0.0, 1.0);
+    DropReward {
+        proximity: DROP_BASE_REWARD * f,
+        distance_bonus: DROP_DISTANCE_BONUS * f * far,
+    }
+}
+
+/// Pays the return term: armed by a planting, it pays the progress toward the station as
+/// increments of one telescoping sum, and the remainder on arrival, so the total is +20
+/// whatever the distance and however the drone wanders.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ReturnTracker {
+    /// Horizontal distance to the station at the drop; `None` when not armed.
+    start_m: Option<f64>,
+    /// Closest horizontal distance to the station reached since the drop.
+    best_m: f64,
+    /// Reward paid so far for this return.
+    paid: f64,
+}
+
+impl ReturnTracker {
+    /// Arms the tracker at a planting `station_distance_m` from the station.
+    pub fn arm(&mut self, station_distance_m: f64) {
+        *self = ReturnTracker {
+            start_m: Some(station_distance_m.max(1e-6)),
+            best_m: station_distance_m,
+            paid: 0.0,
+        };
+    }
+
+    /// True while a return is being paid.
+    pub fn is_armed(&self) -> bool {
+        self.start_m.is_some()
+    }
+
+    /// Progress reward of one step at `station_distance_m`; zero unless closer than ever.
+    pub fn progress(&mut self, station_distance_m: f64) -> f64 {
+        let Some(start) = self.start_m else {
+            return 0.0;
+        };
+        if station_distance_m >= self.best_m {
+            return 0.0;
+        }
+        self.best_m = station_distance_m;
+        let target = RETURN_REWARD_TOTAL * (1.0 - self.best_m / start).clamp(0.0, 1.0);
+        let inc = (target - self.paid).max(0.0);
+        self.paid += inc;
+        inc
+    }
+
+    /// The rest of the +20 on arrival at the station; disarms.
+    pub fn arrive(&mut self) -> f64 {
+        if self.start_m.take().is_none() {
+            return 0.0;
+        }
+        RETURN_REWARD_TOTAL - self.paid
+    }
+
+    /// Forgets an unfinished return (the drone ran out of energy or crashed).
+    pub fn disarm(&mut self) {
+        self.start_m = None;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn value_table() {
+        // (distance m, f(d))
+        let table = [
+            (0.0, 0.0),
+            (2.4999, 0.0),
+            (2.5, 1.0),
+            (10.0, 1.0 - 7.5 / 72.5),
+            (38.75, 0.5),
+            (75.0, 0.0),
+            (75.01, 0.0),
+            (f64::INFINITY, 0.0),
+            (f64::NAN, 0.0),
+        ];
+        for (d, want) in table {
+            assert!(
+                (reforestation_value(d) - want).abs() < 1e-12,
+                "f({d}) = {}",
+                reforestation_value(d)
+            );
+        }
+    }
+
+    #[test]
+    fn drop_rewards_match_the_design() {
+        // 2.5 m from a tree, 600 m from the station: the best drop, 20 + 10.
+        let r = drop_reward(2.5, 600.0);
+        assert_eq!(
+            (r.proximity, r.distance_bonus, r.total()),
+            (20.0, 10.0, 30.0)
+        );
+        // Farther than 600 m earns no more bonus.
+        assert_eq!(drop_reward(2.5, 900.0).total(), 30.0);
+        // 10 m from a tree, 600 m out: 30 * (1 - 7.5 / 72.5) = 26.897 (the paper rounds to 26.8).
+        assert!((drop_reward(10.0, 600.0).total() - 26.896_551_724_137_93).abs() < 1e-9);
+        // 10 m from a tree, 300 m out: half the bonus.
+        let r = drop_reward(10.0, 300.0);
+        assert!((r.distance_bonus - 5.0 * (1.0 - 7.5 / 72.5)).abs() < 1e-12);
+        // Out of band: nothing, however far out.
+        assert_eq!(drop_reward(1.0, 600.0).total(), 0.0);
+        assert_eq!(drop_reward(80.0, 600.0).total(), 0.0);
+        // At the station: no bonus.
+        assert_eq!(drop_reward(2.5, 0.0).total(), 20.0);
+    }
+
+    #[test]
+    fn return_term_sums_to_exactly_twenty() {
+        for start in [15.0, 120.0, 599.0, 1500.0] {
+            let mut t = ReturnTracker::default();
+            t.arm(start);
+            let mut sum = 0.0;
+            // Wander: away, back, stall, then home in uneven steps.
+            let mut d = start;
+            for step in 0..400 {
+                d = match step % 7 {
+                    0 => d + 3.0,
+                    3 => d,
+                    _ => (d - start / 97.0).max(8.0),
+                };
+                let r = t.progress(d);
+                assert!(r >= 0.0);
+                sum += r;
+            }
+            sum += t.arrive();
+            assert!(
+                (sum - RETURN_REWARD_TOTAL).abs() < 1e-9,
+                "start {start}: {sum}"
+            );
+            assert!(!t.is_armed());
+            assert_eq!(t.arrive(), 0.0, "paid once");
+        }
+    }
+
+    #[test]
+    fn unarmed_or_disarmed_tracker_pays_nothing() {
+        let mut t = ReturnTracker::default();
+        assert_eq!(t.progress(10.0), 0.0);
+        assert_eq!(t.arrive(), 0.0);
+        t.arm(100.0);
+        assert!(t.progress(50.0) > 0.0);
+        t.disarm();
+        assert_eq!(t.progress(10.0), 0.0);
+        assert_eq!(t.arrive(), 0.0);
+    }
+}

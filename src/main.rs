@@ -1,1 +1,67 @@
-fn main() {}
+//! `reforest`: the one entry point — pictures, benchmarks, and (with later issues) the SITL
+//! swarm, the simulator alone, one drone's agent, evaluation and model inspection.
+
+mod bench;
+mod render_cmd;
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+/// Software-in-the-loop reforestation drone swarm (Siedler 2022, as real drone software).
+#[derive(Debug, Parser)]
+#[command(name = "reforest", version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Write the paper's pictures of a generated world as PNG files.
+    ///
+    /// Writes terrain.png (shaded relief with forest), forest.png, reforestation.png (where a
+    /// seed is worth most: green good, red bad), heightmap.png and network.png (a sample swarm
+    /// with its 200 m radio links). With --matrix, writes matrix.png: a difficulty x seed grid.
+    Render(render_cmd::RenderArgs),
+    /// Measure the headline speeds on this machine.
+    Bench(bench::BenchArgs),
+}
+
+fn main() -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Render(args) => render_cmd::run(&args),
+        Command::Bench(args) => bench::run(&args),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// Loads a scenario TOML file if one is given, else the defaults.
+pub(crate) fn load_scenario(
+    path: Option<&PathBuf>,
+) -> anyhow::Result<reforest_sim::ScenarioConfig> {
+    use anyhow::Context;
+    match path {
+        None => Ok(reforest_sim::ScenarioConfig::default()),
+        Some(p) => {
+            let text = std::fs::read_to_string(p)
+                .with_context(|| format!("reading scenario file {}", p.display()))?;
+            reforest_sim::ScenarioConfig::from_toml(&text)
+                .with_context(|| format!("in scenario file {}", p.display()))
+        }
+    }
+}

@@ -17,6 +17,9 @@ use crate::forest::Ground;
 use crate::terrain::{HALF_MAP_M, Terrain};
 use crate::world::Station;
 
+/// `tan(CAMERA_FOV_DEG / 2)` = tan(60 degrees) = sqrt(3).
+const TAN_HALF_FOV: f64 = 1.732_050_807_568_877_2;
+
 /// Pixels per image side.
 pub const CAMERA_PX: usize = 16;
 /// Full field of view across the image side, degrees.
@@ -117,21 +120,15 @@ impl GroundTexture {
     /// Grey level at `(x, y)` in pyramid level `level`, nearest sample; black off the map.
     #[inline]
     pub fn sample(&self, level: usize, x_m: f64, y_m: f64) -> f32 {
-        if !(x_m.abs() <= HALF_MAP_M && y_m.abs() <= HALF_MAP_M) {
-            return GREY_OFF_MAP;
-        }
-        let cell = self.cell_m * f64::from(1u32 << level);
-        let side = self.sides[level];
-        let ix = (((x_m + HALF_MAP_M) / cell + 0.5) as usize).min(side - 1);
-        let iy = (((y_m + HALF_MAP_M) / cell + 0.5) as usize).min(side - 1);
-        self.levels[level][iy * side + ix]
+        let inv_cell = 1.0 / (self.cell_m * f64::from(1u32 << level));
+        sample_level(&self.levels[level], self.sides[level], inv_cell, x_m, y_m)
     }
 
     /// Renders the frame of a drone at `pos_enu_m` with NED yaw `yaw_rad` (0 = north,
     /// clockwise positive) above ground at height `ground_m`.
     pub fn render(&self, pos_enu_m: &Vector3<f64>, yaw_rad: f64, ground_m: f64, out: &mut Frame) {
         let h = (pos_enu_m.z - ground_m).max(CAMERA_MIN_HEIGHT_M);
-        let half_width_m = h * libm::tan((CAMERA_FOV_DEG / 2.0).to_radians());
+        let half_width_m = h * TAN_HALF_FOV;
         let pixel_m = 2.0 * half_width_m / CAMERA_PX as f64;
         let mut level = 0;
         while level + 1 < self.levels.len() && self.cell_m * f64::from(2u32 << level) <= pixel_m {
@@ -141,20 +138,54 @@ impl GroundTexture {
         // Forward and right unit vectors in ENU for a NED yaw.
         let (fwd_e, fwd_n) = (sin_y, cos_y);
         let (right_e, right_n) = (cos_y, -sin_y);
-        let (step_right_e, step_right_n) = (right_e * pixel_m, right_n * pixel_m);
+        let (texels, side) = (&self.levels[level][..], self.sides[level]);
+        let inv_cell = 1.0 / (self.cell_m * f64::from(1u32 << level));
+        // Texel coordinates are affine in the pixel indices, so walk them in 32.32 fixed
+        // point: two integer adds per pixel instead of two float-to-int conversions.
+        // Truncation, not rounding: `round` is a libm call on baseline x86-64, and a bias of
+        // 2^-32 texel is invisible.
+        let fixed = |t: f64| (t * FIXED_ONE) as i64;
+        let max_t = fixed(2.0 * HALF_MAP_M * inv_cell);
+        let last = side as i64 - 1;
+        let step_x = fixed(right_e * pixel_m * inv_cell);
+        let step_y = fixed(right_n * pixel_m * inv_cell);
+        let u0 = -half_width_m + 0.5 * pixel_m;
         for row in 0..CAMERA_PX {
             // Pixel centres: row 0 is the forward edge, column 0 the left edge.
             let v = half_width_m - (row as f64 + 0.5) * pixel_m;
-            let u0 = -half_width_m + 0.5 * pixel_m;
-            let mut x = pos_enu_m.x + fwd_e * v + right_e * u0;
-            let mut y = pos_enu_m.y + fwd_n * v + right_n * u0;
+            let x = pos_enu_m.x + fwd_e * v + right_e * u0;
+            let y = pos_enu_m.y + fwd_n * v + right_n * u0;
+            let mut tx = fixed((x + HALF_MAP_M) * inv_cell);
+            let mut ty = fixed((y + HALF_MAP_M) * inv_cell);
             for px in &mut out[row * CAMERA_PX..(row + 1) * CAMERA_PX] {
-                *px = self.sample(level, x, y);
-                x += step_right_e;
-                y += step_right_n;
+                *px = if tx < 0 || ty < 0 || tx > max_t || ty > max_t {
+                    GREY_OFF_MAP
+                } else {
+                    let ix = ((tx + FIXED_HALF) >> FIXED_BITS).min(last) as usize;
+                    let iy = ((ty + FIXED_HALF) >> FIXED_BITS).min(last) as usize;
+                    texels[iy * side + ix]
+                };
+                tx += step_x;
+                ty += step_y;
             }
         }
     }
+}
+
+const FIXED_BITS: u32 = 32;
+const FIXED_ONE: f64 = (1u64 << FIXED_BITS) as f64;
+const FIXED_HALF: i64 = 1 << (FIXED_BITS - 1);
+
+/// Nearest texel of one pyramid level at `(x, y)`; black off the map.
+#[inline]
+fn sample_level(texels: &[f32], side: usize, inv_cell: f64, x_m: f64, y_m: f64) -> f32 {
+    if !(x_m.abs() <= HALF_MAP_M && y_m.abs() <= HALF_MAP_M) {
+        return GREY_OFF_MAP;
+    }
+    // In range by the test above, so the casts cannot wrap; `min` guards the last texel.
+    let ix = (((x_m + HALF_MAP_M) * inv_cell + 0.5) as usize).min(side - 1);
+    let iy = (((y_m + HALF_MAP_M) * inv_cell + 0.5) as usize).min(side - 1);
+    texels[iy * side + ix]
 }
 
 #[cfg(test)]

@@ -256,7 +256,13 @@ impl ScenarioConfig {
         )?;
         let r = &self.radio;
         check("radio.range_m", r.range_m, 0.0, 2000.0, "from 0 to 2000 m")?;
-        check("radio.neighbours", r.neighbours, 0, 64, "from 0 to 64")?;
+        check(
+            "radio.neighbours",
+            r.neighbours,
+            0,
+            crate::radio::MAX_NEIGHBOURS,
+            "from 0 to 16",
+        )?;
         check(
             "radio.loss_prob",
             r.loss_prob,

@@ -14,7 +14,7 @@ use reforest_bridge::time::SimDuration;
 
 use crate::camera::{CAMERA_PX, Frame};
 use crate::config::{ConfigError, ScenarioConfig};
-use crate::flight::{self, Command, FlightLimits, FlightState};
+use crate::flight::{self, Command, FlightLimits, FlightOutcome, FlightState};
 use crate::hash::{Fnv1a, sub_seed};
 use crate::radio::{Message, RadioMedium};
 use crate::reward::{DropReward, ReturnTracker, drop_reward};
@@ -187,6 +187,11 @@ pub struct Env {
     time: SimTime,
     positions: Vec<Vector3<f64>>,
     memories: Vec<Option<Vector3<f64>>>,
+    // Flight phase scratch, one per drone.
+    flight_states: Vec<FlightState>,
+    commands: Vec<Command>,
+    flying: Vec<bool>,
+    flight_outcomes: Vec<FlightOutcome>,
 }
 
 impl Env {
@@ -221,6 +226,10 @@ impl Env {
             time: SimTime::ZERO,
             positions: vec![Vector3::zeros(); n],
             memories: vec![None; n],
+            flight_states: Vec::with_capacity(n),
+            commands: vec![Command::default(); n],
+            flying: vec![false; n],
+            flight_outcomes: vec![FlightOutcome::default(); n],
             world,
             cfg,
         };
@@ -289,8 +298,27 @@ impl Env {
     /// If `actions.len()` is not the number of drones (a caller bug, not a user error).
     pub fn step(&mut self, actions: &[Action]) -> StepResult<'_> {
         assert_eq!(actions.len(), self.drones.len(), "one action per drone");
+        // Three phases in drone-index order: decisions, flight (interleaved across drones,
+        // bit-identical to one at a time), then what the flight led to.
+        for (i, action) in actions.iter().enumerate() {
+            self.decide(i, action);
+        }
+        self.flight_states.clear();
+        self.flight_states
+            .extend(self.drones.iter().map(|d| d.flight));
+        flight::fly_swarm(
+            &mut self.flight_states,
+            &self.commands,
+            &self.flying,
+            &self.limits,
+            &self.world.terrain,
+            self.substeps,
+            self.dt_sub_s,
+            &mut self.flight_outcomes,
+        );
         for i in 0..self.drones.len() {
-            self.step_drone(i, &actions[i]);
+            self.drones[i].flight = self.flight_states[i];
+            self.settle(i);
         }
         for (i, d) in self.drones.iter().enumerate() {
             self.positions[i] = d.flight.pos_enu_m;
@@ -315,18 +343,19 @@ impl Env {
         }
     }
 
-    fn step_drone(&mut self, i: usize, action: &Action) {
+    /// Phase 1 for drone `i`: discrete actions (decided on the observation before this
+    /// step) and the flight command.
+    fn decide(&mut self, i: usize, action: &Action) {
         let world = &*self.world;
         let station = world.station.pos_enu_m;
         let d = &mut self.drones[i];
         let c = &mut self.counters[i];
         let mut out = DroneStep::default();
+        self.flying[i] = !d.wrecked;
         if d.wrecked {
             self.outputs[i] = out;
             return;
         }
-
-        // Discrete actions, decided on the observation before this step.
         let active = !d.depleted;
         if active && action.save_location {
             d.memory_enu_m = Some(d.flight.pos_enu_m);
@@ -357,9 +386,7 @@ impl Env {
                 reward: r,
             });
         }
-
-        // Flight.
-        let cmd = if d.depleted {
+        self.commands[i] = if d.depleted {
             Command {
                 climb_m_s: -FORCED_DESCENT_M_S,
                 ..Command::default()
@@ -368,14 +395,21 @@ impl Env {
             self.limits
                 .command(action.forward, action.yaw, action.climb)
         };
-        let f = flight::fly(
-            &mut d.flight,
-            &cmd,
-            &self.limits,
-            &world.terrain,
-            self.substeps,
-            self.dt_sub_s,
-        );
+        self.outputs[i] = out;
+    }
+
+    /// Phase 3 for drone `i`: flight bookkeeping, battery, return reward, station service
+    /// and terminal events.
+    fn settle(&mut self, i: usize) {
+        if !self.flying[i] {
+            return;
+        }
+        let world = &*self.world;
+        let station = world.station.pos_enu_m;
+        let d = &mut self.drones[i];
+        let c = &mut self.counters[i];
+        let mut out = self.outputs[i];
+        let f = self.flight_outcomes[i];
         let p = d.flight.pos_enu_m;
         d.agl_m = p.z - world.terrain.height_at(p.x, p.y);
         c.distance_flown_m += f.distance_m;
@@ -469,6 +503,12 @@ impl Env {
         &self.drones
     }
 
+    /// Drone `i`'s state, writable: for tools and tests that stage a scenario (put a drone
+    /// somewhere, drain its battery). Camera frames catch up at the next step.
+    pub fn drone_mut(&mut self, i: usize) -> &mut Drone {
+        &mut self.drones[i]
+    }
+
     /// Every drone's counters since the last reset.
     pub fn counters(&self) -> &[DroneCounters] {
         &self.counters
@@ -541,5 +581,32 @@ impl Env {
             }
         }
         h.finish()
+    }
+}
+
+/// Waypoint steering on the simulator's own state: turn toward `target_enu_m` (horizontal),
+/// fly forward once roughly facing it, and hold `cruise_agl_m` above ground. A stand-in pilot
+/// for benchmarks, tests and sample flights; agents fly from observations, not from this.
+pub fn steer_towards(drone: &Drone, target_enu_m: Vector3<f64>, cruise_agl_m: f64) -> Action {
+    let f = &drone.flight;
+    let to = target_enu_m.xy() - f.pos_enu_m.xy();
+    let dist = to.norm();
+    // NED yaw of the bearing to the target: atan2(east, north).
+    let bearing = libm::atan2(to.x, to.y);
+    let err = flight::wrap_pi(bearing - f.yaw_rad);
+    let yaw = (err / 0.3).clamp(-1.0, 1.0);
+    let facing = libm::cos(err).max(0.0);
+    let forward = if drone.agl_m > 0.5 * cruise_agl_m {
+        facing * (dist / 20.0).min(1.0)
+    } else {
+        0.0
+    };
+    let climb = ((cruise_agl_m - drone.agl_m) / 5.0).clamp(-1.0, 1.0);
+    Action {
+        forward: forward as f32,
+        yaw: yaw as f32,
+        climb: climb as f32,
+        drop_seed: false,
+        save_location: false,
     }
 }

@@ -28,6 +28,8 @@ use crate::terrain::{HALF_MAP_M, Terrain};
 pub const GRAVITY_M_S2: f64 = 9.80665;
 /// Lean-angle limit, radians (ArduPilot ANGLE_MAX default 30 degrees).
 pub const MAX_TILT_RAD: f64 = 30.0 * std::f64::consts::PI / 180.0;
+/// `tan(MAX_TILT_RAD)`, i.e. 1 / sqrt(3).
+const TAN_MAX_TILT: f64 = 0.577_350_269_189_625_8;
 /// Maximum thrust over weight.
 pub const THRUST_TO_WEIGHT: f64 = 2.0;
 /// Strongest downward acceleration demand, as a fraction of g (motors never stop).
@@ -163,7 +165,7 @@ pub struct FlightOutcome {
     pub touched_down: bool,
     /// Pressed against the map edge this step.
     pub fence_hit: bool,
-    /// Path length flown this step, m.
+    /// Path length flown this step (its chord), m.
     pub distance_m: f64,
 }
 
@@ -196,39 +198,145 @@ pub fn fly(
     substeps: u32,
     dt_s: f64,
 ) -> FlightOutcome {
-    let mut out = FlightOutcome::default();
-    // Body-forward rotated into the earth frame once, as ArduPilot does on receipt.
-    let (sin_y, cos_y) = libm::sincos(state.yaw_rad);
-    let sp = Vector3::new(
-        sin_y * cmd.forward_m_s,
-        cos_y * cmd.forward_m_s,
-        cmd.climb_m_s,
-    );
-    let fence = HALF_MAP_M - FENCE_MARGIN_M;
-    let tan_tilt = libm::tan(MAX_TILT_RAD);
-    let (k_att, k_thr, k_yaw) = (
-        lag(dt_s, ATTITUDE_TAU_S),
-        lag(dt_s, THRUST_TAU_S),
-        lag(dt_s, YAW_TAU_S),
-    );
-    let mut ground_m = terrain.height_at(state.pos_enu_m.x, state.pos_enu_m.y);
-
+    let mut step = FlightStep::begin(state, cmd, terrain, substeps, dt_s);
     for _ in 0..substeps {
+        step.substep(state, limits, terrain);
+    }
+    step.finish(state)
+}
+
+/// Flies one decision step for a whole swarm: `states[i]` under `cmds[i]` where `fly[i]`,
+/// giving `outcomes[i]`. The arithmetic per drone is exactly [`fly`]'s (same bits); the
+/// sub-steps of a few drones are interleaved so that their independent dependency chains
+/// overlap in the CPU, which a single drone's strictly serial sub-steps cannot.
+// The arguments are [`fly`]'s, per drone and shared; bundling them would only hide that.
+#[allow(clippy::too_many_arguments)]
+pub fn fly_swarm(
+    states: &mut [FlightState],
+    cmds: &[Command],
+    fly: &[bool],
+    limits: &FlightLimits,
+    terrain: &Terrain,
+    substeps: u32,
+    dt_s: f64,
+    outcomes: &mut [FlightOutcome],
+) {
+    const LANES: usize = 4;
+    let n = states.len();
+    let mut base = 0;
+    while base < n {
+        let lanes = LANES.min(n - base);
+        let mut steps: [Option<FlightStep>; LANES] = [None; LANES];
+        for (l, slot) in steps.iter_mut().enumerate().take(lanes) {
+            let i = base + l;
+            if fly[i] {
+                *slot = Some(FlightStep::begin(
+                    &states[i], &cmds[i], terrain, substeps, dt_s,
+                ));
+            }
+        }
+        for _ in 0..substeps {
+            for (l, slot) in steps.iter_mut().enumerate().take(lanes) {
+                if let Some(step) = slot {
+                    step.substep(&mut states[base + l], limits, terrain);
+                }
+            }
+        }
+        for (l, slot) in steps.iter().enumerate().take(lanes) {
+            outcomes[base + l] = slot
+                .map(|s| s.finish(&states[base + l]))
+                .unwrap_or_default();
+        }
+        base += lanes;
+    }
+}
+
+/// One decision step of flight in progress: what stays fixed across its sub-steps.
+#[derive(Debug, Clone, Copy)]
+struct FlightStep {
+    /// Earth-frame velocity setpoint, m/s, ENU.
+    sp: Vector3<f64>,
+    /// Yaw-rate setpoint, rad/s.
+    yaw_rate_sp: f64,
+    /// Climb setpoint, m/s (take-off when positive).
+    climb_sp: f64,
+    dt_s: f64,
+    k_att: f64,
+    k_thr: f64,
+    k_yaw: f64,
+    /// Ground under the drone, m (fixed when contact is impossible this step).
+    ground_m: f64,
+    contact_possible: bool,
+    start_enu_m: Vector3<f64>,
+    /// A crash ended the step early.
+    done: bool,
+    out: FlightOutcome,
+}
+
+impl FlightStep {
+    fn begin(
+        state: &FlightState,
+        cmd: &Command,
+        terrain: &Terrain,
+        substeps: u32,
+        dt_s: f64,
+    ) -> Self {
+        // Body-forward rotated into the earth frame once, as ArduPilot does on receipt.
+        let (sin_y, cos_y) = libm::sincos(state.yaw_rad);
+        let ground_m = terrain.height_at(state.pos_enu_m.x, state.pos_enu_m.y);
+        // Ground contact is impossible this step if the drone cannot close the gap: it moves
+        // at most (|v| + a_max t) t, and the ground rises at most sqrt(2) max_gradient per
+        // metre of that. Then the ground under the start stands in for every sub-step (the
+        // ceiling law is soft anyway) and the per-sub-step terrain queries are skipped: most
+        // of a flight.
+        let step_s = dt_s * f64::from(substeps);
+        let reach_m =
+            (state.vel_enu_m_s.norm() + THRUST_TO_WEIGHT * GRAVITY_M_S2 * step_s) * step_s;
+        let contact_possible = state.landed
+            || state.pos_enu_m.z - ground_m <= 1.0 + reach_m * (1.0 + 1.5 * terrain.max_gradient());
+        FlightStep {
+            sp: Vector3::new(
+                sin_y * cmd.forward_m_s,
+                cos_y * cmd.forward_m_s,
+                cmd.climb_m_s,
+            ),
+            yaw_rate_sp: cmd.yaw_rate_rad_s,
+            climb_sp: cmd.climb_m_s,
+            dt_s,
+            k_att: lag(dt_s, ATTITUDE_TAU_S),
+            k_thr: lag(dt_s, THRUST_TAU_S),
+            k_yaw: lag(dt_s, YAW_TAU_S),
+            ground_m,
+            contact_possible,
+            start_enu_m: state.pos_enu_m,
+            done: false,
+            out: FlightOutcome::default(),
+        }
+    }
+
+    /// One physics step, in the module's fixed order.
+    #[inline]
+    fn substep(&mut self, state: &mut FlightState, limits: &FlightLimits, terrain: &Terrain) {
+        if self.done {
+            return;
+        }
+        let dt_s = self.dt_s;
         if state.landed {
-            if cmd.climb_m_s <= 0.0 {
+            if self.climb_sp <= 0.0 {
                 state.vel_enu_m_s = Vector3::zeros();
                 state.accel_enu_m_s2 = Vector3::zeros();
                 state.yaw_rate_rad_s = 0.0;
-                state.pos_enu_m.z = ground_m;
-                continue;
+                state.pos_enu_m.z = self.ground_m;
+                return;
             }
             state.landed = false; // Take-off.
         }
         let p = state.pos_enu_m;
-        let agl_m = p.z - ground_m;
+        let agl_m = p.z - self.ground_m;
+        let fence = HALF_MAP_M - FENCE_MARGIN_M;
 
         // 1. Envelope: approach laws toward the ceiling and the fence.
-        let mut v_sp = sp;
+        let mut v_sp = self.sp;
         v_sp.z = v_sp
             .z
             .min(ENVELOPE_GAIN_PER_S * (limits.ceiling_agl_m - agl_m));
@@ -263,7 +371,12 @@ pub fn fly(
         );
         let lift = GRAVITY_M_S2 + az;
         let thrust_max = THRUST_TO_WEIGHT * GRAVITY_M_S2;
-        let ah_max = (lift * tan_tilt).min((thrust_max * thrust_max - lift * lift).max(0.0).sqrt());
+        // Below 1.7 g of lift the lean limit binds before the thrust limit: skip the root.
+        let ah_max = if lift < 1.7 * GRAVITY_M_S2 {
+            lift * TAN_MAX_TILT
+        } else {
+            (lift * TAN_MAX_TILT).min((thrust_max * thrust_max - lift * lift).max(0.0).sqrt())
+        };
         let ah2 = demand.x * demand.x + demand.y * demand.y;
         let saturated = ah2 > ah_max * ah_max || az != demand.z;
         if ah2 > ah_max * ah_max {
@@ -279,10 +392,10 @@ pub fn fly(
 
         // 4. Attitude and motor lag.
         let a = &mut state.accel_enu_m_s2;
-        a.x += (demand.x - a.x) * k_att;
-        a.y += (demand.y - a.y) * k_att;
-        a.z += (demand.z - a.z) * k_thr;
-        state.yaw_rate_rad_s += (cmd.yaw_rate_rad_s - state.yaw_rate_rad_s) * k_yaw;
+        a.x += (demand.x - a.x) * self.k_att;
+        a.y += (demand.y - a.y) * self.k_att;
+        a.z += (demand.z - a.z) * self.k_thr;
+        state.yaw_rate_rad_s += (self.yaw_rate_sp - state.yaw_rate_rad_s) * self.k_yaw;
 
         // 5. Dynamics.
         let acc = state.accel_enu_m_s2 - state.vel_enu_m_s * DRAG_PER_S;
@@ -296,28 +409,37 @@ pub fn fly(
                 state.pos_enu_m[axis] = state.pos_enu_m[axis].clamp(-HALF_MAP_M, HALF_MAP_M);
                 state.vel_enu_m_s[axis] = 0.0;
                 state.accel_enu_m_s2[axis] = 0.0;
-                out.fence_hit = true;
+                self.out.fence_hit = true;
             }
         }
-        ground_m = terrain.height_at(state.pos_enu_m.x, state.pos_enu_m.y);
-        let agl_new = state.pos_enu_m.z - ground_m;
-        out.distance_m += (state.pos_enu_m - p).norm();
+        if !self.contact_possible {
+            return;
+        }
+        self.ground_m = terrain.height_at(state.pos_enu_m.x, state.pos_enu_m.y);
+        let agl_new = state.pos_enu_m.z - self.ground_m;
         if agl_new <= 0.0 {
             let closing_m_s = (agl_m - agl_new) / dt_s;
-            state.pos_enu_m.z = ground_m;
+            state.pos_enu_m.z = self.ground_m;
             state.vel_enu_m_s = Vector3::zeros();
             state.accel_enu_m_s2 = Vector3::zeros();
             state.vel_int_enu_m_s = Vector3::zeros();
             state.yaw_rate_rad_s = 0.0;
             state.landed = true;
             if closing_m_s > limits.crash_speed_m_s {
-                out.crash_speed_m_s = Some(closing_m_s);
-                break;
+                self.out.crash_speed_m_s = Some(closing_m_s);
+                self.done = true;
+                return;
             }
-            out.touched_down = true;
+            self.out.touched_down = true;
         }
     }
-    out
+
+    fn finish(self, state: &FlightState) -> FlightOutcome {
+        let mut out = self.out;
+        // The chord of one 0.1 s step is the arc to within 0.1 % at full yaw rate.
+        out.distance_m = (state.pos_enu_m - self.start_enu_m).norm();
+        out
+    }
 }
 
 #[cfg(test)]
@@ -560,6 +682,49 @@ mod tests {
         assert!(speed > 4.0 && speed < 6.0, "{speed}");
         // Never below the ground.
         assert!(s.pos_enu_m.z >= t.height_at(s.pos_enu_m.x, s.pos_enu_m.y));
+    }
+
+    #[test]
+    fn swarm_flight_is_bit_identical_to_one_by_one() {
+        let t = Terrain::generate(3, 8, 4.0);
+        let lim = limits();
+        let starts: Vec<FlightState> = (0..7)
+            .map(|i| {
+                let (x, y) = (i as f64 * 40.0 - 120.0, 30.0 * i as f64);
+                let mut s = FlightState::landed_at(
+                    Vector3::new(x, y, t.height_at(x, y) + 2.0 * i as f64),
+                    0.3 * i as f64,
+                );
+                s.landed = i == 0;
+                s
+            })
+            .collect();
+        let cmds: Vec<Command> = (0..7)
+            .map(|i| {
+                lim.command(
+                    1.0 - 0.3 * i as f32,
+                    0.5 - 0.2 * i as f32,
+                    0.4 - 0.25 * i as f32,
+                )
+            })
+            .collect();
+        let active: Vec<bool> = (0..7).map(|i| i != 5).collect();
+        let mut one = starts.clone();
+        let mut swarm = starts.clone();
+        for _ in 0..120 {
+            let mut outs = vec![FlightOutcome::default(); 7];
+            fly_swarm(&mut swarm, &cmds, &active, &lim, &t, 10, 0.01, &mut outs);
+            for i in 0..7 {
+                let o = if active[i] {
+                    fly(&mut one[i], &cmds[i], &lim, &t, 10, 0.01)
+                } else {
+                    FlightOutcome::default()
+                };
+                assert_eq!(o, outs[i], "drone {i}");
+                assert_eq!(one[i], swarm[i], "drone {i}");
+            }
+        }
+        assert_eq!(swarm[5], starts[5], "an inactive drone does not move");
     }
 
     #[test]

@@ -19,7 +19,7 @@
 //! - [`flight`] — multirotor point mass under a cascaded PID layer, ground and fence contact.
 //! - [`camera`] — the 16 x 16 downward camera over a precomputed mip pyramid.
 //! - [`radio`] — k-nearest neighbour network and the radio medium (loss, latency).
-//! - [`env`] — [`Env`]: reset and step N drones, counters, terminal events.
+//! - [`env`](mod@env) — [`Env`]: reset and step N drones, counters, terminal events.
 //! - [`render`] — the paper's pictures as RGB images and PNG bytes.
 //! - [`hash`] — fixed FNV-1a fingerprints and seed streams.
 

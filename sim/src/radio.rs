@@ -28,8 +28,11 @@ pub struct Message {
     pub location_enu_m: Vector3<f64>,
 }
 
+/// Most neighbours one drone can hear in a step (the paper: 3).
+pub const MAX_NEIGHBOURS: usize = 16;
+
 /// The up-to-`k` nearest drones to drone `me` within `range_m`, nearest first, written to
-/// `out` (cleared first). Pure: positions in, indices out.
+/// `out` (cleared first); `k` is capped at [`MAX_NEIGHBOURS`]. Pure: positions in, indices out.
 pub fn nearest_neighbours(
     positions: &[Vector3<f64>],
     me: usize,
@@ -38,29 +41,35 @@ pub fn nearest_neighbours(
     out: &mut Vec<usize>,
 ) {
     out.clear();
+    let k = k.min(MAX_NEIGHBOURS);
     if k == 0 {
         return;
     }
     let p = positions[me];
     let range2 = range_m * range_m;
-    // Insertion into a short sorted list: k is tiny (3), N may be large.
-    let mut best: Vec<(f64, usize)> = Vec::with_capacity(k + 1);
+    // Insertion into a short sorted list on the stack: k is tiny, N may be large.
+    let mut best = [(0.0f64, 0usize); MAX_NEIGHBOURS];
+    let mut len = 0;
     for (j, q) in positions.iter().enumerate() {
         if j == me {
             continue;
         }
         let d2 = (q - p).norm_squared();
-        if d2 > range2 {
+        if d2 > range2 || (len == k && d2 >= best[k - 1].0) {
             continue;
         }
-        if best.len() == k && d2 >= best[k - 1].0 {
-            continue;
+        // Ties keep the lower index first: a newcomer goes after equal distances.
+        let mut at = len.min(k - 1);
+        while at > 0 && best[at - 1].0 > d2 {
+            if at < k {
+                best[at] = best[at - 1];
+            }
+            at -= 1;
         }
-        let at = best.partition_point(|&(bd, _)| bd <= d2);
-        best.insert(at, (d2, j));
-        best.truncate(k);
+        best[at] = (d2, j);
+        len = (len + 1).min(k);
     }
-    out.extend(best.iter().map(|&(_, j)| j));
+    out.extend(best[..len].iter().map(|&(_, j)| j));
 }
 
 /// The medium: neighbour selection, loss and latency, with a seeded random stream.
@@ -172,7 +181,9 @@ mod tests {
     #[test]
     fn neighbour_table() {
         // (positions along x, me, range, k, expected neighbours nearest first)
-        let cases: [(&[f64], usize, f64, usize, &[usize]); 6] = [
+        // (positions along x, me, range m, k, expected neighbours nearest first)
+        type Case<'a> = (&'a [f64], usize, f64, usize, &'a [usize]);
+        let cases: [Case<'_>; 6] = [
             (&[0.0, 10.0, 20.0, 30.0, 40.0], 0, 200.0, 3, &[1, 2, 3]),
             (&[0.0, 10.0, 20.0, 30.0, 40.0], 2, 200.0, 3, &[1, 3, 0]),
             (&[0.0, 150.0, 199.0, 201.0, 400.0], 0, 200.0, 3, &[1, 2]),

@@ -36,10 +36,15 @@ pub struct Terrain {
     n: usize,
     /// Grid spacing, metres.
     cell_m: f64,
+    /// `1 / cell_m`: queries multiply instead of divide.
+    inv_cell: f64,
     /// Row-major heights, metres; row `iy` is north coordinate `-HALF_MAP_M + iy * cell_m`.
     heights_m: Vec<f32>,
     /// Highest sample, metres (the lowest is 0).
     max_height_m: f64,
+    /// Steepest height change between neighbouring samples, m/m: bounds how fast the
+    /// ground can rise under a moving drone.
+    max_gradient: f64,
 }
 
 /// Relief (highest minus lowest point) at a difficulty, metres: 10 m per level.
@@ -47,11 +52,11 @@ pub fn relief_m(difficulty: u8) -> f64 {
     MAX_RELIEF_M * f64::from(difficulty.clamp(1, 10)) / 10.0
 }
 
-/// Bowl filter in 0..1: 0 at the map centre rising to 1 at the edge, so that blending it in
-/// turns the terrain into a valley.
+/// Bowl filter in 0..1: 0 at the map centre rising with the squared distance to 1 at the map
+/// corners, so that blending it in turns the terrain into a valley. It is smooth everywhere
+/// inside the map (a cap at the edge would leave a visible circular crease).
 fn bowl(x_m: f64, y_m: f64) -> f64 {
-    let r2 = (x_m * x_m + y_m * y_m) / (HALF_MAP_M * HALF_MAP_M);
-    r2.min(1.0)
+    (x_m * x_m + y_m * y_m) / (2.0 * HALF_MAP_M * HALF_MAP_M)
 }
 
 impl Terrain {
@@ -100,12 +105,37 @@ impl Terrain {
             .map(|&v| ((v - lo2) / span2 * relief) as f32)
             .collect();
         let max_height_m = heights_m.iter().fold(0.0f32, |a, &b| a.max(b)) as f64;
+        let mut max_gradient = 0.0f64;
+        for iy in 0..n {
+            for ix in 0..n {
+                let h = heights_m[iy * n + ix];
+                let east = if ix + 1 < n {
+                    (heights_m[iy * n + ix + 1] - h).abs()
+                } else {
+                    0.0
+                };
+                let north = if iy + 1 < n {
+                    (heights_m[(iy + 1) * n + ix] - h).abs()
+                } else {
+                    0.0
+                };
+                max_gradient = max_gradient.max(f64::from(east.max(north)) / cell_m);
+            }
+        }
         Terrain {
             n,
             cell_m,
+            inv_cell: 1.0 / cell_m,
             heights_m,
             max_height_m,
+            max_gradient,
         }
+    }
+
+    /// Steepest ground between neighbouring samples, m/m. Along any straight path the ground
+    /// rises at most `sqrt(2)` times this per metre (bilinear cells).
+    pub fn max_gradient(&self) -> f64 {
+        self.max_gradient
     }
 
     /// Samples per side.
@@ -147,11 +177,13 @@ impl Terrain {
     #[inline]
     fn locate(&self, x_m: f64, y_m: f64) -> (usize, usize, f64, f64) {
         let last = (self.n - 2) as f64;
-        let fx = ((x_m + HALF_MAP_M) / self.cell_m).clamp(0.0, last + 1.0);
-        let fy = ((y_m + HALF_MAP_M) / self.cell_m).clamp(0.0, last + 1.0);
-        let ix = fx.floor().min(last);
-        let iy = fy.floor().min(last);
-        (ix as usize, iy as usize, fx - ix, fy - iy)
+        let fx = ((x_m + HALF_MAP_M) * self.inv_cell).clamp(0.0, last + 1.0);
+        let fy = ((y_m + HALF_MAP_M) * self.inv_cell).clamp(0.0, last + 1.0);
+        // Non-negative after the clamp, so truncation is floor (and needs no libm call on
+        // baseline x86-64, which has no rounding instruction).
+        let ix = (fx as i32 as usize).min(self.n - 2);
+        let iy = (fy as i32 as usize).min(self.n - 2);
+        (ix, iy, fx - ix as f64, fy - iy as f64)
     }
 
     /// Ground height under `(x, y)`, metres, bilinear; outside the map, the edge's height.

@@ -1,0 +1,329 @@
+//! Whole-swarm behaviour of the env: battery lifetimes, rewards through the real step,
+//! station service, terminal handling, the radio network, and determinism.
+
+use nalgebra::Vector3;
+use reforest_sim::config::{RadioConfig, ScenarioConfig, WorldConfig};
+use reforest_sim::env::{Action, BATTERY_FULL_UNITS, Env, Terminal, steer_towards};
+use reforest_sim::reward::{RETURN_REWARD_TOTAL, drop_reward};
+use reforest_sim::world::{STATION_SERVICE_RADIUS_M, World};
+
+fn cfg(seed: u64, drones: usize) -> ScenarioConfig {
+    let mut c = ScenarioConfig {
+        world: WorldConfig {
+            seed,
+            difficulty: 5,
+            cell_m: 2.0,
+        },
+        ..ScenarioConfig::default()
+    };
+    c.drones.count = drones;
+    c
+}
+
+/// Puts drone `i` hovering-still on the ground at `(x, y)`.
+fn park(env: &mut Env, i: usize, x: f64, y: f64) {
+    let z = env.world().terrain.height_at(x, y);
+    let d = env.drone_mut(i);
+    d.flight.pos_enu_m = Vector3::new(x, y, z);
+    d.flight.landed = true;
+}
+
+/// Steps until drone 0 reports a terminal event; returns (steps, event).
+fn steps_until_terminal(env: &mut Env, max: usize) -> (usize, Option<Terminal>) {
+    let n = env.drones().len();
+    for k in 1..=max {
+        let r = env.step(&vec![Action::default(); n]);
+        if let Some(t) = r.drones[0].terminal {
+            return (k, Some(t));
+        }
+    }
+    (max, None)
+}
+
+#[test]
+fn battery_lasts_1000_steps_with_a_seed_and_2000_without() {
+    let mut env = Env::new(cfg(3, 1)).expect("env");
+    park(&mut env, 0, 300.0, 300.0);
+    assert_eq!(
+        steps_until_terminal(&mut env, 5000),
+        (1000, Some(Terminal::OutOfEnergy))
+    );
+    assert_eq!(env.counters()[0].out_of_energy, 1);
+    // Respawned at the station, full and loaded.
+    let d = &env.drones()[0];
+    assert!(d.has_seed && d.battery_units == BATTERY_FULL_UNITS);
+    let st = env.world().station.pos_enu_m;
+    assert!((d.flight.pos_enu_m.xy() - st.xy()).norm() < STATION_SERVICE_RADIUS_M);
+
+    park(&mut env, 0, 300.0, 300.0);
+    env.drone_mut(0).has_seed = false;
+    assert_eq!(
+        steps_until_terminal(&mut env, 5000),
+        (2000, Some(Terminal::OutOfEnergy))
+    );
+    // The battery term paid exactly the drain: -1.0 for each flat battery.
+    assert!((env.counters()[0].battery_reward + 2.0).abs() < 1e-9);
+}
+
+#[test]
+fn without_respawn_a_depleted_drone_is_forced_down_and_stays_down() {
+    let mut c = cfg(3, 1);
+    c.episode.respawn = false;
+    let mut env = Env::new(c).expect("env");
+    let z0 = env.world().terrain.height_at(200.0, 200.0);
+    {
+        let d = env.drone_mut(0);
+        d.flight.pos_enu_m = Vector3::new(200.0, 200.0, z0 + 20.0);
+        d.flight.landed = false;
+        d.battery_units = 10;
+    }
+    let climb = Action {
+        climb: 1.0,
+        forward: 1.0,
+        ..Action::default()
+    };
+    let mut events = Vec::new();
+    for _ in 0..400 {
+        let r = env.step(&[climb]);
+        events.push((r.drones[0].terminal, r.drones[0].touched_down));
+    }
+    assert_eq!(
+        events.iter().filter(|e| e.0.is_some()).count(),
+        1,
+        "one terminal event"
+    );
+    assert!(
+        events.iter().any(|e| e.1),
+        "touched down gently, not crashed"
+    );
+    let d = &env.drones()[0];
+    assert!(d.depleted && d.flight.landed && d.battery_units == 0);
+    assert_eq!(env.counters()[0].crashes, 0);
+    assert_eq!(env.counters()[0].out_of_energy, 1);
+}
+
+/// A spot within `lo..hi` metres of the nearest tree and at least `far` from the station.
+fn spot_near_trees(world: &World, lo: f64, hi: f64, far: f64) -> (f64, f64) {
+    let st = world.station.pos_enu_m;
+    for iy in (-560..560).step_by(3) {
+        for ix in (-560..560).step_by(3) {
+            let (x, y) = (f64::from(ix), f64::from(iy));
+            let d = world.trees.nearest_distance_m(x, y);
+            if d >= lo && d <= hi && (x - st.x).hypot(y - st.y) >= far {
+                return (x, y);
+            }
+        }
+    }
+    panic!("no spot {lo}..{hi} m from trees");
+}
+
+#[test]
+fn a_planting_pays_the_drop_reward_then_exactly_twenty_for_the_return() {
+    let mut env = Env::new(cfg(23, 1)).expect("env");
+    let world = env.world().clone();
+    let (x, y) = spot_near_trees(&world, 5.0, 20.0, 200.0);
+    park(&mut env, 0, x, y);
+    let st = world.station.pos_enu_m;
+    let r = env.step(&[Action {
+        drop_seed: true,
+        ..Action::default()
+    }]);
+    let want = drop_reward(
+        world.trees.nearest_distance_m(x, y),
+        (Vector3::new(x, y, 0.0).xy() - st.xy()).norm(),
+    );
+    assert!(want.total() > 15.0);
+    assert!(
+        (r.drones[0].reward - (want.total() - 0.0005)).abs() < 1e-12,
+        "drop reward minus the drain: it flies this step without the seed"
+    );
+    assert!(r.drones[0].dropped);
+    let c = &env.counters()[0];
+    assert_eq!(c.drops, 1);
+    assert_eq!(c.drop_proximity_reward, want.proximity);
+    assert_eq!(c.drop_tree_distances_m.len(), 1);
+    assert_eq!(
+        env.drops()[0].pos_enu_m.z,
+        world.terrain.height_at(x, y),
+        "the seed lands on the ground"
+    );
+
+    // Fly home at 25 m, then descend onto the pad.
+    let mut serviced_at = None;
+    for k in 0..3000 {
+        let d = &env.drones()[0];
+        let home = (d.flight.pos_enu_m.xy() - st.xy()).norm() < 2.0;
+        let mut a = steer_towards(d, st, if home { 0.0 } else { 25.0 });
+        if home {
+            a.climb = if d.agl_m > 4.0 { -0.6 } else { -0.15 };
+        }
+        let r = env.step(&[a]);
+        assert!(r.drones[0].terminal.is_none(), "no crash on the way home");
+        if r.drones[0].serviced {
+            serviced_at = Some(k);
+            break;
+        }
+    }
+    assert!(serviced_at.is_some(), "got home");
+    let c = &env.counters()[0];
+    assert!(
+        (c.return_reward - RETURN_REWARD_TOTAL).abs() < 1e-9,
+        "return paid {}",
+        c.return_reward
+    );
+    assert_eq!(c.recharges, 1);
+    let d = &env.drones()[0];
+    assert!(d.has_seed && d.battery_units == BATTERY_FULL_UNITS);
+    let total =
+        c.drop_proximity_reward + c.distance_bonus_reward + c.return_reward + c.battery_reward;
+    assert!(
+        (c.cumulative_reward - total).abs() < 1e-9,
+        "the counters add up"
+    );
+}
+
+#[test]
+fn a_worthless_drop_arms_no_return_reward() {
+    let mut env = Env::new(cfg(23, 1)).expect("env");
+    // Dropping on the pad: f(d) = 0 (no tree within 100 m), serviced at once, nothing paid.
+    let r = env.step(&[Action {
+        drop_seed: true,
+        ..Action::default()
+    }]);
+    assert!(r.drones[0].dropped && r.drones[0].serviced);
+    assert!(
+        (r.drones[0].reward + 0.0005).abs() < 1e-12,
+        "only the battery term"
+    );
+    assert_eq!(env.counters()[0].return_reward, 0.0);
+}
+
+#[test]
+fn full_speed_into_the_ground_is_a_crash_and_respawns() {
+    let mut env = Env::new(cfg(5, 1)).expect("env");
+    let z = env.world().terrain.height_at(100.0, 100.0);
+    {
+        let d = env.drone_mut(0);
+        d.flight.pos_enu_m = Vector3::new(100.0, 100.0, z + 30.0);
+        d.flight.landed = false;
+    }
+    let down = Action {
+        climb: -1.0,
+        ..Action::default()
+    };
+    let hit = (0..200).find_map(|_| env.step(&[down]).drones[0].terminal);
+    assert_eq!(hit, Some(Terminal::Crashed));
+    assert_eq!(env.counters()[0].crashes, 1);
+    assert!(
+        env.drones()[0].flight.landed && env.drones()[0].has_seed,
+        "respawned on the pad"
+    );
+}
+
+#[test]
+fn ma_inbox_is_always_empty_and_mac_shares_saved_locations() {
+    let run = |enabled: bool| {
+        let mut c = cfg(7, 4);
+        c.radio = RadioConfig {
+            enabled,
+            ..RadioConfig::default()
+        };
+        let mut env = Env::new(c).expect("env");
+        let save = vec![
+            Action {
+                save_location: true,
+                climb: 0.5,
+                ..Action::default()
+            };
+            4
+        ];
+        let r = env.step(&save);
+        r.inboxes.iter().map(Vec::len).collect::<Vec<_>>()
+    };
+    assert_eq!(run(false), vec![0, 0, 0, 0]);
+    // Four drones on the pad: each hears the other three.
+    assert_eq!(run(true), vec![3, 3, 3, 3]);
+}
+
+fn pattern(step: usize, i: usize) -> Action {
+    // A deterministic, varied flight: climb out, weave, drop now and then.
+    let t = step as f32 * 0.01 + i as f32;
+    Action {
+        forward: (t * 0.7).sin().abs(),
+        yaw: (t * 1.3).sin(),
+        climb: if step < 60 {
+            1.0
+        } else {
+            (t * 0.5).cos() * 0.4
+        },
+        drop_seed: step % 211 == 100 + i,
+        save_location: step % 97 == i,
+    }
+}
+
+fn rollout_hash(seed: u64, steps: usize) -> (u64, u64) {
+    let mut env = Env::new(cfg(seed, 10)).expect("env");
+    let world_hash = env.world().hash();
+    let mut acc = reforest_sim::hash::Fnv1a::default();
+    for step in 0..steps {
+        let actions: Vec<Action> = (0..10).map(|i| pattern(step, i)).collect();
+        env.step(&actions);
+        acc.u64(env.state_hash());
+    }
+    (world_hash, acc.finish())
+}
+
+#[test]
+fn same_seed_same_bits_different_seed_different_world() {
+    let a = rollout_hash(11, 1000);
+    let b = rollout_hash(11, 1000);
+    assert_eq!(
+        a, b,
+        "same (seed, difficulty): same world and same 1000-step rollout"
+    );
+    let c = rollout_hash(12, 1000);
+    assert_ne!(a.0, c.0, "different seed, different world");
+    assert_ne!(a.1, c.1, "different seed, different rollout");
+    let d5 = World::generate(&WorldConfig {
+        seed: 11,
+        difficulty: 5,
+        cell_m: 2.0,
+    })
+    .hash();
+    let d6 = World::generate(&WorldConfig {
+        seed: 11,
+        difficulty: 6,
+        cell_m: 2.0,
+    })
+    .hash();
+    assert_ne!(d5, d6, "different difficulty, different world");
+}
+
+#[test]
+fn pinned_fingerprints_catch_silent_changes() {
+    // If a change to generation or physics is intended, update these and say so in the
+    // commit: every trained policy and recorded result depends on them.
+    let (world, rollout) = rollout_hash(23, 300);
+    assert_eq!(
+        world, 13_621_305_466_331_648_550,
+        "world hash of (23, 5) at 2 m"
+    );
+    assert_eq!(
+        rollout, 7_491_661_247_440_591_511,
+        "rollout hash of (23, 5), 300 steps"
+    );
+}
+
+#[test]
+fn any_swarm_size_steps() {
+    for n in [1usize, 2, 37] {
+        let mut env = Env::new(cfg(1, n)).expect("env");
+        for step in 0..50 {
+            let actions: Vec<Action> = (0..n).map(|i| pattern(step, i)).collect();
+            let r = env.step(&actions);
+            assert_eq!(r.drones.len(), n);
+            assert_eq!(r.frames.len(), n);
+            assert!(r.inboxes.iter().all(|b| b.len() <= 3));
+        }
+    }
+}

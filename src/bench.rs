@@ -1,0 +1,104 @@
+//! `reforest bench`: headline speeds a user can compare across machines.
+
+use std::time::{Duration, Instant};
+
+use anyhow::Result;
+use clap::{Args, Subcommand};
+use nalgebra::Vector3;
+use reforest_sim::config::ScenarioConfig;
+use reforest_sim::env::{Action, Env, steer_towards};
+use reforest_sim::{World, render};
+
+/// Arguments of `reforest bench`.
+#[derive(Debug, Args)]
+pub struct BenchArgs {
+    #[command(subcommand)]
+    what: BenchWhat,
+}
+
+#[derive(Debug, Subcommand)]
+enum BenchWhat {
+    /// World core on one thread: generation time, and drone-steps per second (one drone-step is
+    /// one 0.1 s decision step with 10 physics steps of the PID layer), with and without the camera.
+    World {
+        /// Seconds to measure each case for.
+        #[arg(long, default_value_t = 3.0)]
+        seconds: f64,
+        /// Drones in the swarm.
+        #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u32).range(1..=1000))]
+        drones: u32,
+        /// Scenario seed.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+    },
+}
+
+/// Runs `reforest bench`.
+pub fn run(args: &BenchArgs) -> Result<()> {
+    match &args.what {
+        BenchWhat::World {
+            seconds,
+            drones,
+            seed,
+        } => world(*seconds, *drones as usize, *seed),
+    }
+}
+
+fn world(seconds: f64, drones: usize, seed: u64) -> Result<()> {
+    let mut cfg = ScenarioConfig::default();
+    cfg.world.seed = seed;
+    cfg.drones.count = drones;
+    cfg.validate()?;
+
+    let mut gen_s = Vec::new();
+    let mut world = None;
+    for _ in 0..3 {
+        let t0 = Instant::now();
+        world = Some(World::generate(&cfg.world));
+        gen_s.push(t0.elapsed().as_secs_f64());
+    }
+    gen_s.sort_by(f64::total_cmp);
+    let world = std::sync::Arc::new(world.expect("generated three times"));
+    println!(
+        "world generation: {:.3} s median of 3 (seed {seed}, difficulty {}, {} m grid, {} trees)",
+        gen_s[1],
+        cfg.world.difficulty,
+        cfg.world.cell_m,
+        world.trees.len()
+    );
+
+    for camera in [true, false] {
+        let mut c = cfg.clone();
+        c.drones.camera = camera;
+        c.episode.steps = 100_000_000;
+        let mut env = Env::with_world(c, world.clone())?;
+        // Each drone roams between sample waypoints at 30 m, the way a policy would.
+        let targets = render::sample_positions(&world, 64, seed);
+        let mut goal: Vec<usize> = (0..drones).collect();
+        let mut actions = vec![Action::default(); drones];
+        let budget = Duration::from_secs_f64(seconds.max(0.1));
+        let mut steps = 0u64;
+        let t0 = Instant::now();
+        while t0.elapsed() < budget {
+            for _ in 0..100 {
+                for (i, d) in env.drones().iter().enumerate() {
+                    let t: Vector3<f64> = targets[goal[i] % targets.len()];
+                    if (d.flight.pos_enu_m.xy() - t.xy()).norm() < 15.0 {
+                        goal[i] += 7;
+                    }
+                    actions[i] = steer_towards(d, t, 30.0);
+                }
+                env.step(&actions);
+                steps += 1;
+            }
+        }
+        let rate = (steps * drones as u64) as f64 / t0.elapsed().as_secs_f64();
+        println!(
+            "drone-steps/s: {:.0}   ({drones} drones, {} Hz physics, camera {})",
+            rate,
+            cfg.drones.physics_hz,
+            if camera { "on" } else { "off" }
+        );
+    }
+    Ok(())
+}

@@ -1,0 +1,140 @@
+//! End-to-end: the real `reforest` binary as a user runs it.
+
+use std::path::Path;
+use std::process::Command;
+
+fn reforest() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_reforest"))
+}
+
+/// Decodes a PNG file and returns (width, height, distinct colours seen on a coarse grid).
+fn png_info(path: &Path) -> (u32, u32, usize) {
+    let file = std::fs::File::open(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let mut reader = png::Decoder::new(std::io::BufReader::new(file))
+        .read_info()
+        .expect("a PNG");
+    let mut buf = vec![0; reader.output_buffer_size().expect("size")];
+    let info = reader.next_frame(&mut buf).expect("frame");
+    let mut colours = std::collections::HashSet::new();
+    let stride = info.line_size;
+    let bpp = stride / info.width as usize;
+    for y in (0..info.height as usize).step_by(7) {
+        for x in (0..info.width as usize).step_by(7) {
+            let i = y * stride + x * bpp;
+            colours.insert(buf[i..i + bpp].to_vec());
+        }
+    }
+    (info.width, info.height, colours.len())
+}
+
+#[test]
+fn render_writes_the_five_pictures() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = reforest()
+        .args([
+            "render",
+            "--seed",
+            "23",
+            "--difficulty",
+            "5",
+            "--px",
+            "256",
+            "--out",
+        ])
+        .arg(dir.path())
+        .output()
+        .expect("runs");
+    assert!(
+        out.status.success(),
+        "stderr: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        stdout.contains("trees") && stdout.contains("station"),
+        "{stdout}"
+    );
+    for name in [
+        "terrain.png",
+        "forest.png",
+        "reforestation.png",
+        "heightmap.png",
+        "network.png",
+    ] {
+        let (w, h, colours) = png_info(&dir.path().join(name));
+        assert_eq!((w, h), (256, 256), "{name}");
+        assert!(
+            colours > 20,
+            "{name} is a picture, not a flat fill ({colours} colours)"
+        );
+    }
+}
+
+#[test]
+fn render_matrix_writes_one_grid() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = reforest()
+        .args([
+            "render",
+            "--matrix",
+            "--seeds",
+            "1,2",
+            "--difficulties",
+            "1,10",
+            "--px",
+            "200",
+            "--out",
+        ])
+        .arg(dir.path())
+        .output()
+        .expect("runs");
+    assert!(
+        out.status.success(),
+        "stderr: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let (w, h, colours) = png_info(&dir.path().join("matrix.png"));
+    assert!(w >= 200 && h >= 200 && colours > 20);
+    assert!(!dir.path().join("terrain.png").exists());
+}
+
+#[test]
+fn bad_input_gets_one_clear_sentence() {
+    let out = reforest()
+        .args(["render", "--difficulty", "11"])
+        .output()
+        .expect("runs");
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("--difficulty") && err.contains("11") && err.contains("1..=10"),
+        "{err}"
+    );
+
+    let dir = tempfile::tempdir().expect("tempdir");
+    let cfg = dir.path().join("bad.toml");
+    std::fs::write(&cfg, "[drones]\ncount = 0\n").expect("write");
+    let out = reforest()
+        .args(["render", "--out"])
+        .arg(dir.path())
+        .arg("--config")
+        .arg(&cfg)
+        .output()
+        .expect("runs");
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("drones.count = 0 is out of range: expected from 1 to 1000 drones"),
+        "{err}"
+    );
+    assert!(err.contains("bad.toml"), "names the file: {err}");
+}
+
+#[test]
+fn help_explains_every_subcommand() {
+    let out = reforest().arg("--help").output().expect("runs");
+    let text = String::from_utf8_lossy(&out.stdout);
+    for sub in ["render", "bench"] {
+        assert!(text.contains(sub), "{text}");
+    }
+}

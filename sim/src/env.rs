@@ -152,6 +152,13 @@ pub struct DroneStep {
     pub fence_hit: bool,
 }
 
+impl DroneStep {
+    /// The drone's agent episode ended this step (out of energy or crashed).
+    pub fn done(&self) -> bool {
+        self.terminal.is_some()
+    }
+}
+
 /// The result of [`Env::step`], borrowed from the env.
 #[derive(Debug)]
 pub struct StepResult<'a> {
@@ -165,6 +172,10 @@ pub struct StepResult<'a> {
     pub frames: &'a [Frame],
     /// Per drone radio inboxes of this step.
     pub inboxes: &'a [Vec<Message>],
+    /// Per drone state after the step.
+    pub states: &'a [Drone],
+    /// Per drone counters since the last reset.
+    pub counters: &'a [DroneCounters],
 }
 
 /// The environment of N drones over one world.
@@ -233,13 +244,13 @@ impl Env {
             world,
             cfg,
         };
-        env.reset();
+        env.restart();
         Ok(env)
     }
 
     /// Starts a new episode on the same world: every drone at the station with a full
     /// battery and a seed, counters zeroed, the radio re-seeded.
-    pub fn reset(&mut self) {
+    pub fn restart(&mut self) {
         let n = self.cfg.drones.count;
         self.drones = (0..n).map(|i| self.spawn(i)).collect();
         self.counters = vec![DroneCounters::default(); n];
@@ -257,7 +268,7 @@ impl Env {
 
     /// Starts a new episode on the world of `(seed, difficulty)`, generating it if it is not
     /// the current one.
-    pub fn reset_to(&mut self, seed: u64, difficulty: u8) -> Result<(), ConfigError> {
+    pub fn reset(&mut self, seed: u64, difficulty: u8) -> Result<(), ConfigError> {
         if seed != self.world.seed || difficulty != self.world.difficulty {
             let mut wc = self.cfg.world.clone();
             wc.seed = seed;
@@ -268,7 +279,7 @@ impl Env {
             self.cfg.world = wc;
             self.world = Arc::new(World::generate(&self.cfg.world));
         }
-        self.reset();
+        self.restart();
         Ok(())
     }
 
@@ -340,6 +351,8 @@ impl Env {
             drones: &self.outputs,
             frames: &self.frames,
             inboxes: &self.inboxes,
+            states: &self.drones,
+            counters: &self.counters,
         }
     }
 

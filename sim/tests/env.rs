@@ -327,3 +327,38 @@ fn any_swarm_size_steps() {
         }
     }
 }
+
+#[test]
+fn reset_regenerates_the_world_and_restarts_reproducibly() {
+    let mut env = Env::new(cfg(11, 3)).expect("env");
+    let run = |env: &mut Env| {
+        for step in 0..80 {
+            let actions: Vec<Action> = (0..3).map(|i| pattern(step, i)).collect();
+            let r = env.step(&actions);
+            assert_eq!(r.states.len(), 3);
+            assert_eq!(r.counters.len(), 3);
+            assert!(r.drones.iter().all(|d| !d.done()));
+        }
+        env.state_hash()
+    };
+    let first = run(&mut env);
+    let world_11 = env.world().hash();
+    env.reset(12, 5).expect("valid");
+    assert_ne!(env.world().hash(), world_11);
+    assert_eq!(env.step_count(), 0);
+    env.reset(11, 5).expect("valid");
+    assert_eq!(env.world().hash(), world_11);
+    assert!(
+        env.counters()
+            .iter()
+            .all(|c| c.drops == 0 && c.cumulative_reward == 0.0)
+    );
+    assert_eq!(run(&mut env), first, "same seed after a reset: same bits");
+    let err = env.reset(11, 11).expect_err("difficulty 11");
+    assert!(err.to_string().contains("world.difficulty = 11"), "{err}");
+    assert_eq!(
+        env.world().hash(),
+        world_11,
+        "a refused reset changes nothing"
+    );
+}

@@ -7,6 +7,22 @@ fn reforest() -> Command {
     Command::new(env!("CARGO_BIN_EXE_reforest"))
 }
 
+/// Runs `reforest ARGS --out DIR`, asserts success, returns stdout.
+fn run_ok(args: &[&str], out: &Path) -> String {
+    let output = reforest()
+        .args(args)
+        .arg("--out")
+        .arg(out)
+        .output()
+        .expect("runs");
+    assert!(
+        output.status.success(),
+        "stderr: {}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    String::from_utf8_lossy(&output.stdout).into_owned()
+}
+
 /// Decodes a PNG file and returns (width, height, distinct colours seen on a coarse grid).
 fn png_info(path: &Path) -> (u32, u32, usize) {
     let file = std::fs::File::open(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
@@ -30,26 +46,10 @@ fn png_info(path: &Path) -> (u32, u32, usize) {
 #[test]
 fn render_writes_the_five_pictures() {
     let dir = tempfile::tempdir().expect("tempdir");
-    let out = reforest()
-        .args([
-            "render",
-            "--seed",
-            "23",
-            "--difficulty",
-            "5",
-            "--px",
-            "256",
-            "--out",
-        ])
-        .arg(dir.path())
-        .output()
-        .expect("runs");
-    assert!(
-        out.status.success(),
-        "stderr: {}",
-        String::from_utf8_lossy(&out.stderr)
+    let stdout = run_ok(
+        &["render", "--seed", "23", "--difficulty", "5", "--px", "256"],
+        dir.path(),
     );
-    let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(
         stdout.contains("trees") && stdout.contains("station"),
         "{stdout}"
@@ -73,8 +73,8 @@ fn render_writes_the_five_pictures() {
 #[test]
 fn render_matrix_writes_one_grid() {
     let dir = tempfile::tempdir().expect("tempdir");
-    let out = reforest()
-        .args([
+    run_ok(
+        &[
             "render",
             "--matrix",
             "--seeds",
@@ -83,15 +83,8 @@ fn render_matrix_writes_one_grid() {
             "1,10",
             "--px",
             "200",
-            "--out",
-        ])
-        .arg(dir.path())
-        .output()
-        .expect("runs");
-    assert!(
-        out.status.success(),
-        "stderr: {}",
-        String::from_utf8_lossy(&out.stderr)
+        ],
+        dir.path(),
     );
     let (w, h, colours) = png_info(&dir.path().join("matrix.png"));
     assert!(w >= 200 && h >= 200 && colours > 20);

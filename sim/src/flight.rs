@@ -465,6 +465,11 @@ mod tests {
         FlightLimits::from_config(&DroneConfig::default())
     }
 
+    /// One 0.1 s decision step at 100 Hz under the default limits.
+    fn step(s: &mut FlightState, t: &Terrain, cmd: Command) -> FlightOutcome {
+        fly(s, &cmd, &limits(), t, 10, 0.01)
+    }
+
     /// Flies `steps` decision steps of 0.1 s at 100 Hz, returning a sampled signal.
     fn run(
         s: &mut FlightState,
@@ -592,16 +597,7 @@ mod tests {
         let mut s = airborne(&t, 50.0);
         s.pos_enu_m.y = 500.0;
         let out: Vec<_> = (0..400)
-            .map(|_| {
-                fly(
-                    &mut s,
-                    &limits().command(1.0, 0.0, 0.0),
-                    &limits(),
-                    &t,
-                    10,
-                    0.01,
-                )
-            })
+            .map(|_| step(&mut s, &t, limits().command(1.0, 0.0, 0.0)))
             .collect();
         assert!(
             s.pos_enu_m.y <= HALF_MAP_M && s.pos_enu_m.y > HALF_MAP_M - FENCE_MARGIN_M - 1.0,
@@ -615,7 +611,7 @@ mod tests {
         );
         // A drone placed beyond the edge is pushed back inside and the hit reported.
         s.pos_enu_m.y = 700.0;
-        let o = fly(&mut s, &Command::default(), &limits(), &t, 10, 0.01);
+        let o = step(&mut s, &t, Command::default());
         assert!(o.fence_hit && s.pos_enu_m.y <= HALF_MAP_M);
     }
 
@@ -626,16 +622,13 @@ mod tests {
         let mut s = airborne(&t, 3.0);
         let mut landed = false;
         for _ in 0..60 {
-            let o = fly(
+            let o = step(
                 &mut s,
-                &Command {
+                &t,
+                Command {
                     climb_m_s: -1.0,
                     ..Default::default()
                 },
-                &limits(),
-                &t,
-                10,
-                0.01,
             );
             assert!(o.crash_speed_m_s.is_none());
             landed |= o.touched_down;
@@ -644,37 +637,20 @@ mod tests {
         assert_eq!(s.pos_enu_m.z, t.height_at(s.pos_enu_m.x, s.pos_enu_m.y));
         // Landed drones stay put under forward commands, and take off on a climb command.
         let before = s.pos_enu_m;
-        fly(
-            &mut s,
-            &limits().command(1.0, 0.0, 0.0),
-            &limits(),
-            &t,
-            10,
-            0.01,
-        );
+        step(&mut s, &t, limits().command(1.0, 0.0, 0.0));
         assert_eq!(s.pos_enu_m, before);
-        fly(
-            &mut s,
-            &limits().command(0.0, 0.0, 1.0),
-            &limits(),
-            &t,
-            10,
-            0.01,
-        );
+        step(&mut s, &t, limits().command(0.0, 0.0, 1.0));
         assert!(!s.landed && s.pos_enu_m.z > before.z);
         // Full descent from 40 m: a crash, reported with its speed.
         let mut s = airborne(&t, 40.0);
         let crash = (0..200).find_map(|_| {
-            fly(
+            step(
                 &mut s,
-                &Command {
+                &t,
+                Command {
                     climb_m_s: -5.0,
                     ..Default::default()
                 },
-                &limits(),
-                &t,
-                10,
-                0.01,
             )
             .crash_speed_m_s
         });

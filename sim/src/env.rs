@@ -49,6 +49,19 @@ pub struct Action {
     pub save_location: bool,
 }
 
+/// One drone's input in physical units, as an autopilot gives it: the flight command and
+/// whether to release the seed. [`Env::step`] builds these from normalised [`Action`]s;
+/// the MAVLink vehicles build them from their modes and setpoints.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Control {
+    /// Body-frame velocity and yaw-rate setpoint for the PID layer.
+    pub command: Command,
+    /// Release the seed this step.
+    pub drop_seed: bool,
+    /// Store the current position in the memory slot.
+    pub save_location: bool,
+}
+
 /// Why a drone's agent episode ended this step.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Terminal {
@@ -200,6 +213,7 @@ pub struct Env {
     memories: Vec<Option<Vector3<f64>>>,
     // Flight phase scratch, one per drone.
     flight_states: Vec<FlightState>,
+    controls: Vec<Control>,
     commands: Vec<Command>,
     flying: Vec<bool>,
     flight_outcomes: Vec<FlightOutcome>,
@@ -238,6 +252,7 @@ impl Env {
             positions: vec![Vector3::zeros(); n],
             memories: vec![None; n],
             flight_states: Vec::with_capacity(n),
+            controls: Vec::with_capacity(n),
             commands: vec![Command::default(); n],
             flying: vec![false; n],
             flight_outcomes: vec![FlightOutcome::default(); n],
@@ -309,10 +324,37 @@ impl Env {
     /// If `actions.len()` is not the number of drones (a caller bug, not a user error).
     pub fn step(&mut self, actions: &[Action]) -> StepResult<'_> {
         assert_eq!(actions.len(), self.drones.len(), "one action per drone");
+        let limits = self.limits;
+        self.controls.clear();
+        self.controls.extend(actions.iter().map(|a| Control {
+            command: limits.command(a.forward, a.yaw, a.climb),
+            drop_seed: a.drop_seed,
+            save_location: a.save_location,
+        }));
+        self.advance()
+    }
+
+    /// Advances the swarm by one decision step under physical controls (the autopilot path).
+    ///
+    /// # Panics
+    /// If `controls.len()` is not the number of drones.
+    pub fn step_controls(&mut self, controls: &[Control]) -> StepResult<'_> {
+        assert_eq!(controls.len(), self.drones.len(), "one control per drone");
+        self.controls.clear();
+        self.controls.extend_from_slice(controls);
+        self.advance()
+    }
+
+    /// The flight limits in force (what command +1 means).
+    pub fn limits(&self) -> &FlightLimits {
+        &self.limits
+    }
+
+    fn advance(&mut self) -> StepResult<'_> {
         // Three phases in drone-index order: decisions, flight (interleaved across drones,
         // bit-identical to one at a time), then what the flight led to.
-        for (i, action) in actions.iter().enumerate() {
-            self.decide(i, action);
+        for i in 0..self.drones.len() {
+            self.decide(i);
         }
         self.flight_states.clear();
         self.flight_states
@@ -358,7 +400,8 @@ impl Env {
 
     /// Phase 1 for drone `i`: discrete actions (decided on the observation before this
     /// step) and the flight command.
-    fn decide(&mut self, i: usize, action: &Action) {
+    fn decide(&mut self, i: usize) {
+        let control = self.controls[i];
         let world = &*self.world;
         let station = world.station.pos_enu_m;
         let d = &mut self.drones[i];
@@ -370,11 +413,11 @@ impl Env {
             return;
         }
         let active = !d.depleted;
-        if active && action.save_location {
+        if active && control.save_location {
             d.memory_enu_m = Some(d.flight.pos_enu_m);
             out.saved = true;
         }
-        if active && action.drop_seed && d.has_seed {
+        if active && control.drop_seed && d.has_seed {
             let p = d.flight.pos_enu_m;
             let ground = Vector3::new(p.x, p.y, world.terrain.height_at(p.x, p.y));
             let tree_m = world.trees.nearest_distance_m(p.x, p.y);
@@ -405,8 +448,7 @@ impl Env {
                 ..Command::default()
             }
         } else {
-            self.limits
-                .command(action.forward, action.yaw, action.climb)
+            control.command
         };
         self.outputs[i] = out;
     }

@@ -97,6 +97,7 @@ impl FlightLimits {
             }
         };
         Command {
+            right_m_s: 0.0,
             forward_m_s: norm(forward) * self.max_forward_m_s,
             yaw_rate_rad_s: norm(yaw) * self.max_yaw_rate_rad_s,
             climb_m_s: norm(climb) * self.max_climb_m_s,
@@ -110,6 +111,9 @@ impl FlightLimits {
 pub struct Command {
     /// Body-frame forward speed, m/s (negative = backward).
     pub forward_m_s: f64,
+    /// Body-frame rightward speed, m/s: never part of the paper's command (always 0 there),
+    /// used by the autopilot's own position-holding modes and earth-frame setpoints.
+    pub right_m_s: f64,
     /// Yaw rate, rad/s, positive turns right.
     pub yaw_rate_rad_s: f64,
     /// Climb rate, m/s, positive up.
@@ -710,6 +714,7 @@ mod tests {
             c,
             Command {
                 forward_m_s: 0.0,
+                right_m_s: 0.0,
                 yaw_rate_rad_s: 0.0,
                 climb_m_s: -5.0
             }

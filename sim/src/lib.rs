@@ -22,6 +22,8 @@
 //! - [`env`](mod@env) — [`Env`]: reset and step N drones, counters, terminal events.
 //! - [`render`] — the paper's pictures as RGB images and PNG bytes.
 //! - [`hash`] — fixed FNV-1a fingerprints and seed streams.
+//! - [`vehicle`] — one ArduCopter-compatible MAVLink vehicle per drone, a pure core.
+//! - [`params`] — the vehicle's parameter table.
 
 pub mod camera;
 pub mod config;
@@ -29,10 +31,12 @@ pub mod env;
 pub mod flight;
 pub mod forest;
 pub mod hash;
+pub mod params;
 pub mod radio;
 pub mod render;
 pub mod reward;
 pub mod terrain;
+pub mod vehicle;
 pub mod world;
 
 pub use config::{ConfigError, ScenarioConfig};

@@ -1,0 +1,257 @@
+//! The vehicle core against the env, no sockets: ArduCopter behaviour, step by step.
+
+use mavlink::MavHeader;
+use reforest_bridge::dialect::{
+    COMMAND_ACK_DATA, MavCmd, MavMessage, MavResult, MavType, HEARTBEAT_DATA, PARAM_SET_DATA, PARAM_REQUEST_LIST_DATA,
+    MISSION_REQUEST_LIST_DATA,
+};
+use reforest_bridge::vocab::{self, DropSeed, Setpoint};
+use reforest_bridge::{CopterMode, SimTime};
+use reforest_sim::config::{ScenarioConfig, WorldConfig};
+use reforest_sim::env::{Control, Env};
+use reforest_sim::vehicle::{Outgoing, Vehicle, View};
+
+/// One vehicle over a one-drone env, stepped like the server does.
+struct Rig {
+    env: Env,
+    vehicle: Vehicle,
+    out: Vec<Outgoing>,
+}
+
+const GCS: MavHeader = MavHeader { system_id: 255, component_id: 190, sequence: 0 };
+
+impl Rig {
+    fn new() -> Rig {
+        let mut cfg = ScenarioConfig { world: WorldConfig { seed: 4, difficulty: 3, cell_m: 2.0 }, ..Default::default() };
+        cfg.drones.count = 1;
+        cfg.episode.respawn = false;
+        let env = Env::new(cfg).expect("env");
+        Rig { env, vehicle: Vehicle::new(0, Default::default(), 0), out: Vec::new() }
+    }
+
+    fn now(&self) -> SimTime {
+        self.env.time()
+    }
+
+    fn send(&mut self, msg: MavMessage) {
+        let (now, d) = (self.now(), self.env.drones()[0].clone());
+        let view = View { drone: &d, world: self.env.world(), limits: self.env.limits() };
+        self.vehicle.handle(now, &GCS, &msg, &view, &mut self.out);
+    }
+
+    /// Sends a command and returns its ACK result.
+    fn command(&mut self, msg: MavMessage) -> MavResult {
+        self.out.clear();
+        self.send(msg);
+        self.out
+            .iter()
+            .find_map(|o| match &o.msg {
+                MavMessage::COMMAND_ACK(COMMAND_ACK_DATA { result, .. }) => Some(*result),
+                _ => None,
+            })
+            .expect("every command is acknowledged")
+    }
+
+    fn step(&mut self) {
+        let (now, d) = (self.now(), self.env.drones()[0].clone());
+        let view = View { drone: &d, world: self.env.world(), limits: self.env.limits() };
+        let c: Control = self.vehicle.control(now, &view, &mut self.out);
+        let outcome = *self.env.step_controls(&[c]).drones.first().expect("one drone");
+        let (now, d) = (self.now(), self.env.drones()[0].clone());
+        let frame = self.env.frames()[0];
+        let view = View { drone: &d, world: self.env.world(), limits: self.env.limits() };
+        self.vehicle.report(now, &view, &outcome, &frame, &mut self.out);
+    }
+
+    fn steps(&mut self, n: usize) {
+        for _ in 0..n {
+            self.step();
+        }
+    }
+
+    fn agl(&self) -> f64 {
+        self.env.drones()[0].agl_m
+    }
+
+    fn heartbeat(&mut self) {
+        self.send(MavMessage::HEARTBEAT(HEARTBEAT_DATA { mavtype: MavType::MAV_TYPE_GCS, ..Default::default() }));
+    }
+
+    fn texts(&self) -> Vec<String> {
+        self.out
+            .iter()
+            .filter_map(|o| match &o.msg {
+                MavMessage::STATUSTEXT(t) => Some(t.text.to_str().unwrap_or("").trim_end_matches('\0').to_string()),
+                _ => None,
+            })
+            .collect()
+    }
+
+    /// Arm in GUIDED and take off to `alt` m.
+    fn airborne(&mut self, alt: f32) {
+        assert_eq!(self.command(vocab::Autopilot::ArduPilot.set_external_control(1)), MavResult::MAV_RESULT_ACCEPTED);
+        assert_eq!(self.command(vocab::arm(1, true)), MavResult::MAV_RESULT_ACCEPTED);
+        assert_eq!(self.command(vocab::takeoff(1, alt)), MavResult::MAV_RESULT_ACCEPTED);
+        for _ in 0..300 {
+            self.heartbeat();
+            self.step();
+            if (self.agl() - f64::from(alt)).abs() < 0.5 && self.env.drones()[0].flight.vel_enu_m_s.norm() < 0.2 {
+                return;
+            }
+        }
+        panic!("take-off to {alt} m did not settle: agl {}", self.agl());
+    }
+}
+
+#[test]
+fn takeoff_is_refused_unless_armed_landed_and_guided() {
+    let mut r = Rig::new();
+    assert_eq!(r.command(vocab::takeoff(1, 10.0)), MavResult::MAV_RESULT_FAILED, "disarmed, in STABILIZE");
+    assert_eq!(r.command(vocab::arm(1, true)), MavResult::MAV_RESULT_FAILED, "STABILIZE cannot arm here");
+    r.command(vocab::Autopilot::ArduPilot.set_external_control(1));
+    assert_eq!(r.command(vocab::takeoff(1, 10.0)), MavResult::MAV_RESULT_FAILED, "not armed");
+    assert_eq!(r.command(vocab::arm(1, true)), MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(r.command(vocab::takeoff(1, -3.0)), MavResult::MAV_RESULT_FAILED, "negative altitude");
+    assert_eq!(r.command(vocab::takeoff(1, 10.0)), MavResult::MAV_RESULT_ACCEPTED);
+    r.steps(150);
+    assert!((r.agl() - 10.0).abs() < 0.5, "agl {}", r.agl());
+    assert_eq!(r.command(vocab::takeoff(1, 20.0)), MavResult::MAV_RESULT_FAILED, "already flying");
+    assert_eq!(r.command(vocab::arm(1, false)), MavResult::MAV_RESULT_FAILED, "no disarm in the air");
+}
+
+#[test]
+fn body_velocity_setpoint_flies_forward_and_times_out_into_a_hold() {
+    let mut r = Rig::new();
+    r.airborne(15.0);
+    let start = r.env.drones()[0].flight.pos_enu_m;
+    let heading = r.env.drones()[0].flight.heading_enu();
+    for _ in 0..30 {
+        r.heartbeat();
+        let ms = r.now().as_boot_millis();
+        r.send(Setpoint { forward_m_s: 5.0, yaw_rate_rad_s: 0.0, climb_m_s: 0.0 }.to_message(1, ms));
+        r.step();
+    }
+    let moved = r.env.drones()[0].flight.pos_enu_m - start;
+    let along = moved.dot(&heading);
+    assert!(along > 8.0 && along < 15.0, "3 s at up to 5 m/s forward: {along} m");
+    assert!((moved - heading * along).xy().norm() < 0.5, "no sideways drift");
+    // No more setpoints: after GUID_TIMEOUT (3 s) it brakes and holds.
+    for _ in 0..60 {
+        r.heartbeat();
+        r.step();
+    }
+    let p1 = r.env.drones()[0].flight.pos_enu_m;
+    for _ in 0..30 {
+        r.heartbeat();
+        r.step();
+    }
+    let p2 = r.env.drones()[0].flight.pos_enu_m;
+    assert!((p2 - p1).norm() < 0.3, "holding: moved {}", (p2 - p1).norm());
+    assert_eq!(r.vehicle.mode(), CopterMode::Guided);
+}
+
+#[test]
+fn gripper_drops_once_then_fails() {
+    let mut r = Rig::new();
+    r.airborne(10.0);
+    assert_eq!(r.command(DropSeed.to_message(1)), MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(r.command(DropSeed.to_message(1)), MavResult::MAV_RESULT_FAILED, "already released");
+    r.out.clear();
+    r.step();
+    assert!(!r.env.drones()[0].has_seed);
+    assert!(r.texts().iter().any(|t| t == "Seed released"), "{:?}", r.texts());
+    assert_eq!(r.env.counters()[0].drops, 1);
+    assert_eq!(r.command(DropSeed.to_message(1)), MavResult::MAV_RESULT_FAILED, "no seed");
+}
+
+#[test]
+fn modes_table() {
+    let mut r = Rig::new();
+    // (custom mode, expected result)
+    let table = [(4, MavResult::MAV_RESULT_ACCEPTED), (5, MavResult::MAV_RESULT_ACCEPTED), (17, MavResult::MAV_RESULT_ACCEPTED),
+        (9, MavResult::MAV_RESULT_ACCEPTED), (6, MavResult::MAV_RESULT_ACCEPTED), (0, MavResult::MAV_RESULT_FAILED),
+        (3, MavResult::MAV_RESULT_FAILED), (99, MavResult::MAV_RESULT_FAILED)];
+    for (mode, want) in table {
+        let m = vocab::command(1, MavCmd::MAV_CMD_DO_SET_MODE, [1.0, mode as f32, 0.0, 0.0, 0.0, 0.0, 0.0]);
+        assert_eq!(r.command(m), want, "mode {mode}");
+    }
+    assert_eq!(r.command(vocab::command(1, MavCmd::MAV_CMD_DO_SET_MODE, [0.0, 4.0, 0.0, 0.0, 0.0, 0.0, 0.0])), MavResult::MAV_RESULT_FAILED, "no custom flag");
+    assert_eq!(r.command(vocab::command(1, MavCmd::MAV_CMD_DO_FLIGHTTERMINATION, [1.0; 7])), MavResult::MAV_RESULT_UNSUPPORTED);
+}
+
+#[test]
+fn rtl_flies_home_lands_and_disarms() {
+    let mut r = Rig::new();
+    r.airborne(20.0);
+    for _ in 0..60 {
+        let ms = r.now().as_boot_millis();
+        r.send(Setpoint { forward_m_s: 8.0, yaw_rate_rad_s: 0.0, climb_m_s: 0.0 }.to_message(1, ms));
+        r.step();
+    }
+    let home = r.env.world().station.pos_enu_m;
+    assert!((r.env.drones()[0].flight.pos_enu_m.xy() - home.xy()).norm() > 30.0);
+    assert_eq!(r.command(vocab::command(1, MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH, [0.0; 7])), MavResult::MAV_RESULT_ACCEPTED);
+    r.steps(900);
+    let d = &r.env.drones()[0];
+    assert!(d.flight.landed, "landed");
+    assert!((d.flight.pos_enu_m.xy() - home.xy()).norm() < 3.0, "at the station");
+    assert!(!r.vehicle.armed(), "disarmed after landing");
+    assert_eq!(r.env.counters()[0].crashes, 0);
+}
+
+#[test]
+fn lost_controller_heartbeat_triggers_rtl() {
+    let mut r = Rig::new();
+    r.heartbeat();
+    r.airborne(10.0);
+    r.out.clear();
+    // FS_GCS_TIMEOUT is 5 s: 60 steps without a heartbeat.
+    r.steps(60);
+    assert_eq!(r.vehicle.mode(), CopterMode::Rtl);
+    assert!(r.texts().iter().any(|t| t.contains("GCS Failsafe")), "{:?}", r.texts());
+}
+
+#[test]
+fn parameters_list_set_and_take_effect() {
+    let mut r = Rig::new();
+    r.out.clear();
+    r.send(MavMessage::PARAM_REQUEST_LIST(PARAM_REQUEST_LIST_DATA { target_system: 1, target_component: 1 }));
+    let n = r.out.iter().filter(|o| matches!(o.msg, MavMessage::PARAM_VALUE(_))).count();
+    assert_eq!(n, r.vehicle.params().all().len());
+    // GUID_TIMEOUT = 1 s: the hold starts after 1 s, not 3.
+    r.send(MavMessage::PARAM_SET(PARAM_SET_DATA { param_value: 1.0, target_system: 1, target_component: 1, param_id: "GUID_TIMEOUT".into(), ..Default::default() }));
+    assert_eq!(r.vehicle.params().get("GUID_TIMEOUT"), 1.0);
+    r.send(MavMessage::PARAM_SET(PARAM_SET_DATA { param_value: 0.0, target_system: 1, target_component: 1, param_id: "GRIPPER_ENABLE".into(), ..Default::default() }));
+    assert_eq!(r.command(DropSeed.to_message(1)), MavResult::MAV_RESULT_UNSUPPORTED, "gripper disabled");
+    r.send(MavMessage::PARAM_SET(PARAM_SET_DATA { param_value: 9.0, target_system: 1, target_component: 1, param_id: "SYSID_THISMAV".into(), ..Default::default() }));
+    assert_eq!(r.vehicle.sysid(), 9);
+    assert!(!r.vehicle.accepts(&vocab::arm(1, true)), "no longer system 1");
+    assert!(r.vehicle.accepts(&vocab::arm(9, true)));
+    r.out.clear();
+    r.send(MavMessage::MISSION_REQUEST_LIST(MISSION_REQUEST_LIST_DATA { target_system: 9, target_component: 1 }));
+    assert!(matches!(r.out[0].msg, MavMessage::MISSION_COUNT(ref c) if c.count == 0));
+}
+
+#[test]
+fn message_interval_changes_the_stream_rate() {
+    let mut r = Rig::new();
+    let count = |r: &Rig, id: u32| r.out.iter().filter(|o| mavlink::Message::message_id(&o.msg) == id).count();
+    r.out.clear();
+    r.steps(20);
+    assert!((8..=9).contains(&count(&r, 32)), "LOCAL_POSITION_NED at its 4 Hz default over 2 s: {}", count(&r, 32));
+    assert_eq!(r.command(vocab::set_message_interval(1, 32, 100_000.0)), MavResult::MAV_RESULT_ACCEPTED);
+    r.out.clear();
+    r.steps(20);
+    assert_eq!(count(&r, 32), 20, "10 Hz");
+    assert_eq!(r.command(vocab::set_message_interval(1, 32, -1.0)), MavResult::MAV_RESULT_ACCEPTED);
+    r.out.clear();
+    r.steps(20);
+    assert_eq!(count(&r, 32), 0, "off");
+    let autopilot_heartbeats = r.out.iter().filter(|o| o.component == 1 && matches!(o.msg, MavMessage::HEARTBEAT(_))).count();
+    assert_eq!(autopilot_heartbeats, 2, "HEARTBEAT stays at 1 Hz");
+    assert_eq!(r.command(vocab::set_message_interval(1, 9999, 1.0)), MavResult::MAV_RESULT_FAILED);
+    // Camera: three messages per step from component 100.
+    r.out.clear();
+    r.step();
+    assert_eq!(r.out.iter().filter(|o| o.component == 100 && !matches!(o.msg, MavMessage::HEARTBEAT(_))).count(), 3);
+}

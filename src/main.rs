@@ -3,6 +3,7 @@
 
 mod bench;
 mod render_cmd;
+mod sim_cmd;
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -25,6 +26,13 @@ enum Command {
     /// seed is worth most: green good, red bad), heightmap.png and network.png (a sample swarm
     /// with its 200 m radio links). With --matrix, writes matrix.png: a difficulty x seed grid.
     Render(render_cmd::RenderArgs),
+    /// Run the simulator alone: the world and one ArduCopter-compatible MAVLink vehicle per
+    /// drone, waiting for any controller (pymavlink, MAVProxy, QGroundControl, an agent).
+    ///
+    /// Vehicle i (sysid i+1) sends to UDP 127.0.0.1:14540+i and listens on TCP 5760+10i; every
+    /// vehicle's traffic also goes to the GCS at UDP 127.0.0.1:14550. Connect MAVProxy with
+    /// `mavproxy.py --master=udpin:127.0.0.1:14550` or `--master=tcp:127.0.0.1:5760`.
+    Sim(sim_cmd::SimArgs),
     /// Measure the headline speeds on this machine.
     Bench(bench::BenchArgs),
 }
@@ -39,6 +47,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Render(args) => render_cmd::run(&args),
+        Command::Sim(args) => sim_cmd::run(&args),
         Command::Bench(args) => bench::run(&args),
     };
     match result {

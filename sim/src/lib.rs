@@ -1,8 +1,9 @@
 //! `reforest-sim`: the paper's reforestation world for N drones, as a pure, deterministic
 //! core that the MAVLink flight stack, the agent's evaluator and the Python trainer all drive.
 //!
-//! Nothing here reads the wall clock, touches a socket or a file: every function takes values
-//! (and `dt`) in and gives values out, and every random draw comes from the scenario seed, so
+//! Apart from [`server`], the thin tokio layer that puts the vehicles on the network, nothing
+//! here reads the wall clock, touches a socket or a file: every function takes values (and
+//! `dt`) in and gives values out, and every random draw comes from the scenario seed, so
 //! the same `(seed, difficulty)` gives the same bits on every machine (transcendental
 //! functions come from `libm`, not the platform's maths library, for that reason).
 //!
@@ -24,6 +25,7 @@
 //! - [`hash`] — fixed FNV-1a fingerprints and seed streams.
 //! - [`vehicle`] — one ArduCopter-compatible MAVLink vehicle per drone, a pure core.
 //! - [`params`] — the vehicle's parameter table.
+//! - [`server`] — the thin tokio layer: sockets, clocks, routing, tlog (the only I/O here).
 
 pub mod camera;
 pub mod config;
@@ -35,6 +37,7 @@ pub mod params;
 pub mod radio;
 pub mod render;
 pub mod reward;
+pub mod server;
 pub mod terrain;
 pub mod vehicle;
 pub mod world;

@@ -1,0 +1,178 @@
+//! `reforest sim`: the simulator and its MAVLink vehicles, waiting for controllers.
+
+use std::net::{IpAddr, SocketAddr};
+use std::path::PathBuf;
+use std::time::{Duration, SystemTime, UNIX_EPOCH};
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use reforest_bridge::geo::GeoOrigin;
+use reforest_sim::server::{Clock, Server, ServerConfig};
+
+/// Arguments of `reforest sim`.
+#[derive(Debug, Args)]
+pub struct SimArgs {
+    /// Number of drones (vehicles), sysids 1..=N.
+    #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u32).range(1..=250))]
+    drones: u32,
+    /// Scenario seed.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Terrain difficulty, 1 to 10.
+    #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u8).range(1..=10))]
+    difficulty: u8,
+    /// Scenario TOML file; the flags above override it.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Run this many times faster than real time.
+    #[arg(long, default_value_t = 1.0)]
+    speedup: f64,
+    /// Lockstep: advance one decision step only when every live controller has answered.
+    #[arg(long, conflicts_with = "speedup")]
+    lockstep: bool,
+    /// Lockstep: wall milliseconds to wait for a silent controller before stepping without it.
+    #[arg(long, default_value_t = 1000)]
+    lockstep_timeout_ms: u64,
+    /// Address to bind and send on (loopback by default; nothing leaves the machine).
+    #[arg(long, default_value = "127.0.0.1")]
+    bind: IpAddr,
+    /// Vehicle i sends its agent link to UDP port BASE+i.
+    #[arg(long, default_value_t = 14540)]
+    agent_port: u16,
+    /// Vehicle i listens on TCP port BASE+10i (0: no TCP).
+    #[arg(long, default_value_t = 5760)]
+    tcp_port: u16,
+    /// GCS destination for every vehicle's traffic ("none" to disable).
+    #[arg(long, default_value = "127.0.0.1:14550")]
+    gcs: String,
+    /// UDP port of the radio medium (0: no radio).
+    #[arg(long, default_value_t = 14600)]
+    radio_port: u16,
+    /// Record every frame to this .tlog file.
+    #[arg(long)]
+    tlog: Option<PathBuf>,
+    /// Stop after this many decision steps (default: run until Ctrl-C).
+    #[arg(long)]
+    steps: Option<u64>,
+    /// Geodetic origin of the map centre: latitude, degrees.
+    #[arg(long, default_value_t = GeoOrigin::default().lat_deg, allow_negative_numbers = true)]
+    lat: f64,
+    /// Geodetic origin: longitude, degrees.
+    #[arg(long, default_value_t = GeoOrigin::default().lon_deg, allow_negative_numbers = true)]
+    lon: f64,
+    /// Geodetic origin: altitude of the map's lowest point above sea level, m.
+    #[arg(long, default_value_t = GeoOrigin::default().alt_m, allow_negative_numbers = true)]
+    alt: f64,
+}
+
+/// Runs `reforest sim`.
+pub fn run(args: &SimArgs) -> Result<()> {
+    if !(args.speedup > 0.0 && args.speedup <= 1000.0) {
+        bail!("--speedup {} is out of range: expected more than 0 and at most 1000", args.speedup);
+    }
+    if !(-90.0..=90.0).contains(&args.lat) || !(-180.0..=180.0).contains(&args.lon) {
+        bail!("--lat {} / --lon {}: expected a latitude in -90..90 and a longitude in -180..180", args.lat, args.lon);
+    }
+    let mut scenario = crate::load_scenario(args.config.as_ref())?;
+    scenario.world.seed = args.seed;
+    scenario.world.difficulty = args.difficulty;
+    scenario.drones.count = args.drones as usize;
+    scenario.validate()?;
+    let clock = if args.lockstep {
+        Clock::Lockstep { timeout: Duration::from_millis(args.lockstep_timeout_ms.max(1)) }
+    } else {
+        Clock::RealTime { speedup: args.speedup }
+    };
+    let n = scenario.drones.count;
+    let mut cfg = ServerConfig::sitl(scenario, clock);
+    let at = |port: u32| -> Result<SocketAddr> {
+        let port = u16::try_from(port).with_context(|| format!("port {port} is beyond 65535: lower the base port or the drone count"))?;
+        Ok(SocketAddr::new(args.bind, port))
+    };
+    cfg.agent_out = (0..n as u32).map(|i| at(u32::from(args.agent_port) + i)).collect::<Result<_>>()?;
+    cfg.agent_bind = SocketAddr::new(args.bind, 0);
+    cfg.tcp_listen = if args.tcp_port == 0 {
+        Vec::new()
+    } else {
+        (0..n as u32).map(|i| at(u32::from(args.tcp_port) + 10 * i)).collect::<Result<_>>()?
+    };
+    cfg.gcs_out = match args.gcs.as_str() {
+        "none" => None,
+        s => Some(s.parse().with_context(|| format!("--gcs {s:?}: expected IP:PORT like 127.0.0.1:14550, or none"))?),
+    };
+    cfg.gcs_bind = SocketAddr::new(args.bind, 0);
+    cfg.radio_listen = (args.radio_port != 0).then(|| SocketAddr::new(args.bind, args.radio_port));
+    cfg.tlog = args.tlog.clone();
+    cfg.max_steps = args.steps;
+    cfg.geo = GeoOrigin { lat_deg: args.lat, lon_deg: args.lon, alt_m: args.alt };
+    cfg.unix_epoch_us = SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_micros() as u64).unwrap_or(0);
+
+    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
+    rt.block_on(async move {
+        let server = Server::bind(cfg.clone()).await.context("binding the simulator's sockets (is another `reforest sim` running?)")?;
+        let a = server.addrs();
+        let st = server.env().world().station.pos_enu_m;
+        println!(
+            "reforest sim: {n} vehicles (sysid 1..={n}), seed {}, difficulty {}, station at ({:.0} E, {:.0} N), {}",
+            args.seed,
+            args.difficulty,
+            st.x,
+            st.y,
+            match clock {
+                Clock::Lockstep { timeout } => format!("lockstep (timeout {} ms)", timeout.as_millis()),
+                Clock::RealTime { speedup } => format!("real time x{speedup}"),
+            }
+        );
+        if let (Some(first), Some(last)) = (cfg.agent_out.first(), cfg.agent_out.last()) {
+            println!("  agent links: UDP to {first} .. {last}");
+        }
+        if let (Some(first), Some(last)) = (a.tcp.first(), a.tcp.last()) {
+            println!("  TCP:         {first} .. {last}");
+        }
+        if let Some(g) = cfg.gcs_out {
+            println!("  GCS:         UDP to {g} (all vehicles), e.g. mavproxy.py --master=udpin:{g}");
+        }
+        if let Some(r) = a.radio {
+            println!("  radio:       UDP {r}");
+        }
+        if let Some(t) = &cfg.tlog {
+            println!("  tlog:        {}", t.display());
+        }
+        println!("Ctrl-C stops.");
+        let summary = server.run(shutdown_signal()).await?;
+        let drops: u64 = summary.counters.iter().map(|c| c.drops).sum();
+        println!(
+            "stopped after {} steps ({:.1} s simulated): {} seeds dropped, {} frames sent, {} bad frames, {} late ticks",
+            summary.steps,
+            summary.sim_time.as_secs_f64(),
+            drops,
+            summary.links.sent,
+            summary.links.decode.bad_frames,
+            summary.late_ticks
+        );
+        Ok(())
+    })
+}
+
+/// Completes on SIGINT or SIGTERM.
+pub async fn shutdown_signal() {
+    let ctrl_c = tokio::signal::ctrl_c();
+    #[cfg(unix)]
+    {
+        let mut term = match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(s) => s,
+            Err(_) => {
+                let _ = ctrl_c.await;
+                return;
+            }
+        };
+        tokio::select! {
+            _ = ctrl_c => {}
+            _ = term.recv() => {}
+        }
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = ctrl_c.await;
+    }
+}

@@ -1,0 +1,187 @@
+//! End-to-end: `reforest sim` as a user runs it, flown and watched by independent clients
+//! (pymavlink, MAVProxy), each installed into `target/tmp/pyenv` from PyPI by the first test
+//! that needs it. Everything runs on loopback with bounded waits.
+
+use std::io::Write;
+use std::net::UdpSocket;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::OnceLock;
+use std::time::{Duration, Instant};
+
+/// The test virtualenv's python, created on first use.
+fn python() -> &'static Path {
+    static PY: OnceLock<PathBuf> = OnceLock::new();
+    PY.get_or_init(|| {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+        let reqs = std::fs::read_to_string(root.join("tests/python/requirements.txt")).expect("requirements");
+        let nodeps = std::fs::read_to_string(root.join("tests/python/requirements-nodeps.txt")).expect("requirements");
+        let venv = Path::new(env!("CARGO_TARGET_TMPDIR")).join("pyenv");
+        let py = venv.join("bin/python");
+        let marker = venv.join("installed.txt");
+        let want = format!("{reqs}\n--no-deps\n{nodeps}");
+        if std::fs::read_to_string(&marker).ok().as_deref() == Some(want.as_str()) && py.exists() {
+            return py;
+        }
+        let run = |cmd: &mut Command| {
+            let out = cmd.output().expect("runs");
+            assert!(out.status.success(), "{cmd:?} failed:\n{}\n{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+        };
+        run(Command::new("python3").args(["-m", "venv", "--clear"]).arg(&venv));
+        run(Command::new(&py).args(["-m", "pip", "install", "-q", "--disable-pip-version-check", "-r"]).arg(root.join("tests/python/requirements.txt")));
+        run(Command::new(&py).args(["-m", "pip", "install", "-q", "--disable-pip-version-check", "--no-deps", "-r"]).arg(root.join("tests/python/requirements-nodeps.txt")));
+        std::fs::write(&marker, want).expect("marker");
+        py
+    })
+}
+
+fn free_udp_port() -> u16 {
+    UdpSocket::bind("127.0.0.1:0").and_then(|s| s.local_addr()).map(|a| a.port()).expect("a free port")
+}
+
+/// A base port with `n` consecutive free UDP ports after it.
+fn free_base(n: u16) -> u16 {
+    for _ in 0..50 {
+        let base = free_udp_port();
+        if base < 60_000 && (0..n).all(|i| UdpSocket::bind(("127.0.0.1", base + i)).is_ok()) {
+            return base;
+        }
+    }
+    panic!("no {n} consecutive free ports");
+}
+
+/// A running `reforest sim`, killed on drop.
+struct Sim(Child);
+
+impl Drop for Sim {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn sim(args: &[&str]) -> Sim {
+    let child = Command::new(env!("CARGO_BIN_EXE_reforest"))
+        .arg("sim")
+        .args(["--tcp-port", "0", "--radio-port", "0"])
+        .args(args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("reforest sim starts");
+    Sim(child)
+}
+
+/// Waits for `child` with a deadline; kills it past the deadline.
+fn wait(child: &mut Child, limit: Duration) -> (bool, String) {
+    let end = Instant::now() + limit;
+    while Instant::now() < end {
+        if let Ok(Some(status)) = child.try_wait() {
+            let mut out = String::new();
+            if let Some(mut s) = child.stdout.take() {
+                let _ = std::io::Read::read_to_string(&mut s, &mut out);
+            }
+            if let Some(mut s) = child.stderr.take() {
+                let _ = std::io::Read::read_to_string(&mut s, &mut out);
+            }
+            return (status.success(), out);
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let _ = child.kill();
+    let _ = child.wait();
+    (false, format!("timed out after {limit:?}"))
+}
+
+#[test]
+fn pymavlink_flies_a_vehicle_end_to_end() {
+    let py = python();
+    let gcs = free_udp_port();
+    let agents = free_base(3).to_string();
+    let gcs_addr = format!("127.0.0.1:{gcs}");
+    let _sim = sim(&["--drones", "3", "--speedup", "4", "--gcs", &gcs_addr, "--agent-port", &agents]);
+    let mut client = Command::new(py)
+        .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/python/sitl_client.py"))
+        .args(["--connect", &format!("udpin:{gcs_addr}"), "--drones", "3", "--timeout", "90"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("python runs");
+    let (ok, out) = wait(&mut client, Duration::from_secs(120));
+    assert!(ok, "pymavlink client failed:\n{out}");
+    for check in ["heartbeats from systems [1, 2, 3]", "seed drop ACCEPTED", "camera frame 16x16", "second drop FAILED", "all checks passed"] {
+        assert!(out.contains(check), "missing {check:?} in:\n{out}");
+    }
+}
+
+#[test]
+fn tlog_round_trips_through_pymavlink() {
+    let py = python();
+    let dir = tempfile::tempdir().expect("tempdir");
+    let tlog = dir.path().join("run.tlog");
+    let gcs = format!("127.0.0.1:{}", free_udp_port());
+    let agents = free_base(2).to_string();
+    let mut s = sim(&["--drones", "2", "--speedup", "20", "--steps", "100", "--gcs", &gcs, "--agent-port", &agents, "--tlog", tlog.to_str().expect("utf-8")]);
+    let (ok, out) = wait(&mut s.0, Duration::from_secs(30));
+    assert!(ok, "sim failed: {out}");
+    assert!(out.contains("stopped after 100 steps"), "{out}");
+    let read = Command::new(py).arg(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/python/read_tlog.py")).arg(&tlog).output().expect("runs");
+    let text = String::from_utf8_lossy(&read.stdout);
+    assert!(read.status.success(), "{text}{}", String::from_utf8_lossy(&read.stderr));
+    let v: serde_json::Value = serde_json::from_str(text.trim()).expect("json");
+    let count = |t: &str| v["counts"][t].as_u64().unwrap_or(0);
+    assert_eq!(count("BAD_DATA"), 0, "{text}");
+    // 10 s simulated: 1 Hz heartbeats from 2 vehicles x 2 components, 10 Hz camera.
+    assert!(count("HEARTBEAT") >= 40, "{text}");
+    assert!(count("ENCAPSULATED_DATA") >= 2 * 2 * 100, "{text}");
+    assert!(count("LOCAL_POSITION_NED") >= 2 * 4 * 10 - 2, "{text}");
+    assert_eq!(v["systems"], serde_json::json!([1, 2]));
+}
+
+#[test]
+fn mavproxy_connects_and_takes_off() {
+    let py = python();
+    let dir = tempfile::tempdir().expect("tempdir");
+    let tlog = dir.path().join("sim.tlog");
+    let gcs = format!("127.0.0.1:{}", free_udp_port());
+    let agents = free_base(1).to_string();
+    let mut s = sim(&["--drones", "1", "--speedup", "2", "--steps", "400", "--gcs", &gcs, "--agent-port", &agents, "--tlog", tlog.to_str().expect("utf-8")]);
+    let mavproxy = py.parent().expect("bin").join("mavproxy.py");
+    let mut mp = Command::new(py)
+        .arg(&mavproxy)
+        .arg(format!("--master=udpin:{gcs}"))
+        .arg("--state-basedir")
+        .arg(dir.path())
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("mavproxy starts");
+    let mut stdin = mp.stdin.take().expect("stdin");
+    // MAVProxy reads console commands from stdin; give it time to see the vehicle first.
+    let script = std::thread::spawn(move || {
+        for (wait_s, cmd) in [(4, "mode guided"), (1, "arm throttle"), (1, "takeoff 10"), (9, "exit")] {
+            std::thread::sleep(Duration::from_secs(wait_s));
+            if writeln!(stdin, "{cmd}").is_err() {
+                return;
+            }
+        }
+    });
+    let (_, mp_out) = wait(&mut mp, Duration::from_secs(40));
+    let _ = script.join();
+    let (_, _) = wait(&mut s.0, Duration::from_secs(30));
+    for ack in ["DO_SET_MODE: ACCEPTED", "COMPONENT_ARM_DISARM: ACCEPTED", "NAV_TAKEOFF: ACCEPTED"] {
+        assert!(mp_out.contains(ack), "MAVProxy did not get {ack}:\n{mp_out}");
+    }
+    assert!(!mp_out.contains("Traceback"), "{mp_out}");
+    // The vehicle's own recording shows it climbed to 10 m.
+    let read = Command::new(py).arg(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/python/read_tlog.py")).arg(&tlog).output().expect("runs");
+    assert!(read.status.success());
+    let probe = Command::new(py)
+        .args(["-c", "import sys\nfrom pymavlink import mavutil\nl=mavutil.mavlink_connection(sys.argv[1])\nb=0\nwhile True:\n  m=l.recv_match(type='GLOBAL_POSITION_INT')\n  if m is None: break\n  b=max(b,m.relative_alt)\nprint(b)"])
+        .arg(&tlog)
+        .output()
+        .expect("runs");
+    let best_mm: f64 = String::from_utf8_lossy(&probe.stdout).trim().parse().expect("a number");
+    assert!(best_mm > 9000.0, "highest relative altitude {best_mm} mm");
+}

@@ -37,6 +37,7 @@ pub const DEFAULTS: &[Param] = &[
     p("LAND_SPEED", 50.0, 30.0, 200.0, false, "final descent speed of LAND below 10 m, cm/s"),
     p("RTL_ALT", 1500.0, 200.0, 12000.0, false, "RTL climbs to at least this height above the station, cm"),
     p("DISARM_DELAY", 10.0, 0.0, 127.0, false, "s armed on the ground before disarming; 0 disables"),
+    p("ARMING_CHECK", 1.0, 0.0, 1.0, true, "1: arming requires the vehicle to be landed, in an armable mode and charged"),
     p("ANGLE_MAX", 3000.0, 3000.0, 3000.0, false, "lean-angle limit, cdeg (the flight model's, read only)"),
     p("SIM_SPEEDUP", 1.0, 0.0, 1000.0, false, "simulator speed-up (0 = lockstep); informative, set on the command line"),
     p("SIM_CAM_ENABLE", 1.0, 0.0, 1.0, true, "1: stream the 16x16 camera from component 100 every decision step"),

@@ -61,6 +61,9 @@ const LAND_SLOW_BELOW_M: f64 = 10.0;
 const TAKEOFF_DONE_M: f64 = 0.3;
 /// RTL turns to its landing phase within this of the station, horizontally, m.
 const RTL_ARRIVED_M: f64 = 1.0;
+/// MAVLink FTP: the NAK opcode, and the "unknown command" error.
+const FTP_OPCODE_NAK: u8 = 129;
+const FTP_ERROR_UNKNOWN_COMMAND: u8 = 4;
 /// ArduPilot's magic number that forces a disarm in flight.
 const FORCE_DISARM: f32 = 21196.0;
 /// ArduCopter 4.5.0, official release: what AUTOPILOT_VERSION reports.
@@ -331,6 +334,24 @@ impl Vehicle {
                 out.push(autopilot(MavMessage::TIMESYNC(TIMESYNC_DATA { tc1: now_ns, ts1: t.ts1 })));
             }
             MavMessage::REQUEST_DATA_STREAM(r) => self.request_data_stream(now, r.req_stream_id, r.req_message_rate, r.start_stop),
+            MavMessage::FILE_TRANSFER_PROTOCOL(f) => {
+                // No MAVLink FTP here: a NAK "unknown command" at once makes MAVProxy and QGC
+                // fall back to the parameter protocol instead of timing out.
+                let mut payload = [0u8; 251];
+                let seq = u16::from_le_bytes([f.payload[0], f.payload[1]]).wrapping_add(1);
+                payload[..2].copy_from_slice(&seq.to_le_bytes());
+                payload[2] = f.payload[2]; // session
+                payload[3] = FTP_OPCODE_NAK;
+                payload[4] = 1; // size of the error data
+                payload[5] = f.payload[3]; // the request's opcode
+                payload[12] = FTP_ERROR_UNKNOWN_COMMAND;
+                out.push(autopilot(MavMessage::FILE_TRANSFER_PROTOCOL(reforest_bridge::dialect::FILE_TRANSFER_PROTOCOL_DATA {
+                    target_network: 0,
+                    target_system: from.system_id as u8,
+                    target_component: from.component_id,
+                    payload,
+                })));
+            }
             _ => self.stats.unhandled += 1,
         }
     }
@@ -776,7 +797,8 @@ impl Vehicle {
                     | MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_3D_ACCEL
                     | MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_GPS
                     | MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_LASER_POSITION
-                    | MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_BATTERY;
+                    | MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_BATTERY
+                    | MavSysStatusSensor::MAV_SYS_STATUS_GEOFENCE;
                 MavMessage::SYS_STATUS(SYS_STATUS_DATA {
                     onboard_control_sensors_present: sensors,
                     onboard_control_sensors_enabled: sensors,

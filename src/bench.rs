@@ -31,6 +31,23 @@ enum BenchWhat {
         #[arg(long, default_value_t = 0)]
         seed: u64,
     },
+    /// SITL server: (a) share of late ticks for many vehicles in real time on one core,
+    /// (b) lockstep steps/s against an in-process responder, (c) COMMAND_LONG -> COMMAND_ACK
+    /// round trip on loopback.
+    Sitl {
+        /// Vehicles of the real-time case (a).
+        #[arg(long, default_value_t = 100, value_parser = clap::value_parser!(u32).range(1..=250))]
+        vehicles: u32,
+        /// Wall seconds of the real-time and lockstep cases.
+        #[arg(long, default_value_t = 10.0)]
+        seconds: f64,
+        /// Vehicles of the lockstep case (b).
+        #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u32).range(1..=250))]
+        lockstep_vehicles: u32,
+        /// Round trips of case (c).
+        #[arg(long, default_value_t = 2000)]
+        round_trips: u32,
+    },
 }
 
 /// Runs `reforest bench`.
@@ -41,6 +58,9 @@ pub fn run(args: &BenchArgs) -> Result<()> {
             drones,
             seed,
         } => world(*seconds, *drones as usize, *seed),
+        BenchWhat::Sitl { vehicles, seconds, lockstep_vehicles, round_trips } => {
+            crate::bench_sitl::run(*vehicles as usize, *seconds, *lockstep_vehicles as usize, *round_trips as usize)
+        }
     }
 }
 

@@ -2,6 +2,7 @@
 //! swarm, the simulator alone, one drone's agent, evaluation and model inspection.
 
 mod bench;
+mod bench_sitl;
 mod render_cmd;
 mod sim_cmd;
 

@@ -137,6 +137,10 @@ pub struct RunSummary {
     pub steps: u64,
     /// Steps that started more than half a period late (real time only).
     pub late_ticks: u64,
+    /// Longest time one step took to compute and send, microseconds.
+    pub tick_max_us: u64,
+    /// Mean time one step took to compute and send, microseconds.
+    pub tick_mean_us: f64,
     /// Per-drone counters.
     pub counters: Vec<DroneCounters>,
     /// Every seed released.
@@ -339,6 +343,7 @@ impl Server {
         
         let dt = Duration::from_secs_f64(self.env.config().drones.decision_dt_s);
         let mut late_ticks = 0u64;
+        let mut tick_time = TickTime::default();
         let mut live = vec![false; self.vehicles.len()];
         match self.cfg.clock {
             Clock::RealTime { speedup } => {
@@ -361,7 +366,9 @@ impl Server {
                                 late_ticks += 1;
                             }
                             self.drain_inbound();
+                            let t = Instant::now();
                             self.tick();
+                            tick_time.record(t.elapsed());
                             next_tick += period;
                             if next_tick + period < now {
                                 next_tick = now + period; // Fell far behind: do not burst.
@@ -405,7 +412,9 @@ impl Server {
                         _ = tokio::time::sleep_until(deadline) => {}
                     }
                 }
+                let t = Instant::now();
                 self.tick();
+                tick_time.record(t.elapsed());
             },
         }
         
@@ -415,6 +424,8 @@ impl Server {
         Ok(RunSummary {
             steps: self.env.step_count(),
             late_ticks,
+            tick_max_us: tick_time.max_us,
+            tick_mean_us: tick_time.total_us as f64 / tick_time.count.max(1) as f64,
             counters: self.env.counters().to_vec(),
             drops: self.env.drops().to_vec(),
             vehicles: self.vehicles.iter().map(|v| v.stats).collect(),
@@ -634,6 +645,22 @@ impl Server {
         self.pending = pending;
     }
 
+}
+
+#[derive(Debug, Default)]
+struct TickTime {
+    count: u64,
+    total_us: u64,
+    max_us: u64,
+}
+
+impl TickTime {
+    fn record(&mut self, d: Duration) {
+        let us = d.as_micros() as u64;
+        self.count += 1;
+        self.total_us += us;
+        self.max_us = self.max_us.max(us);
+    }
 }
 
 fn add_stats(a: &mut DecodeStats, b: &DecodeStats) {

@@ -58,9 +58,17 @@ pub fn run(args: &BenchArgs) -> Result<()> {
             drones,
             seed,
         } => world(*seconds, *drones as usize, *seed),
-        BenchWhat::Sitl { vehicles, seconds, lockstep_vehicles, round_trips } => {
-            crate::bench_sitl::run(*vehicles as usize, *seconds, *lockstep_vehicles as usize, *round_trips as usize)
-        }
+        BenchWhat::Sitl {
+            vehicles,
+            seconds,
+            lockstep_vehicles,
+            round_trips,
+        } => crate::bench_sitl::run(
+            *vehicles as usize,
+            *seconds,
+            *lockstep_vehicles as usize,
+            *round_trips as usize,
+        ),
     }
 }
 

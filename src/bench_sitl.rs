@@ -4,15 +4,19 @@ use std::net::{SocketAddr, UdpSocket as StdUdp};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
-use reforest_bridge::mavlink::MavHeader;
 use reforest_bridge::dialect::MavMessage;
 use reforest_bridge::frame::{self, DecodeStats};
+use reforest_bridge::mavlink::MavHeader;
 use reforest_bridge::vocab::{self, Setpoint};
 use reforest_sim::config::ScenarioConfig;
 use reforest_sim::server::{Clock, Server, ServerConfig};
 use tokio::net::UdpSocket;
 
-const ME: MavHeader = MavHeader { system_id: 255, component_id: 190, sequence: 0 };
+const ME: MavHeader = MavHeader {
+    system_id: 255,
+    component_id: 190,
+    sequence: 0,
+};
 
 fn lo() -> SocketAddr {
     SocketAddr::from(([127, 0, 0, 1], 0))
@@ -36,7 +40,12 @@ fn sink() -> Result<SocketAddr> {
 }
 
 /// Server config with every link on loopback port 0 (agent links to `agents`).
-fn config(n: usize, clock: Clock, agents: Vec<SocketAddr>, gcs: Option<SocketAddr>) -> ServerConfig {
+fn config(
+    n: usize,
+    clock: Clock,
+    agents: Vec<SocketAddr>,
+    gcs: Option<SocketAddr>,
+) -> ServerConfig {
     let mut cfg = ServerConfig::sitl(scenario(n), clock);
     cfg.agent_out = agents;
     cfg.tcp_listen = Vec::new();
@@ -45,12 +54,21 @@ fn config(n: usize, clock: Clock, agents: Vec<SocketAddr>, gcs: Option<SocketAdd
     cfg
 }
 
+/// A server running on its own thread: its agent-link addresses, a stop switch, the result.
+type Served = (
+    Vec<SocketAddr>,
+    std::sync::mpsc::Sender<()>,
+    std::thread::JoinHandle<Result<reforest_sim::server::RunSummary>>,
+);
+
 /// Runs the server on its own single-threaded runtime (one core) until `stop` fires.
-fn serve(cfg: ServerConfig) -> Result<(Vec<SocketAddr>, std::sync::mpsc::Sender<()>, std::thread::JoinHandle<Result<reforest_sim::server::RunSummary>>)> {
+fn serve(cfg: ServerConfig) -> Result<Served> {
     let (addr_tx, addr_rx) = std::sync::mpsc::channel();
     let (stop_tx, stop_rx) = std::sync::mpsc::channel::<()>();
     let handle = std::thread::spawn(move || -> Result<reforest_sim::server::RunSummary> {
-        let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()?;
         rt.block_on(async move {
             let server = Server::bind(cfg).await?;
             let _ = addr_tx.send(server.addrs().agent.clone());
@@ -65,12 +83,19 @@ fn serve(cfg: ServerConfig) -> Result<(Vec<SocketAddr>, std::sync::mpsc::Sender<
             Ok(server.run(stop).await?)
         })
     });
-    let addrs = addr_rx.recv_timeout(Duration::from_secs(30)).context("server did not start")?;
+    let addrs = addr_rx
+        .recv_timeout(Duration::from_secs(30))
+        .context("server did not start")?;
     Ok((addrs, stop_tx, handle))
 }
 
 /// Runs the three cases and prints one line each.
-pub fn run(vehicles: usize, seconds: f64, lockstep_vehicles: usize, round_trips: usize) -> Result<()> {
+pub fn run(
+    vehicles: usize,
+    seconds: f64,
+    lockstep_vehicles: usize,
+    round_trips: usize,
+) -> Result<()> {
     let seconds = seconds.max(1.0);
 
     // (a) Real time, default streams, camera on, one core.
@@ -78,12 +103,19 @@ pub fn run(vehicles: usize, seconds: f64, lockstep_vehicles: usize, round_trips:
     // compete with the server for the two cores and measure the bench, not the server.
     let one_sink = sink()?;
     let agents = vec![one_sink; vehicles];
-    let cfg = config(vehicles, Clock::RealTime { speedup: 1.0 }, agents, Some(one_sink));
+    let cfg = config(
+        vehicles,
+        Clock::RealTime { speedup: 1.0 },
+        agents,
+        Some(one_sink),
+    );
     let (_, stop, handle) = serve(cfg)?;
     let t0 = Instant::now();
     std::thread::sleep(Duration::from_secs_f64(seconds));
     let _ = stop.send(());
-    let s = handle.join().map_err(|_| anyhow::anyhow!("server thread panicked"))??;
+    let s = handle
+        .join()
+        .map_err(|_| anyhow::anyhow!("server thread panicked"))??;
     let wall = t0.elapsed().as_secs_f64();
     println!(
         "sitl real time: {vehicles} vehicles, {} ticks in {wall:.1} s, late ticks {:.2}% (target < 1%), tick mean {:.1} ms max {:.1} ms, {:.0} frames/s sent",
@@ -95,19 +127,40 @@ pub fn run(vehicles: usize, seconds: f64, lockstep_vehicles: usize, round_trips:
     );
 
     // (b) Lockstep against an in-process responder answering every frame.
-    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()?;
     let n = lockstep_vehicles;
-    let responders: Vec<StdUdp> = (0..n).map(|_| StdUdp::bind(lo())).collect::<std::io::Result<_>>()?;
-    let agent_addrs = responders.iter().map(|s| s.local_addr()).collect::<std::io::Result<Vec<_>>>()?;
-    let cfg = config(n, Clock::Lockstep { timeout: Duration::from_secs(1) }, agent_addrs, None);
+    let responders: Vec<StdUdp> = (0..n)
+        .map(|_| StdUdp::bind(lo()))
+        .collect::<std::io::Result<_>>()?;
+    let agent_addrs = responders
+        .iter()
+        .map(|s| s.local_addr())
+        .collect::<std::io::Result<Vec<_>>>()?;
+    let cfg = config(
+        n,
+        Clock::Lockstep {
+            timeout: Duration::from_secs(1),
+        },
+        agent_addrs,
+        None,
+    );
     let (server_addrs, stop, handle) = serve(cfg)?;
     let steps = rt.block_on(async {
-        let socks: Vec<UdpSocket> = responders.into_iter().map(|s| {
-            s.set_nonblocking(true)?;
-            UdpSocket::from_std(s)
-        }).collect::<std::io::Result<_>>()?;
+        let socks: Vec<UdpSocket> = responders
+            .into_iter()
+            .map(|s| {
+                s.set_nonblocking(true)?;
+                UdpSocket::from_std(s)
+            })
+            .collect::<std::io::Result<_>>()?;
         for (i, s) in socks.iter().enumerate() {
-            s.send_to(&frame::to_bytes(ME, &vocab::set_message_interval(i as u8 + 1, 32, 100_000.0)), server_addrs[i]).await?;
+            s.send_to(
+                &frame::to_bytes(ME, &vocab::set_message_interval(i as u8 + 1, 32, 100_000.0)),
+                server_addrs[i],
+            )
+            .await?;
         }
         let end = tokio::time::Instant::now() + Duration::from_secs_f64(seconds);
         let mut tasks = Vec::new();
@@ -117,7 +170,12 @@ pub fn run(vehicles: usize, seconds: f64, lockstep_vehicles: usize, round_trips:
                 let mut buf = vec![0u8; 65_536];
                 let mut answered = 0u64;
                 while tokio::time::Instant::now() < end {
-                    let Ok(Ok((k, _))) = tokio::time::timeout(Duration::from_millis(200), s.recv_from(&mut buf)).await else { continue };
+                    let Ok(Ok((k, _))) =
+                        tokio::time::timeout(Duration::from_millis(200), s.recv_from(&mut buf))
+                            .await
+                    else {
+                        continue;
+                    };
                     let mut frames = Vec::new();
                     frame::decode_datagram(&buf[..k], &mut DecodeStats::default(), |_, m| {
                         if let MavMessage::LOCAL_POSITION_NED(p) = m {
@@ -125,7 +183,15 @@ pub fn run(vehicles: usize, seconds: f64, lockstep_vehicles: usize, round_trips:
                         }
                     });
                     for ms in frames {
-                        let _ = s.send_to(&frame::to_bytes(ME, &Setpoint::default().to_message(i as u8 + 1, ms)), to).await;
+                        let _ = s
+                            .send_to(
+                                &frame::to_bytes(
+                                    ME,
+                                    &Setpoint::default().to_message(i as u8 + 1, ms),
+                                ),
+                                to,
+                            )
+                            .await;
                         answered += 1;
                     }
                 }
@@ -140,7 +206,9 @@ pub fn run(vehicles: usize, seconds: f64, lockstep_vehicles: usize, round_trips:
         Ok::<_, anyhow::Error>((answered, t0.elapsed()))
     })?;
     let _ = stop.send(());
-    let s = handle.join().map_err(|_| anyhow::anyhow!("server thread panicked"))??;
+    let s = handle
+        .join()
+        .map_err(|_| anyhow::anyhow!("server thread panicked"))??;
     println!(
         "sitl lockstep: {n} vehicles, {:.0} swarm-steps/s ({} steps in {:.1} s, {} answers)",
         s.steps as f64 / steps.1.as_secs_f64(),
@@ -152,7 +220,12 @@ pub fn run(vehicles: usize, seconds: f64, lockstep_vehicles: usize, round_trips:
     // (c) COMMAND_LONG -> COMMAND_ACK round trip on the agent link, real time.
     let client = StdUdp::bind(lo())?;
     client.set_read_timeout(Some(Duration::from_millis(500)))?;
-    let cfg = config(1, Clock::RealTime { speedup: 1.0 }, vec![client.local_addr()?], None);
+    let cfg = config(
+        1,
+        Clock::RealTime { speedup: 1.0 },
+        vec![client.local_addr()?],
+        None,
+    );
     let (server_addrs, stop, handle) = serve(cfg)?;
     let to = server_addrs[0];
     let request = frame::to_bytes(ME, &vocab::set_message_interval(1, 30, 250_000.0));
@@ -163,8 +236,12 @@ pub fn run(vehicles: usize, seconds: f64, lockstep_vehicles: usize, round_trips:
         client.send_to(&request, to)?;
         let mut got = false;
         while !got && t0.elapsed() < Duration::from_secs(1) {
-            let Ok((k, _)) = client.recv_from(&mut buf) else { break };
-            frame::decode_datagram(&buf[..k], &mut DecodeStats::default(), |_, m| got |= matches!(m, MavMessage::COMMAND_ACK(_)));
+            let Ok((k, _)) = client.recv_from(&mut buf) else {
+                break;
+            };
+            frame::decode_datagram(&buf[..k], &mut DecodeStats::default(), |_, m| {
+                got |= matches!(m, MavMessage::COMMAND_ACK(_))
+            });
         }
         if got {
             rtts.push(t0.elapsed());
@@ -173,7 +250,11 @@ pub fn run(vehicles: usize, seconds: f64, lockstep_vehicles: usize, round_trips:
     let _ = stop.send(());
     let _ = handle.join();
     rtts.sort();
-    let pct = |p: f64| rtts.get(((rtts.len() as f64 - 1.0) * p).round() as usize).copied().unwrap_or_default();
+    let pct = |p: f64| {
+        rtts.get(((rtts.len() as f64 - 1.0) * p).round() as usize)
+            .copied()
+            .unwrap_or_default()
+    };
     println!(
         "sitl command round trip: {} of {round_trips} acked, p50 {:.0} us, p99 {:.0} us (target p99 < 2000 us)",
         rtts.len(),

@@ -68,10 +68,17 @@ pub struct SimArgs {
 /// Runs `reforest sim`.
 pub fn run(args: &SimArgs) -> Result<()> {
     if !(args.speedup > 0.0 && args.speedup <= 1000.0) {
-        bail!("--speedup {} is out of range: expected more than 0 and at most 1000", args.speedup);
+        bail!(
+            "--speedup {} is out of range: expected more than 0 and at most 1000",
+            args.speedup
+        );
     }
     if !(-90.0..=90.0).contains(&args.lat) || !(-180.0..=180.0).contains(&args.lon) {
-        bail!("--lat {} / --lon {}: expected a latitude in -90..90 and a longitude in -180..180", args.lat, args.lon);
+        bail!(
+            "--lat {} / --lon {}: expected a latitude in -90..90 and a longitude in -180..180",
+            args.lat,
+            args.lon
+        );
     }
     let mut scenario = crate::load_scenario(args.config.as_ref())?;
     scenario.world.seed = args.seed;
@@ -79,35 +86,56 @@ pub fn run(args: &SimArgs) -> Result<()> {
     scenario.drones.count = args.drones as usize;
     scenario.validate()?;
     let clock = if args.lockstep {
-        Clock::Lockstep { timeout: Duration::from_millis(args.lockstep_timeout_ms.max(1)) }
+        Clock::Lockstep {
+            timeout: Duration::from_millis(args.lockstep_timeout_ms.max(1)),
+        }
     } else {
-        Clock::RealTime { speedup: args.speedup }
+        Clock::RealTime {
+            speedup: args.speedup,
+        }
     };
     let n = scenario.drones.count;
     let mut cfg = ServerConfig::sitl(scenario, clock);
     let at = |port: u32| -> Result<SocketAddr> {
-        let port = u16::try_from(port).with_context(|| format!("port {port} is beyond 65535: lower the base port or the drone count"))?;
+        let port = u16::try_from(port).with_context(|| {
+            format!("port {port} is beyond 65535: lower the base port or the drone count")
+        })?;
         Ok(SocketAddr::new(args.bind, port))
     };
-    cfg.agent_out = (0..n as u32).map(|i| at(u32::from(args.agent_port) + i)).collect::<Result<_>>()?;
+    cfg.agent_out = (0..n as u32)
+        .map(|i| at(u32::from(args.agent_port) + i))
+        .collect::<Result<_>>()?;
     cfg.agent_bind = SocketAddr::new(args.bind, 0);
     cfg.tcp_listen = if args.tcp_port == 0 {
         Vec::new()
     } else {
-        (0..n as u32).map(|i| at(u32::from(args.tcp_port) + 10 * i)).collect::<Result<_>>()?
+        (0..n as u32)
+            .map(|i| at(u32::from(args.tcp_port) + 10 * i))
+            .collect::<Result<_>>()?
     };
     cfg.gcs_out = match args.gcs.as_str() {
         "none" => None,
-        s => Some(s.parse().with_context(|| format!("--gcs {s:?}: expected IP:PORT like 127.0.0.1:14550, or none"))?),
+        s => Some(s.parse().with_context(|| {
+            format!("--gcs {s:?}: expected IP:PORT like 127.0.0.1:14550, or none")
+        })?),
     };
     cfg.gcs_bind = SocketAddr::new(args.bind, 0);
     cfg.radio_listen = (args.radio_port != 0).then(|| SocketAddr::new(args.bind, args.radio_port));
     cfg.tlog = args.tlog.clone();
     cfg.max_steps = args.steps;
-    cfg.geo = GeoOrigin { lat_deg: args.lat, lon_deg: args.lon, alt_m: args.alt };
-    cfg.unix_epoch_us = SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_micros() as u64).unwrap_or(0);
+    cfg.geo = GeoOrigin {
+        lat_deg: args.lat,
+        lon_deg: args.lon,
+        alt_m: args.alt,
+    };
+    cfg.unix_epoch_us = SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map(|d| d.as_micros() as u64)
+        .unwrap_or(0);
 
-    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()?;
     rt.block_on(async move {
         let server = Server::bind(cfg.clone()).await.context("binding the simulator's sockets (is another `reforest sim` running?)")?;
         let a = server.addrs();
@@ -159,13 +187,14 @@ pub async fn shutdown_signal() {
     let ctrl_c = tokio::signal::ctrl_c();
     #[cfg(unix)]
     {
-        let mut term = match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
-            Ok(s) => s,
-            Err(_) => {
-                let _ = ctrl_c.await;
-                return;
-            }
-        };
+        let mut term =
+            match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+                Ok(s) => s,
+                Err(_) => {
+                    let _ = ctrl_c.await;
+                    return;
+                }
+            };
         tokio::select! {
             _ = ctrl_c => {}
             _ = term.recv() => {}

@@ -14,8 +14,10 @@ fn python() -> &'static Path {
     static PY: OnceLock<PathBuf> = OnceLock::new();
     PY.get_or_init(|| {
         let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-        let reqs = std::fs::read_to_string(root.join("tests/python/requirements.txt")).expect("requirements");
-        let nodeps = std::fs::read_to_string(root.join("tests/python/requirements-nodeps.txt")).expect("requirements");
+        let reqs = std::fs::read_to_string(root.join("tests/python/requirements.txt"))
+            .expect("requirements");
+        let nodeps = std::fs::read_to_string(root.join("tests/python/requirements-nodeps.txt"))
+            .expect("requirements");
         let venv = Path::new(env!("CARGO_TARGET_TMPDIR")).join("pyenv");
         let py = venv.join("bin/python");
         let marker = venv.join("installed.txt");
@@ -25,18 +27,47 @@ fn python() -> &'static Path {
         }
         let run = |cmd: &mut Command| {
             let out = cmd.output().expect("runs");
-            assert!(out.status.success(), "{cmd:?} failed:\n{}\n{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+            assert!(
+                out.status.success(),
+                "{cmd:?} failed:\n{}\n{}",
+                String::from_utf8_lossy(&out.stdout),
+                String::from_utf8_lossy(&out.stderr)
+            );
         };
-        run(Command::new("python3").args(["-m", "venv", "--clear"]).arg(&venv));
-        run(Command::new(&py).args(["-m", "pip", "install", "-q", "--disable-pip-version-check", "-r"]).arg(root.join("tests/python/requirements.txt")));
-        run(Command::new(&py).args(["-m", "pip", "install", "-q", "--disable-pip-version-check", "--no-deps", "-r"]).arg(root.join("tests/python/requirements-nodeps.txt")));
+        run(Command::new("python3")
+            .args(["-m", "venv", "--clear"])
+            .arg(&venv));
+        run(Command::new(&py)
+            .args([
+                "-m",
+                "pip",
+                "install",
+                "-q",
+                "--disable-pip-version-check",
+                "-r",
+            ])
+            .arg(root.join("tests/python/requirements.txt")));
+        run(Command::new(&py)
+            .args([
+                "-m",
+                "pip",
+                "install",
+                "-q",
+                "--disable-pip-version-check",
+                "--no-deps",
+                "-r",
+            ])
+            .arg(root.join("tests/python/requirements-nodeps.txt")));
         std::fs::write(&marker, want).expect("marker");
         py
     })
 }
 
 fn free_udp_port() -> u16 {
-    UdpSocket::bind("127.0.0.1:0").and_then(|s| s.local_addr()).map(|a| a.port()).expect("a free port")
+    UdpSocket::bind("127.0.0.1:0")
+        .and_then(|s| s.local_addr())
+        .map(|a| a.port())
+        .expect("a free port")
 }
 
 /// A base port with `n` consecutive free UDP ports after it.
@@ -99,17 +130,42 @@ fn pymavlink_flies_a_vehicle_end_to_end() {
     let gcs = free_udp_port();
     let agents = free_base(3).to_string();
     let gcs_addr = format!("127.0.0.1:{gcs}");
-    let _sim = sim(&["--drones", "3", "--speedup", "4", "--gcs", &gcs_addr, "--agent-port", &agents]);
+    let _sim = sim(&[
+        "--drones",
+        "3",
+        "--speedup",
+        "4",
+        "--gcs",
+        &gcs_addr,
+        "--agent-port",
+        &agents,
+    ]);
     let mut client = Command::new(py)
-        .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/python/sitl_client.py"))
-        .args(["--connect", &format!("udpin:{gcs_addr}"), "--drones", "3", "--timeout", "90"])
+        .arg(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/tests/python/sitl_client.py"
+        ))
+        .args([
+            "--connect",
+            &format!("udpin:{gcs_addr}"),
+            "--drones",
+            "3",
+            "--timeout",
+            "90",
+        ])
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
         .expect("python runs");
     let (ok, out) = wait(&mut client, Duration::from_secs(120));
     assert!(ok, "pymavlink client failed:\n{out}");
-    for check in ["heartbeats from systems [1, 2, 3]", "seed drop ACCEPTED", "camera frame 16x16", "second drop FAILED", "all checks passed"] {
+    for check in [
+        "heartbeats from systems [1, 2, 3]",
+        "seed drop ACCEPTED",
+        "camera frame 16x16",
+        "second drop FAILED",
+        "all checks passed",
+    ] {
         assert!(out.contains(check), "missing {check:?} in:\n{out}");
     }
 }
@@ -121,13 +177,37 @@ fn tlog_round_trips_through_pymavlink() {
     let tlog = dir.path().join("run.tlog");
     let gcs = format!("127.0.0.1:{}", free_udp_port());
     let agents = free_base(2).to_string();
-    let mut s = sim(&["--drones", "2", "--speedup", "20", "--steps", "100", "--gcs", &gcs, "--agent-port", &agents, "--tlog", tlog.to_str().expect("utf-8")]);
+    let mut s = sim(&[
+        "--drones",
+        "2",
+        "--speedup",
+        "20",
+        "--steps",
+        "100",
+        "--gcs",
+        &gcs,
+        "--agent-port",
+        &agents,
+        "--tlog",
+        tlog.to_str().expect("utf-8"),
+    ]);
     let (ok, out) = wait(&mut s.0, Duration::from_secs(30));
     assert!(ok, "sim failed: {out}");
     assert!(out.contains("stopped after 100 steps"), "{out}");
-    let read = Command::new(py).arg(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/python/read_tlog.py")).arg(&tlog).output().expect("runs");
+    let read = Command::new(py)
+        .arg(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/tests/python/read_tlog.py"
+        ))
+        .arg(&tlog)
+        .output()
+        .expect("runs");
     let text = String::from_utf8_lossy(&read.stdout);
-    assert!(read.status.success(), "{text}{}", String::from_utf8_lossy(&read.stderr));
+    assert!(
+        read.status.success(),
+        "{text}{}",
+        String::from_utf8_lossy(&read.stderr)
+    );
     let v: serde_json::Value = serde_json::from_str(text.trim()).expect("json");
     let count = |t: &str| v["counts"][t].as_u64().unwrap_or(0);
     assert_eq!(count("BAD_DATA"), 0, "{text}");
@@ -145,7 +225,20 @@ fn mavproxy_connects_and_takes_off() {
     let tlog = dir.path().join("sim.tlog");
     let gcs = format!("127.0.0.1:{}", free_udp_port());
     let agents = free_base(1).to_string();
-    let mut s = sim(&["--drones", "1", "--speedup", "2", "--steps", "400", "--gcs", &gcs, "--agent-port", &agents, "--tlog", tlog.to_str().expect("utf-8")]);
+    let mut s = sim(&[
+        "--drones",
+        "1",
+        "--speedup",
+        "2",
+        "--steps",
+        "400",
+        "--gcs",
+        &gcs,
+        "--agent-port",
+        &agents,
+        "--tlog",
+        tlog.to_str().expect("utf-8"),
+    ]);
     let mavproxy = py.parent().expect("bin").join("mavproxy.py");
     let mut mp = Command::new(py)
         .arg(&mavproxy)
@@ -160,7 +253,12 @@ fn mavproxy_connects_and_takes_off() {
     let mut stdin = mp.stdin.take().expect("stdin");
     // MAVProxy reads console commands from stdin; give it time to see the vehicle first.
     let script = std::thread::spawn(move || {
-        for (wait_s, cmd) in [(4, "mode guided"), (1, "arm throttle"), (1, "takeoff 10"), (9, "exit")] {
+        for (wait_s, cmd) in [
+            (4, "mode guided"),
+            (1, "arm throttle"),
+            (1, "takeoff 10"),
+            (9, "exit"),
+        ] {
             std::thread::sleep(Duration::from_secs(wait_s));
             if writeln!(stdin, "{cmd}").is_err() {
                 return;
@@ -170,18 +268,35 @@ fn mavproxy_connects_and_takes_off() {
     let (_, mp_out) = wait(&mut mp, Duration::from_secs(40));
     let _ = script.join();
     let (_, _) = wait(&mut s.0, Duration::from_secs(30));
-    for ack in ["DO_SET_MODE: ACCEPTED", "COMPONENT_ARM_DISARM: ACCEPTED", "NAV_TAKEOFF: ACCEPTED"] {
-        assert!(mp_out.contains(ack), "MAVProxy did not get {ack}:\n{mp_out}");
+    for ack in [
+        "DO_SET_MODE: ACCEPTED",
+        "COMPONENT_ARM_DISARM: ACCEPTED",
+        "NAV_TAKEOFF: ACCEPTED",
+    ] {
+        assert!(
+            mp_out.contains(ack),
+            "MAVProxy did not get {ack}:\n{mp_out}"
+        );
     }
     assert!(!mp_out.contains("Traceback"), "{mp_out}");
     // The vehicle's own recording shows it climbed to 10 m.
-    let read = Command::new(py).arg(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/python/read_tlog.py")).arg(&tlog).output().expect("runs");
+    let read = Command::new(py)
+        .arg(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/tests/python/read_tlog.py"
+        ))
+        .arg(&tlog)
+        .output()
+        .expect("runs");
     assert!(read.status.success());
     let probe = Command::new(py)
         .args(["-c", "import sys\nfrom pymavlink import mavutil\nl=mavutil.mavlink_connection(sys.argv[1])\nb=0\nwhile True:\n  m=l.recv_match(type='GLOBAL_POSITION_INT')\n  if m is None: break\n  b=max(b,m.relative_alt)\nprint(b)"])
         .arg(&tlog)
         .output()
         .expect("runs");
-    let best_mm: f64 = String::from_utf8_lossy(&probe.stdout).trim().parse().expect("a number");
+    let best_mm: f64 = String::from_utf8_lossy(&probe.stdout)
+        .trim()
+        .parse()
+        .expect("a number");
     assert!(best_mm > 9000.0, "highest relative altitude {best_mm} mm");
 }

@@ -6,7 +6,7 @@
 //! never a panic.
 
 use mavlink::dialects::ardupilotmega::MavMessage;
-use mavlink::{MavHeader, Message, MavlinkReader};
+use mavlink::{MavHeader, MavlinkReader, Message};
 
 /// MAVLink 2 start-of-frame marker.
 const STX_V2: u8 = 0xFD;
@@ -71,41 +71,36 @@ impl FrameDecoder {
     /// The next complete frame in the buffer: `Some(Ok)` a message, `Some(Err)` a rejected
     /// frame (already counted), `None` until more bytes arrive.
     pub fn next_frame(&mut self) -> Option<Result<(MavHeader, MavMessage), Rejected>> {
-        loop {
-            let start = self.buf.iter().position(|&b| b == STX_V2 || b == STX_V1);
-            let Some(start) = start else {
-                self.stats.garbage_bytes += self.buf.len() as u64;
-                self.buf.clear();
-                return None;
-            };
-            if start > 0 {
-                self.stats.garbage_bytes += start as u64;
-                self.buf.drain(..start);
+        let Some(start) = self.buf.iter().position(|&b| b == STX_V2 || b == STX_V1) else {
+            self.stats.garbage_bytes += self.buf.len() as u64;
+            self.buf.clear();
+            return None;
+        };
+        if start > 0 {
+            self.stats.garbage_bytes += start as u64;
+            self.buf.drain(..start);
+        }
+        let total = frame_len(&self.buf)?;
+        if self.buf.len() < total {
+            return None;
+        }
+        let result = decode_exact(&self.buf[..total]);
+        match result {
+            Ok(_) => {
+                self.buf.drain(..total);
+                self.stats.frames += 1;
             }
-            let total = frame_len(&self.buf)?;
-            if self.buf.len() < total {
-                return None;
+            Err(Rejected::UnknownMessage(_)) => {
+                self.buf.drain(..total);
+                self.stats.unknown_messages += 1;
             }
-            let frame: Vec<u8> = self.buf[..total].to_vec();
-            match decode_exact(&frame) {
-                Ok(ok) => {
-                    self.buf.drain(..total);
-                    self.stats.frames += 1;
-                    return Some(Ok(ok));
-                }
-                Err(Rejected::UnknownMessage(id)) => {
-                    self.buf.drain(..total);
-                    self.stats.unknown_messages += 1;
-                    return Some(Err(Rejected::UnknownMessage(id)));
-                }
-                Err(Rejected::BadFrame) => {
-                    // Resync one byte on: the STX may have been payload.
-                    self.buf.drain(..1);
-                    self.stats.bad_frames += 1;
-                    return Some(Err(Rejected::BadFrame));
-                }
+            Err(Rejected::BadFrame) => {
+                // Resync one byte on: the start marker may have been payload.
+                self.buf.drain(..1);
+                self.stats.bad_frames += 1;
             }
         }
+        Some(result)
     }
 }
 
@@ -138,12 +133,18 @@ fn decode_exact(frame: &[u8]) -> Result<(MavHeader, MavMessage), Rejected> {
         return Err(Rejected::UnknownMessage(id));
     }
     let mut reader = MavlinkReader::new(frame);
-    reader.read_any_message::<MavMessage>().map_err(|_| Rejected::BadFrame)
+    reader
+        .read_any_message::<MavMessage>()
+        .map_err(|_| Rejected::BadFrame)
 }
 
 /// Decodes every frame of one datagram, calling `f` for each message; rejected frames are
 /// counted in `stats`.
-pub fn decode_datagram(bytes: &[u8], stats: &mut DecodeStats, mut f: impl FnMut(MavHeader, MavMessage)) {
+pub fn decode_datagram(
+    bytes: &[u8],
+    stats: &mut DecodeStats,
+    mut f: impl FnMut(MavHeader, MavMessage),
+) {
     let mut d = FrameDecoder::new();
     d.push(bytes);
     loop {
@@ -181,7 +182,9 @@ pub fn to_bytes(header: MavHeader, msg: &MavMessage) -> Vec<u8> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use mavlink::dialects::ardupilotmega::{HEARTBEAT_DATA, MavAutopilot, MavModeFlag, MavState, MavType};
+    use mavlink::dialects::ardupilotmega::{
+        HEARTBEAT_DATA, MavAutopilot, MavModeFlag, MavState, MavType,
+    };
 
     fn heartbeat(custom_mode: u32) -> MavMessage {
         MavMessage::HEARTBEAT(HEARTBEAT_DATA {
@@ -195,7 +198,11 @@ mod tests {
     }
 
     fn header(seq: u8) -> MavHeader {
-        MavHeader { system_id: 3, component_id: 1, sequence: seq }
+        MavHeader {
+            system_id: 3,
+            component_id: 1,
+            sequence: seq,
+        }
     }
 
     #[test]
@@ -249,7 +256,10 @@ mod tests {
         let mut got = Vec::new();
         decode_datagram(&stream, &mut stats, |_, m| got.push(m));
         assert_eq!(got.len(), 1);
-        assert!(stats.bad_frames >= 1 && stats.garbage_bytes >= 3, "{stats:?}");
+        assert!(
+            stats.bad_frames >= 1 && stats.garbage_bytes >= 3,
+            "{stats:?}"
+        );
     }
 
     #[test]

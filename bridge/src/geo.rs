@@ -28,7 +28,11 @@ pub struct GeoOrigin {
 impl Default for GeoOrigin {
     /// ArduPilot SITL's default location (CMAC, Canberra), so tools that know it feel at home.
     fn default() -> Self {
-        GeoOrigin { lat_deg: -35.363_261, lon_deg: 149.165_230, alt_m: 584.0 }
+        GeoOrigin {
+            lat_deg: -35.363_261,
+            lon_deg: 149.165_230,
+            alt_m: 584.0,
+        }
     }
 }
 
@@ -36,14 +40,19 @@ impl GeoOrigin {
     /// Latitude and longitude (degrees) and altitude AMSL (m) of a local ENU point.
     pub fn to_global(&self, enu_m: [f64; 3]) -> (f64, f64, f64) {
         let lat = self.lat_deg + (enu_m[1] / EARTH_RADIUS_M).to_degrees();
-        let lon = self.lon_deg + (enu_m[0] / (EARTH_RADIUS_M * libm::cos(self.lat_deg.to_radians()))).to_degrees();
+        let lon = self.lon_deg
+            + (enu_m[0] / (EARTH_RADIUS_M * libm::cos(self.lat_deg.to_radians()))).to_degrees();
         (lat, lon, self.alt_m + enu_m[2])
     }
 
     /// MAVLink integer encoding: lat/lon in 1e-7 degrees, altitude in millimetres.
     pub fn to_global_int(&self, enu_m: [f64; 3]) -> (i32, i32, i32) {
         let (lat, lon, alt) = self.to_global(enu_m);
-        ((lat * 1e7).round() as i32, (lon * 1e7).round() as i32, (alt * 1e3).round() as i32)
+        (
+            (lat * 1e7).round() as i32,
+            (lon * 1e7).round() as i32,
+            (alt * 1e3).round() as i32,
+        )
     }
 }
 

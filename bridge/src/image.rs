@@ -5,7 +5,9 @@
 //! with `seqnr` 0 and 1. Pixels travel as bytes, `round(v * 255)`; every consumer turns them
 //! back with [`dequantize`], so training, evaluation and SITL see the same values.
 
-use mavlink::dialects::ardupilotmega::{DATA_TRANSMISSION_HANDSHAKE_DATA, ENCAPSULATED_DATA_DATA, MavMessage, MavlinkDataStreamType};
+use mavlink::dialects::ardupilotmega::{
+    DATA_TRANSMISSION_HANDSHAKE_DATA, ENCAPSULATED_DATA_DATA, MavMessage, MavlinkDataStreamType,
+};
 
 /// MAVLink component id of the camera (MAV_COMP_ID_CAMERA).
 pub const CAMERA_COMPONENT_ID: u8 = 100;
@@ -20,7 +22,11 @@ pub const PACKETS: usize = IMAGE_BYTES.div_ceil(PACKET_PAYLOAD);
 
 /// A grey value 0..1 as the byte that travels (NaN is black).
 pub fn quantize(v: f32) -> u8 {
-    if v.is_nan() { 0 } else { (v.clamp(0.0, 1.0) * 255.0).round() as u8 }
+    if v.is_nan() {
+        0
+    } else {
+        (v.clamp(0.0, 1.0) * 255.0).round() as u8
+    }
 }
 
 /// The byte back as a grey value 0..1.
@@ -43,7 +49,10 @@ pub fn encode_image(pixels: &[u8; IMAGE_BYTES]) -> [MavMessage; 1 + PACKETS] {
         let mut data = [0u8; PACKET_PAYLOAD];
         let chunk = &pixels[seq * PACKET_PAYLOAD..((seq + 1) * PACKET_PAYLOAD).min(IMAGE_BYTES)];
         data[..chunk.len()].copy_from_slice(chunk);
-        MavMessage::ENCAPSULATED_DATA(ENCAPSULATED_DATA_DATA { seqnr: seq as u16, data })
+        MavMessage::ENCAPSULATED_DATA(ENCAPSULATED_DATA_DATA {
+            seqnr: seq as u16,
+            data,
+        })
     };
     [handshake, packet(0), packet(1)]
 }

@@ -40,12 +40,20 @@ pub fn to_message(payload: RadioPayload, time_usec: u64) -> MavMessage {
         RadioPayload::Position(v) => (NAME_POSITION, v),
         RadioPayload::Neighbour(v) => (NAME_NEIGHBOUR, v),
     };
-    MavMessage::DEBUG_VECT(DEBUG_VECT_DATA { time_usec, x: v[0], y: v[1], z: v[2], name: name.into() })
+    MavMessage::DEBUG_VECT(DEBUG_VECT_DATA {
+        time_usec,
+        x: v[0],
+        y: v[1],
+        z: v[2],
+        name: name.into(),
+    })
 }
 
 /// Back from a message; `None` for anything that is not a finite radio payload.
 pub fn from_message(msg: &MavMessage) -> Option<RadioPayload> {
-    let MavMessage::DEBUG_VECT(d) = msg else { return None };
+    let MavMessage::DEBUG_VECT(d) = msg else {
+        return None;
+    };
     let v = [d.x, d.y, d.z];
     if !v.iter().all(|c| c.is_finite()) {
         return None;
@@ -64,12 +72,19 @@ mod tests {
 
     #[test]
     fn payloads_round_trip_and_junk_is_refused() {
-        for p in [RadioPayload::Memory([1.0, 2.0, 3.0]), RadioPayload::Position([-4.0, 5.0, 60.0]), RadioPayload::Neighbour([0.0; 3])] {
+        for p in [
+            RadioPayload::Memory([1.0, 2.0, 3.0]),
+            RadioPayload::Position([-4.0, 5.0, 60.0]),
+            RadioPayload::Neighbour([0.0; 3]),
+        ] {
             assert_eq!(from_message(&to_message(p, 99)), Some(p));
         }
         let nan = to_message(RadioPayload::Memory([f32::NAN, 0.0, 0.0]), 0);
         assert_eq!(from_message(&nan), None);
-        let other = MavMessage::DEBUG_VECT(DEBUG_VECT_DATA { name: "OTHER".into(), ..Default::default() });
+        let other = MavMessage::DEBUG_VECT(DEBUG_VECT_DATA {
+            name: "OTHER".into(),
+            ..Default::default()
+        });
         assert_eq!(from_message(&other), None);
     }
 }

@@ -73,7 +73,10 @@ pub struct Changed {
 impl Telemetry {
     /// An empty snapshot for the vehicle `sysid`.
     pub fn new(sysid: u8) -> Self {
-        Telemetry { sysid, ..Default::default() }
+        Telemetry {
+            sysid,
+            ..Default::default()
+        }
     }
 
     /// Applies one received message.
@@ -93,7 +96,9 @@ impl Telemetry {
         match msg {
             MavMessage::HEARTBEAT(h) => {
                 self.heartbeat_seen = true;
-                self.armed = h.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED);
+                self.armed = h
+                    .base_mode
+                    .contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED);
                 self.custom_mode = h.custom_mode;
                 self.system_status = Some(h.system_status);
                 changed.heartbeat = true;
@@ -116,7 +121,9 @@ impl Telemetry {
             MavMessage::BATTERY_STATUS(b) if b.battery_remaining >= 0 => {
                 self.battery_frac = Some(f32::from(b.battery_remaining) / 100.0);
             }
-            MavMessage::NAMED_VALUE_INT(v) if v.name.to_str().map(|s| s.trim_end_matches('\0')) == Ok(NAME_SEED) => {
+            MavMessage::NAMED_VALUE_INT(v)
+                if v.name.to_str().map(|s| s.trim_end_matches('\0')) == Ok(NAME_SEED) =>
+            {
                 self.has_seed = Some(v.value != 0);
             }
             MavMessage::EXTENDED_SYS_STATE(e) => self.landed = Some(e.landed_state),
@@ -129,27 +136,44 @@ impl Telemetry {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use mavlink::dialects::ardupilotmega::{HEARTBEAT_DATA, LOCAL_POSITION_NED_DATA, NAMED_VALUE_INT_DATA};
+    use mavlink::dialects::ardupilotmega::{
+        HEARTBEAT_DATA, LOCAL_POSITION_NED_DATA, NAMED_VALUE_INT_DATA,
+    };
 
     fn from(sys: u32, comp: u8) -> MavHeader {
-        MavHeader { system_id: sys, component_id: comp, sequence: 0 }
+        MavHeader {
+            system_id: sys,
+            component_id: comp,
+            sequence: 0,
+        }
     }
 
     #[test]
     fn applies_only_its_own_vehicle() {
         let mut t = Telemetry::new(2);
-        let pos = MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA { time_boot_ms: 500, x: 1.0, y: 2.0, z: -3.0, ..Default::default() });
+        let pos = MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
+            time_boot_ms: 500,
+            x: 1.0,
+            y: 2.0,
+            z: -3.0,
+            ..Default::default()
+        });
         assert!(!t.apply(&from(3, 1), &pos).position);
         assert!(t.apply(&from(2, 1), &pos).position);
         assert_eq!((t.pos_ned_m, t.time_boot_ms), (Some([1.0, 2.0, -3.0]), 500));
         let hb = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
             custom_mode: 4,
-            base_mode: MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED | MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+            base_mode: MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED
+                | MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
             ..Default::default()
         });
         t.apply(&from(2, 1), &hb);
         assert!(t.armed && t.custom_mode == 4);
-        let seed = MavMessage::NAMED_VALUE_INT(NAMED_VALUE_INT_DATA { value: 1, name: NAME_SEED.into(), time_boot_ms: 0 });
+        let seed = MavMessage::NAMED_VALUE_INT(NAMED_VALUE_INT_DATA {
+            value: 1,
+            name: NAME_SEED.into(),
+            time_boot_ms: 0,
+        });
         t.apply(&from(2, 1), &seed);
         assert_eq!(t.has_seed, Some(true));
     }

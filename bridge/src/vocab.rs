@@ -114,7 +114,19 @@ impl Autopilot {
             Autopilot::ArduPilot => (CopterMode::Guided.number() as f32, 0.0),
             Autopilot::Px4 => (PX4_MAIN_MODE_OFFBOARD as f32, 0.0),
         };
-        command(target_system, MavCmd::MAV_CMD_DO_SET_MODE, [MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED.bits() as f32, p2, p3, 0.0, 0.0, 0.0, 0.0])
+        command(
+            target_system,
+            MavCmd::MAV_CMD_DO_SET_MODE,
+            [
+                MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED.bits() as f32,
+                p2,
+                p3,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+            ],
+        )
     }
 }
 
@@ -137,17 +149,29 @@ pub fn command(target_system: u8, cmd: MavCmd, params: [f32; 7]) -> MavMessage {
 
 /// Arm (or disarm) the motors.
 pub fn arm(target_system: u8, arm: bool) -> MavMessage {
-    command(target_system, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [if arm { 1.0 } else { 0.0 }, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+    command(
+        target_system,
+        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        [if arm { 1.0 } else { 0.0 }, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    )
 }
 
 /// Take off to `alt_m` above the take-off point (param7).
 pub fn takeoff(target_system: u8, alt_m: f32) -> MavMessage {
-    command(target_system, MavCmd::MAV_CMD_NAV_TAKEOFF, [0.0, 0.0, 0.0, f32::NAN, 0.0, 0.0, alt_m])
+    command(
+        target_system,
+        MavCmd::MAV_CMD_NAV_TAKEOFF,
+        [0.0, 0.0, 0.0, f32::NAN, 0.0, 0.0, alt_m],
+    )
 }
 
 /// Ask for `message_id` every `interval_us` microseconds (-1 stops it, 0 restores default).
 pub fn set_message_interval(target_system: u8, message_id: u32, interval_us: f32) -> MavMessage {
-    command(target_system, MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL, [message_id as f32, interval_us, 0.0, 0.0, 0.0, 0.0, 0.0])
+    command(
+        target_system,
+        MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+        [message_id as f32, interval_us, 0.0, 0.0, 0.0, 0.0, 0.0],
+    )
 }
 
 /// The seed drop: MAV_CMD_DO_GRIPPER, gripper 1, action 0 (GRIPPER_ACTION_RELEASE).
@@ -157,7 +181,11 @@ pub struct DropSeed;
 impl DropSeed {
     /// As a COMMAND_LONG.
     pub fn to_message(self, target_system: u8) -> MavMessage {
-        command(target_system, MavCmd::MAV_CMD_DO_GRIPPER, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+        command(
+            target_system,
+            MavCmd::MAV_CMD_DO_GRIPPER,
+            [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        )
     }
 }
 
@@ -177,7 +205,11 @@ impl Setpoint {
     /// number ever reaches an autopilot.
     pub fn sanitized(self) -> Setpoint {
         let f = |v: f32| if v.is_finite() { v } else { 0.0 };
-        Setpoint { forward_m_s: f(self.forward_m_s), yaw_rate_rad_s: f(self.yaw_rate_rad_s), climb_m_s: f(self.climb_m_s) }
+        Setpoint {
+            forward_m_s: f(self.forward_m_s),
+            yaw_rate_rad_s: f(self.yaw_rate_rad_s),
+            climb_m_s: f(self.climb_m_s),
+        }
     }
 
     /// SET_POSITION_TARGET_LOCAL_NED in BODY_NED with [`VELOCITY_YAW_RATE_MASK`]; `time_boot_ms`
@@ -255,7 +287,10 @@ pub fn parse_target(m: &SET_POSITION_TARGET_LOCAL_NED_DATA) -> Result<Target, Ta
     let pos_ignored = mask & 0x0007;
     let vel_ignored = mask & 0x0038;
     let acc_ignored = mask & 0x01C0;
-    if acc_ignored != 0x01C0 || !(pos_ignored == 0 || pos_ignored == 0x7) || !(vel_ignored == 0 || vel_ignored == 0x38) {
+    if acc_ignored != 0x01C0
+        || !(pos_ignored == 0 || pos_ignored == 0x7)
+        || !(vel_ignored == 0 || vel_ignored == 0x38)
+    {
         return Err(TargetError::UnsupportedMask(mask));
     }
     let yaw = (mask & 0x0400 == 0).then_some(m.yaw);
@@ -275,7 +310,11 @@ pub fn parse_target(m: &SET_POSITION_TARGET_LOCAL_NED_DATA) -> Result<Target, Ta
             MavFrame::MAV_FRAME_BODY_OFFSET_NED => PositionFrame::OffsetBody,
             _ => return Err(TargetError::UnsupportedFrame),
         };
-        return Ok(Target::Position { xyz_m: [m.x, m.y, m.z], frame: pf, yaw_rad: yaw });
+        return Ok(Target::Position {
+            xyz_m: [m.x, m.y, m.z],
+            frame: pf,
+            yaw_rad: yaw,
+        });
     }
     if vel_ignored != 0 {
         return Err(TargetError::UnsupportedMask(mask));
@@ -285,10 +324,16 @@ pub fn parse_target(m: &SET_POSITION_TARGET_LOCAL_NED_DATA) -> Result<Target, Ta
     }
     match frame {
         MavFrame::MAV_FRAME_LOCAL_NED | MavFrame::MAV_FRAME_LOCAL_OFFSET_NED => {
-            Ok(Target::VelocityNed { ned_m_s: [m.vx, m.vy, m.vz], yaw_rate_rad_s: yaw_rate })
+            Ok(Target::VelocityNed {
+                ned_m_s: [m.vx, m.vy, m.vz],
+                yaw_rate_rad_s: yaw_rate,
+            })
         }
         MavFrame::MAV_FRAME_BODY_NED | MavFrame::MAV_FRAME_BODY_OFFSET_NED => {
-            Ok(Target::VelocityBody { frd_m_s: [m.vx, m.vy, m.vz], yaw_rate_rad_s: yaw_rate })
+            Ok(Target::VelocityBody {
+                frd_m_s: [m.vx, m.vy, m.vz],
+                yaw_rate_rad_s: yaw_rate,
+            })
         }
         _ => Err(TargetError::UnsupportedFrame),
     }
@@ -315,17 +360,38 @@ mod tests {
 
     #[test]
     fn the_paper_setpoint_round_trips() {
-        let sp = Setpoint { forward_m_s: 5.0, yaw_rate_rad_s: -0.3, climb_m_s: 1.5 };
-        let MavMessage::SET_POSITION_TARGET_LOCAL_NED(m) = sp.to_message(3, 1234) else { panic!("wrong message") };
-        assert_eq!((m.time_boot_ms, m.target_system, m.type_mask.bits()), (1234, 3, 0x05C7));
+        let sp = Setpoint {
+            forward_m_s: 5.0,
+            yaw_rate_rad_s: -0.3,
+            climb_m_s: 1.5,
+        };
+        let MavMessage::SET_POSITION_TARGET_LOCAL_NED(m) = sp.to_message(3, 1234) else {
+            panic!("wrong message")
+        };
+        assert_eq!(
+            (m.time_boot_ms, m.target_system, m.type_mask.bits()),
+            (1234, 3, 0x05C7)
+        );
         assert_eq!(m.coordinate_frame, MavFrame::MAV_FRAME_BODY_NED);
-        assert_eq!(parse_target(&m), Ok(Target::VelocityBody { frd_m_s: [5.0, 0.0, -1.5], yaw_rate_rad_s: Some(-0.3) }));
+        assert_eq!(
+            parse_target(&m),
+            Ok(Target::VelocityBody {
+                frd_m_s: [5.0, 0.0, -1.5],
+                yaw_rate_rad_s: Some(-0.3)
+            })
+        );
     }
 
     #[test]
     fn nan_never_leaves_the_agent() {
-        let sp = Setpoint { forward_m_s: f32::NAN, yaw_rate_rad_s: f32::INFINITY, climb_m_s: 2.0 };
-        let MavMessage::SET_POSITION_TARGET_LOCAL_NED(m) = sp.to_message(1, 0) else { panic!("wrong message") };
+        let sp = Setpoint {
+            forward_m_s: f32::NAN,
+            yaw_rate_rad_s: f32::INFINITY,
+            climb_m_s: 2.0,
+        };
+        let MavMessage::SET_POSITION_TARGET_LOCAL_NED(m) = sp.to_message(1, 0) else {
+            panic!("wrong message")
+        };
         assert_eq!((m.vx, m.yaw_rate, m.vz), (0.0, 0.0, -2.0));
     }
 
@@ -334,25 +400,90 @@ mod tests {
         use MavFrame::*;
         // (frame, mask, velocity, expected)
         let cases = [
-            (MAV_FRAME_LOCAL_NED, 0x05C7, [1.0, 2.0, 3.0], Ok(Target::VelocityNed { ned_m_s: [1.0, 2.0, 3.0], yaw_rate_rad_s: Some(0.5) })),
-            (MAV_FRAME_BODY_OFFSET_NED, 0x0DC7, [1.0, 0.0, 0.0], Ok(Target::VelocityBody { frd_m_s: [1.0, 0.0, 0.0], yaw_rate_rad_s: None })),
-            (MAV_FRAME_LOCAL_NED, 0x0DF8, [0.0; 3], Ok(Target::Position { xyz_m: [10.0, 20.0, -5.0], frame: PositionFrame::LocalNed, yaw_rad: None })),
-            (MAV_FRAME_BODY_OFFSET_NED, 0x0DF8, [0.0; 3], Ok(Target::Position { xyz_m: [10.0, 20.0, -5.0], frame: PositionFrame::OffsetBody, yaw_rad: None })),
-            (MAV_FRAME_LOCAL_NED, 0x0000, [0.0; 3], Err(TargetError::UnsupportedMask(0))),
-            (MAV_FRAME_LOCAL_NED, 0x05C6, [0.0; 3], Err(TargetError::UnsupportedMask(0x05C6))),
-            (MAV_FRAME_GLOBAL, 0x05C7, [0.0; 3], Err(TargetError::UnsupportedFrame)),
-            (MAV_FRAME_BODY_NED, 0x05C7, [f32::NAN, 0.0, 0.0], Err(TargetError::NonFinite)),
+            (
+                MAV_FRAME_LOCAL_NED,
+                0x05C7,
+                [1.0, 2.0, 3.0],
+                Ok(Target::VelocityNed {
+                    ned_m_s: [1.0, 2.0, 3.0],
+                    yaw_rate_rad_s: Some(0.5),
+                }),
+            ),
+            (
+                MAV_FRAME_BODY_OFFSET_NED,
+                0x0DC7,
+                [1.0, 0.0, 0.0],
+                Ok(Target::VelocityBody {
+                    frd_m_s: [1.0, 0.0, 0.0],
+                    yaw_rate_rad_s: None,
+                }),
+            ),
+            (
+                MAV_FRAME_LOCAL_NED,
+                0x0DF8,
+                [0.0; 3],
+                Ok(Target::Position {
+                    xyz_m: [10.0, 20.0, -5.0],
+                    frame: PositionFrame::LocalNed,
+                    yaw_rad: None,
+                }),
+            ),
+            (
+                MAV_FRAME_BODY_OFFSET_NED,
+                0x0DF8,
+                [0.0; 3],
+                Ok(Target::Position {
+                    xyz_m: [10.0, 20.0, -5.0],
+                    frame: PositionFrame::OffsetBody,
+                    yaw_rad: None,
+                }),
+            ),
+            (
+                MAV_FRAME_LOCAL_NED,
+                0x0000,
+                [0.0; 3],
+                Err(TargetError::UnsupportedMask(0)),
+            ),
+            (
+                MAV_FRAME_LOCAL_NED,
+                0x05C6,
+                [0.0; 3],
+                Err(TargetError::UnsupportedMask(0x05C6)),
+            ),
+            (
+                MAV_FRAME_GLOBAL,
+                0x05C7,
+                [0.0; 3],
+                Err(TargetError::UnsupportedFrame),
+            ),
+            (
+                MAV_FRAME_BODY_NED,
+                0x05C7,
+                [f32::NAN, 0.0, 0.0],
+                Err(TargetError::NonFinite),
+            ),
         ];
         for (frame, mask, v, want) in cases {
-            assert_eq!(parse_target(&target(frame, mask, v)), want, "{frame:?} {mask:#06x}");
+            assert_eq!(
+                parse_target(&target(frame, mask, v)),
+                want,
+                "{frame:?} {mask:#06x}"
+            );
         }
     }
 
     #[test]
     fn modes_and_autopilots() {
         assert_eq!(CopterMode::settable(4), Some(CopterMode::Guided));
-        assert_eq!(CopterMode::settable(0), None, "no pilot: STABILIZE is refused");
-        assert_eq!(CopterMode::settable(17).map(CopterMode::name), Some("BRAKE"));
+        assert_eq!(
+            CopterMode::settable(0),
+            None,
+            "no pilot: STABILIZE is refused"
+        );
+        assert_eq!(
+            CopterMode::settable(17).map(CopterMode::name),
+            Some("BRAKE")
+        );
         assert_eq!(Autopilot::Px4.external_control_mode(), 6 << 16);
         assert!(Autopilot::Px4.is_external_control(px4_custom_mode(6, 0)));
         assert!(!Autopilot::Px4.is_external_control(px4_custom_mode(4, 3)));

@@ -299,9 +299,10 @@ impl FlightStep {
         let contact_possible = state.landed
             || state.pos_enu_m.z - ground_m <= 1.0 + reach_m * (1.0 + 1.5 * terrain.max_gradient());
         FlightStep {
+            // Forward is (sin, cos) in ENU for a NED yaw, right is (cos, -sin).
             sp: Vector3::new(
-                sin_y * cmd.forward_m_s,
-                cos_y * cmd.forward_m_s,
+                sin_y * cmd.forward_m_s + cos_y * cmd.right_m_s,
+                cos_y * cmd.forward_m_s - sin_y * cmd.right_m_s,
                 cmd.climb_m_s,
             ),
             yaw_rate_sp: cmd.yaw_rate_rad_s,

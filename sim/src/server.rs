@@ -22,12 +22,12 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use mavlink::MavHeader;
+use nalgebra::Vector3;
+use reforest_bridge::SimTime;
 use reforest_bridge::dialect::MavMessage;
 use reforest_bridge::frame::{self, DecodeStats, FrameDecoder};
 use reforest_bridge::geo::GeoOrigin;
 use reforest_bridge::medium::{self, RADIO_COMPONENT_ID, RadioPayload};
-use reforest_bridge::SimTime;
-use nalgebra::Vector3;
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::{TcpListener, UdpSocket};
 use tokio::sync::mpsc;
@@ -153,6 +153,12 @@ pub struct RunSummary {
     pub sim_time: SimTime,
 }
 
+/// Bytes queued for one TCP connection's writer task.
+type TcpOut = mpsc::UnboundedSender<Arc<Vec<u8>>>;
+
+/// Most GCS peers answered besides the configured destination.
+const MAX_GCS_PEERS: usize = 16;
+
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 enum Link {
     Agent(usize),
@@ -163,9 +169,20 @@ enum Link {
 
 #[derive(Debug)]
 enum Inbound {
-    Bytes { link: Link, from: SocketAddr, bytes: Vec<u8> },
-    TcpOpen { vehicle: usize, conn: u64, tx: mpsc::UnboundedSender<Arc<Vec<u8>>> },
-    TcpClosed { vehicle: usize, conn: u64 },
+    Bytes {
+        link: Link,
+        from: SocketAddr,
+        bytes: Vec<u8>,
+    },
+    TcpOpen {
+        vehicle: usize,
+        conn: u64,
+        tx: mpsc::UnboundedSender<Arc<Vec<u8>>>,
+    },
+    TcpClosed {
+        vehicle: usize,
+        conn: u64,
+    },
 }
 
 /// A bound server, ready to run.
@@ -180,7 +197,7 @@ pub struct Server {
     gcs_peers: Vec<SocketAddr>,
     radio_sock: Option<Arc<UdpSocket>>,
     radio_peers: HashMap<u8, SocketAddr>,
-    tcp_conns: Vec<Vec<(u64, mpsc::UnboundedSender<Arc<Vec<u8>>>)>>,
+    tcp_conns: Vec<Vec<(u64, TcpOut)>>,
     tcp_decoders: HashMap<(usize, u64), FrameDecoder>,
     seq: Vec<[u8; 256]>,
     radio_seq: u8,
@@ -200,7 +217,14 @@ fn spawn_udp_reader(sock: Arc<UdpSocket>, link: Link, tx: mpsc::UnboundedSender<
         loop {
             match sock.recv_from(&mut buf).await {
                 Ok((n, from)) => {
-                    if tx.send(Inbound::Bytes { link, from, bytes: buf[..n].to_vec() }).is_err() {
+                    if tx
+                        .send(Inbound::Bytes {
+                            link,
+                            from,
+                            bytes: buf[..n].to_vec(),
+                        })
+                        .is_err()
+                    {
                         return;
                     }
                 }
@@ -220,7 +244,8 @@ impl Server {
         let world = Arc::new(World::generate(&cfg.scenario.world));
         let mut scenario = cfg.scenario.clone();
         scenario.episode.steps = 100_000_000;
-        let env = Env::with_world(scenario, world).map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidInput, e.to_string()))?;
+        let env = Env::with_world(scenario, world)
+            .map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidInput, e.to_string()))?;
         let n = env.drones().len();
         let (tx, rx) = mpsc::unbounded_channel();
         let mut addrs = ServerAddrs::default();
@@ -244,10 +269,19 @@ impl Server {
                     let _ = stream.set_nodelay(true);
                     let conn = next_conn;
                     next_conn += 1;
-                    let from = stream.peer_addr().unwrap_or_else(|_| SocketAddr::from(([0, 0, 0, 0], 0)));
+                    let from = stream
+                        .peer_addr()
+                        .unwrap_or_else(|_| SocketAddr::from(([0, 0, 0, 0], 0)));
                     let (mut read, mut write) = stream.into_split();
                     let (out_tx, mut out_rx) = mpsc::unbounded_channel::<Arc<Vec<u8>>>();
-                    if tx.send(Inbound::TcpOpen { vehicle: i, conn, tx: out_tx }).is_err() {
+                    if tx
+                        .send(Inbound::TcpOpen {
+                            vehicle: i,
+                            conn,
+                            tx: out_tx,
+                        })
+                        .is_err()
+                    {
                         return;
                     }
                     tokio::spawn(async move {
@@ -268,7 +302,14 @@ impl Server {
                                 }
                                 Ok(k) => {
                                     let link = Link::Tcp(i, conn);
-                                    if tx.send(Inbound::Bytes { link, from, bytes: buf[..k].to_vec() }).is_err() {
+                                    if tx
+                                        .send(Inbound::Bytes {
+                                            link,
+                                            from,
+                                            bytes: buf[..k].to_vec(),
+                                        })
+                                        .is_err()
+                                    {
                                         return;
                                     }
                                 }
@@ -300,7 +341,9 @@ impl Server {
             Some(p) => Some(std::io::BufWriter::new(std::fs::File::create(p)?)),
             None => None,
         };
-        let vehicles = (0..n).map(|i| Vehicle::new(i, cfg.geo, cfg.unix_epoch_us)).collect();
+        let vehicles = (0..n)
+            .map(|i| Vehicle::new(i, cfg.geo, cfg.unix_epoch_us))
+            .collect();
         Ok(Server {
             env,
             vehicles,
@@ -340,7 +383,7 @@ impl Server {
         tokio::pin!(shutdown);
         // Initial telemetry so controllers see every vehicle at once.
         self.report_all_initial();
-        
+
         let dt = Duration::from_secs_f64(self.env.config().drones.decision_dt_s);
         let mut late_ticks = 0u64;
         let mut tick_time = TickTime::default();
@@ -389,7 +432,11 @@ impl Server {
                             live[i] = true;
                         }
                     }
-                    let waiting = self.vehicles.iter().zip(&live).any(|(v, &l)| l && v.last_answer_ms() != Some(frame_ms));
+                    let waiting = self
+                        .vehicles
+                        .iter()
+                        .zip(&live)
+                        .any(|(v, &l)| l && v.last_answer_ms() != Some(frame_ms));
                     let any_live = live.iter().any(|&l| l);
                     if any_live && !waiting {
                         break;
@@ -417,7 +464,7 @@ impl Server {
                 tick_time.record(t.elapsed());
             },
         }
-        
+
         if let Some(t) = self.tlog.as_mut() {
             t.flush()?;
         }
@@ -435,7 +482,9 @@ impl Server {
     }
 
     fn done(&self) -> bool {
-        self.cfg.max_steps.is_some_and(|m| self.env.step_count() >= m)
+        self.cfg
+            .max_steps
+            .is_some_and(|m| self.env.step_count() >= m)
     }
 
     fn drain_inbound(&mut self) {
@@ -448,7 +497,11 @@ impl Server {
         let now = self.env.time();
         for i in 0..self.vehicles.len() {
             let d = self.env.drones()[i].clone();
-            let view = View { drone: &d, world: self.env.world(), limits: self.env.limits() };
+            let view = View {
+                drone: &d,
+                world: self.env.world(),
+                limits: self.env.limits(),
+            };
             let frame = self.env.frames()[i];
             let mut out = std::mem::take(&mut self.pending);
             self.vehicles[i].report(now, &view, &Default::default(), &frame, &mut out);
@@ -463,7 +516,11 @@ impl Server {
         let mut controls = Vec::with_capacity(self.vehicles.len());
         for i in 0..self.vehicles.len() {
             let d = self.env.drones()[i].clone();
-            let view = View { drone: &d, world: self.env.world(), limits: self.env.limits() };
+            let view = View {
+                drone: &d,
+                world: self.env.world(),
+                limits: self.env.limits(),
+            };
             let mut out = std::mem::take(&mut self.pending);
             controls.push(self.vehicles[i].control(now, &view, &mut out));
             self.pending = out;
@@ -471,12 +528,16 @@ impl Server {
         }
         let outcomes = self.env.step_controls(&controls).drones.to_vec();
         let now = self.env.time();
-        for i in 0..self.vehicles.len() {
+        for (i, outcome) in outcomes.iter().enumerate() {
             let d = self.env.drones()[i].clone();
-            let view = View { drone: &d, world: self.env.world(), limits: self.env.limits() };
+            let view = View {
+                drone: &d,
+                world: self.env.world(),
+                limits: self.env.limits(),
+            };
             let frame = self.env.frames()[i];
             let mut out = std::mem::take(&mut self.pending);
-            self.vehicles[i].report(now, &view, &outcomes[i], &frame, &mut out);
+            self.vehicles[i].report(now, &view, outcome, &frame, &mut out);
             self.pending = out;
             self.send_pending(i);
         }
@@ -484,13 +545,24 @@ impl Server {
     }
 
     fn relay_radio(&mut self, now: SimTime) {
-        let Some(sock) = self.radio_sock.clone() else { return };
+        let Some(sock) = self.radio_sock.clone() else {
+            return;
+        };
         for (rx, inbox) in self.env.inboxes().iter().enumerate() {
-            let Some(&peer) = self.radio_peers.get(&self.vehicles[rx].sysid()) else { continue };
+            let Some(&peer) = self.radio_peers.get(&self.vehicles[rx].sysid()) else {
+                continue;
+            };
             for m in inbox {
                 let l = m.location_enu_m;
-                let msg = medium::to_message(RadioPayload::Neighbour([l.x as f32, l.y as f32, l.z as f32]), now.as_micros());
-                let header = MavHeader { system_id: u32::from(self.vehicles[m.from].sysid()), component_id: RADIO_COMPONENT_ID, sequence: self.radio_seq };
+                let msg = medium::to_message(
+                    RadioPayload::Neighbour([l.x as f32, l.y as f32, l.z as f32]),
+                    now.as_micros(),
+                );
+                let header = MavHeader {
+                    system_id: u32::from(self.vehicles[m.from].sysid()),
+                    component_id: RADIO_COMPONENT_ID,
+                    sequence: self.radio_seq,
+                };
                 self.radio_seq = self.radio_seq.wrapping_add(1);
                 self.buf.clear();
                 frame::encode(header, &msg, &mut self.buf);
@@ -504,7 +576,8 @@ impl Server {
         match inbound {
             Inbound::TcpOpen { vehicle, conn, tx } => {
                 self.tcp_conns[vehicle].push((conn, tx));
-                self.tcp_decoders.insert((vehicle, conn), FrameDecoder::new());
+                self.tcp_decoders
+                    .insert((vehicle, conn), FrameDecoder::new());
             }
             Inbound::TcpClosed { vehicle, conn } => {
                 self.tcp_conns[vehicle].retain(|(c, _)| *c != conn);
@@ -525,18 +598,21 @@ impl Server {
                             }
                         }
                     }
-                    _ => frame::decode_datagram(&bytes, &mut self.stats.decode, |h, m| msgs.push((h, m))),
+                    _ => frame::decode_datagram(&bytes, &mut self.stats.decode, |h, m| {
+                        msgs.push((h, m))
+                    }),
                 }
+                // Answer whoever talks to us, as ArduPilot's udpin does (a bounded set).
                 match link {
-                    Link::Agent(i) => {
-                        if self.agent_peer[i] != Some(from) && Some(&from) != self.cfg.agent_out.get(i) {
-                            self.agent_peer[i] = Some(from);
-                        }
+                    Link::Agent(i) if Some(&from) != self.cfg.agent_out.get(i) => {
+                        self.agent_peer[i] = Some(from)
                     }
-                    Link::Gcs => {
-                        if Some(from) != self.cfg.gcs_out && !self.gcs_peers.contains(&from) && self.gcs_peers.len() < 16 {
-                            self.gcs_peers.push(from);
-                        }
+                    Link::Gcs
+                        if Some(from) != self.cfg.gcs_out
+                            && !self.gcs_peers.contains(&from)
+                            && self.gcs_peers.len() < MAX_GCS_PEERS =>
+                    {
+                        self.gcs_peers.push(from)
                     }
                     _ => {}
                 }
@@ -564,7 +640,9 @@ impl Server {
                 }
             }
             Link::Radio => {
-                let Ok(sysid) = u8::try_from(h.system_id) else { return };
+                let Ok(sysid) = u8::try_from(h.system_id) else {
+                    return;
+                };
                 self.radio_peers.insert(sysid, from);
                 if let Some(RadioPayload::Memory(v)) = medium::from_message(m) {
                     if let Some(i) = self.vehicles.iter().position(|veh| veh.sysid() == sysid) {
@@ -583,7 +661,11 @@ impl Server {
         }
         let now = self.env.time();
         let d = self.env.drones()[i].clone();
-        let view = View { drone: &d, world: self.env.world(), limits: self.env.limits() };
+        let view = View {
+            drone: &d,
+            world: self.env.world(),
+            limits: self.env.limits(),
+        };
         let mut out = std::mem::take(&mut self.pending);
         self.vehicles[i].handle(now, h, m, &view, &mut out);
         self.pending = out;
@@ -611,7 +693,11 @@ impl Server {
         let sysid = self.vehicles[i].sysid();
         for o in &pending {
             let seq = &mut self.seq[i][usize::from(o.component)];
-            let header = MavHeader { system_id: u32::from(sysid), component_id: o.component, sequence: *seq };
+            let header = MavHeader {
+                system_id: u32::from(sysid),
+                component_id: o.component,
+                sequence: *seq,
+            };
             *seq = seq.wrapping_add(1);
             self.buf.clear();
             frame::encode(header, &o.msg, &mut self.buf);
@@ -644,7 +730,6 @@ impl Server {
         pending.clear();
         self.pending = pending;
     }
-
 }
 
 #[derive(Debug, Default)]

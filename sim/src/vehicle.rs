@@ -26,13 +26,14 @@
 use mavlink::MavHeader;
 use nalgebra::Vector3;
 use reforest_bridge::dialect::{
-    AUTOPILOT_VERSION_DATA, ATTITUDE_DATA, BATTERY_STATUS_DATA, COMMAND_ACK_DATA, DISTANCE_SENSOR_DATA,
-    EXTENDED_SYS_STATE_DATA, GLOBAL_POSITION_INT_DATA, HEARTBEAT_DATA, HOME_POSITION_DATA, LOCAL_POSITION_NED_DATA,
-    MISSION_ACK_DATA, MISSION_COUNT_DATA, MavAutopilot, MavBatteryFunction, MavBatteryType, MavCmd,
-    MavDataStream, MavDistanceSensor, MavLandedState, MavMessage, MavMissionResult, MavModeFlag, MavParamType,
-    MavProtocolCapability, MavResult, MavSensorOrientation, MavSeverity, MavState, MavSysStatusSensor, MavType,
-    MavVtolState, NAMED_VALUE_INT_DATA, PARAM_VALUE_DATA, STATUSTEXT_DATA, SYS_STATUS_DATA, SYSTEM_TIME_DATA,
-    TERRAIN_REPORT_DATA, TIMESYNC_DATA,
+    ATTITUDE_DATA, AUTOPILOT_VERSION_DATA, BATTERY_STATUS_DATA, COMMAND_ACK_DATA,
+    DISTANCE_SENSOR_DATA, EXTENDED_SYS_STATE_DATA, GLOBAL_POSITION_INT_DATA, HEARTBEAT_DATA,
+    HOME_POSITION_DATA, LOCAL_POSITION_NED_DATA, MISSION_ACK_DATA, MISSION_COUNT_DATA,
+    MavAutopilot, MavBatteryFunction, MavBatteryType, MavCmd, MavDataStream, MavDistanceSensor,
+    MavLandedState, MavMessage, MavMissionResult, MavModeFlag, MavParamType, MavProtocolCapability,
+    MavResult, MavSensorOrientation, MavSeverity, MavState, MavSysStatusSensor, MavType,
+    MavVtolState, NAMED_VALUE_INT_DATA, PARAM_VALUE_DATA, STATUSTEXT_DATA, SYS_STATUS_DATA,
+    SYSTEM_TIME_DATA, TERRAIN_REPORT_DATA, TIMESYNC_DATA,
 };
 use reforest_bridge::geo::{GeoOrigin, enu_to_ned};
 use reforest_bridge::image::{CAMERA_COMPONENT_ID, IMAGE_BYTES, encode_image, quantize};
@@ -143,7 +144,12 @@ struct Stream {
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Guided {
     /// Body-frame velocity (forward, right, up), m/s, and yaw rate.
-    Velocity { forward: f64, right: f64, up: f64, yaw_rate: f64 },
+    Velocity {
+        forward: f64,
+        right: f64,
+        up: f64,
+        yaw_rate: f64,
+    },
     /// Earth-frame velocity, ENU m/s, and yaw rate.
     VelocityEnu { enu: Vector3<f64>, yaw_rate: f64 },
     /// A point to fly to, ENU m, and a heading to hold.
@@ -177,16 +183,25 @@ pub struct Vehicle {
 }
 
 fn ack(command: MavCmd, result: MavResult) -> Outgoing {
-    Outgoing { component: AUTOPILOT_COMPONENT_ID, msg: MavMessage::COMMAND_ACK(COMMAND_ACK_DATA { command, result }) }
+    Outgoing {
+        component: AUTOPILOT_COMPONENT_ID,
+        msg: MavMessage::COMMAND_ACK(COMMAND_ACK_DATA { command, result }),
+    }
 }
 
 fn autopilot(msg: MavMessage) -> Outgoing {
-    Outgoing { component: AUTOPILOT_COMPONENT_ID, msg }
+    Outgoing {
+        component: AUTOPILOT_COMPONENT_ID,
+        msg,
+    }
 }
 
 /// A STATUSTEXT from the autopilot.
 pub fn status_text(severity: MavSeverity, text: &str) -> Outgoing {
-    autopilot(MavMessage::STATUSTEXT(STATUSTEXT_DATA { severity, text: text.into() }))
+    autopilot(MavMessage::STATUSTEXT(STATUSTEXT_DATA {
+        severity,
+        text: text.into(),
+    }))
 }
 
 impl Vehicle {
@@ -209,7 +224,14 @@ impl Vehicle {
             on_ground_since: None,
             drop_requested: false,
             last_answer_ms: None,
-            streams: STREAMS.iter().map(|&(id, interval_us)| Stream { id, interval_us, next_due: SimTime::ZERO }).collect(),
+            streams: STREAMS
+                .iter()
+                .map(|&(id, interval_us)| Stream {
+                    id,
+                    interval_us,
+                    next_due: SimTime::ZERO,
+                })
+                .collect(),
             once: Vec::new(),
             next_heartbeat: SimTime::ZERO,
             geo,
@@ -250,18 +272,30 @@ impl Vehicle {
             None | Some(0) => true,
             Some(s) => s == self.sysid(),
         };
-        let component_ok = matches!(msg.target_component_id(), None | Some(0) | Some(AUTOPILOT_COMPONENT_ID));
+        let component_ok = matches!(
+            msg.target_component_id(),
+            None | Some(0) | Some(AUTOPILOT_COMPONENT_ID)
+        );
         system_ok && component_ok
     }
 
     /// Handles one received message at `now`; replies go to `out`.
-    pub fn handle(&mut self, now: SimTime, from: &MavHeader, msg: &MavMessage, view: &View<'_>, out: &mut Vec<Outgoing>) {
+    pub fn handle(
+        &mut self,
+        now: SimTime,
+        from: &MavHeader,
+        msg: &MavMessage,
+        view: &View<'_>,
+        out: &mut Vec<Outgoing>,
+    ) {
         self.stats.messages += 1;
         match msg {
             MavMessage::HEARTBEAT(h) => {
                 let is_vehicle = !matches!(
                     h.mavtype,
-                    MavType::MAV_TYPE_GCS | MavType::MAV_TYPE_ONBOARD_CONTROLLER | MavType::MAV_TYPE_GENERIC
+                    MavType::MAV_TYPE_GCS
+                        | MavType::MAV_TYPE_ONBOARD_CONTROLLER
+                        | MavType::MAV_TYPE_GENERIC
                 );
                 if from.system_id != u32::from(self.sysid()) && !is_vehicle {
                     self.last_controller_heartbeat = Some(now);
@@ -269,12 +303,16 @@ impl Vehicle {
                 }
             }
             MavMessage::COMMAND_LONG(c) => {
-                let p = [c.param1, c.param2, c.param3, c.param4, c.param5, c.param6, c.param7];
+                let p = [
+                    c.param1, c.param2, c.param3, c.param4, c.param5, c.param6, c.param7,
+                ];
                 let r = self.command(now, c.command, p, view, out);
                 out.push(ack(c.command, r));
             }
             MavMessage::COMMAND_INT(c) => {
-                let p = [c.param1, c.param2, c.param3, c.param4, c.x as f32, c.y as f32, c.z];
+                let p = [
+                    c.param1, c.param2, c.param3, c.param4, c.x as f32, c.y as f32, c.z,
+                ];
                 let r = self.command(now, c.command, p, view, out);
                 out.push(ack(c.command, r));
             }
@@ -305,7 +343,12 @@ impl Vehicle {
                 }
             }
             MavMessage::PARAM_SET(s) => {
-                let name = s.param_id.to_str().unwrap_or("").trim_end_matches('\0').to_string();
+                let name = s
+                    .param_id
+                    .to_str()
+                    .unwrap_or("")
+                    .trim_end_matches('\0')
+                    .to_string();
                 match self.params.set(&name, s.param_value) {
                     Ok((i, _)) => out.push(self.param_value(i)),
                     Err(_) => {
@@ -316,24 +359,37 @@ impl Vehicle {
                     }
                 }
             }
-            MavMessage::MISSION_REQUEST_LIST(_) => out.push(autopilot(MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
-                count: 0,
-                target_system: from.system_id as u8,
-                target_component: from.component_id,
-            }))),
+            MavMessage::MISSION_REQUEST_LIST(_) => {
+                out.push(autopilot(MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
+                    count: 0,
+                    target_system: from.system_id as u8,
+                    target_component: from.component_id,
+                })))
+            }
             MavMessage::MISSION_COUNT(c) => {
-                let result = if c.count == 0 { MavMissionResult::MAV_MISSION_ACCEPTED } else { MavMissionResult::MAV_MISSION_UNSUPPORTED };
+                let result = if c.count == 0 {
+                    MavMissionResult::MAV_MISSION_ACCEPTED
+                } else {
+                    MavMissionResult::MAV_MISSION_UNSUPPORTED
+                };
                 out.push(self.mission_ack(from, result));
             }
-            MavMessage::MISSION_CLEAR_ALL(_) => out.push(self.mission_ack(from, MavMissionResult::MAV_MISSION_ACCEPTED)),
+            MavMessage::MISSION_CLEAR_ALL(_) => {
+                out.push(self.mission_ack(from, MavMissionResult::MAV_MISSION_ACCEPTED))
+            }
             MavMessage::MISSION_REQUEST_INT(_) | MavMessage::MISSION_REQUEST(_) => {
                 out.push(self.mission_ack(from, MavMissionResult::MAV_MISSION_INVALID_SEQUENCE))
             }
             MavMessage::TIMESYNC(t) if t.tc1 == 0 => {
                 let now_ns = now.as_micros() as i64 * 1000;
-                out.push(autopilot(MavMessage::TIMESYNC(TIMESYNC_DATA { tc1: now_ns, ts1: t.ts1 })));
+                out.push(autopilot(MavMessage::TIMESYNC(TIMESYNC_DATA {
+                    tc1: now_ns,
+                    ts1: t.ts1,
+                })));
             }
-            MavMessage::REQUEST_DATA_STREAM(r) => self.request_data_stream(now, r.req_stream_id, r.req_message_rate, r.start_stop),
+            MavMessage::REQUEST_DATA_STREAM(r) => {
+                self.request_data_stream(now, r.req_stream_id, r.req_message_rate, r.start_stop)
+            }
             MavMessage::FILE_TRANSFER_PROTOCOL(f) => {
                 // No MAVLink FTP here: a NAK "unknown command" at once makes MAVProxy and QGC
                 // fall back to the parameter protocol instead of timing out.
@@ -345,12 +401,14 @@ impl Vehicle {
                 payload[4] = 1; // size of the error data
                 payload[5] = f.payload[3]; // the request's opcode
                 payload[12] = FTP_ERROR_UNKNOWN_COMMAND;
-                out.push(autopilot(MavMessage::FILE_TRANSFER_PROTOCOL(reforest_bridge::dialect::FILE_TRANSFER_PROTOCOL_DATA {
-                    target_network: 0,
-                    target_system: from.system_id as u8,
-                    target_component: from.component_id,
-                    payload,
-                })));
+                out.push(autopilot(MavMessage::FILE_TRANSFER_PROTOCOL(
+                    reforest_bridge::dialect::FILE_TRANSFER_PROTOCOL_DATA {
+                        target_network: 0,
+                        target_system: from.system_id as u8,
+                        target_component: from.component_id,
+                        payload,
+                    },
+                )));
             }
             _ => self.stats.unhandled += 1,
         }
@@ -378,18 +436,32 @@ impl Vehicle {
             param_count: all.len() as u16,
             param_index: i as u16,
             param_id: p.name.into(),
-            param_type: if p.integer { MavParamType::MAV_PARAM_TYPE_INT32 } else { MavParamType::MAV_PARAM_TYPE_REAL32 },
+            param_type: if p.integer {
+                MavParamType::MAV_PARAM_TYPE_INT32
+            } else {
+                MavParamType::MAV_PARAM_TYPE_REAL32
+            },
         }))
     }
 
-    fn command(&mut self, now: SimTime, cmd: MavCmd, p: [f32; 7], view: &View<'_>, out: &mut Vec<Outgoing>) -> MavResult {
+    fn command(
+        &mut self,
+        now: SimTime,
+        cmd: MavCmd,
+        p: [f32; 7],
+        view: &View<'_>,
+        out: &mut Vec<Outgoing>,
+    ) -> MavResult {
         use MavResult::*;
         self.stats.commands += 1;
         let d = view.drone;
         let landed = d.flight.landed;
         let r = match cmd {
             MavCmd::MAV_CMD_COMPONENT_ARM_DISARM if p[0] == 1.0 => {
-                let armable = matches!(self.mode, CopterMode::Guided | CopterMode::Loiter | CopterMode::Brake);
+                let armable = matches!(
+                    self.mode,
+                    CopterMode::Guided | CopterMode::Loiter | CopterMode::Brake
+                );
                 if self.armed {
                     MAV_RESULT_ACCEPTED
                 } else if !landed || !armable || self.down || d.battery_units == 0 {
@@ -411,7 +483,12 @@ impl Vehicle {
             }
             MavCmd::MAV_CMD_NAV_TAKEOFF => {
                 let alt = f64::from(p[6]);
-                if self.armed && landed && self.mode == CopterMode::Guided && alt.is_finite() && alt > 0.0 {
+                if self.armed
+                    && landed
+                    && self.mode == CopterMode::Guided
+                    && alt.is_finite()
+                    && alt > 0.0
+                {
                     let ground = d.flight.pos_enu_m.z - d.agl_m;
                     self.takeoff_z = Some(ground + alt.min(view.limits.ceiling_agl_m));
                     self.hold = Some((d.flight.pos_enu_m, d.flight.yaw_rad));
@@ -422,9 +499,14 @@ impl Vehicle {
                 }
             }
             MavCmd::MAV_CMD_NAV_LAND => self.set_mode(CopterMode::Land.number(), now, view),
-            MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH => self.set_mode(CopterMode::Rtl.number(), now, view),
+            MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH => {
+                self.set_mode(CopterMode::Rtl.number(), now, view)
+            }
             MavCmd::MAV_CMD_DO_SET_MODE => {
-                if p[0] as u8 & MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED.bits() != 0 && p[1].is_finite() && p[1] >= 0.0 {
+                if p[0] as u8 & MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED.bits() != 0
+                    && p[1].is_finite()
+                    && p[1] >= 0.0
+                {
                     self.set_mode(p[1] as u32, now, view)
                 } else {
                     MAV_RESULT_FAILED
@@ -449,7 +531,11 @@ impl Vehicle {
             MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL => self.set_interval(now, p[0], p[1]),
             MavCmd::MAV_CMD_REQUEST_MESSAGE => {
                 let id = p[0] as u32;
-                if p[0] >= 0.0 && (id == MSG_AUTOPILOT_VERSION || id == MSG_HEARTBEAT || STREAMS.iter().any(|&(s, _)| s == id)) {
+                if p[0] >= 0.0
+                    && (id == MSG_AUTOPILOT_VERSION
+                        || id == MSG_HEARTBEAT
+                        || STREAMS.iter().any(|&(s, _)| s == id))
+                {
                     self.once.push(id);
                     MAV_RESULT_ACCEPTED
                 } else {
@@ -471,12 +557,17 @@ impl Vehicle {
             self.armed = false;
             self.takeoff_z = None;
             self.guided = None;
-            out.push(status_text(MavSeverity::MAV_SEVERITY_INFO, "Disarming motors"));
+            out.push(status_text(
+                MavSeverity::MAV_SEVERITY_INFO,
+                "Disarming motors",
+            ));
         }
     }
 
     fn set_mode(&mut self, number: u32, _now: SimTime, view: &View<'_>) -> MavResult {
-        let Some(mode) = CopterMode::settable(number) else { return MavResult::MAV_RESULT_FAILED };
+        let Some(mode) = CopterMode::settable(number) else {
+            return MavResult::MAV_RESULT_FAILED;
+        };
         let f = &view.drone.flight;
         if mode != self.mode {
             self.mode = mode;
@@ -488,7 +579,12 @@ impl Vehicle {
         MavResult::MAV_RESULT_ACCEPTED
     }
 
-    fn setpoint(&mut self, now: SimTime, t: &reforest_bridge::dialect::SET_POSITION_TARGET_LOCAL_NED_DATA, view: &View<'_>) {
+    fn setpoint(
+        &mut self,
+        now: SimTime,
+        t: &reforest_bridge::dialect::SET_POSITION_TARGET_LOCAL_NED_DATA,
+        view: &View<'_>,
+    ) {
         let f = &view.drone.flight;
         if self.mode != CopterMode::Guided || f.landed || self.takeoff_z.is_some() || !self.armed {
             self.stats.setpoints_refused += 1;
@@ -499,18 +595,36 @@ impl Vehicle {
             return;
         };
         let g = match target {
-            Target::VelocityBody { frd_m_s, yaw_rate_rad_s } => Guided::Velocity {
+            Target::VelocityBody {
+                frd_m_s,
+                yaw_rate_rad_s,
+            } => Guided::Velocity {
                 forward: f64::from(frd_m_s[0]),
                 right: f64::from(frd_m_s[1]),
                 up: -f64::from(frd_m_s[2]),
                 yaw_rate: f64::from(yaw_rate_rad_s.unwrap_or(0.0)),
             },
-            Target::VelocityNed { ned_m_s, yaw_rate_rad_s } => Guided::VelocityEnu {
-                enu: Vector3::new(f64::from(ned_m_s[1]), f64::from(ned_m_s[0]), -f64::from(ned_m_s[2])),
+            Target::VelocityNed {
+                ned_m_s,
+                yaw_rate_rad_s,
+            } => Guided::VelocityEnu {
+                enu: Vector3::new(
+                    f64::from(ned_m_s[1]),
+                    f64::from(ned_m_s[0]),
+                    -f64::from(ned_m_s[2]),
+                ),
                 yaw_rate: f64::from(yaw_rate_rad_s.unwrap_or(0.0)),
             },
-            Target::Position { xyz_m, frame, yaw_rad } => {
-                let v = Vector3::new(f64::from(xyz_m[1]), f64::from(xyz_m[0]), -f64::from(xyz_m[2]));
+            Target::Position {
+                xyz_m,
+                frame,
+                yaw_rad,
+            } => {
+                let v = Vector3::new(
+                    f64::from(xyz_m[1]),
+                    f64::from(xyz_m[0]),
+                    -f64::from(xyz_m[2]),
+                );
                 let enu = match frame {
                     PositionFrame::LocalNed => v,
                     PositionFrame::OffsetNed => f.pos_enu_m + v,
@@ -521,7 +635,10 @@ impl Vehicle {
                         f.pos_enu_m + Vector3::new(s * fwd + c * right, c * fwd - s * right, v.z)
                     }
                 };
-                Guided::Position { enu, yaw: yaw_rad.map(f64::from) }
+                Guided::Position {
+                    enu,
+                    yaw: yaw_rad.map(f64::from),
+                }
             }
         };
         self.guided = Some((g, now));
@@ -529,8 +646,16 @@ impl Vehicle {
     }
 
     fn set_interval(&mut self, now: SimTime, id: f32, interval_us: f32) -> MavResult {
-        let Some(stream) = self.streams.iter_mut().find(|s| id >= 0.0 && s.id == id as u32) else {
-            return if id as u32 == MSG_HEARTBEAT { MavResult::MAV_RESULT_ACCEPTED } else { MavResult::MAV_RESULT_FAILED };
+        let Some(stream) = self
+            .streams
+            .iter_mut()
+            .find(|s| id >= 0.0 && s.id == id as u32)
+        else {
+            return if id as u32 == MSG_HEARTBEAT {
+                MavResult::MAV_RESULT_ACCEPTED
+            } else {
+                MavResult::MAV_RESULT_FAILED
+            };
         };
         if !interval_us.is_finite() {
             return MavResult::MAV_RESULT_FAILED;
@@ -538,7 +663,10 @@ impl Vehicle {
         stream.interval_us = if interval_us < 0.0 {
             None
         } else if interval_us == 0.0 {
-            STREAMS.iter().find(|&&(s, _)| s == stream.id).and_then(|&(_, d)| d)
+            STREAMS
+                .iter()
+                .find(|&&(s, _)| s == stream.id)
+                .and_then(|&(_, d)| d)
         } else {
             Some(interval_us as u64)
         };
@@ -577,11 +705,17 @@ impl Vehicle {
 
         // Failsafes.
         if self.armed && !f.landed {
-            let fs_timeout = SimDuration::from_secs_f64(f64::from(self.params.get("FS_GCS_TIMEOUT")));
-            let lost = self.last_controller_heartbeat.is_some_and(|t| now.saturating_since(t) > fs_timeout);
+            let fs_timeout =
+                SimDuration::from_secs_f64(f64::from(self.params.get("FS_GCS_TIMEOUT")));
+            let lost = self
+                .last_controller_heartbeat
+                .is_some_and(|t| now.saturating_since(t) > fs_timeout);
             if lost && !self.gcs_failsafe && self.params.get("FS_GCS_ENABLE") != 0.0 {
                 self.gcs_failsafe = true;
-                out.push(status_text(MavSeverity::MAV_SEVERITY_CRITICAL, "GCS Failsafe: RTL"));
+                out.push(status_text(
+                    MavSeverity::MAV_SEVERITY_CRITICAL,
+                    "GCS Failsafe: RTL",
+                ));
                 if !matches!(self.mode, CopterMode::Rtl | CopterMode::Land) {
                     self.set_mode(CopterMode::Rtl.number(), now, view);
                 }
@@ -590,7 +724,10 @@ impl Vehicle {
         let remaining_mah = d.battery_frac() * f64::from(self.params.get("BATT_CAPACITY"));
         if !self.battery_low && remaining_mah <= f64::from(self.params.get("BATT_LOW_MAH")) {
             self.battery_low = true;
-            out.push(status_text(MavSeverity::MAV_SEVERITY_CRITICAL, "Battery low"));
+            out.push(status_text(
+                MavSeverity::MAV_SEVERITY_CRITICAL,
+                "Battery low",
+            ));
             if self.armed && !f.landed {
                 match self.params.get("BATT_FS_LOW_ACT") as u8 {
                     1 if self.mode != CopterMode::Land => {
@@ -608,7 +745,8 @@ impl Vehicle {
 
         // On the ground: auto-disarm, and the end of a landing.
         if self.armed && f.landed && self.takeoff_z.is_none() {
-            let landing = self.mode == CopterMode::Land || (self.mode == CopterMode::Rtl && self.rtl == RtlPhase::Land);
+            let landing = self.mode == CopterMode::Land
+                || (self.mode == CopterMode::Rtl && self.rtl == RtlPhase::Land);
             let since = *self.on_ground_since.get_or_insert(now);
             let delay = f64::from(self.params.get("DISARM_DELAY"));
             if landing || (delay > 0.0 && now.saturating_since(since).as_secs_f64() >= delay) {
@@ -619,8 +757,19 @@ impl Vehicle {
         }
 
         let drop_seed = std::mem::take(&mut self.drop_requested);
-        let command = if self.armed { self.flight_command(now, view) } else { Command { climb_m_s: -1.0, ..Command::default() } };
-        Control { command, drop_seed, save_location: false }
+        let command = if self.armed {
+            self.flight_command(now, view)
+        } else {
+            Command {
+                climb_m_s: -1.0,
+                ..Command::default()
+            }
+        };
+        Control {
+            command,
+            drop_seed,
+            save_location: false,
+        }
     }
 
     fn flight_command(&mut self, now: SimTime, view: &View<'_>) -> Command {
@@ -630,7 +779,10 @@ impl Vehicle {
         let here = (stopping_point(f), f.yaw_rad);
         let cm = |name: &str| f64::from(self.params.get(name)) / 100.0;
         match self.mode {
-            CopterMode::Stabilize => Command { climb_m_s: -1.0, ..Command::default() },
+            CopterMode::Stabilize => Command {
+                climb_m_s: -1.0,
+                ..Command::default()
+            },
             CopterMode::Guided => {
                 if let Some(z) = self.takeoff_z {
                     let (hold, yaw) = *self.hold.get_or_insert(here);
@@ -638,55 +790,128 @@ impl Vehicle {
                         self.takeoff_z = None;
                         self.hold = Some((Vector3::new(hold.x, hold.y, z), yaw));
                     }
-                    return goto(d, Vector3::new(hold.x, hold.y, z), Some(yaw), cm("WPNAV_SPEED"), cm("WPNAV_SPEED_UP"), cm("WPNAV_SPEED_DN"), lim);
+                    return goto(
+                        d,
+                        Vector3::new(hold.x, hold.y, z),
+                        Some(yaw),
+                        cm("WPNAV_SPEED"),
+                        cm("WPNAV_SPEED_UP"),
+                        cm("WPNAV_SPEED_DN"),
+                        lim,
+                    );
                 }
-                let timeout = SimDuration::from_secs_f64(f64::from(self.params.get("GUID_TIMEOUT")));
+                let timeout =
+                    SimDuration::from_secs_f64(f64::from(self.params.get("GUID_TIMEOUT")));
                 match self.guided {
                     Some((g, at)) if now.saturating_since(at) <= timeout => {
                         self.hold = None;
-                        guided_command(d, g, cm("WPNAV_SPEED"), cm("WPNAV_SPEED_UP"), cm("WPNAV_SPEED_DN"), lim)
+                        guided_command(
+                            d,
+                            g,
+                            cm("WPNAV_SPEED"),
+                            cm("WPNAV_SPEED_UP"),
+                            cm("WPNAV_SPEED_DN"),
+                            lim,
+                        )
                     }
                     _ => {
                         // No setpoint, or it timed out: brake and hold where it stopped.
                         self.guided = None;
                         let (p, yaw) = *self.hold.get_or_insert(here);
-                        goto(d, p, Some(yaw), cm("WPNAV_SPEED"), cm("WPNAV_SPEED_UP"), cm("WPNAV_SPEED_DN"), lim)
+                        goto(
+                            d,
+                            p,
+                            Some(yaw),
+                            cm("WPNAV_SPEED"),
+                            cm("WPNAV_SPEED_UP"),
+                            cm("WPNAV_SPEED_DN"),
+                            lim,
+                        )
                     }
                 }
             }
             CopterMode::Loiter | CopterMode::Brake => {
                 let (p, yaw) = *self.hold.get_or_insert(here);
-                goto(d, p, Some(yaw), cm("WPNAV_SPEED"), cm("WPNAV_SPEED_UP"), cm("WPNAV_SPEED_DN"), lim)
+                goto(
+                    d,
+                    p,
+                    Some(yaw),
+                    cm("WPNAV_SPEED"),
+                    cm("WPNAV_SPEED_UP"),
+                    cm("WPNAV_SPEED_DN"),
+                    lim,
+                )
             }
             CopterMode::Land => {
                 let (p, yaw) = *self.hold.get_or_insert(here);
-                let mut c = goto(d, Vector3::new(p.x, p.y, f.pos_enu_m.z), Some(yaw), cm("WPNAV_SPEED"), 0.0, 0.0, lim);
+                let mut c = goto(
+                    d,
+                    Vector3::new(p.x, p.y, f.pos_enu_m.z),
+                    Some(yaw),
+                    cm("WPNAV_SPEED"),
+                    0.0,
+                    0.0,
+                    lim,
+                );
                 c.climb_m_s = -land_speed(d, cm("LAND_SPEED"), cm("WPNAV_SPEED_DN"));
                 c
             }
             CopterMode::Rtl => {
                 let home = view.world.station.pos_enu_m;
                 let ground = f.pos_enu_m.z - d.agl_m;
-                let rtl_z = (home.z + cm("RTL_ALT")).max(f.pos_enu_m.z).max(ground + 2.0);
+                let rtl_z = (home.z + cm("RTL_ALT"))
+                    .max(f.pos_enu_m.z)
+                    .max(ground + 2.0);
                 let h = (f.pos_enu_m.xy() - home.xy()).norm();
                 match self.rtl {
                     RtlPhase::Climb => {
-                        if f.pos_enu_m.z >= home.z + cm("RTL_ALT") - TAKEOFF_DONE_M || h < RTL_ARRIVED_M {
+                        if f.pos_enu_m.z >= home.z + cm("RTL_ALT") - TAKEOFF_DONE_M
+                            || h < RTL_ARRIVED_M
+                        {
                             self.rtl = RtlPhase::Return;
                             self.hold = Some((Vector3::new(home.x, home.y, rtl_z), f.yaw_rad));
                         }
-                        goto(d, Vector3::new(f.pos_enu_m.x, f.pos_enu_m.y, home.z + cm("RTL_ALT")), Some(f.yaw_rad), 0.0, cm("WPNAV_SPEED_UP"), 0.0, lim)
+                        goto(
+                            d,
+                            Vector3::new(f.pos_enu_m.x, f.pos_enu_m.y, home.z + cm("RTL_ALT")),
+                            Some(f.yaw_rad),
+                            0.0,
+                            cm("WPNAV_SPEED_UP"),
+                            0.0,
+                            lim,
+                        )
                     }
                     RtlPhase::Return => {
-                        let z = self.hold.map(|(p, _)| p.z).unwrap_or(rtl_z).max(ground + 2.0);
+                        let z = self
+                            .hold
+                            .map(|(p, _)| p.z)
+                            .unwrap_or(rtl_z)
+                            .max(ground + 2.0);
                         if h < RTL_ARRIVED_M {
                             self.rtl = RtlPhase::Land;
-                            self.hold = Some((Vector3::new(home.x, home.y, f.pos_enu_m.z), f.yaw_rad));
+                            self.hold =
+                                Some((Vector3::new(home.x, home.y, f.pos_enu_m.z), f.yaw_rad));
                         }
-                        goto(d, Vector3::new(home.x, home.y, z), None, cm("WPNAV_SPEED"), cm("WPNAV_SPEED_UP"), cm("WPNAV_SPEED_DN"), lim)
+                        goto(
+                            d,
+                            Vector3::new(home.x, home.y, z),
+                            None,
+                            cm("WPNAV_SPEED"),
+                            cm("WPNAV_SPEED_UP"),
+                            cm("WPNAV_SPEED_DN"),
+                            lim,
+                        )
                     }
                     RtlPhase::Land => {
-                        let mut c = goto(d, Vector3::new(home.x, home.y, f.pos_enu_m.z), Some(f.yaw_rad), cm("WPNAV_SPEED"), 0.0, 0.0, lim);
+                        let mut c = goto(
+                            d,
+                            Vector3::new(home.x, home.y, f.pos_enu_m.z),
+                            Some(f.yaw_rad),
+                            cm("WPNAV_SPEED"),
+                            0.0,
+                            0.0,
+                            lim,
+                        );
                         c.climb_m_s = -land_speed(d, cm("LAND_SPEED"), cm("WPNAV_SPEED_DN"));
                         c
                     }
@@ -697,24 +922,41 @@ impl Vehicle {
 
     /// Telemetry and events after a step whose outcome for this drone was `step`, at the
     /// new time `now`; `frame` is the drone's camera frame.
-    pub fn report(&mut self, now: SimTime, view: &View<'_>, step: &DroneStep, frame: &Frame, out: &mut Vec<Outgoing>) {
+    pub fn report(
+        &mut self,
+        now: SimTime,
+        view: &View<'_>,
+        step: &DroneStep,
+        frame: &Frame,
+        out: &mut Vec<Outgoing>,
+    ) {
         if step.dropped {
             out.push(status_text(MavSeverity::MAV_SEVERITY_INFO, "Seed released"));
         }
         if step.serviced {
-            out.push(status_text(MavSeverity::MAV_SEVERITY_INFO, "Serviced at station: battery full, seed loaded"));
+            out.push(status_text(
+                MavSeverity::MAV_SEVERITY_INFO,
+                "Serviced at station: battery full, seed loaded",
+            ));
         }
         match step.terminal {
-            Some(Terminal::OutOfEnergy) => {
-                out.push(status_text(MavSeverity::MAV_SEVERITY_EMERGENCY, "Battery depleted: forced landing"))
-            }
-            Some(Terminal::Crashed) => out.push(status_text(MavSeverity::MAV_SEVERITY_EMERGENCY, "Crash: vehicle down")),
+            Some(Terminal::OutOfEnergy) => out.push(status_text(
+                MavSeverity::MAV_SEVERITY_EMERGENCY,
+                "Battery depleted: forced landing",
+            )),
+            Some(Terminal::Crashed) => out.push(status_text(
+                MavSeverity::MAV_SEVERITY_EMERGENCY,
+                "Crash: vehicle down",
+            )),
             None => {}
         }
         if now >= self.next_heartbeat {
             self.next_heartbeat = now + SimDuration::from_micros(1_000_000);
             out.push(autopilot(self.heartbeat()));
-            out.push(Outgoing { component: CAMERA_COMPONENT_ID, msg: camera_heartbeat() });
+            out.push(Outgoing {
+                component: CAMERA_COMPONENT_ID,
+                msg: camera_heartbeat(),
+            });
         }
         let once = std::mem::take(&mut self.once);
         for id in once {
@@ -724,7 +966,9 @@ impl Vehicle {
         }
         for i in 0..self.streams.len() {
             let s = self.streams[i];
-            let Some(interval) = s.interval_us else { continue };
+            let Some(interval) = s.interval_us else {
+                continue;
+            };
             if now < s.next_due {
                 continue;
             }
@@ -743,14 +987,21 @@ impl Vehicle {
                 *p = quantize(*v);
             }
             for msg in encode_image(&px) {
-                out.push(Outgoing { component: CAMERA_COMPONENT_ID, msg });
+                out.push(Outgoing {
+                    component: CAMERA_COMPONENT_ID,
+                    msg,
+                });
             }
         }
     }
 
     fn heartbeat(&self) -> MavMessage {
-        let mut base = MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | MavModeFlag::MAV_MODE_FLAG_STABILIZE_ENABLED;
-        if matches!(self.mode, CopterMode::Guided | CopterMode::Rtl | CopterMode::Land) {
+        let mut base = MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+            | MavModeFlag::MAV_MODE_FLAG_STABILIZE_ENABLED;
+        if matches!(
+            self.mode,
+            CopterMode::Guided | CopterMode::Rtl | CopterMode::Land
+        ) {
             base |= MavModeFlag::MAV_MODE_FLAG_GUIDED_ENABLED;
         }
         if self.armed {
@@ -810,7 +1061,10 @@ impl Vehicle {
                     ..Default::default()
                 })
             }
-            2 => MavMessage::SYSTEM_TIME(SYSTEM_TIME_DATA { time_unix_usec: self.unix_epoch_us + now.as_micros(), time_boot_ms: ms }),
+            2 => MavMessage::SYSTEM_TIME(SYSTEM_TIME_DATA {
+                time_unix_usec: self.unix_epoch_us + now.as_micros(),
+                time_boot_ms: ms,
+            }),
             30 => {
                 let (s, c) = libm::sincos(f.yaw_rad);
                 let a = f.accel_enu_m_s2;
@@ -836,7 +1090,9 @@ impl Vehicle {
             }),
             33 => {
                 let (lat, lon, alt) = self.geo.to_global_int([p.x, p.y, p.z]);
-                let hdg = (wrap_pi(f.yaw_rad).to_degrees().rem_euclid(360.0) * 100.0).round() as u16 % 36000;
+                let hdg = (wrap_pi(f.yaw_rad).to_degrees().rem_euclid(360.0) * 100.0).round()
+                    as u16
+                    % 36000;
                 MavMessage::GLOBAL_POSITION_INT(GLOBAL_POSITION_INT_DATA {
                     time_boot_ms: ms,
                     lat,
@@ -905,14 +1161,23 @@ impl Vehicle {
                     MavLandedState::MAV_LANDED_STATE_ON_GROUND
                 } else if self.takeoff_z.is_some() {
                     MavLandedState::MAV_LANDED_STATE_TAKEOFF
-                } else if self.mode == CopterMode::Land || (self.mode == CopterMode::Rtl && self.rtl == RtlPhase::Land) {
+                } else if self.mode == CopterMode::Land
+                    || (self.mode == CopterMode::Rtl && self.rtl == RtlPhase::Land)
+                {
                     MavLandedState::MAV_LANDED_STATE_LANDING
                 } else {
                     MavLandedState::MAV_LANDED_STATE_IN_AIR
                 };
-                MavMessage::EXTENDED_SYS_STATE(EXTENDED_SYS_STATE_DATA { vtol_state: MavVtolState::MAV_VTOL_STATE_MC, landed_state })
+                MavMessage::EXTENDED_SYS_STATE(EXTENDED_SYS_STATE_DATA {
+                    vtol_state: MavVtolState::MAV_VTOL_STATE_MC,
+                    landed_state,
+                })
             }
-            252 => MavMessage::NAMED_VALUE_INT(NAMED_VALUE_INT_DATA { time_boot_ms: ms, value: i32::from(d.has_seed), name: NAME_SEED.into() }),
+            252 => MavMessage::NAMED_VALUE_INT(NAMED_VALUE_INT_DATA {
+                time_boot_ms: ms,
+                value: i32::from(d.has_seed),
+                name: NAME_SEED.into(),
+            }),
             MSG_AUTOPILOT_VERSION => MavMessage::AUTOPILOT_VERSION(AUTOPILOT_VERSION_DATA {
                 capabilities: MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_MAVLINK2
                     | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
@@ -950,7 +1215,11 @@ fn stopping_point(f: &crate::flight::FlightState) -> Vector3<f64> {
 
 /// Descent speed of a landing: slow near the ground.
 fn land_speed(d: &Drone, land_speed: f64, speed_dn: f64) -> f64 {
-    if d.agl_m > LAND_SLOW_BELOW_M { speed_dn } else { land_speed }
+    if d.agl_m > LAND_SLOW_BELOW_M {
+        speed_dn
+    } else {
+        land_speed
+    }
 }
 
 /// Earth-frame horizontal velocity to the drone's body frame (forward, right).
@@ -961,7 +1230,15 @@ fn to_body(yaw_rad: f64, east: f64, north: f64) -> (f64, f64) {
 
 /// Position controller toward `target` (ENU): P on the error, capped at the speed limits;
 /// yaw toward `yaw` if given, else toward the direction of travel when far.
-fn goto(d: &Drone, target: Vector3<f64>, yaw: Option<f64>, max_h: f64, max_up: f64, max_dn: f64, lim: &FlightLimits) -> Command {
+fn goto(
+    d: &Drone,
+    target: Vector3<f64>,
+    yaw: Option<f64>,
+    max_h: f64,
+    max_up: f64,
+    max_dn: f64,
+    lim: &FlightLimits,
+) -> Command {
     let f = &d.flight;
     let e = target - f.pos_enu_m;
     let mut vh = e.xy() * POS_P_PER_S;
@@ -969,27 +1246,54 @@ fn goto(d: &Drone, target: Vector3<f64>, yaw: Option<f64>, max_h: f64, max_up: f
     if vh.norm() > cap {
         vh *= cap / vh.norm();
     }
-    let up = (e.z * POS_Z_P_PER_S).clamp(-max_dn.min(lim.max_climb_m_s), max_up.min(lim.max_climb_m_s));
+    let up = (e.z * POS_Z_P_PER_S).clamp(
+        -max_dn.min(lim.max_climb_m_s),
+        max_up.min(lim.max_climb_m_s),
+    );
     let want_yaw = match yaw {
         Some(y) => Some(y),
         None if e.xy().norm() > 5.0 => Some(libm::atan2(e.x, e.y)),
         None => None,
     };
-    let yaw_rate = want_yaw.map_or(0.0, |y| (wrap_pi(y - f.yaw_rad) * YAW_P_PER_S).clamp(-lim.max_yaw_rate_rad_s, lim.max_yaw_rate_rad_s));
+    let yaw_rate = want_yaw.map_or(0.0, |y| {
+        (wrap_pi(y - f.yaw_rad) * YAW_P_PER_S)
+            .clamp(-lim.max_yaw_rate_rad_s, lim.max_yaw_rate_rad_s)
+    });
     let (forward, right) = to_body(f.yaw_rad, vh.x, vh.y);
-    Command { forward_m_s: forward, right_m_s: right, climb_m_s: up, yaw_rate_rad_s: yaw_rate }
+    Command {
+        forward_m_s: forward,
+        right_m_s: right,
+        climb_m_s: up,
+        yaw_rate_rad_s: yaw_rate,
+    }
 }
 
 /// The command for a GUIDED target, clamped to the flight limits.
-fn guided_command(d: &Drone, g: Guided, max_h: f64, max_up: f64, max_dn: f64, lim: &FlightLimits) -> Command {
+fn guided_command(
+    d: &Drone,
+    g: Guided,
+    max_h: f64,
+    max_up: f64,
+    max_dn: f64,
+    lim: &FlightLimits,
+) -> Command {
     let clamp_h = |forward: f64, right: f64| {
         let n = forward.hypot(right);
-        let s = if n > lim.max_forward_m_s { lim.max_forward_m_s / n } else { 1.0 };
+        let s = if n > lim.max_forward_m_s {
+            lim.max_forward_m_s / n
+        } else {
+            1.0
+        };
         (forward * s, right * s)
     };
     let yaw_lim = lim.max_yaw_rate_rad_s;
     match g {
-        Guided::Velocity { forward, right, up, yaw_rate } => {
+        Guided::Velocity {
+            forward,
+            right,
+            up,
+            yaw_rate,
+        } => {
             let (forward, right) = clamp_h(forward, right);
             Command {
                 forward_m_s: forward,

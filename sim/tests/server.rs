@@ -15,7 +15,11 @@ use tokio::net::UdpSocket;
 use tokio::sync::oneshot;
 use tokio::time::timeout;
 
-const ME: MavHeader = MavHeader { system_id: 255, component_id: 190, sequence: 0 };
+const ME: MavHeader = MavHeader {
+    system_id: 255,
+    component_id: 190,
+    sequence: 0,
+};
 
 fn lo() -> SocketAddr {
     SocketAddr::from(([127, 0, 0, 1], 0))
@@ -32,7 +36,14 @@ struct Harness {
 }
 
 async fn start(drones: usize, clock: Clock, tlog: Option<std::path::PathBuf>) -> Harness {
-    let mut scenario = ScenarioConfig { world: WorldConfig { seed: 2, difficulty: 3, cell_m: 4.0 }, ..Default::default() };
+    let mut scenario = ScenarioConfig {
+        world: WorldConfig {
+            seed: 2,
+            difficulty: 3,
+            cell_m: 4.0,
+        },
+        ..Default::default()
+    };
     scenario.drones.count = drones;
     let mut agents = Vec::new();
     for _ in 0..drones {
@@ -40,7 +51,10 @@ async fn start(drones: usize, clock: Clock, tlog: Option<std::path::PathBuf>) ->
     }
     let gcs = UdpSocket::bind(lo()).await.expect("bind gcs");
     let mut cfg = ServerConfig::sitl(scenario, clock);
-    cfg.agent_out = agents.iter().map(|s| s.local_addr().expect("addr")).collect();
+    cfg.agent_out = agents
+        .iter()
+        .map(|s| s.local_addr().expect("addr"))
+        .collect();
     cfg.tcp_listen = vec![lo(); drones];
     cfg.gcs_out = Some(gcs.local_addr().expect("addr"));
     cfg.radio_listen = Some(lo());
@@ -51,27 +65,47 @@ async fn start(drones: usize, clock: Clock, tlog: Option<std::path::PathBuf>) ->
     let done = tokio::spawn(server.run(async move {
         let _ = stopped.await;
     }));
-    Harness { agents, gcs, server_agent: a.agent, server_gcs: a.gcs.expect("gcs"), server_radio: a.radio.expect("radio"), stop, done }
+    Harness {
+        agents,
+        gcs,
+        server_agent: a.agent,
+        server_gcs: a.gcs.expect("gcs"),
+        server_radio: a.radio.expect("radio"),
+        stop,
+        done,
+    }
 }
 
 impl Harness {
     async fn finish(self) -> RunSummary {
         let _ = self.stop.send(());
-        timeout(Duration::from_secs(5), self.done).await.expect("stops").expect("joins").expect("runs")
+        timeout(Duration::from_secs(5), self.done)
+            .await
+            .expect("stops")
+            .expect("joins")
+            .expect("runs")
     }
 }
 
 async fn send(sock: &UdpSocket, to: SocketAddr, msg: &MavMessage) {
-    sock.send_to(&frame::to_bytes(ME, msg), to).await.expect("send");
+    sock.send_to(&frame::to_bytes(ME, msg), to)
+        .await
+        .expect("send");
 }
 
 /// Receives until `pred` matches a message (from system, component), or `limit` passes.
-async fn recv_until(sock: &UdpSocket, limit: Duration, mut pred: impl FnMut(&MavHeader, &MavMessage) -> bool) -> Option<(MavHeader, MavMessage)> {
+async fn recv_until(
+    sock: &UdpSocket,
+    limit: Duration,
+    mut pred: impl FnMut(&MavHeader, &MavMessage) -> bool,
+) -> Option<(MavHeader, MavMessage)> {
     let mut buf = vec![0u8; 65_536];
     let end = tokio::time::Instant::now() + limit;
     loop {
         let left = end.checked_duration_since(tokio::time::Instant::now())?;
-        let Ok(Ok((n, _))) = timeout(left, sock.recv_from(&mut buf)).await else { return None };
+        let Ok(Ok((n, _))) = timeout(left, sock.recv_from(&mut buf)).await else {
+            return None;
+        };
         let mut found = None;
         frame::decode_datagram(&buf[..n], &mut DecodeStats::default(), |h, m| {
             if found.is_none() && pred(&h, &m) {
@@ -103,24 +137,50 @@ async fn every_link_carries_heartbeats_and_the_gcs_routes_by_target_system() {
     // Agent links: each gets its own vehicle.
     for (i, a) in h.agents.iter().enumerate() {
         let sys = i as u32 + 1;
-        let got = recv_until(a, Duration::from_secs(3), |hd, m| matches!(m, MavMessage::HEARTBEAT(_)) && hd.component_id == 1).await;
+        let got = recv_until(a, Duration::from_secs(3), |hd, m| {
+            matches!(m, MavMessage::HEARTBEAT(_)) && hd.component_id == 1
+        })
+        .await;
         assert_eq!(got.map(|(hd, _)| hd.system_id), Some(sys));
     }
     // GCS: all three.
     let mut seen = std::collections::BTreeSet::new();
     while seen.len() < 3 {
-        let (hd, _) = recv_until(&h.gcs, Duration::from_secs(3), |hd, m| matches!(m, MavMessage::HEARTBEAT(_)) && hd.component_id == 1).await.expect("heartbeat");
+        let (hd, _) = recv_until(&h.gcs, Duration::from_secs(3), |hd, m| {
+            matches!(m, MavMessage::HEARTBEAT(_)) && hd.component_id == 1
+        })
+        .await
+        .expect("heartbeat");
         seen.insert(hd.system_id);
     }
     // A command for system 2 is answered by system 2 only.
-    send(&h.gcs, h.server_gcs, &vocab::set_message_interval(2, 32, 100_000.0)).await;
-    let (hd, m) = recv_until(&h.gcs, Duration::from_secs(2), |_, m| ack_of(m).is_some()).await.expect("ack");
-    assert_eq!((hd.system_id, ack_of(&m)), (2, Some(MavResult::MAV_RESULT_ACCEPTED)));
+    send(
+        &h.gcs,
+        h.server_gcs,
+        &vocab::set_message_interval(2, 32, 100_000.0),
+    )
+    .await;
+    let (hd, m) = recv_until(&h.gcs, Duration::from_secs(2), |_, m| ack_of(m).is_some())
+        .await
+        .expect("ack");
+    assert_eq!(
+        (hd.system_id, ack_of(&m)),
+        (2, Some(MavResult::MAV_RESULT_ACCEPTED))
+    );
     // Broadcast (system 0): every vehicle answers.
-    send(&h.gcs, h.server_gcs, &vocab::set_message_interval(0, 32, 100_000.0)).await;
+    send(
+        &h.gcs,
+        h.server_gcs,
+        &vocab::set_message_interval(0, 32, 100_000.0),
+    )
+    .await;
     let mut acks = std::collections::BTreeSet::new();
     while acks.len() < 3 {
-        let Some((hd, _)) = recv_until(&h.gcs, Duration::from_secs(2), |_, m| ack_of(m).is_some()).await else { break };
+        let Some((hd, _)) =
+            recv_until(&h.gcs, Duration::from_secs(2), |_, m| ack_of(m).is_some()).await
+        else {
+            break;
+        };
         acks.insert(hd.system_id);
     }
     assert_eq!(acks.into_iter().collect::<Vec<_>>(), vec![1, 2, 3]);
@@ -135,7 +195,14 @@ async fn every_link_carries_heartbeats_and_the_gcs_routes_by_target_system() {
 #[tokio::test]
 async fn tcp_link_speaks_mavlink_too() {
     use tokio::io::{AsyncReadExt, AsyncWriteExt};
-    let mut scenario = ScenarioConfig { world: WorldConfig { seed: 2, difficulty: 3, cell_m: 4.0 }, ..Default::default() };
+    let mut scenario = ScenarioConfig {
+        world: WorldConfig {
+            seed: 2,
+            difficulty: 3,
+            cell_m: 4.0,
+        },
+        ..Default::default()
+    };
     scenario.drones.count = 2;
     let mut cfg = ServerConfig::sitl(scenario, Clock::RealTime { speedup: 5.0 });
     cfg.agent_out = Vec::new();
@@ -148,15 +215,25 @@ async fn tcp_link_speaks_mavlink_too() {
     let run = tokio::spawn(server.run(async move {
         let _ = stopped.await;
     }));
-    let mut stream = tokio::net::TcpStream::connect(tcp[1]).await.expect("connects");
-    stream.write_all(&frame::to_bytes(ME, &vocab::set_message_interval(2, 32, 100_000.0))).await.expect("write");
+    let mut stream = tokio::net::TcpStream::connect(tcp[1])
+        .await
+        .expect("connects");
+    stream
+        .write_all(&frame::to_bytes(
+            ME,
+            &vocab::set_message_interval(2, 32, 100_000.0),
+        ))
+        .await
+        .expect("write");
     let mut dec = frame::FrameDecoder::new();
     let mut buf = [0u8; 4096];
     let mut ack = None;
     let mut systems = std::collections::BTreeSet::new();
     let end = tokio::time::Instant::now() + Duration::from_secs(3);
     while ack.is_none() && tokio::time::Instant::now() < end {
-        let Ok(Ok(n)) = timeout(Duration::from_millis(500), stream.read(&mut buf)).await else { continue };
+        let Ok(Ok(n)) = timeout(Duration::from_millis(500), stream.read(&mut buf)).await else {
+            continue;
+        };
         dec.push(&buf[..n]);
         while let Some(Ok((hd, m))) = dec.next_frame() {
             systems.insert(hd.system_id);
@@ -166,7 +243,11 @@ async fn tcp_link_speaks_mavlink_too() {
         }
     }
     assert_eq!(ack, Some(MavResult::MAV_RESULT_ACCEPTED));
-    assert_eq!(systems.into_iter().collect::<Vec<_>>(), vec![2], "TCP 5760+10i carries vehicle i only");
+    assert_eq!(
+        systems.into_iter().collect::<Vec<_>>(),
+        vec![2],
+        "TCP 5760+10i carries vehicle i only"
+    );
     let _ = stop.send(());
     let _ = timeout(Duration::from_secs(5), run).await;
 }
@@ -181,14 +262,33 @@ async fn lockstep_waits_for_answers_and_gives_up_after_the_timeout() {
         _ => None,
     };
     let a0 = &h.agents[0];
-    send(a0, h.server_agent[0], &vocab::set_message_interval(1, 32, 100_000.0)).await;
-    send(&h.agents[1], h.server_agent[1], &vocab::set_message_interval(2, 32, 100_000.0)).await;
-    let first = recv_until(a0, Duration::from_secs(3), |_, m| pos_ms(m).is_some()).await.and_then(|(_, m)| pos_ms(&m)).expect("telemetry");
+    send(
+        a0,
+        h.server_agent[0],
+        &vocab::set_message_interval(1, 32, 100_000.0),
+    )
+    .await;
+    send(
+        &h.agents[1],
+        h.server_agent[1],
+        &vocab::set_message_interval(2, 32, 100_000.0),
+    )
+    .await;
+    let first = recv_until(a0, Duration::from_secs(3), |_, m| pos_ms(m).is_some())
+        .await
+        .and_then(|(_, m)| pos_ms(&m))
+        .expect("telemetry");
     let t0 = std::time::Instant::now();
-    let later = recv_until(a0, Duration::from_secs(3), |_, m| pos_ms(m).is_some_and(|ms| ms >= first + 200)).await.expect("steps without controllers");
+    recv_until(a0, Duration::from_secs(3), |_, m| {
+        pos_ms(m).is_some_and(|ms| ms >= first + 200)
+    })
+    .await
+    .expect("steps without controllers");
     let waited = t0.elapsed();
-    assert!(waited >= Duration::from_millis(450), "two steps took {waited:?}: it did not wait for the timeout");
-    drop(later);
+    assert!(
+        waited >= Duration::from_millis(450),
+        "two steps took {waited:?}: it did not wait for the timeout"
+    );
     // Both vehicles answered by their agents: the world steps as fast as they answer.
     drain(&h.agents[0]);
     drain(&h.agents[1]);
@@ -196,24 +296,50 @@ async fn lockstep_waits_for_answers_and_gives_up_after_the_timeout() {
     let t1 = std::time::Instant::now();
     let mut steps = 0;
     while steps < 20 {
+        #[allow(clippy::needless_range_loop)] // i indexes three parallel arrays
         for i in 0..2 {
-            let (_, m) = recv_until(&h.agents[i], Duration::from_secs(2), |_, m| pos_ms(m).is_some_and(|ms| ms > last[i])).await.expect("frame");
+            let (_, m) = recv_until(&h.agents[i], Duration::from_secs(2), |_, m| {
+                pos_ms(m).is_some_and(|ms| ms > last[i])
+            })
+            .await
+            .expect("frame");
             last[i] = pos_ms(&m).expect("position");
-            send(&h.agents[i], h.server_agent[i], &Setpoint::default().to_message(i as u8 + 1, last[i])).await;
+            send(
+                &h.agents[i],
+                h.server_agent[i],
+                &Setpoint::default().to_message(i as u8 + 1, last[i]),
+            )
+            .await;
         }
         steps += 1;
     }
-    assert!(t1.elapsed() < Duration::from_millis(20 * 300 / 2), "answered steps do not wait for the timeout: {:?}", t1.elapsed());
+    assert!(
+        t1.elapsed() < Duration::from_millis(20 * 300 / 2),
+        "answered steps do not wait for the timeout: {:?}",
+        t1.elapsed()
+    );
     // One controller goes silent: after one timeout the other is no longer held up.
     drain(&h.agents[1]);
     let t2 = std::time::Instant::now();
     for _ in 0..6 {
-        let (_, m) = recv_until(&h.agents[0], Duration::from_secs(2), |_, m| pos_ms(m).is_some_and(|ms| ms > last[0])).await.expect("frame");
+        let (_, m) = recv_until(&h.agents[0], Duration::from_secs(2), |_, m| {
+            pos_ms(m).is_some_and(|ms| ms > last[0])
+        })
+        .await
+        .expect("frame");
         last[0] = pos_ms(&m).expect("position");
-        send(&h.agents[0], h.server_agent[0], &Setpoint::default().to_message(1, last[0])).await;
+        send(
+            &h.agents[0],
+            h.server_agent[0],
+            &Setpoint::default().to_message(1, last[0]),
+        )
+        .await;
     }
     let e = t2.elapsed();
-    assert!(e >= t.mul_f64(0.9) && e < t * 3, "one timeout for the silent controller, then full speed: {e:?}");
+    assert!(
+        e >= t.mul_f64(0.9) && e < t * 3,
+        "one timeout for the silent controller, then full speed: {e:?}"
+    );
     let s = h.finish().await;
     assert!(s.steps >= 28);
 }
@@ -224,20 +350,42 @@ async fn radio_medium_relays_saved_locations_to_neighbours() {
     let mut radios = Vec::new();
     for sys in 1..=3u32 {
         let r = UdpSocket::bind(lo()).await.expect("bind");
-        let header = MavHeader { system_id: sys, component_id: RADIO_COMPONENT_ID, sequence: 0 };
-        let hb = MavMessage::HEARTBEAT(HEARTBEAT_DATA { mavtype: MavType::MAV_TYPE_ONBOARD_CONTROLLER, ..Default::default() });
-        r.send_to(&frame::to_bytes(header, &hb), h.server_radio).await.expect("register");
+        let header = MavHeader {
+            system_id: sys,
+            component_id: RADIO_COMPONENT_ID,
+            sequence: 0,
+        };
+        let hb = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+            mavtype: MavType::MAV_TYPE_ONBOARD_CONTROLLER,
+            ..Default::default()
+        });
+        r.send_to(&frame::to_bytes(header, &hb), h.server_radio)
+            .await
+            .expect("register");
         radios.push(r);
     }
-    let header = MavHeader { system_id: 1, component_id: RADIO_COMPONENT_ID, sequence: 1 };
+    let header = MavHeader {
+        system_id: 1,
+        component_id: RADIO_COMPONENT_ID,
+        sequence: 1,
+    };
     let mem = medium::to_message(RadioPayload::Memory([10.0, 20.0, 30.0]), 0);
-    radios[0].send_to(&frame::to_bytes(header, &mem), h.server_radio).await.expect("send");
+    radios[0]
+        .send_to(&frame::to_bytes(header, &mem), h.server_radio)
+        .await
+        .expect("send");
     // Drones 2 and 3 sit on the pad next to drone 1: both hear its memory.
     for r in &radios[1..] {
-        let got = recv_until(r, Duration::from_secs(3), |_, m| matches!(medium::from_message(m), Some(RadioPayload::Neighbour(_)))).await;
+        let got = recv_until(r, Duration::from_secs(3), |_, m| {
+            matches!(medium::from_message(m), Some(RadioPayload::Neighbour(_)))
+        })
+        .await;
         let (hd, m) = got.expect("relayed");
         assert_eq!(hd.system_id, 1, "stamped with the sender's system id");
-        assert_eq!(medium::from_message(&m), Some(RadioPayload::Neighbour([10.0, 20.0, 30.0])));
+        assert_eq!(
+            medium::from_message(&m),
+            Some(RadioPayload::Neighbour([10.0, 20.0, 30.0]))
+        );
     }
     let s = h.finish().await;
     assert!(s.links.radio_relayed >= 2);
@@ -249,7 +397,9 @@ async fn garbage_bad_crc_unknown_messages_nan_and_floods_never_stall_the_swarm()
     let to = h.server_agent[0];
     let a0 = &h.agents[0];
     // Garbage, a corrupted frame, an unknown message id, a NaN setpoint, a flood.
-    a0.send_to(&[0x00, 0xFD, 0x13, 0x37, 0xFE, 0xFF], to).await.expect("send");
+    a0.send_to(&[0x00, 0xFD, 0x13, 0x37, 0xFE, 0xFF], to)
+        .await
+        .expect("send");
     let mut bad = frame::to_bytes(ME, &vocab::arm(1, true));
     let last = bad.len() - 1;
     bad[last] ^= 0x55;
@@ -257,29 +407,40 @@ async fn garbage_bad_crc_unknown_messages_nan_and_floods_never_stall_the_swarm()
     let mut unknown = frame::to_bytes(ME, &vocab::arm(1, true));
     unknown[7..10].copy_from_slice(&[0x10, 0x27, 0x00]); // msgid 10000
     a0.send_to(&unknown, to).await.expect("send");
-    let nan = MavMessage::SET_POSITION_TARGET_LOCAL_NED(reforest_bridge::dialect::SET_POSITION_TARGET_LOCAL_NED_DATA {
-        vx: f32::NAN,
-        target_system: 1,
-        target_component: 1,
-        type_mask: reforest_bridge::dialect::PositionTargetTypemask::from_bits_truncate(0x05C7),
-        coordinate_frame: reforest_bridge::dialect::MavFrame::MAV_FRAME_LOCAL_NED,
-        ..Default::default()
-    });
+    let nan = MavMessage::SET_POSITION_TARGET_LOCAL_NED(
+        reforest_bridge::dialect::SET_POSITION_TARGET_LOCAL_NED_DATA {
+            vx: f32::NAN,
+            target_system: 1,
+            target_component: 1,
+            type_mask: reforest_bridge::dialect::PositionTargetTypemask::from_bits_truncate(0x05C7),
+            coordinate_frame: reforest_bridge::dialect::MavFrame::MAV_FRAME_LOCAL_NED,
+            ..Default::default()
+        },
+    );
     send(a0, to, &nan).await;
     for _ in 0..2000 {
         a0.send_to(&[0xFD; 300], to).await.expect("flood");
     }
     // Vehicle 2 keeps streaming, and vehicle 1 still answers commands.
-    let hb2 = recv_until(&h.agents[1], Duration::from_secs(3), |hd, m| hd.system_id == 2 && matches!(m, MavMessage::HEARTBEAT(_))).await;
+    let hb2 = recv_until(&h.agents[1], Duration::from_secs(3), |hd, m| {
+        hd.system_id == 2 && matches!(m, MavMessage::HEARTBEAT(_))
+    })
+    .await;
     assert!(hb2.is_some(), "vehicle 2 stalled");
     send(a0, to, &vocab::set_message_interval(1, 30, 200_000.0)).await;
     let ack = recv_until(a0, Duration::from_secs(3), |_, m| ack_of(m).is_some()).await;
-    assert_eq!(ack.and_then(|(_, m)| ack_of(&m)), Some(MavResult::MAV_RESULT_ACCEPTED));
+    assert_eq!(
+        ack.and_then(|(_, m)| ack_of(&m)),
+        Some(MavResult::MAV_RESULT_ACCEPTED)
+    );
     let s = h.finish().await;
     assert!(s.links.decode.bad_frames >= 1, "{:?}", s.links.decode);
     assert!(s.links.decode.unknown_messages >= 1, "{:?}", s.links.decode);
     assert!(s.links.decode.garbage_bytes >= 4, "{:?}", s.links.decode);
-    assert!(s.vehicles[0].setpoints_refused >= 1, "the NaN setpoint was refused");
+    assert!(
+        s.vehicles[0].setpoints_refused >= 1,
+        "the NaN setpoint was refused"
+    );
 }
 
 #[tokio::test]
@@ -287,8 +448,17 @@ async fn tlog_holds_every_frame_with_a_timestamp() {
     let dir = tempfile::tempdir().expect("tempdir");
     let path = dir.path().join("run.tlog");
     let h = start(1, Clock::RealTime { speedup: 10.0 }, Some(path.clone())).await;
-    send(&h.agents[0], h.server_agent[0], &vocab::set_message_interval(1, 32, 100_000.0)).await;
-    let _ = recv_until(&h.agents[0], Duration::from_secs(3), |_, m| ack_of(m).is_some()).await.expect("ack");
+    send(
+        &h.agents[0],
+        h.server_agent[0],
+        &vocab::set_message_interval(1, 32, 100_000.0),
+    )
+    .await;
+    let _ = recv_until(&h.agents[0], Duration::from_secs(3), |_, m| {
+        ack_of(m).is_some()
+    })
+    .await
+    .expect("ack");
     tokio::time::sleep(Duration::from_millis(300)).await;
     let s = h.finish().await;
     let bytes = std::fs::read(&path).expect("tlog written");
@@ -302,12 +472,18 @@ async fn tlog_holds_every_frame_with_a_timestamp() {
         assert_eq!(bytes[at], 0xFD, "a MAVLink 2 frame at {at}");
         let len = 10 + usize::from(bytes[at + 1]) + 2;
         let mut got = Vec::new();
-        frame::decode_datagram(&bytes[at..at + len], &mut DecodeStats::default(), |_, m| got.push(m));
+        frame::decode_datagram(&bytes[at..at + len], &mut DecodeStats::default(), |_, m| {
+            got.push(m)
+        });
         assert_eq!(got.len(), 1);
         saw_ack_request |= matches!(got[0], MavMessage::COMMAND_LONG(_));
         at += len;
         frames += 1;
     }
     assert!(saw_ack_request, "received frames are recorded too");
-    assert!(frames >= s.links.sent, "every sent frame is in the log: {frames} vs {}", s.links.sent);
+    assert!(
+        frames >= s.links.sent,
+        "every sent frame is in the log: {frames} vs {}",
+        s.links.sent
+    );
 }

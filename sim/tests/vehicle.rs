@@ -2,8 +2,8 @@
 
 use mavlink::MavHeader;
 use reforest_bridge::dialect::{
-    COMMAND_ACK_DATA, MavCmd, MavMessage, MavResult, MavType, HEARTBEAT_DATA, PARAM_SET_DATA, PARAM_REQUEST_LIST_DATA,
-    MISSION_REQUEST_LIST_DATA,
+    COMMAND_ACK_DATA, HEARTBEAT_DATA, MISSION_REQUEST_LIST_DATA, MavCmd, MavMessage, MavResult,
+    MavType, PARAM_REQUEST_LIST_DATA, PARAM_SET_DATA,
 };
 use reforest_bridge::vocab::{self, DropSeed, Setpoint};
 use reforest_bridge::{CopterMode, SimTime};
@@ -18,15 +18,30 @@ struct Rig {
     out: Vec<Outgoing>,
 }
 
-const GCS: MavHeader = MavHeader { system_id: 255, component_id: 190, sequence: 0 };
+const GCS: MavHeader = MavHeader {
+    system_id: 255,
+    component_id: 190,
+    sequence: 0,
+};
 
 impl Rig {
     fn new() -> Rig {
-        let mut cfg = ScenarioConfig { world: WorldConfig { seed: 4, difficulty: 3, cell_m: 2.0 }, ..Default::default() };
+        let mut cfg = ScenarioConfig {
+            world: WorldConfig {
+                seed: 4,
+                difficulty: 3,
+                cell_m: 2.0,
+            },
+            ..Default::default()
+        };
         cfg.drones.count = 1;
         cfg.episode.respawn = false;
         let env = Env::new(cfg).expect("env");
-        Rig { env, vehicle: Vehicle::new(0, Default::default(), 0), out: Vec::new() }
+        Rig {
+            env,
+            vehicle: Vehicle::new(0, Default::default(), 0),
+            out: Vec::new(),
+        }
     }
 
     fn now(&self) -> SimTime {
@@ -35,7 +50,11 @@ impl Rig {
 
     fn send(&mut self, msg: MavMessage) {
         let (now, d) = (self.now(), self.env.drones()[0].clone());
-        let view = View { drone: &d, world: self.env.world(), limits: self.env.limits() };
+        let view = View {
+            drone: &d,
+            world: self.env.world(),
+            limits: self.env.limits(),
+        };
         self.vehicle.handle(now, &GCS, &msg, &view, &mut self.out);
     }
 
@@ -54,13 +73,27 @@ impl Rig {
 
     fn step(&mut self) {
         let (now, d) = (self.now(), self.env.drones()[0].clone());
-        let view = View { drone: &d, world: self.env.world(), limits: self.env.limits() };
+        let view = View {
+            drone: &d,
+            world: self.env.world(),
+            limits: self.env.limits(),
+        };
         let c: Control = self.vehicle.control(now, &view, &mut self.out);
-        let outcome = *self.env.step_controls(&[c]).drones.first().expect("one drone");
+        let outcome = *self
+            .env
+            .step_controls(&[c])
+            .drones
+            .first()
+            .expect("one drone");
         let (now, d) = (self.now(), self.env.drones()[0].clone());
         let frame = self.env.frames()[0];
-        let view = View { drone: &d, world: self.env.world(), limits: self.env.limits() };
-        self.vehicle.report(now, &view, &outcome, &frame, &mut self.out);
+        let view = View {
+            drone: &d,
+            world: self.env.world(),
+            limits: self.env.limits(),
+        };
+        self.vehicle
+            .report(now, &view, &outcome, &frame, &mut self.out);
     }
 
     fn steps(&mut self, n: usize) {
@@ -74,14 +107,23 @@ impl Rig {
     }
 
     fn heartbeat(&mut self) {
-        self.send(MavMessage::HEARTBEAT(HEARTBEAT_DATA { mavtype: MavType::MAV_TYPE_GCS, ..Default::default() }));
+        self.send(MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+            mavtype: MavType::MAV_TYPE_GCS,
+            ..Default::default()
+        }));
     }
 
     fn texts(&self) -> Vec<String> {
         self.out
             .iter()
             .filter_map(|o| match &o.msg {
-                MavMessage::STATUSTEXT(t) => Some(t.text.to_str().unwrap_or("").trim_end_matches('\0').to_string()),
+                MavMessage::STATUSTEXT(t) => Some(
+                    t.text
+                        .to_str()
+                        .unwrap_or("")
+                        .trim_end_matches('\0')
+                        .to_string(),
+                ),
                 _ => None,
             })
             .collect()
@@ -89,13 +131,24 @@ impl Rig {
 
     /// Arm in GUIDED and take off to `alt` m.
     fn airborne(&mut self, alt: f32) {
-        assert_eq!(self.command(vocab::Autopilot::ArduPilot.set_external_control(1)), MavResult::MAV_RESULT_ACCEPTED);
-        assert_eq!(self.command(vocab::arm(1, true)), MavResult::MAV_RESULT_ACCEPTED);
-        assert_eq!(self.command(vocab::takeoff(1, alt)), MavResult::MAV_RESULT_ACCEPTED);
+        assert_eq!(
+            self.command(vocab::Autopilot::ArduPilot.set_external_control(1)),
+            MavResult::MAV_RESULT_ACCEPTED
+        );
+        assert_eq!(
+            self.command(vocab::arm(1, true)),
+            MavResult::MAV_RESULT_ACCEPTED
+        );
+        assert_eq!(
+            self.command(vocab::takeoff(1, alt)),
+            MavResult::MAV_RESULT_ACCEPTED
+        );
         for _ in 0..300 {
             self.heartbeat();
             self.step();
-            if (self.agl() - f64::from(alt)).abs() < 0.5 && self.env.drones()[0].flight.vel_enu_m_s.norm() < 0.2 {
+            if (self.agl() - f64::from(alt)).abs() < 0.25
+                && self.env.drones()[0].flight.vel_enu_m_s.norm() < 0.2
+            {
                 return;
             }
         }
@@ -106,17 +159,47 @@ impl Rig {
 #[test]
 fn takeoff_is_refused_unless_armed_landed_and_guided() {
     let mut r = Rig::new();
-    assert_eq!(r.command(vocab::takeoff(1, 10.0)), MavResult::MAV_RESULT_FAILED, "disarmed, in STABILIZE");
-    assert_eq!(r.command(vocab::arm(1, true)), MavResult::MAV_RESULT_FAILED, "STABILIZE cannot arm here");
+    assert_eq!(
+        r.command(vocab::takeoff(1, 10.0)),
+        MavResult::MAV_RESULT_FAILED,
+        "disarmed, in STABILIZE"
+    );
+    assert_eq!(
+        r.command(vocab::arm(1, true)),
+        MavResult::MAV_RESULT_FAILED,
+        "STABILIZE cannot arm here"
+    );
     r.command(vocab::Autopilot::ArduPilot.set_external_control(1));
-    assert_eq!(r.command(vocab::takeoff(1, 10.0)), MavResult::MAV_RESULT_FAILED, "not armed");
-    assert_eq!(r.command(vocab::arm(1, true)), MavResult::MAV_RESULT_ACCEPTED);
-    assert_eq!(r.command(vocab::takeoff(1, -3.0)), MavResult::MAV_RESULT_FAILED, "negative altitude");
-    assert_eq!(r.command(vocab::takeoff(1, 10.0)), MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(
+        r.command(vocab::takeoff(1, 10.0)),
+        MavResult::MAV_RESULT_FAILED,
+        "not armed"
+    );
+    assert_eq!(
+        r.command(vocab::arm(1, true)),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    assert_eq!(
+        r.command(vocab::takeoff(1, -3.0)),
+        MavResult::MAV_RESULT_FAILED,
+        "negative altitude"
+    );
+    assert_eq!(
+        r.command(vocab::takeoff(1, 10.0)),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
     r.steps(150);
     assert!((r.agl() - 10.0).abs() < 0.5, "agl {}", r.agl());
-    assert_eq!(r.command(vocab::takeoff(1, 20.0)), MavResult::MAV_RESULT_FAILED, "already flying");
-    assert_eq!(r.command(vocab::arm(1, false)), MavResult::MAV_RESULT_FAILED, "no disarm in the air");
+    assert_eq!(
+        r.command(vocab::takeoff(1, 20.0)),
+        MavResult::MAV_RESULT_FAILED,
+        "already flying"
+    );
+    assert_eq!(
+        r.command(vocab::arm(1, false)),
+        MavResult::MAV_RESULT_FAILED,
+        "no disarm in the air"
+    );
 }
 
 #[test]
@@ -128,13 +211,26 @@ fn body_velocity_setpoint_flies_forward_and_times_out_into_a_hold() {
     for _ in 0..30 {
         r.heartbeat();
         let ms = r.now().as_boot_millis();
-        r.send(Setpoint { forward_m_s: 5.0, yaw_rate_rad_s: 0.0, climb_m_s: 0.0 }.to_message(1, ms));
+        r.send(
+            Setpoint {
+                forward_m_s: 5.0,
+                yaw_rate_rad_s: 0.0,
+                climb_m_s: 0.0,
+            }
+            .to_message(1, ms),
+        );
         r.step();
     }
     let moved = r.env.drones()[0].flight.pos_enu_m - start;
     let along = moved.dot(&heading);
-    assert!(along > 8.0 && along < 15.0, "3 s at up to 5 m/s forward: {along} m");
-    assert!((moved - heading * along).xy().norm() < 0.5, "no sideways drift");
+    assert!(
+        along > 8.0 && along < 15.0,
+        "3 s at up to 5 m/s forward: {along} m"
+    );
+    assert!(
+        (moved - heading * along).xy().norm() < 0.5,
+        "no sideways drift"
+    );
     // No more setpoints: after GUID_TIMEOUT (3 s) it brakes and holds.
     for _ in 0..60 {
         r.heartbeat();
@@ -146,7 +242,11 @@ fn body_velocity_setpoint_flies_forward_and_times_out_into_a_hold() {
         r.step();
     }
     let p2 = r.env.drones()[0].flight.pos_enu_m;
-    assert!((p2 - p1).norm() < 0.3, "holding: moved {}", (p2 - p1).norm());
+    assert!(
+        (p2 - p1).norm() < 0.3,
+        "holding: moved {}",
+        (p2 - p1).norm()
+    );
     assert_eq!(r.vehicle.mode(), CopterMode::Guided);
 }
 
@@ -154,29 +254,70 @@ fn body_velocity_setpoint_flies_forward_and_times_out_into_a_hold() {
 fn gripper_drops_once_then_fails() {
     let mut r = Rig::new();
     r.airborne(10.0);
-    assert_eq!(r.command(DropSeed.to_message(1)), MavResult::MAV_RESULT_ACCEPTED);
-    assert_eq!(r.command(DropSeed.to_message(1)), MavResult::MAV_RESULT_FAILED, "already released");
+    assert_eq!(
+        r.command(DropSeed.to_message(1)),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    assert_eq!(
+        r.command(DropSeed.to_message(1)),
+        MavResult::MAV_RESULT_FAILED,
+        "already released"
+    );
     r.out.clear();
     r.step();
     assert!(!r.env.drones()[0].has_seed);
-    assert!(r.texts().iter().any(|t| t == "Seed released"), "{:?}", r.texts());
+    assert!(
+        r.texts().iter().any(|t| t == "Seed released"),
+        "{:?}",
+        r.texts()
+    );
     assert_eq!(r.env.counters()[0].drops, 1);
-    assert_eq!(r.command(DropSeed.to_message(1)), MavResult::MAV_RESULT_FAILED, "no seed");
+    assert_eq!(
+        r.command(DropSeed.to_message(1)),
+        MavResult::MAV_RESULT_FAILED,
+        "no seed"
+    );
 }
 
 #[test]
 fn modes_table() {
     let mut r = Rig::new();
     // (custom mode, expected result)
-    let table = [(4, MavResult::MAV_RESULT_ACCEPTED), (5, MavResult::MAV_RESULT_ACCEPTED), (17, MavResult::MAV_RESULT_ACCEPTED),
-        (9, MavResult::MAV_RESULT_ACCEPTED), (6, MavResult::MAV_RESULT_ACCEPTED), (0, MavResult::MAV_RESULT_FAILED),
-        (3, MavResult::MAV_RESULT_FAILED), (99, MavResult::MAV_RESULT_FAILED)];
+    let table = [
+        (4, MavResult::MAV_RESULT_ACCEPTED),
+        (5, MavResult::MAV_RESULT_ACCEPTED),
+        (17, MavResult::MAV_RESULT_ACCEPTED),
+        (9, MavResult::MAV_RESULT_ACCEPTED),
+        (6, MavResult::MAV_RESULT_ACCEPTED),
+        (0, MavResult::MAV_RESULT_FAILED),
+        (3, MavResult::MAV_RESULT_FAILED),
+        (99, MavResult::MAV_RESULT_FAILED),
+    ];
     for (mode, want) in table {
-        let m = vocab::command(1, MavCmd::MAV_CMD_DO_SET_MODE, [1.0, mode as f32, 0.0, 0.0, 0.0, 0.0, 0.0]);
+        let m = vocab::command(
+            1,
+            MavCmd::MAV_CMD_DO_SET_MODE,
+            [1.0, mode as f32, 0.0, 0.0, 0.0, 0.0, 0.0],
+        );
         assert_eq!(r.command(m), want, "mode {mode}");
     }
-    assert_eq!(r.command(vocab::command(1, MavCmd::MAV_CMD_DO_SET_MODE, [0.0, 4.0, 0.0, 0.0, 0.0, 0.0, 0.0])), MavResult::MAV_RESULT_FAILED, "no custom flag");
-    assert_eq!(r.command(vocab::command(1, MavCmd::MAV_CMD_DO_FLIGHTTERMINATION, [1.0; 7])), MavResult::MAV_RESULT_UNSUPPORTED);
+    assert_eq!(
+        r.command(vocab::command(
+            1,
+            MavCmd::MAV_CMD_DO_SET_MODE,
+            [0.0, 4.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+        )),
+        MavResult::MAV_RESULT_FAILED,
+        "no custom flag"
+    );
+    assert_eq!(
+        r.command(vocab::command(
+            1,
+            MavCmd::MAV_CMD_DO_FLIGHTTERMINATION,
+            [1.0; 7]
+        )),
+        MavResult::MAV_RESULT_UNSUPPORTED
+    );
 }
 
 #[test]
@@ -185,16 +326,33 @@ fn rtl_flies_home_lands_and_disarms() {
     r.airborne(20.0);
     for _ in 0..60 {
         let ms = r.now().as_boot_millis();
-        r.send(Setpoint { forward_m_s: 8.0, yaw_rate_rad_s: 0.0, climb_m_s: 0.0 }.to_message(1, ms));
+        r.send(
+            Setpoint {
+                forward_m_s: 8.0,
+                yaw_rate_rad_s: 0.0,
+                climb_m_s: 0.0,
+            }
+            .to_message(1, ms),
+        );
         r.step();
     }
     let home = r.env.world().station.pos_enu_m;
     assert!((r.env.drones()[0].flight.pos_enu_m.xy() - home.xy()).norm() > 30.0);
-    assert_eq!(r.command(vocab::command(1, MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH, [0.0; 7])), MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(
+        r.command(vocab::command(
+            1,
+            MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH,
+            [0.0; 7]
+        )),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
     r.steps(900);
     let d = &r.env.drones()[0];
     assert!(d.flight.landed, "landed");
-    assert!((d.flight.pos_enu_m.xy() - home.xy()).norm() < 3.0, "at the station");
+    assert!(
+        (d.flight.pos_enu_m.xy() - home.xy()).norm() < 3.0,
+        "at the station"
+    );
     assert!(!r.vehicle.armed(), "disarmed after landing");
     assert_eq!(r.env.counters()[0].crashes, 0);
 }
@@ -208,50 +366,314 @@ fn lost_controller_heartbeat_triggers_rtl() {
     // FS_GCS_TIMEOUT is 5 s: 60 steps without a heartbeat.
     r.steps(60);
     assert_eq!(r.vehicle.mode(), CopterMode::Rtl);
-    assert!(r.texts().iter().any(|t| t.contains("GCS Failsafe")), "{:?}", r.texts());
+    assert!(
+        r.texts().iter().any(|t| t.contains("GCS Failsafe")),
+        "{:?}",
+        r.texts()
+    );
 }
 
 #[test]
 fn parameters_list_set_and_take_effect() {
     let mut r = Rig::new();
     r.out.clear();
-    r.send(MavMessage::PARAM_REQUEST_LIST(PARAM_REQUEST_LIST_DATA { target_system: 1, target_component: 1 }));
-    let n = r.out.iter().filter(|o| matches!(o.msg, MavMessage::PARAM_VALUE(_))).count();
+    r.send(MavMessage::PARAM_REQUEST_LIST(PARAM_REQUEST_LIST_DATA {
+        target_system: 1,
+        target_component: 1,
+    }));
+    let n = r
+        .out
+        .iter()
+        .filter(|o| matches!(o.msg, MavMessage::PARAM_VALUE(_)))
+        .count();
     assert_eq!(n, r.vehicle.params().all().len());
     // GUID_TIMEOUT = 1 s: the hold starts after 1 s, not 3.
-    r.send(MavMessage::PARAM_SET(PARAM_SET_DATA { param_value: 1.0, target_system: 1, target_component: 1, param_id: "GUID_TIMEOUT".into(), ..Default::default() }));
+    r.send(MavMessage::PARAM_SET(PARAM_SET_DATA {
+        param_value: 1.0,
+        target_system: 1,
+        target_component: 1,
+        param_id: "GUID_TIMEOUT".into(),
+        ..Default::default()
+    }));
     assert_eq!(r.vehicle.params().get("GUID_TIMEOUT"), 1.0);
-    r.send(MavMessage::PARAM_SET(PARAM_SET_DATA { param_value: 0.0, target_system: 1, target_component: 1, param_id: "GRIPPER_ENABLE".into(), ..Default::default() }));
-    assert_eq!(r.command(DropSeed.to_message(1)), MavResult::MAV_RESULT_UNSUPPORTED, "gripper disabled");
-    r.send(MavMessage::PARAM_SET(PARAM_SET_DATA { param_value: 9.0, target_system: 1, target_component: 1, param_id: "SYSID_THISMAV".into(), ..Default::default() }));
+    r.send(MavMessage::PARAM_SET(PARAM_SET_DATA {
+        param_value: 0.0,
+        target_system: 1,
+        target_component: 1,
+        param_id: "GRIPPER_ENABLE".into(),
+        ..Default::default()
+    }));
+    assert_eq!(
+        r.command(DropSeed.to_message(1)),
+        MavResult::MAV_RESULT_UNSUPPORTED,
+        "gripper disabled"
+    );
+    r.send(MavMessage::PARAM_SET(PARAM_SET_DATA {
+        param_value: 9.0,
+        target_system: 1,
+        target_component: 1,
+        param_id: "SYSID_THISMAV".into(),
+        ..Default::default()
+    }));
     assert_eq!(r.vehicle.sysid(), 9);
-    assert!(!r.vehicle.accepts(&vocab::arm(1, true)), "no longer system 1");
+    assert!(
+        !r.vehicle.accepts(&vocab::arm(1, true)),
+        "no longer system 1"
+    );
     assert!(r.vehicle.accepts(&vocab::arm(9, true)));
     r.out.clear();
-    r.send(MavMessage::MISSION_REQUEST_LIST(MISSION_REQUEST_LIST_DATA { target_system: 9, target_component: 1 }));
+    r.send(MavMessage::MISSION_REQUEST_LIST(
+        MISSION_REQUEST_LIST_DATA {
+            target_system: 9,
+            target_component: 1,
+        },
+    ));
     assert!(matches!(r.out[0].msg, MavMessage::MISSION_COUNT(ref c) if c.count == 0));
 }
 
 #[test]
 fn message_interval_changes_the_stream_rate() {
     let mut r = Rig::new();
-    let count = |r: &Rig, id: u32| r.out.iter().filter(|o| mavlink::Message::message_id(&o.msg) == id).count();
+    let count = |r: &Rig, id: u32| {
+        r.out
+            .iter()
+            .filter(|o| mavlink::Message::message_id(&o.msg) == id)
+            .count()
+    };
     r.out.clear();
     r.steps(20);
-    assert!((8..=9).contains(&count(&r, 32)), "LOCAL_POSITION_NED at its 4 Hz default over 2 s: {}", count(&r, 32));
-    assert_eq!(r.command(vocab::set_message_interval(1, 32, 100_000.0)), MavResult::MAV_RESULT_ACCEPTED);
+    assert!(
+        (8..=9).contains(&count(&r, 32)),
+        "LOCAL_POSITION_NED at its 4 Hz default over 2 s: {}",
+        count(&r, 32)
+    );
+    assert_eq!(
+        r.command(vocab::set_message_interval(1, 32, 100_000.0)),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
     r.out.clear();
     r.steps(20);
     assert_eq!(count(&r, 32), 20, "10 Hz");
-    assert_eq!(r.command(vocab::set_message_interval(1, 32, -1.0)), MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(
+        r.command(vocab::set_message_interval(1, 32, -1.0)),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
     r.out.clear();
     r.steps(20);
     assert_eq!(count(&r, 32), 0, "off");
-    let autopilot_heartbeats = r.out.iter().filter(|o| o.component == 1 && matches!(o.msg, MavMessage::HEARTBEAT(_))).count();
+    let autopilot_heartbeats = r
+        .out
+        .iter()
+        .filter(|o| o.component == 1 && matches!(o.msg, MavMessage::HEARTBEAT(_)))
+        .count();
     assert_eq!(autopilot_heartbeats, 2, "HEARTBEAT stays at 1 Hz");
-    assert_eq!(r.command(vocab::set_message_interval(1, 9999, 1.0)), MavResult::MAV_RESULT_FAILED);
+    assert_eq!(
+        r.command(vocab::set_message_interval(1, 9999, 1.0)),
+        MavResult::MAV_RESULT_FAILED
+    );
     // Camera: three messages per step from component 100.
     r.out.clear();
     r.step();
-    assert_eq!(r.out.iter().filter(|o| o.component == 100 && !matches!(o.msg, MavMessage::HEARTBEAT(_))).count(), 3);
+    assert_eq!(
+        r.out
+            .iter()
+            .filter(|o| o.component == 100 && !matches!(o.msg, MavMessage::HEARTBEAT(_)))
+            .count(),
+        3
+    );
+}
+
+#[test]
+fn legacy_and_request_messages_are_served() {
+    #[allow(deprecated)]
+    use reforest_bridge::dialect::{
+        MavDataStream, MavModeFlag, REQUEST_DATA_STREAM_DATA, SET_MODE_DATA, TIMESYNC_DATA,
+    };
+    let mut r = Rig::new();
+    // SET_MODE (the message, as MAVProxy sends it) is acknowledged as DO_SET_MODE.
+    #[allow(deprecated)]
+    let set_mode = MavMessage::SET_MODE(SET_MODE_DATA {
+        custom_mode: 5,
+        target_system: 1,
+        base_mode: MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+    });
+    assert_eq!(r.command(set_mode), MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(r.vehicle.mode(), CopterMode::Loiter);
+    // REQUEST_MESSAGE for AUTOPILOT_VERSION: accepted, then sent once.
+    let req = vocab::command(
+        1,
+        MavCmd::MAV_CMD_REQUEST_MESSAGE,
+        [148.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(r.command(req), MavResult::MAV_RESULT_ACCEPTED);
+    r.out.clear();
+    r.step();
+    r.step();
+    let versions: Vec<u32> = r
+        .out
+        .iter()
+        .filter_map(|o| match &o.msg {
+            MavMessage::AUTOPILOT_VERSION(v) => Some(v.flight_sw_version),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(versions.len(), 1, "once");
+    assert_eq!(versions[0] >> 24, 4, "ArduCopter 4.x");
+    let bad = vocab::command(
+        1,
+        MavCmd::MAV_CMD_REQUEST_MESSAGE,
+        [12345.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(r.command(bad), MavResult::MAV_RESULT_FAILED);
+    // REQUEST_DATA_STREAM POSITION at 10 Hz, then stopped.
+    #[allow(deprecated)]
+    let rds = |rate: u16, start: u8| {
+        MavMessage::REQUEST_DATA_STREAM(REQUEST_DATA_STREAM_DATA {
+            req_message_rate: rate,
+            target_system: 1,
+            target_component: 1,
+            req_stream_id: MavDataStream::MAV_DATA_STREAM_POSITION,
+            start_stop: start,
+        })
+    };
+    r.send(rds(10, 1));
+    r.out.clear();
+    r.steps(10);
+    let gpi = r
+        .out
+        .iter()
+        .filter(|o| matches!(o.msg, MavMessage::GLOBAL_POSITION_INT(_)))
+        .count();
+    assert_eq!(gpi, 10);
+    r.send(rds(0, 0));
+    r.out.clear();
+    r.steps(10);
+    assert_eq!(
+        r.out
+            .iter()
+            .filter(|o| matches!(o.msg, MavMessage::GLOBAL_POSITION_INT(_)))
+            .count(),
+        0
+    );
+    // TIMESYNC requests are answered with our clock and the request's stamp.
+    r.out.clear();
+    r.send(MavMessage::TIMESYNC(TIMESYNC_DATA { tc1: 0, ts1: 777 }));
+    assert!(
+        matches!(r.out[0].msg, MavMessage::TIMESYNC(ref t) if t.ts1 == 777 && t.tc1 == r.now().as_micros() as i64 * 1000)
+    );
+}
+
+#[test]
+fn earth_frame_velocity_and_position_targets_fly_where_they_say() {
+    use reforest_bridge::dialect::{
+        MavFrame, PositionTargetTypemask, SET_POSITION_TARGET_LOCAL_NED_DATA,
+    };
+    let mut r = Rig::new();
+    r.airborne(12.0);
+    // LOCAL_NED velocity 4 m/s east, 2 s: whatever the heading, it goes east.
+    let start = r.env.drones()[0].flight.pos_enu_m;
+    for _ in 0..20 {
+        r.heartbeat();
+        r.send(MavMessage::SET_POSITION_TARGET_LOCAL_NED(
+            SET_POSITION_TARGET_LOCAL_NED_DATA {
+                vy: 4.0,
+                target_system: 1,
+                target_component: 1,
+                type_mask: PositionTargetTypemask::from_bits_truncate(0x0DC7),
+                coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
+                ..Default::default()
+            },
+        ));
+        r.step();
+    }
+    let d = r.env.drones()[0].flight.pos_enu_m - start;
+    assert!(
+        d.x > 4.0 && d.y.abs() < 1.0,
+        "east {} north {} ({:?})",
+        d.x,
+        d.y,
+        r.vehicle.stats
+    );
+    // Out-of-range velocity is clamped to the flight envelope, never passed through.
+    for _ in 0..40 {
+        r.heartbeat();
+        r.send(
+            Setpoint {
+                forward_m_s: 500.0,
+                yaw_rate_rad_s: 0.0,
+                climb_m_s: 0.0,
+            }
+            .to_message(1, 0),
+        );
+        r.step();
+    }
+    let v = r.env.drones()[0].flight.vel_enu_m_s.xy().norm();
+    assert!(v <= 10.2, "speed {v}");
+    // BODY_OFFSET_NED position: 20 m ahead.
+    let here = r.env.drones()[0].flight.pos_enu_m;
+    let ahead = r.env.drones()[0].flight.heading_enu() * 20.0;
+    r.send(MavMessage::SET_POSITION_TARGET_LOCAL_NED(
+        SET_POSITION_TARGET_LOCAL_NED_DATA {
+            x: 20.0,
+            target_system: 1,
+            target_component: 1,
+            type_mask: PositionTargetTypemask::from_bits_truncate(0x0DF8),
+            #[allow(deprecated)]
+            coordinate_frame: MavFrame::MAV_FRAME_BODY_OFFSET_NED,
+            ..Default::default()
+        },
+    ));
+    for _ in 0..25 {
+        r.heartbeat();
+        r.step();
+    }
+    let miss = (r.env.drones()[0].flight.pos_enu_m - (here + ahead))
+        .xy()
+        .norm();
+    assert!(
+        miss < 6.0,
+        "missed the point by {miss} m (it brakes from 10 m/s)"
+    );
+}
+
+#[test]
+fn low_battery_rtl_and_depletion_emergency() {
+    let mut r = Rig::new();
+    r.airborne(10.0);
+    // 18 % left: below BATT_LOW_MAH (800 of 4000 mAh): RTL.
+    r.env.drone_mut(0).battery_units = 360;
+    r.out.clear();
+    r.heartbeat();
+    r.step();
+    assert_eq!(r.vehicle.mode(), CopterMode::Rtl);
+    assert!(
+        r.texts().iter().any(|t| t == "Battery low"),
+        "{:?}",
+        r.texts()
+    );
+    // Flat: the world forces it down, the vehicle reports an emergency and disarms.
+    r.env.drone_mut(0).battery_units = 1;
+    r.out.clear();
+    r.heartbeat();
+    r.steps(3);
+    assert!(
+        r.texts().iter().any(|t| t.starts_with("Battery depleted")),
+        "{:?}",
+        r.texts()
+    );
+    r.steps(20);
+    let status = r.out.iter().rev().find_map(|o| match &o.msg {
+        MavMessage::HEARTBEAT(h) if o.component == 1 => Some(h.system_status),
+        _ => None,
+    });
+    assert_eq!(
+        status,
+        Some(reforest_bridge::dialect::MavState::MAV_STATE_EMERGENCY)
+    );
+    assert!(!r.vehicle.armed());
+    assert_eq!(
+        r.command(vocab::arm(1, true)),
+        MavResult::MAV_RESULT_FAILED,
+        "a flat vehicle cannot arm"
+    );
 }

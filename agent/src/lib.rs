@@ -6,15 +6,17 @@
 //! its neighbours over a mesh-radio transport, and sends only forward / yaw / climb setpoints
 //! and drop / save-location actions above the autopilot's PID layer.
 //!
-//! Status: skeleton. The runtime arrives with the agent-runtime issue; this crate already
-//! exists so that the workspace seams (`sim` and `agent` meet only through MAVLink bytes and
-//! the vocabulary in `reforest-bridge`) are fixed from the start.
+//! Status: the observation builder is here; the policies, the radio transports and the
+//! runtime arrive with the rest of the agent-runtime issue. `sim` and `agent` never depend on
+//! each other: they meet only through MAVLink bytes and the vocabulary in `reforest-bridge`.
 //!
-//! Layout (planned):
-//! - `observation` — the one function that builds `paper-v1` from telemetry.
-//! - `policy` — the `Policy` trait, ONNX (ort + tract / onnxruntime), scripted and random.
-//! - `radio` — the mesh-radio transport trait and its UDP / simulated-medium implementations.
-//! - `runtime` — the control loop over a MAVLink connection.
+//! Layout:
+//! - [`observation`] — the one function that builds `paper-v1` from a telemetry snapshot.
+//! - `policy` (planned) — the `Policy` trait: ONNX (ort + tract / onnxruntime), scripted, random.
+//! - `radio` (planned) — the mesh-radio transport trait, simulated medium and UDP.
+//! - `runtime` (planned) — the control loop over a MAVLink connection.
 
-/// The observation layout this runtime will build, as named in the design and model cards.
-pub const OBSERVATION_LAYOUT: &str = "paper-v1";
+pub mod observation;
+
+/// The observation layout this runtime builds, as named in the design and model cards.
+pub const OBSERVATION_LAYOUT: &str = observation::LAYOUT;

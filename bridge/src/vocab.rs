@@ -90,6 +90,15 @@ pub enum Autopilot {
 }
 
 impl Autopilot {
+    /// Setpoints must already stream faster than this before the external-control mode is
+    /// accepted (PX4 refuses OFFBOARD otherwise; ArduPilot has no such rule).
+    pub const fn min_setpoint_rate_before_mode_hz(self) -> f32 {
+        match self {
+            Autopilot::ArduPilot => 0.0,
+            Autopilot::Px4 => 2.0,
+        }
+    }
+
     /// `custom_mode` of the external-control mode.
     pub const fn external_control_mode(self) -> u32 {
         match self {

@@ -397,12 +397,10 @@ impl Server {
                         break;
                     }
                     tokio::select! {
+                        // The tick goes before input: a flood of messages must not
+                        // starve the clock of the other vehicles.
                         biased;
                         _ = &mut shutdown => break,
-                        inbound = self.rx.recv() => match inbound {
-                            Some(i) => { self.inbound(i); self.drain_inbound(); }
-                            None => break,
-                        },
                         _ = tokio::time::sleep_until(next_tick) => {
                             let now = Instant::now();
                             if now > next_tick + period / 2 {
@@ -417,6 +415,10 @@ impl Server {
                                 next_tick = now + period; // Fell far behind: do not burst.
                             }
                         }
+                        inbound = self.rx.recv() => match inbound {
+                            Some(i) => { self.inbound(i); self.drain_inbound(); }
+                            None => break,
+                        },
                     }
                 }
             }
@@ -452,11 +454,11 @@ impl Server {
                     tokio::select! {
                         biased;
                         _ = &mut shutdown => break 'run,
+                        _ = tokio::time::sleep_until(deadline) => {}
                         inbound = self.rx.recv() => match inbound {
                             Some(i) => { self.inbound(i); self.drain_inbound(); }
                             None => break 'run,
                         },
-                        _ = tokio::time::sleep_until(deadline) => {}
                     }
                 }
                 let t = Instant::now();
@@ -487,8 +489,11 @@ impl Server {
             .is_some_and(|m| self.env.step_count() >= m)
     }
 
+    /// Handles what has arrived, at most a bounded batch, so a flood cannot hold the loop.
     fn drain_inbound(&mut self) {
-        while let Ok(i) = self.rx.try_recv() {
+        const MAX_BATCH: usize = 1024;
+        for _ in 0..MAX_BATCH {
+            let Ok(i) = self.rx.try_recv() else { return };
             self.inbound(i);
         }
     }

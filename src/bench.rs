@@ -87,7 +87,7 @@ fn world(seconds: f64, drones: usize, seed: u64) -> Result<()> {
     }
     gen_s.sort_by(f64::total_cmp);
     let world = std::sync::Arc::new(world.expect("generated three times"));
-    println!(
+    say!(
         "world generation: {:.3} s median of 3 (seed {seed}, difficulty {}, {} m grid, {} trees)",
         gen_s[1],
         cfg.world.difficulty,
@@ -121,7 +121,7 @@ fn world(seconds: f64, drones: usize, seed: u64) -> Result<()> {
             }
         }
         let rate = (steps * drones as u64) as f64 / t0.elapsed().as_secs_f64();
-        println!(
+        say!(
             "drone-steps/s: {:.0}   ({drones} drones, {} Hz physics, camera {})",
             rate,
             cfg.drones.physics_hz,

@@ -117,7 +117,7 @@ pub fn run(
         .join()
         .map_err(|_| anyhow::anyhow!("server thread panicked"))??;
     let wall = t0.elapsed().as_secs_f64();
-    println!(
+    say!(
         "sitl real time: {vehicles} vehicles, {} ticks in {wall:.1} s, late ticks {:.2}% (target < 1%), tick mean {:.1} ms max {:.1} ms, {:.0} frames/s sent",
         s.steps,
         100.0 * s.late_ticks as f64 / s.steps.max(1) as f64,
@@ -209,7 +209,7 @@ pub fn run(
     let s = handle
         .join()
         .map_err(|_| anyhow::anyhow!("server thread panicked"))??;
-    println!(
+    say!(
         "sitl lockstep: {n} vehicles, {:.0} swarm-steps/s ({} steps in {:.1} s, {} answers)",
         s.steps as f64 / steps.1.as_secs_f64(),
         s.steps,
@@ -255,7 +255,7 @@ pub fn run(
             .copied()
             .unwrap_or_default()
     };
-    println!(
+    say!(
         "sitl command round trip: {} of {round_trips} acked, p50 {:.0} us, p99 {:.0} us (target p99 < 2000 us)",
         rtts.len(),
         pct(0.5).as_secs_f64() * 1e6,

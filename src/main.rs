@@ -1,6 +1,17 @@
 //! `reforest`: the one entry point — pictures, benchmarks, and (with later issues) the SITL
 //! swarm, the simulator alone, one drone's agent, evaluation and model inspection.
 
+/// Prints a line to stdout; a closed pipe (`reforest bench ... | head -1`) ends the program
+/// quietly instead of panicking the way `println!` does.
+macro_rules! say {
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        if writeln!(std::io::stdout(), $($t)*).is_err() {
+            std::process::exit(0);
+        }
+    }};
+}
+
 mod bench;
 mod bench_sitl;
 mod render_cmd;

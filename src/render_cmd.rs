@@ -63,7 +63,7 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         let t0 = Instant::now();
         let img = render::matrix(&args.seeds, &args.difficulties, thumb);
         let path = write(&args.out, "matrix.png", &img)?;
-        println!(
+        say!(
             "wrote {} ({} difficulties x {} seeds, {:.1} s)",
             path.display(),
             args.difficulties.len(),
@@ -81,7 +81,7 @@ pub fn run(args: &RenderArgs) -> Result<()> {
     let world = World::generate(&scenario.world);
     let gen_s = t0.elapsed().as_secs_f64();
     let st = world.station.pos_enu_m;
-    println!(
+    say!(
         "world seed {} difficulty {}: generated in {:.2} s, relief {:.1} m, {} trees, station at ({:.0} E, {:.0} N, {:.1} m up)",
         world.seed,
         world.difficulty,
@@ -110,7 +110,7 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         ),
     ];
     for (name, img) in &pictures {
-        println!("wrote {}", write(&args.out, name, img)?.display());
+        say!("wrote {}", write(&args.out, name, img)?.display());
     }
     Ok(())
 }

@@ -140,7 +140,7 @@ pub fn run(args: &SimArgs) -> Result<()> {
         let server = Server::bind(cfg.clone()).await.context("binding the simulator's sockets (is another `reforest sim` running?)")?;
         let a = server.addrs();
         let st = server.env().world().station.pos_enu_m;
-        println!(
+        say!(
             "reforest sim: {n} vehicles (sysid 1..={n}), seed {}, difficulty {}, station at ({:.0} E, {:.0} N), {}",
             args.seed,
             args.difficulty,
@@ -152,24 +152,24 @@ pub fn run(args: &SimArgs) -> Result<()> {
             }
         );
         if let (Some(first), Some(last)) = (cfg.agent_out.first(), cfg.agent_out.last()) {
-            println!("  agent links: UDP to {first} .. {last}");
+            say!("  agent links: UDP to {first} .. {last}");
         }
         if let (Some(first), Some(last)) = (a.tcp.first(), a.tcp.last()) {
-            println!("  TCP:         {first} .. {last}");
+            say!("  TCP:         {first} .. {last}");
         }
         if let Some(g) = cfg.gcs_out {
-            println!("  GCS:         UDP to {g} (all vehicles), e.g. mavproxy.py --master=udpin:{g}");
+            say!("  GCS:         UDP to {g} (all vehicles), e.g. mavproxy.py --master=udpin:{g}");
         }
         if let Some(r) = a.radio {
-            println!("  radio:       UDP {r}");
+            say!("  radio:       UDP {r}");
         }
         if let Some(t) = &cfg.tlog {
-            println!("  tlog:        {}", t.display());
+            say!("  tlog:        {}", t.display());
         }
-        println!("Ctrl-C stops.");
+        say!("Ctrl-C stops.");
         let summary = server.run(shutdown_signal()).await?;
         let drops: u64 = summary.counters.iter().map(|c| c.drops).sum();
-        println!(
+        say!(
             "stopped after {} steps ({:.1} s simulated): {} seeds dropped, {} frames sent, {} bad frames, {} late ticks",
             summary.steps,
             summary.sim_time.as_secs_f64(),

@@ -156,6 +156,10 @@ pub struct RunSummary {
 /// Bytes queued for one TCP connection's writer task.
 type TcpOut = mpsc::UnboundedSender<Arc<Vec<u8>>>;
 
+/// Largest UDP datagram the server packs frames into, bytes: under a 1500-byte Ethernet MTU
+/// with IP and UDP headers, so real radios and tunnels carry it unfragmented.
+pub const MAX_DATAGRAM: usize = 1400;
+
 /// Most GCS peers answered besides the configured destination.
 const MAX_GCS_PEERS: usize = 16;
 
@@ -200,6 +204,9 @@ pub struct Server {
     tcp_conns: Vec<Vec<(u64, TcpOut)>>,
     tcp_decoders: HashMap<(usize, u64), FrameDecoder>,
     seq: Vec<[u8; 256]>,
+    /// Encoded frames waiting to be sent, per vehicle, and where each frame ends.
+    outbox: Vec<Vec<u8>>,
+    outbox_ends: Vec<Vec<usize>>,
     radio_seq: u8,
     addrs: ServerAddrs,
     rx: mpsc::UnboundedReceiver<Inbound>,
@@ -356,6 +363,8 @@ impl Server {
             tcp_conns: vec![Vec::new(); n],
             tcp_decoders: HashMap::new(),
             seq: vec![[0u8; 256]; n],
+            outbox: vec![Vec::with_capacity(4096); n],
+            outbox_ends: vec![Vec::with_capacity(64); n],
             radio_seq: 0,
             addrs,
             rx,
@@ -513,6 +522,7 @@ impl Server {
             self.pending = out;
             self.send_pending(i);
         }
+        self.flush_all();
     }
 
     /// One decision step: controls, the world, telemetry, the radio.
@@ -547,6 +557,7 @@ impl Server {
             self.send_pending(i);
         }
         self.relay_radio(now);
+        self.flush_all();
     }
 
     fn relay_radio(&mut self, now: SimTime) {
@@ -675,28 +686,26 @@ impl Server {
         self.vehicles[i].handle(now, h, m, &view, &mut out);
         self.pending = out;
         self.send_pending(i);
+        self.flush(i);
     }
 
     fn record(&mut self, h: &MavHeader, m: &MavMessage) {
         if self.tlog.is_some() {
-            let bytes = frame::to_bytes(*h, m);
-            self.write_tlog(&bytes);
+            let stamp = self.tlog_stamp();
+            tlog_entry(&mut self.tlog, stamp, &frame::to_bytes(*h, m));
         }
     }
 
-    fn write_tlog(&mut self, bytes: &[u8]) {
-        let stamp = self.cfg.unix_epoch_us + self.env.time().as_micros();
-        if let Some(t) = self.tlog.as_mut() {
-            let _ = t.write_all(&stamp.to_be_bytes());
-            let _ = t.write_all(bytes);
-        }
+    /// Microseconds since the Unix epoch of the simulated now: the tlog's timestamps.
+    fn tlog_stamp(&self) -> u64 {
+        self.cfg.unix_epoch_us + self.env.time().as_micros()
     }
 
-    /// Encodes and sends vehicle `i`'s pending messages on all of its links.
+    /// Encodes vehicle `i`'s pending messages into its outbox (and the tlog).
     fn send_pending(&mut self, i: usize) {
-        let pending = std::mem::take(&mut self.pending);
         let sysid = self.vehicles[i].sysid();
-        for o in &pending {
+        let stamp = self.tlog_stamp();
+        for o in self.pending.drain(..) {
             let seq = &mut self.seq[i][usize::from(o.component)];
             let header = MavHeader {
                 system_id: u32::from(sysid),
@@ -704,36 +713,76 @@ impl Server {
                 sequence: *seq,
             };
             *seq = seq.wrapping_add(1);
-            self.buf.clear();
-            frame::encode(header, &o.msg, &mut self.buf);
+            let start = self.outbox[i].len();
+            frame::encode(header, &o.msg, &mut self.outbox[i]);
+            self.outbox_ends[i].push(self.outbox[i].len());
             self.stats.sent += 1;
-            let bytes = std::mem::take(&mut self.buf);
-            self.write_tlog(&bytes);
+            tlog_entry(&mut self.tlog, stamp, &self.outbox[i][start..]);
+        }
+    }
+
+    /// Sends vehicle `i`'s outbox on all of its links: UDP datagrams packed with whole frames
+    /// up to [`MAX_DATAGRAM`] bytes (one syscall per datagram, not per message, which is what
+    /// lets one core carry 100 vehicles), the whole buffer on TCP.
+    fn flush(&mut self, i: usize) {
+        if self.outbox[i].is_empty() {
+            return;
+        }
+        let bytes = std::mem::take(&mut self.outbox[i]);
+        let ends = std::mem::take(&mut self.outbox_ends[i]);
+        let mut start = 0;
+        let mut k = 0;
+        while k < ends.len() {
+            // Take frames while they fit (a single frame always goes, whatever its size).
+            let mut end = ends[k];
+            k += 1;
+            while k < ends.len() && ends[k] - start <= MAX_DATAGRAM {
+                end = ends[k];
+                k += 1;
+            }
+            let datagram = &bytes[start..end];
             if let Some(sock) = self.agent_socks.get(i) {
                 if let Some(to) = self.cfg.agent_out.get(i) {
-                    let _ = sock.try_send_to(&bytes, *to);
+                    let _ = sock.try_send_to(datagram, *to);
                 }
                 if let Some(peer) = self.agent_peer[i] {
-                    let _ = sock.try_send_to(&bytes, peer);
+                    let _ = sock.try_send_to(datagram, peer);
                 }
             }
             if let Some(sock) = &self.gcs_sock {
                 if let Some(to) = self.cfg.gcs_out {
-                    let _ = sock.try_send_to(&bytes, to);
+                    let _ = sock.try_send_to(datagram, to);
                 }
                 for peer in &self.gcs_peers {
-                    let _ = sock.try_send_to(&bytes, *peer);
+                    let _ = sock.try_send_to(datagram, *peer);
                 }
             }
-            if !self.tcp_conns[i].is_empty() {
-                let shared = Arc::new(bytes.clone());
-                self.tcp_conns[i].retain(|(_, tx)| tx.send(shared.clone()).is_ok());
-            }
-            self.buf = bytes;
+            start = end;
         }
-        let mut pending = pending;
-        pending.clear();
-        self.pending = pending;
+        if !self.tcp_conns[i].is_empty() {
+            let shared = Arc::new(bytes.clone());
+            self.tcp_conns[i].retain(|(_, tx)| tx.send(shared.clone()).is_ok());
+        }
+        let mut bytes = bytes;
+        bytes.clear();
+        self.outbox[i] = bytes;
+        let mut ends = ends;
+        ends.clear();
+        self.outbox_ends[i] = ends;
+    }
+
+    fn flush_all(&mut self) {
+        for i in 0..self.vehicles.len() {
+            self.flush(i);
+        }
+    }
+}
+
+/// Appends one tlog entry: the 8-byte big-endian timestamp, then the raw frame.
+fn tlog_entry(tlog: &mut Option<std::io::BufWriter<std::fs::File>>, stamp_us: u64, frame: &[u8]) {
+    if let Some(t) = tlog.as_mut() {
+        let _ = t.write_all(&stamp_us.to_be_bytes());
+        let _ = t.write_all(frame);
     }
 }
 

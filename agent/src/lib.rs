@@ -6,17 +6,18 @@
 //! its neighbours over a mesh-radio transport, and sends only forward / yaw / climb setpoints
 //! and drop / save-location actions above the autopilot's PID layer.
 //!
-//! Status: the observation builder is here; the policies, the radio transports and the
+//! Status: the observation builder and the model-free policies are here; the policies, the radio transports and the
 //! runtime arrive with the rest of the agent-runtime issue. `sim` and `agent` never depend on
 //! each other: they meet only through MAVLink bytes and the vocabulary in `reforest-bridge`.
 //!
 //! Layout:
 //! - [`observation`] — the one function that builds `paper-v1` from a telemetry snapshot.
-//! - `policy` (planned) — the `Policy` trait: ONNX (ort + tract / onnxruntime), scripted, random.
+//! - [`policy`] — the [`policy::Policy`] trait, the scripted baseline and the random policy (ONNX planned).
 //! - `radio` (planned) — the mesh-radio transport trait, simulated medium and UDP.
 //! - `runtime` (planned) — the control loop over a MAVLink connection.
 
 pub mod observation;
+pub mod policy;
 
 /// The observation layout this runtime builds, as named in the design and model cards.
 pub const OBSERVATION_LAYOUT: &str = observation::LAYOUT;

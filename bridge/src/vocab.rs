@@ -240,6 +240,45 @@ impl Setpoint {
     }
 }
 
+/// How a policy's normalised continuous actions (-1..1) become physical setpoints. The
+/// simulator's defaults (`DroneConfig`) are these same numbers, so a policy means the same
+/// thing in training and on an autopilot.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CommandScale {
+    /// Forward speed at +1, m/s.
+    pub max_forward_m_s: f32,
+    /// Yaw rate at +1, rad/s.
+    pub max_yaw_rate_rad_s: f32,
+    /// Climb rate at +1, m/s.
+    pub max_climb_m_s: f32,
+}
+
+impl CommandScale {
+    /// The paper's scale (1 m and 5 degrees per 0.1 s step), with the climb at ArduCopter's
+    /// 5 m/s ceiling for PILOT_SPEED_UP.
+    pub const PAPER: CommandScale = CommandScale {
+        max_forward_m_s: 10.0,
+        max_yaw_rate_rad_s: 50.0 * std::f32::consts::PI / 180.0,
+        max_climb_m_s: 5.0,
+    };
+
+    /// The setpoint of actions `[forward, yaw, climb]`, each clamped to -1..1, NaN as 0.
+    pub fn setpoint(&self, action: [f32; 3]) -> Setpoint {
+        let n = |v: f32| {
+            if v.is_finite() {
+                v.clamp(-1.0, 1.0)
+            } else {
+                0.0
+            }
+        };
+        Setpoint {
+            forward_m_s: n(action[0]) * self.max_forward_m_s,
+            yaw_rate_rad_s: n(action[1]) * self.max_yaw_rate_rad_s,
+            climb_m_s: n(action[2]) * self.max_climb_m_s,
+        }
+    }
+}
+
 /// What a SET_POSITION_TARGET_LOCAL_NED asks for, as the vehicle understands it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Target {
@@ -389,6 +428,14 @@ mod tests {
                 yaw_rate_rad_s: Some(-0.3)
             })
         );
+    }
+
+    #[test]
+    fn command_scale_clamps_and_zeroes_nan() {
+        let s = CommandScale::PAPER.setpoint([0.5, -2.0, f32::NAN]);
+        assert_eq!(s.forward_m_s, 5.0);
+        assert!((s.yaw_rate_rad_s + 50f32.to_radians()).abs() < 1e-6);
+        assert_eq!(s.climb_m_s, 0.0);
     }
 
     #[test]

@@ -1,5 +1,6 @@
 //! Scenario configuration: serde structs with defaults, loaded from TOML, validated in one place.
 
+use reforest_bridge::vocab::CommandScale;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
@@ -92,9 +93,11 @@ impl Default for DroneConfig {
             count: 10,
             decision_dt_s: 0.1,
             physics_hz: 100,
-            max_forward_m_s: 10.0,
-            max_yaw_rate_deg_s: 50.0,
-            max_climb_m_s: 5.0,
+            max_forward_m_s: f64::from(CommandScale::PAPER.max_forward_m_s),
+            max_yaw_rate_deg_s: f64::from(CommandScale::PAPER.max_yaw_rate_rad_s)
+                .to_degrees()
+                .round(),
+            max_climb_m_s: f64::from(CommandScale::PAPER.max_climb_m_s),
             ceiling_agl_m: 120.0,
             crash_speed_m_s: 3.0,
             camera: true,

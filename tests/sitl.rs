@@ -124,6 +124,25 @@ fn wait(child: &mut Child, limit: Duration) -> (bool, String) {
     (false, format!("timed out after {limit:?}"))
 }
 
+/// Runs `tests/python/read_tlog.py` on `tlog`: per-type message counts and the systems seen.
+fn read_tlog(py: &Path, tlog: &Path) -> serde_json::Value {
+    let read = Command::new(py)
+        .arg(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/tests/python/read_tlog.py"
+        ))
+        .arg(tlog)
+        .output()
+        .expect("runs");
+    let text = String::from_utf8_lossy(&read.stdout);
+    assert!(
+        read.status.success(),
+        "{text}{}",
+        String::from_utf8_lossy(&read.stderr)
+    );
+    serde_json::from_str(text.trim()).expect("json")
+}
+
 #[test]
 fn pymavlink_flies_a_vehicle_end_to_end() {
     let py = python();
@@ -194,21 +213,8 @@ fn tlog_round_trips_through_pymavlink() {
     let (ok, out) = wait(&mut s.0, Duration::from_secs(30));
     assert!(ok, "sim failed: {out}");
     assert!(out.contains("stopped after 100 steps"), "{out}");
-    let read = Command::new(py)
-        .arg(concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/tests/python/read_tlog.py"
-        ))
-        .arg(&tlog)
-        .output()
-        .expect("runs");
-    let text = String::from_utf8_lossy(&read.stdout);
-    assert!(
-        read.status.success(),
-        "{text}{}",
-        String::from_utf8_lossy(&read.stderr)
-    );
-    let v: serde_json::Value = serde_json::from_str(text.trim()).expect("json");
+    let v = read_tlog(py, &tlog);
+    let text = v.to_string();
     let count = |t: &str| v["counts"][t].as_u64().unwrap_or(0);
     assert_eq!(count("BAD_DATA"), 0, "{text}");
     // 10 s simulated: 1 Hz heartbeats from 2 vehicles x 2 components, 10 Hz camera.
@@ -279,16 +285,13 @@ fn mavproxy_connects_and_takes_off() {
         );
     }
     assert!(!mp_out.contains("Traceback"), "{mp_out}");
-    // The vehicle's own recording shows it climbed to 10 m.
-    let read = Command::new(py)
-        .arg(concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/tests/python/read_tlog.py"
-        ))
-        .arg(&tlog)
-        .output()
-        .expect("runs");
-    assert!(read.status.success());
+    // The vehicle's own recording reads cleanly and shows it climbed to 10 m.
+    assert_eq!(
+        read_tlog(py, &tlog)["counts"]["BAD_DATA"]
+            .as_u64()
+            .unwrap_or(0),
+        0
+    );
     let probe = Command::new(py)
         .args(["-c", "import sys\nfrom pymavlink import mavutil\nl=mavutil.mavlink_connection(sys.argv[1])\nb=0\nwhile True:\n  m=l.recv_match(type='GLOBAL_POSITION_INT')\n  if m is None: break\n  b=max(b,m.relative_alt)\nprint(b)"])
         .arg(&tlog)

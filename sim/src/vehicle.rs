@@ -778,6 +778,14 @@ impl Vehicle {
         let lim = view.limits;
         let here = (stopping_point(f), f.yaw_rad);
         let cm = |name: &str| f64::from(self.params.get(name)) / 100.0;
+        let (speed, speed_up, speed_dn) = (
+            cm("WPNAV_SPEED"),
+            cm("WPNAV_SPEED_UP"),
+            cm("WPNAV_SPEED_DN"),
+        );
+        // Fly to a point at the waypoint speeds (take-off, holds, RTL's return).
+        let fly_to =
+            |p: Vector3<f64>, yaw: Option<f64>| goto(d, p, yaw, speed, speed_up, speed_dn, lim);
         match self.mode {
             CopterMode::Stabilize => Command {
                 climb_m_s: -1.0,
@@ -790,57 +798,26 @@ impl Vehicle {
                         self.takeoff_z = None;
                         self.hold = Some((Vector3::new(hold.x, hold.y, z), yaw));
                     }
-                    return goto(
-                        d,
-                        Vector3::new(hold.x, hold.y, z),
-                        Some(yaw),
-                        cm("WPNAV_SPEED"),
-                        cm("WPNAV_SPEED_UP"),
-                        cm("WPNAV_SPEED_DN"),
-                        lim,
-                    );
+                    return fly_to(Vector3::new(hold.x, hold.y, z), Some(yaw));
                 }
                 let timeout =
                     SimDuration::from_secs_f64(f64::from(self.params.get("GUID_TIMEOUT")));
                 match self.guided {
                     Some((g, at)) if now.saturating_since(at) <= timeout => {
                         self.hold = None;
-                        guided_command(
-                            d,
-                            g,
-                            cm("WPNAV_SPEED"),
-                            cm("WPNAV_SPEED_UP"),
-                            cm("WPNAV_SPEED_DN"),
-                            lim,
-                        )
+                        guided_command(d, g, speed, speed_up, speed_dn, lim)
                     }
                     _ => {
                         // No setpoint, or it timed out: brake and hold where it stopped.
                         self.guided = None;
                         let (p, yaw) = *self.hold.get_or_insert(here);
-                        goto(
-                            d,
-                            p,
-                            Some(yaw),
-                            cm("WPNAV_SPEED"),
-                            cm("WPNAV_SPEED_UP"),
-                            cm("WPNAV_SPEED_DN"),
-                            lim,
-                        )
+                        fly_to(p, Some(yaw))
                     }
                 }
             }
             CopterMode::Loiter | CopterMode::Brake => {
                 let (p, yaw) = *self.hold.get_or_insert(here);
-                goto(
-                    d,
-                    p,
-                    Some(yaw),
-                    cm("WPNAV_SPEED"),
-                    cm("WPNAV_SPEED_UP"),
-                    cm("WPNAV_SPEED_DN"),
-                    lim,
-                )
+                fly_to(p, Some(yaw))
             }
             CopterMode::Land => {
                 let (p, yaw) = *self.hold.get_or_insert(here);
@@ -848,12 +825,12 @@ impl Vehicle {
                     d,
                     Vector3::new(p.x, p.y, f.pos_enu_m.z),
                     Some(yaw),
-                    cm("WPNAV_SPEED"),
+                    speed,
                     0.0,
                     0.0,
                     lim,
                 );
-                c.climb_m_s = -land_speed(d, cm("LAND_SPEED"), cm("WPNAV_SPEED_DN"));
+                c.climb_m_s = -land_speed(d, cm("LAND_SPEED"), speed_dn);
                 c
             }
             CopterMode::Rtl => {
@@ -876,7 +853,7 @@ impl Vehicle {
                             Vector3::new(f.pos_enu_m.x, f.pos_enu_m.y, home.z + cm("RTL_ALT")),
                             Some(f.yaw_rad),
                             0.0,
-                            cm("WPNAV_SPEED_UP"),
+                            speed_up,
                             0.0,
                             lim,
                         )
@@ -892,27 +869,19 @@ impl Vehicle {
                             self.hold =
                                 Some((Vector3::new(home.x, home.y, f.pos_enu_m.z), f.yaw_rad));
                         }
-                        goto(
-                            d,
-                            Vector3::new(home.x, home.y, z),
-                            None,
-                            cm("WPNAV_SPEED"),
-                            cm("WPNAV_SPEED_UP"),
-                            cm("WPNAV_SPEED_DN"),
-                            lim,
-                        )
+                        fly_to(Vector3::new(home.x, home.y, z), None)
                     }
                     RtlPhase::Land => {
                         let mut c = goto(
                             d,
                             Vector3::new(home.x, home.y, f.pos_enu_m.z),
                             Some(f.yaw_rad),
-                            cm("WPNAV_SPEED"),
+                            speed,
                             0.0,
                             0.0,
                             lim,
                         );
-                        c.climb_m_s = -land_speed(d, cm("LAND_SPEED"), cm("WPNAV_SPEED_DN"));
+                        c.climb_m_s = -land_speed(d, cm("LAND_SPEED"), speed_dn);
                         c
                     }
                 }

@@ -12,6 +12,7 @@ macro_rules! say {
     }};
 }
 
+mod agent_cmd;
 mod bench;
 mod bench_sitl;
 mod render_cmd;
@@ -45,6 +46,12 @@ enum Command {
     /// vehicle's traffic also goes to the GCS at UDP 127.0.0.1:14550. Connect MAVProxy with
     /// `mavproxy.py --master=udpin:127.0.0.1:14550` or `--master=tcp:127.0.0.1:5760`.
     Sim(sim_cmd::SimArgs),
+    /// Fly one drone: connect to its vehicle over MAVLink, build the observation, run the
+    /// policy, send setpoints and seed drops, talk to neighbours over the radio.
+    ///
+    /// Against `reforest sim`: `reforest agent --connect udpin:127.0.0.1:14540 --sysid 1
+    /// --model scripted --radio 127.0.0.1:14600` (vehicle i of `reforest sim` sends to 14540+i).
+    Agent(agent_cmd::AgentArgs),
     /// Measure the headline speeds on this machine.
     Bench(bench::BenchArgs),
 }
@@ -55,11 +62,13 @@ fn main() -> ExitCode {
             tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
         )
         .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .init();
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Render(args) => render_cmd::run(&args),
         Command::Sim(args) => sim_cmd::run(&args),
+        Command::Agent(args) => agent_cmd::run(&args),
         Command::Bench(args) => bench::run(&args),
     };
     match result {

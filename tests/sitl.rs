@@ -92,9 +92,13 @@ impl Drop for Sim {
 }
 
 fn sim(args: &[&str]) -> Sim {
-    let child = Command::new(env!("CARGO_BIN_EXE_reforest"))
-        .arg("sim")
-        .args(["--tcp-port", "0", "--radio-port", "0"])
+    // No TCP, and no radio unless the test asks for one: fixed default ports would collide.
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_reforest"));
+    cmd.arg("sim").args(["--tcp-port", "0"]);
+    if !args.contains(&"--radio-port") {
+        cmd.args(["--radio-port", "0"]);
+    }
+    let child = cmd
         .args(args)
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
@@ -302,4 +306,58 @@ fn mavproxy_connects_and_takes_off() {
         .parse()
         .expect("a number");
     assert!(best_mm > 9000.0, "highest relative altitude {best_mm} mm");
+}
+
+#[test]
+fn lockstep_sim_with_agent_processes_plants_seeds() {
+    let agents = free_base(2);
+    let radio = free_udp_port().to_string();
+    let mut s = sim(&[
+        "--drones",
+        "2",
+        "--lockstep",
+        "--lockstep-timeout-ms",
+        "2000",
+        "--steps",
+        "1500",
+        "--gcs",
+        "none",
+        "--agent-port",
+        &agents.to_string(),
+        "--radio-port",
+        &radio,
+    ]);
+    let mut kids: Vec<Sim> = (0..2u16)
+        .map(|i| {
+            let child = Command::new(env!("CARGO_BIN_EXE_reforest"))
+                .args([
+                    "agent",
+                    "--model",
+                    "scripted",
+                    "--sysid",
+                    &(i + 1).to_string(),
+                ])
+                .arg(format!("--connect=udpin:127.0.0.1:{}", agents + i))
+                .arg(format!("--radio=127.0.0.1:{radio}"))
+                .stdout(Stdio::piped())
+                .stderr(Stdio::piped())
+                .spawn()
+                .expect("agent starts");
+            Sim(child)
+        })
+        .collect();
+    let (ok, out) = wait(&mut s.0, Duration::from_secs(90));
+    assert!(ok, "sim failed: {out}");
+    assert!(out.contains("stopped after 1500 steps"), "{out}");
+    let dropped: u64 = out
+        .split("seeds dropped")
+        .next()
+        .and_then(|head| head.rsplit(' ').nth(1))
+        .and_then(|n| n.parse().ok())
+        .unwrap_or(0);
+    assert!(
+        dropped >= 1,
+        "the scripted agents planted nothing in 150 s: {out}"
+    );
+    kids.clear(); // Stops the agents.
 }

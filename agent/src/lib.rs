@@ -6,7 +6,8 @@
 //! its neighbours over a mesh-radio transport, and sends only forward / yaw / climb setpoints
 //! and drop / save-location actions above the autopilot's PID layer.
 //!
-//! Status: the observation builder, the model-free policies and the control core are here; the policies, the radio transports and the
+//! Status: the observation builder, the model-free policies, the control core and the UDP
+//! runtime are here; the policies, the radio transports and the
 //! runtime arrive with the rest of the agent-runtime issue. `sim` and `agent` never depend on
 //! each other: they meet only through MAVLink bytes and the vocabulary in `reforest-bridge`.
 //!
@@ -15,11 +16,12 @@
 //! - [`policy`] — the [`policy::Policy`] trait, the scripted baseline and the random policy (ONNX planned).
 //! - `radio` (planned) — the mesh-radio transport trait, simulated medium and UDP.
 //! - [`core`] — the agent's control core without I/O: bring-up, one decision per frame, re-take-off.
-//! - `runtime` (planned) — the core over a MAVLink connection (UDP / TCP), with logging.
+//! - [`runtime`] — the core over a UDP MAVLink link and the radio medium (tokio), with logging.
 
 pub mod core;
 pub mod observation;
 pub mod policy;
+pub mod runtime;
 
 /// The observation layout this runtime builds, as named in the design and model cards.
 pub const OBSERVATION_LAYOUT: &str = observation::LAYOUT;

@@ -1,0 +1,98 @@
+//! `reforest agent`: one drone's agent process.
+
+use std::net::SocketAddr;
+
+use anyhow::{Result, bail};
+use clap::{Args, ValueEnum};
+use reforest_agent::core::AgentConfig;
+use reforest_agent::policy::{Policy, RandomPolicy, ScriptedPolicy};
+use reforest_agent::runtime::{self, Link, RuntimeConfig};
+use reforest_bridge::Autopilot;
+
+/// Which autopilot the link talks to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum AutopilotArg {
+    /// ArduPilot Copter: external control in GUIDED.
+    Ardupilot,
+    /// PX4: external control in OFFBOARD.
+    Px4,
+}
+
+/// Arguments of `reforest agent`.
+#[derive(Debug, Args)]
+pub struct AgentArgs {
+    /// The vehicle link: udpin:IP:PORT (listen; `reforest sim` vehicle i sends to 127.0.0.1:14540+i)
+    /// or udpout:IP:PORT (send there).
+    #[arg(long, default_value = "udpin:127.0.0.1:14540")]
+    connect: Link,
+    /// The policy: `scripted` (the baseline), `random`, or an ONNX file.
+    #[arg(long, default_value = "scripted")]
+    model: String,
+    /// The vehicle's MAVLink system id.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u8).range(1..=255))]
+    sysid: u8,
+    /// The radio medium (`reforest sim` serves one at 127.0.0.1:14600); none by default.
+    #[arg(long)]
+    radio: Option<SocketAddr>,
+    /// Autopilot flavour.
+    #[arg(long, value_enum, default_value_t = AutopilotArg::Ardupilot)]
+    autopilot: AutopilotArg,
+    /// Take-off height above ground, m.
+    #[arg(long, default_value_t = 20.0)]
+    takeoff_alt: f32,
+    /// Sample the policy's actions instead of taking the deterministic ones (ONNX only).
+    #[arg(long)]
+    stochastic: bool,
+    /// Seed of the random policy.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+}
+
+/// Runs `reforest agent`.
+pub fn run(args: &AgentArgs) -> Result<()> {
+    if !(args.takeoff_alt > 0.0 && args.takeoff_alt <= 120.0) {
+        bail!(
+            "--takeoff-alt {} is out of range: expected more than 0 and at most 120 m",
+            args.takeoff_alt
+        );
+    }
+    let policy: Box<dyn Policy> = match args.model.as_str() {
+        "scripted" => Box::new(ScriptedPolicy::default()),
+        "random" => Box::new(RandomPolicy::new(args.seed)),
+        file if file.ends_with(".onnx") => bail!(
+            "--model {file}: ONNX policies are not supported yet (the ort backend lands with the rest of the agent runtime); use --model scripted or --model random"
+        ),
+        other => bail!("--model {other:?}: expected scripted, random, or a .onnx file"),
+    };
+    if args.stochastic && !args.model.ends_with(".onnx") {
+        bail!(
+            "--stochastic samples an ONNX policy's actions; {} has none to sample",
+            args.model
+        );
+    }
+    let mut core = AgentConfig::new(args.sysid);
+    core.autopilot = match args.autopilot {
+        AutopilotArg::Ardupilot => Autopilot::ArduPilot,
+        AutopilotArg::Px4 => Autopilot::Px4,
+    };
+    core.takeoff_alt_m = args.takeoff_alt;
+    let cfg = RuntimeConfig {
+        link: args.connect,
+        radio: args.radio,
+        core,
+    };
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()?;
+    let stats = rt.block_on(runtime::run(cfg, policy, crate::sim_cmd::shutdown_signal()))?;
+    say!(
+        "agent {}: {} frames, {} decisions, {} drops ({} refused), {} take-offs",
+        args.sysid,
+        stats.frames,
+        stats.decisions,
+        stats.drops,
+        stats.drops_refused,
+        stats.takeoffs
+    );
+    Ok(())
+}

@@ -17,6 +17,7 @@ mod bench;
 mod bench_sitl;
 mod render_cmd;
 mod sim_cmd;
+mod sitl_cmd;
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -33,6 +34,14 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
+    /// The main job: a SITL swarm. Starts the simulator and one agent process per drone,
+    /// shows the swarm's progress, and writes a run folder: run.tlog, metrics.json,
+    /// metrics.csv, summary.txt and flight_paths.png.
+    ///
+    /// With no flags: 10 drones, the scripted baseline, seed 0, difficulty 5, 3000 steps
+    /// (5 simulated minutes) at 10x real time, into out/sitl. Ctrl-C stops every process and
+    /// still writes every file.
+    Sitl(sitl_cmd::SitlArgs),
     /// Write the paper's pictures of a generated world as PNG files.
     ///
     /// Writes terrain.png (shaded relief with forest), forest.png, reforestation.png (where a
@@ -66,6 +75,7 @@ fn main() -> ExitCode {
         .init();
     let cli = Cli::parse();
     let result = match cli.command {
+        Command::Sitl(args) => sitl_cmd::run(&args),
         Command::Render(args) => render_cmd::run(&args),
         Command::Sim(args) => sim_cmd::run(&args),
         Command::Agent(args) => agent_cmd::run(&args),

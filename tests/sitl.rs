@@ -361,3 +361,75 @@ fn lockstep_sim_with_agent_processes_plants_seeds() {
     );
     kids.clear(); // Stops the agents.
 }
+
+#[test]
+fn sitl_writes_a_complete_run_folder() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let agents = free_base(2).to_string();
+    let radio = free_udp_port().to_string();
+    let mut run = Command::new(env!("CARGO_BIN_EXE_reforest"))
+        .args([
+            "sitl",
+            "--drones",
+            "2",
+            "--steps",
+            "600",
+            "--lockstep",
+            "--json",
+            "--agent-port",
+            &agents,
+            "--radio-port",
+            &radio,
+            "--out",
+        ])
+        .arg(dir.path())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("sitl starts");
+    let (ok, out) = wait(&mut run, Duration::from_secs(120));
+    assert!(ok, "sitl failed: {out}");
+    for f in [
+        "run.tlog",
+        "metrics.json",
+        "metrics.csv",
+        "summary.txt",
+        "flight_paths.png",
+        "agent_1.log",
+        "agent_2.log",
+    ] {
+        assert!(dir.path().join(f).exists(), "{f} missing");
+    }
+    let m: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.path().join("metrics.json")).expect("read"),
+    )
+    .expect("json");
+    assert_eq!(m["steps"], 600);
+    assert_eq!(m["per_drone"].as_array().map(Vec::len), Some(2));
+    let per_drone_drops: u64 = m["per_drone"]
+        .as_array()
+        .expect("array")
+        .iter()
+        .map(|d| d["drops"].as_u64().unwrap_or(0))
+        .sum();
+    assert_eq!(
+        m["totals"]["drops"].as_u64(),
+        Some(per_drone_drops),
+        "totals add up"
+    );
+    assert!(out.contains("\"per_drone\""), "--json prints the metrics");
+    let csv = std::fs::read_to_string(dir.path().join("metrics.csv")).expect("csv");
+    let lines: Vec<&str> = csv.lines().collect();
+    assert_eq!(lines.len(), 4, "header, two drones, total:\n{csv}");
+    assert!(lines[3].starts_with("total,"));
+    let file = std::fs::File::open(dir.path().join("flight_paths.png")).expect("png");
+    let info = png::Decoder::new(std::io::BufReader::new(file))
+        .read_info()
+        .expect("decodes");
+    assert_eq!(info.info().width, 900);
+    // The agents flew: both took off and decided.
+    for i in 1..=2 {
+        let log = std::fs::read_to_string(dir.path().join(format!("agent_{i}.log"))).expect("log");
+        assert!(log.contains("vehicle link up"), "agent {i}: {log}");
+    }
+}

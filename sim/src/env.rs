@@ -100,7 +100,7 @@ impl Drone {
 }
 
 /// Counters of one drone since the last reset (the paper's metrics and ours).
-#[derive(Debug, Clone, PartialEq, Default)]
+#[derive(Debug, Clone, PartialEq, Default, serde::Serialize)]
 pub struct DroneCounters {
     /// Sum of every reward term.
     pub cumulative_reward: f64,

@@ -813,6 +813,21 @@ pub fn forest(world: &World, px: usize) -> Image {
 pub fn reforestation(world: &World, px: usize) -> Image {
     let px = px.max(1);
     let scale = text_scale(px);
+    let mut img = reforestation_base(world, px);
+    draw_station(&mut img, world, px, true);
+    heat_legend(&mut img, scale);
+    scale_bar(&mut img, px, scale);
+    title_bar(
+        &mut img,
+        &world_titles(world, "REFORESTATION VALUE", "REFOREST", ""),
+        scale,
+    );
+    img
+}
+
+/// The reforestation heat map with the trees, no annotations: the background of
+/// [`reforestation`] and [`flight_paths`].
+fn reforestation_base(world: &World, px: usize) -> Image {
     let light = shade_map(world, px);
     // Trees stand about 4 m apart and the value changes within metres of them, so pixels
     // coarser than 3 m average several samples rather than alias.
@@ -846,14 +861,82 @@ pub fn reforestation(world: &World, px: usize) -> Image {
             img.blend((i % px) as i64, (i / px) as i64, HEAT_TREE, f64::from(a));
         }
     }
+    img
+}
+
+/// Colours of the drones' paths (cycled past ten drones).
+const PATH_COLOURS: [[u8; 3]; 10] = [
+    [31, 119, 180],
+    [148, 103, 189],
+    [23, 190, 207],
+    [227, 119, 194],
+    [44, 60, 160],
+    [140, 86, 75],
+    [255, 127, 14],
+    [90, 90, 90],
+    [188, 189, 34],
+    [214, 39, 40],
+];
+
+/// Flight paths over the reforestation map: each drone's track (`paths[i]`, ENU m) in its
+/// own colour, every seed released as a white dot ringed dark (bigger for a drop worth
+/// more), the station; a legend and the counts in the title.
+pub fn flight_paths(
+    world: &World,
+    paths: &[Vec<Vector3<f64>>],
+    drops: &[crate::env::DropRecord],
+    px: usize,
+) -> Image {
+    let px = px.max(1);
+    let scale = text_scale(px);
+    let mut img = reforestation_base(world, px);
+    // Fade the heat map so the tracks stand out.
+    for v in img.rgb.iter_mut() {
+        *v = (f64::from(*v) * 0.55 + 255.0 * 0.45).round() as u8;
+    }
+    let lw = link_width(px).max(1.5);
+    for (i, path) in paths.iter().enumerate() {
+        let colour = PATH_COLOURS[i % PATH_COLOURS.len()];
+        for w in path.windows(2) {
+            img.line(
+                map_to_px(w[0].x, w[0].y, px),
+                map_to_px(w[1].x, w[1].y, px),
+                lw,
+                colour,
+                0.9,
+            );
+        }
+    }
+    let dr = drone_radius(px);
+    for d in drops {
+        let c = map_to_px(d.pos_enu_m.x, d.pos_enu_m.y, px);
+        let r = dr * (0.6 + 0.6 * (d.reward.total() / 30.0).clamp(0.0, 1.0));
+        img.disc(c, r + 1.5, INK, 1.0);
+        img.disc(c, r, WHITE, 1.0);
+    }
     draw_station(&mut img, world, px, true);
-    heat_legend(&mut img, scale);
+    let labels: Vec<String> = (0..paths.len().min(PATH_COLOURS.len()))
+        .map(|i| format!("DRONE {}", i + 1))
+        .collect();
+    let mut rows: Vec<(Swatch, &str)> = labels
+        .iter()
+        .enumerate()
+        .map(|(i, l)| (Swatch::Fill(PATH_COLOURS[i]), l.as_str()))
+        .collect();
+    rows.push((Swatch::Fill(WHITE), "SEED DROP"));
+    rows.push((Swatch::Station, "STATION"));
+    legend(&mut img, &rows, scale);
     scale_bar(&mut img, px, scale);
-    title_bar(
-        &mut img,
-        &world_titles(world, "REFORESTATION VALUE", "REFOREST", ""),
-        scale,
-    );
+    let counts = format!("{} DRONES  {} DROPS", paths.len(), drops.len());
+    let titles = vec![
+        format!(
+            "FLIGHT PATHS  {counts}  SEED {}  DIFFICULTY {}",
+            world.seed, world.difficulty
+        ),
+        format!("FLIGHT PATHS  {counts}"),
+        "FLIGHT PATHS".to_string(),
+    ];
+    title_bar(&mut img, &titles, scale);
     img
 }
 

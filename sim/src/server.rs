@@ -80,6 +80,29 @@ pub struct ServerConfig {
     pub geo: GeoOrigin,
     /// Unix time at simulated time zero, microseconds (SYSTEM_TIME, tlog stamps).
     pub unix_epoch_us: u64,
+    /// Publish swarm totals here after every step (for a progress display).
+    pub progress: Option<tokio::sync::watch::Sender<Progress>>,
+    /// Record every drone's position every this many steps (for flight-path pictures).
+    pub path_every_steps: Option<u64>,
+}
+
+/// Swarm totals after a step, for progress displays.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Progress {
+    /// Decision steps taken.
+    pub step: u64,
+    /// Simulated time.
+    pub sim_time: SimTime,
+    /// Seeds released.
+    pub drops: u64,
+    /// Station services.
+    pub recharges: u64,
+    /// Batteries run flat.
+    pub out_of_energy: u64,
+    /// Crashes.
+    pub crashes: u64,
+    /// Sum of every drone's cumulative reward.
+    pub reward: f64,
 }
 
 impl ServerConfig {
@@ -99,6 +122,8 @@ impl ServerConfig {
             max_steps: None,
             geo: GeoOrigin::default(),
             unix_epoch_us: 0,
+            progress: None,
+            path_every_steps: None,
             scenario,
         }
     }
@@ -151,6 +176,8 @@ pub struct RunSummary {
     pub links: LinkStats,
     /// Simulated time at the end.
     pub sim_time: SimTime,
+    /// Each drone's recorded track (ENU m), if recording was asked for.
+    pub paths: Vec<Vec<Vector3<f64>>>,
 }
 
 /// Bytes queued for one TCP connection's writer task.
@@ -159,6 +186,9 @@ type TcpOut = mpsc::UnboundedSender<Arc<Vec<u8>>>;
 /// Largest UDP datagram the server packs frames into, bytes: under a 1500-byte Ethernet MTU
 /// with IP and UDP headers, so real radios and tunnels carry it unfragmented.
 pub const MAX_DATAGRAM: usize = 1400;
+
+/// In lockstep, while no controller has answered, the current frame is sent again this often.
+const RESEND_UNANSWERED: Duration = Duration::from_millis(100);
 
 /// Most GCS peers answered besides the configured destination.
 const MAX_GCS_PEERS: usize = 16;
@@ -216,6 +246,7 @@ pub struct Server {
     stats: LinkStats,
     pending: Vec<Outgoing>,
     buf: Vec<u8>,
+    paths: Vec<Vec<Vector3<f64>>>,
 }
 
 fn spawn_udp_reader(sock: Arc<UdpSocket>, link: Link, tx: mpsc::UnboundedSender<Inbound>) {
@@ -373,6 +404,7 @@ impl Server {
             stats: LinkStats::default(),
             pending: Vec::new(),
             buf: Vec::with_capacity(512),
+            paths: vec![Vec::new(); n],
             cfg,
         })
     }
@@ -460,10 +492,17 @@ impl Server {
                         }
                         break;
                     }
+                    // Nobody has answered yet (agents still starting): repeat the frame
+                    // every so often so a late listener can answer this step.
+                    let wake = if any_live {
+                        deadline
+                    } else {
+                        deadline.min(Instant::now() + RESEND_UNANSWERED)
+                    };
                     tokio::select! {
                         biased;
                         _ = &mut shutdown => break 'run,
-                        _ = tokio::time::sleep_until(deadline) => {}
+                        _ = tokio::time::sleep_until(wake) => if !any_live { self.resend_frame() },
                         inbound = self.rx.recv() => match inbound {
                             Some(i) => { self.inbound(i); self.drain_inbound(); }
                             None => break 'run,
@@ -489,6 +528,7 @@ impl Server {
             vehicles: self.vehicles.iter().map(|v| v.stats).collect(),
             links: self.stats,
             sim_time: self.env.time(),
+            paths: self.paths,
         })
     }
 
@@ -519,6 +559,23 @@ impl Server {
             let frame = self.env.frames()[i];
             let mut out = std::mem::take(&mut self.pending);
             self.vehicles[i].report(now, &view, &Default::default(), &frame, &mut out);
+            self.pending = out;
+            self.send_pending(i);
+        }
+        self.flush_all();
+    }
+
+    fn resend_frame(&mut self) {
+        let now = self.env.time();
+        for i in 0..self.vehicles.len() {
+            let d = self.env.drones()[i].clone();
+            let view = View {
+                drone: &d,
+                world: self.env.world(),
+                limits: self.env.limits(),
+            };
+            let mut out = std::mem::take(&mut self.pending);
+            self.vehicles[i].frame_messages(now, &view, &mut out);
             self.pending = out;
             self.send_pending(i);
         }
@@ -558,6 +615,30 @@ impl Server {
         }
         self.relay_radio(now);
         self.flush_all();
+        self.record_progress();
+    }
+
+    fn record_progress(&mut self) {
+        let step = self.env.step_count();
+        if let Some(every) = self.cfg.path_every_steps {
+            if step % every.max(1) == 0 {
+                for (path, d) in self.paths.iter_mut().zip(self.env.drones()) {
+                    path.push(d.flight.pos_enu_m);
+                }
+            }
+        }
+        if let Some(tx) = &self.cfg.progress {
+            let c = self.env.counters();
+            let _ = tx.send(Progress {
+                step,
+                sim_time: self.env.time(),
+                drops: c.iter().map(|c| c.drops).sum(),
+                recharges: c.iter().map(|c| c.recharges).sum(),
+                out_of_energy: c.iter().map(|c| c.out_of_energy).sum(),
+                crashes: c.iter().map(|c| c.crashes).sum(),
+                reward: c.iter().map(|c| c.cumulative_reward).sum(),
+            });
+        }
     }
 
     fn relay_radio(&mut self, now: SimTime) {

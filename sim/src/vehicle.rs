@@ -265,6 +265,27 @@ impl Vehicle {
         self.last_answer_ms
     }
 
+    /// Sets the interval of stream `id` (microseconds; `None` stops it), as
+    /// MAV_CMD_SET_MESSAGE_INTERVAL would; false for a message this vehicle does not stream.
+    pub fn set_stream_interval(&mut self, id: u32, interval_us: Option<u64>) -> bool {
+        match self.streams.iter_mut().find(|s| s.id == id) {
+            Some(s) => {
+                s.interval_us = interval_us;
+                true
+            }
+            None => false,
+        }
+    }
+
+    /// The frame clock again (HEARTBEAT and LOCAL_POSITION_NED as of `now`), for a lockstep
+    /// server that re-sends the current frame to controllers that have not heard it yet.
+    pub fn frame_messages(&self, now: SimTime, view: &View<'_>, out: &mut Vec<Outgoing>) {
+        out.push(autopilot(self.heartbeat()));
+        if let Some(m) = self.build(32, now, view) {
+            out.push(autopilot(m));
+        }
+    }
+
     /// Whether a message is for this vehicle's autopilot: addressed to its sysid or to all.
     pub fn accepts(&self, msg: &MavMessage) -> bool {
         use mavlink::Message;

@@ -341,7 +341,11 @@ async fn lockstep_waits_for_answers_and_gives_up_after_the_timeout() {
         "one timeout for the silent controller, then full speed: {e:?}"
     );
     let s = h.finish().await;
-    assert!(s.steps >= 28);
+    assert!(
+        s.steps >= 26,
+        "20 answered steps, 6 with one controller, and the waits: {} steps",
+        s.steps
+    );
 }
 
 #[tokio::test]

@@ -1,0 +1,362 @@
+//! `reforest sitl`: the simulator in this process, one `reforest agent` process per drone.
+
+use std::fmt::Write as _;
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, SystemTime, UNIX_EPOCH};
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+use reforest_sim::env::DroneCounters;
+use reforest_sim::render;
+use reforest_sim::reward::{VALUE_FAR_M, VALUE_NEAR_M};
+use reforest_sim::server::{Clock, Progress, RunSummary, Server, ServerConfig};
+
+/// Arguments of `reforest sitl`.
+#[derive(Debug, Args)]
+pub struct SitlArgs {
+    /// Drones, one agent process each.
+    #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u32).range(1..=100))]
+    drones: u32,
+    /// The policy every agent flies: scripted, random, or an ONNX file.
+    #[arg(long, default_value = "scripted")]
+    model: String,
+    /// Decision steps to run (0.1 s each).
+    #[arg(long, default_value_t = 3000)]
+    steps: u64,
+    /// Scenario seed.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Terrain difficulty, 1 to 10.
+    #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u8).range(1..=10))]
+    difficulty: u8,
+    /// Times real time (ignored with --lockstep).
+    #[arg(long, default_value_t = 10.0)]
+    speedup: f64,
+    /// Lockstep: as fast as the agents answer, deterministic timing.
+    #[arg(long)]
+    lockstep: bool,
+    /// Run folder (created; files in it are replaced).
+    #[arg(long, default_value = "out/sitl")]
+    out: PathBuf,
+    /// Print metrics.json to stdout at the end instead of the summary.
+    #[arg(long)]
+    json: bool,
+    /// First UDP port of the agent links (vehicle i sends to PORT+i).
+    #[arg(long, default_value_t = 14540)]
+    agent_port: u16,
+    /// UDP port of the radio medium.
+    #[arg(long, default_value_t = 14600)]
+    radio_port: u16,
+    /// GCS destination to mirror all traffic to (for MAVProxy / QGroundControl), or none.
+    #[arg(long, default_value = "none")]
+    gcs: String,
+}
+
+/// Agent processes, killed when dropped so that no exit path leaves one running.
+struct Agents(Vec<Child>);
+
+impl Drop for Agents {
+    fn drop(&mut self) {
+        for c in &mut self.0 {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+/// Runs `reforest sitl`.
+pub fn run(args: &SitlArgs) -> Result<()> {
+    if !(args.lockstep || args.speedup > 0.0 && args.speedup <= 1000.0) {
+        bail!(
+            "--speedup {} is out of range: expected more than 0 and at most 1000",
+            args.speedup
+        );
+    }
+    if args.steps == 0 {
+        bail!("--steps 0: expected at least one decision step");
+    }
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating run folder {}", args.out.display()))?;
+    let mut scenario = reforest_sim::ScenarioConfig::default();
+    scenario.world.seed = args.seed;
+    scenario.world.difficulty = args.difficulty;
+    scenario.drones.count = args.drones as usize;
+    scenario.validate()?;
+    let n = args.drones as usize;
+    let clock = if args.lockstep {
+        Clock::Lockstep {
+            timeout: Duration::from_secs(2),
+        }
+    } else {
+        Clock::RealTime {
+            speedup: args.speedup,
+        }
+    };
+    let lo = |port: u32| -> Result<SocketAddr> {
+        let port = u16::try_from(port).context("port beyond 65535: lower --agent-port")?;
+        Ok(SocketAddr::from(([127, 0, 0, 1], port)))
+    };
+    let mut cfg = ServerConfig::sitl(scenario, clock);
+    cfg.agent_out = (0..n as u32)
+        .map(|i| lo(u32::from(args.agent_port) + i))
+        .collect::<Result<_>>()?;
+    cfg.tcp_listen = Vec::new();
+    cfg.gcs_out = match args.gcs.as_str() {
+        "none" => None,
+        s => Some(
+            s.parse()
+                .with_context(|| format!("--gcs {s:?}: expected IP:PORT or none"))?,
+        ),
+    };
+    cfg.radio_listen = Some(lo(u32::from(args.radio_port))?);
+    let tlog = args.out.join("run.tlog");
+    cfg.tlog = Some(tlog.clone());
+    cfg.max_steps = Some(args.steps);
+    cfg.path_every_steps = Some(10);
+    cfg.unix_epoch_us = SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map(|d| d.as_micros() as u64)
+        .unwrap_or(0);
+    let (tx, mut rx) = tokio::sync::watch::channel(Progress::default());
+    cfg.progress = Some(tx);
+
+    let exe = std::env::current_exe().context("finding the reforest binary to start agents")?;
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()?;
+    let (summary, world) = rt.block_on(async {
+        let server = Server::bind(cfg.clone()).await.context("binding the simulator's sockets (is another sim running? try --agent-port / --radio-port)")?;
+        let world = server.env().world().clone();
+        let mut agents = Agents(Vec::new());
+        for i in 0..n {
+            let log = std::fs::File::create(args.out.join(format!("agent_{}.log", i + 1)))?;
+            let child = Command::new(&exe)
+                .arg("agent")
+                .arg(format!("--connect=udpin:{}", cfg.agent_out[i]))
+                .arg(format!("--sysid={}", i + 1))
+                .arg(format!("--model={}", args.model))
+                .arg(format!("--radio=127.0.0.1:{}", args.radio_port))
+                .env("RUST_LOG", std::env::var("RUST_LOG").unwrap_or_else(|_| "info".into()))
+                .stdin(Stdio::null())
+                .stdout(log.try_clone()?)
+                .stderr(log)
+                .spawn()
+                .with_context(|| format!("starting agent {}", i + 1))?;
+            agents.0.push(child);
+        }
+        let bar = if args.json { ProgressBar::hidden() } else { ProgressBar::new(args.steps) };
+        bar.set_style(
+            ProgressStyle::with_template("{bar:30} {pos}/{len} steps  {msg}  [{elapsed_precise}]").unwrap_or_else(|_| ProgressStyle::default_bar()),
+        );
+        let progress = async {
+            while rx.changed().await.is_ok() {
+                let p = *rx.borrow();
+                bar.set_position(p.step);
+                bar.set_message(format!(
+                    "sim {:.0} s  drops {}  recharges {}  out of energy {}  crashes {}  reward {:.1}",
+                    p.sim_time.as_secs_f64(),
+                    p.drops,
+                    p.recharges,
+                    p.out_of_energy,
+                    p.crashes,
+                    p.reward
+                ));
+            }
+        };
+        let run = server.run(crate::sim_cmd::shutdown_signal());
+        tokio::pin!(run);
+        let summary = tokio::select! {
+            s = &mut run => s?,
+            _ = progress => run.await?,
+        };
+        bar.finish_and_clear();
+        drop(agents);
+        Ok::<_, anyhow::Error>((summary, world))
+    })?;
+
+    let metrics = metrics_json(args, &summary);
+    let json = serde_json::to_string_pretty(&metrics)?;
+    write(&args.out.join("metrics.json"), json.as_bytes())?;
+    write(
+        &args.out.join("metrics.csv"),
+        metrics_csv(&summary.counters).as_bytes(),
+    )?;
+    let summary_text = summary_txt(args, &summary);
+    write(&args.out.join("summary.txt"), summary_text.as_bytes())?;
+    let img = render::flight_paths(&world, &summary.paths, &summary.drops, 900);
+    write(&args.out.join("flight_paths.png"), &img.encode_png())?;
+    if args.json {
+        say!("{json}");
+    } else {
+        say!("{summary_text}");
+        say!(
+            "run folder: {} (run.tlog, metrics.json, metrics.csv, summary.txt, flight_paths.png, agent_*.log)",
+            args.out.display()
+        );
+    }
+    Ok(())
+}
+
+fn write(path: &Path, bytes: &[u8]) -> Result<()> {
+    std::fs::write(path, bytes).with_context(|| format!("writing {}", path.display()))
+}
+
+/// Planting precision of one drone: mean distance of its drops to the nearest tree, and the
+/// share of drops inside the rewarded band.
+fn precision(c: &DroneCounters) -> (Option<f64>, Option<f64>) {
+    let d: Vec<f64> = c
+        .drop_tree_distances_m
+        .iter()
+        .copied()
+        .filter(|d| d.is_finite())
+        .collect();
+    if c.drop_tree_distances_m.is_empty() {
+        return (None, None);
+    }
+    let mean = (!d.is_empty()).then(|| d.iter().sum::<f64>() / d.len() as f64);
+    let inside = c
+        .drop_tree_distances_m
+        .iter()
+        .filter(|&&d| (VALUE_NEAR_M..=VALUE_FAR_M).contains(&d))
+        .count();
+    (
+        mean,
+        Some(inside as f64 / c.drop_tree_distances_m.len() as f64),
+    )
+}
+
+fn totals(counters: &[DroneCounters]) -> DroneCounters {
+    let mut t = DroneCounters::default();
+    for c in counters {
+        t.cumulative_reward += c.cumulative_reward;
+        t.drops += c.drops;
+        t.drop_proximity_reward += c.drop_proximity_reward;
+        t.distance_bonus_reward += c.distance_bonus_reward;
+        t.return_reward += c.return_reward;
+        t.battery_reward += c.battery_reward;
+        t.out_of_energy += c.out_of_energy;
+        t.recharges += c.recharges;
+        t.crashes += c.crashes;
+        t.fence_hits += c.fence_hits;
+        t.distance_flown_m += c.distance_flown_m;
+        t.drop_tree_distances_m
+            .extend_from_slice(&c.drop_tree_distances_m);
+    }
+    t
+}
+
+fn metrics_json(args: &SitlArgs, s: &RunSummary) -> serde_json::Value {
+    let row = |c: &DroneCounters| {
+        let (mean, inside) = precision(c);
+        let mut v = serde_json::to_value(c).unwrap_or_default();
+        if let Some(o) = v.as_object_mut() {
+            o.remove("drop_tree_distances_m");
+            o.insert("mean_drop_tree_distance_m".into(), serde_json::json!(mean));
+            o.insert("drops_in_band_share".into(), serde_json::json!(inside));
+        }
+        v
+    };
+    serde_json::json!({
+        "model": args.model,
+        "seed": args.seed,
+        "difficulty": args.difficulty,
+        "drones": args.drones,
+        "steps": s.steps,
+        "sim_time_s": s.sim_time.as_secs_f64(),
+        "clock": if args.lockstep { "lockstep".to_string() } else { format!("real time x{}", args.speedup) },
+        "per_drone": s.counters.iter().map(row).collect::<Vec<_>>(),
+        "totals": row(&totals(&s.counters)),
+        "frames_sent": s.links.sent,
+        "bad_frames": s.links.decode.bad_frames,
+        "late_ticks": s.late_ticks,
+    })
+}
+
+fn metrics_csv(counters: &[DroneCounters]) -> String {
+    let mut out = String::from(
+        "drone,cumulative_reward,drops,drop_proximity_reward,distance_bonus_reward,return_reward,battery_reward,out_of_energy,recharges,crashes,fence_hits,distance_flown_m,mean_drop_tree_distance_m,drops_in_band_share\n",
+    );
+    let t = totals(counters);
+    let rows = counters
+        .iter()
+        .enumerate()
+        .map(|(i, c)| ((i + 1).to_string(), c))
+        .chain(std::iter::once(("total".to_string(), &t)));
+    for (name, c) in rows {
+        let (mean, inside) = precision(c);
+        let opt = |v: Option<f64>| v.map(|x| format!("{x:.3}")).unwrap_or_default();
+        let _ = writeln!(
+            out,
+            "{name},{:.4},{},{:.4},{:.4},{:.4},{:.4},{},{},{},{},{:.1},{},{}",
+            c.cumulative_reward,
+            c.drops,
+            c.drop_proximity_reward,
+            c.distance_bonus_reward,
+            c.return_reward,
+            c.battery_reward,
+            c.out_of_energy,
+            c.recharges,
+            c.crashes,
+            c.fence_hits,
+            c.distance_flown_m,
+            opt(mean),
+            opt(inside)
+        );
+    }
+    out
+}
+
+fn summary_txt(args: &SitlArgs, s: &RunSummary) -> String {
+    let t = totals(&s.counters);
+    let (mean, inside) = precision(&t);
+    let mut out = String::new();
+    let _ = writeln!(
+        out,
+        "reforest sitl: {} drones flying {:?}, seed {}, difficulty {}, {} steps ({:.0} s simulated)",
+        args.drones,
+        args.model,
+        args.seed,
+        args.difficulty,
+        s.steps,
+        s.sim_time.as_secs_f64()
+    );
+    let _ = writeln!(out, "  seeds dropped      {}", t.drops);
+    let _ = writeln!(
+        out,
+        "  cumulative reward  {:.2}  (drop {:.2}, distance bonus {:.2}, return {:.2}, battery {:.2})",
+        t.cumulative_reward,
+        t.drop_proximity_reward,
+        t.distance_bonus_reward,
+        t.return_reward,
+        t.battery_reward
+    );
+    let _ = writeln!(out, "  recharges          {}", t.recharges);
+    let _ = writeln!(out, "  out of energy      {}", t.out_of_energy);
+    let _ = writeln!(out, "  crashes            {}", t.crashes);
+    let _ = writeln!(
+        out,
+        "  distance flown     {:.1} km",
+        t.distance_flown_m / 1000.0
+    );
+    match (mean, inside) {
+        (Some(m), Some(i)) => {
+            let _ = writeln!(
+                out,
+                "  planting precision mean {m:.1} m to the nearest tree, {:.0} % inside {VALUE_NEAR_M}-{VALUE_FAR_M} m",
+                i * 100.0
+            );
+        }
+        _ => {
+            let _ = writeln!(out, "  planting precision (no drops)");
+        }
+    }
+    let _ = write!(
+        out,
+        "  link               {} frames sent, {} bad frames received, {} late ticks",
+        s.links.sent, s.links.decode.bad_frames, s.late_ticks
+    );
+    out
+}

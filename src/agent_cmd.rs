@@ -25,7 +25,7 @@ pub struct AgentArgs {
     /// or udpout:IP:PORT (send there).
     #[arg(long, default_value = "udpin:127.0.0.1:14540")]
     connect: Link,
-    /// The policy: `scripted` (the baseline), `random`, or an ONNX file.
+    /// The policy: `scripted` (the baseline) or `random`; ONNX files are refused until the ort backend lands.
     #[arg(long, default_value = "scripted")]
     model: String,
     /// The vehicle's MAVLink system id.

@@ -20,7 +20,7 @@ pub struct SitlArgs {
     /// Drones, one agent process each.
     #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u32).range(1..=100))]
     drones: u32,
-    /// The policy every agent flies: scripted, random, or an ONNX file.
+    /// The policy every agent flies: scripted (the baseline) or random.
     #[arg(long, default_value = "scripted")]
     model: String,
     /// Decision steps to run (0.1 s each).

@@ -15,6 +15,7 @@ macro_rules! say {
 mod agent_cmd;
 mod bench;
 mod bench_sitl;
+mod eval_cmd;
 mod render_cmd;
 mod sim_cmd;
 mod sitl_cmd;
@@ -63,6 +64,11 @@ enum Command {
     Agent(agent_cmd::AgentArgs),
     /// Measure the headline speeds on this machine.
     Bench(bench::BenchArgs),
+    /// The paper's metrics from in-process runs: agent and vehicle cores joined by an
+    /// in-memory MAVLink link, no sockets, no processes (distance reward, tree drops,
+    /// cumulative reward, out-of-energy, recharges, crashes, planting precision; per drone,
+    /// mean and spread over runs).
+    Eval(eval_cmd::EvalArgs),
 }
 
 fn main() -> ExitCode {
@@ -80,6 +86,7 @@ fn main() -> ExitCode {
         Command::Sim(args) => sim_cmd::run(&args),
         Command::Agent(args) => agent_cmd::run(&args),
         Command::Bench(args) => bench::run(&args),
+        Command::Eval(args) => eval_cmd::run(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -131,3 +131,41 @@ fn help_explains_every_subcommand() {
         assert!(text.contains(sub), "{text}");
     }
 }
+
+#[test]
+fn eval_prints_the_paper_metrics_as_json() {
+    let out = reforest()
+        .args([
+            "eval", "--drones", "2", "--steps", "300", "--runs", "2", "--seed", "3", "--json",
+        ])
+        .output()
+        .expect("runs");
+    assert!(
+        out.status.success(),
+        "stderr: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
+    for metric in [
+        "distance reward",
+        "tree drop count",
+        "cumulative reward",
+        "out of energy",
+        "recharges",
+    ] {
+        assert!(
+            v["per_drone_means"][metric]["mean"].is_number(),
+            "{metric} missing in {v}"
+        );
+    }
+    assert_eq!(
+        v["per_drone_means"]["tree drop count"]["std"], 0.0,
+        "the scripted baseline repeats exactly"
+    );
+    let bad = reforest()
+        .args(["eval", "--model", "nope.onnx"])
+        .output()
+        .expect("runs");
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("expected scripted or random"));
+}

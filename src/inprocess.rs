@@ -1,0 +1,196 @@
+//! The in-process evaluator: the agent core flying the vehicle core over an in-memory
+//! MAVLink link (real frames, no sockets, no processes), the policy batched over drones.
+//! Step for step it is what `reforest sitl --lockstep` does, only faster.
+
+use reforest_agent::core::{AgentConfig, AgentCore};
+use reforest_agent::policy::{Policy, PolicyAction};
+use reforest_bridge::dialect::MavMessage;
+use reforest_bridge::frame;
+use reforest_bridge::mavlink::MavHeader;
+use reforest_bridge::medium::RadioPayload;
+use reforest_sim::ConfigError;
+use reforest_sim::config::ScenarioConfig;
+use reforest_sim::env::{Control, Drone, DroneStep, Env};
+use reforest_sim::vehicle::{Outgoing, Vehicle, View};
+
+/// Component id the agents send as (MAV_COMP_ID_ONBOARD_COMPUTER).
+const AGENT_COMPONENT: u8 = 191;
+
+/// Sends `msgs` through real MAVLink bytes, calling `f` on each decoded message.
+fn wire(
+    sysid: u8,
+    component: u8,
+    seq: &mut u8,
+    msgs: impl IntoIterator<Item = MavMessage>,
+    mut f: impl FnMut(&MavHeader, &MavMessage),
+) {
+    let mut bytes = Vec::new();
+    for m in msgs {
+        let header = MavHeader {
+            system_id: u32::from(sysid),
+            component_id: component,
+            sequence: *seq,
+        };
+        *seq = seq.wrapping_add(1);
+        frame::encode(header, &m, &mut bytes);
+    }
+    frame::decode_datagram(&bytes, &mut Default::default(), |h, m| f(&h, &m));
+}
+
+/// A swarm of vehicles and agents over one env.
+#[derive(Debug)]
+pub struct Swarm {
+    env: Env,
+    vehicles: Vec<Vehicle>,
+    agents: Vec<AgentCore>,
+    policy: Box<dyn Policy>,
+    seq: Vec<[u8; 2]>,
+    outcomes: Vec<DroneStep>,
+}
+
+impl Swarm {
+    /// The swarm of `cfg` (respawn is turned off: vehicles land when flat, as in SITL).
+    pub fn new(mut cfg: ScenarioConfig, policy: Box<dyn Policy>) -> Result<Swarm, ConfigError> {
+        cfg.episode.respawn = false;
+        cfg.episode.steps = cfg.episode.steps.max(1);
+        let env = Env::new(cfg)?;
+        let n = env.drones().len();
+        Ok(Swarm {
+            vehicles: (0..n)
+                .map(|i| Vehicle::new(i, Default::default(), 0))
+                .collect(),
+            agents: (0..n)
+                .map(|i| AgentCore::new(AgentConfig::new(u8::try_from(i + 1).unwrap_or(u8::MAX))))
+                .collect(),
+            policy,
+            seq: vec![[0; 2]; n],
+            outcomes: Vec::new(),
+            env,
+        })
+    }
+
+    /// The env (world, drones, counters, drops).
+    pub fn env(&self) -> &Env {
+        &self.env
+    }
+
+    /// The agents.
+    pub fn agents(&self) -> &[AgentCore] {
+        &self.agents
+    }
+
+    fn view(env: &Env, i: usize) -> (Drone, [f32; 256]) {
+        (env.drones()[i].clone(), env.frames()[i])
+    }
+
+    /// Telemetry to the agents, one batched decision, answers to the vehicles.
+    fn exchange(&mut self) {
+        let n = self.vehicles.len();
+        let now = self.env.time();
+        for i in 0..n {
+            let (d, frame_px) = Self::view(&self.env, i);
+            let view = View {
+                drone: &d,
+                world: self.env.world(),
+                limits: self.env.limits(),
+            };
+            let mut out: Vec<Outgoing> = Vec::new();
+            let outcome = self.outcomes.get(i).copied().unwrap_or_default();
+            self.vehicles[i].report(now, &view, &outcome, &frame_px, &mut out);
+            let agent = &mut self.agents[i];
+            let sys = self.vehicles[i].sysid();
+            for o in out {
+                wire(sys, o.component, &mut self.seq[i][0], [o.msg], |h, m| {
+                    agent.on_message(h, m);
+                });
+            }
+            let inbox: Vec<RadioPayload> = self.env.inboxes()[i]
+                .iter()
+                .map(|m| {
+                    RadioPayload::Neighbour([
+                        m.location_enu_m.x as f32,
+                        m.location_enu_m.y as f32,
+                        m.location_enu_m.z as f32,
+                    ])
+                })
+                .collect();
+            agent.set_inbox(&inbox);
+        }
+        let mut who = Vec::new();
+        let mut batch = Vec::new();
+        for (i, a) in self.agents.iter_mut().enumerate() {
+            if let Some(Ok(o)) = a.observe() {
+                who.push(i);
+                batch.push(o);
+            }
+        }
+        let mut actions: Vec<PolicyAction> = Vec::new();
+        if self.policy.act(&batch, &mut actions).is_err() {
+            actions = vec![PolicyAction::default(); batch.len()];
+        }
+        for i in 0..n {
+            let action = who
+                .iter()
+                .position(|&w| w == i)
+                .and_then(|k| actions.get(k).copied());
+            let (mut out, mut radio) = (Vec::new(), Vec::new());
+            self.agents[i].step(action.as_ref(), &mut out, &mut radio);
+            for p in radio {
+                if let RadioPayload::Memory(v) = p {
+                    self.env.drone_mut(i).memory_enu_m = Some(nalgebra::Vector3::new(
+                        f64::from(v[0]),
+                        f64::from(v[1]),
+                        f64::from(v[2]),
+                    ));
+                }
+            }
+            let (d, _) = Self::view(&self.env, i);
+            let view = View {
+                drone: &d,
+                world: self.env.world(),
+                limits: self.env.limits(),
+            };
+            let vehicle = &mut self.vehicles[i];
+            let mut replies = Vec::new();
+            wire(
+                u8::try_from(i + 1).unwrap_or(u8::MAX),
+                AGENT_COMPONENT,
+                &mut self.seq[i][1],
+                out,
+                |h, m| {
+                    if vehicle.accepts(m) {
+                        vehicle.handle(now, h, m, &view, &mut replies);
+                    }
+                },
+            );
+            // Replies (ACKs) reach the agent before the next step, as on a fast link.
+            let agent = &mut self.agents[i];
+            let sys = vehicle.sysid();
+            for o in replies {
+                wire(sys, o.component, &mut self.seq[i][0], [o.msg], |h, m| {
+                    agent.on_message(h, m);
+                });
+            }
+        }
+    }
+
+    /// Runs `steps` decision steps.
+    pub fn run(&mut self, steps: u64) {
+        for _ in 0..steps {
+            self.exchange();
+            let now = self.env.time();
+            let mut controls: Vec<Control> = Vec::with_capacity(self.vehicles.len());
+            for i in 0..self.vehicles.len() {
+                let (d, _) = Self::view(&self.env, i);
+                let view = View {
+                    drone: &d,
+                    world: self.env.world(),
+                    limits: self.env.limits(),
+                };
+                let mut out = Vec::new();
+                controls.push(self.vehicles[i].control(now, &view, &mut out));
+            }
+            self.outcomes = self.env.step_controls(&controls).drones.to_vec();
+        }
+    }
+}

@@ -249,20 +249,28 @@ pub struct Server {
     paths: Vec<Vec<Vector3<f64>>>,
 }
 
+/// Hands received bytes to the main loop; false once the server has stopped.
+fn forward(
+    tx: &mpsc::UnboundedSender<Inbound>,
+    link: Link,
+    from: SocketAddr,
+    bytes: &[u8],
+) -> bool {
+    tx.send(Inbound::Bytes {
+        link,
+        from,
+        bytes: bytes.to_vec(),
+    })
+    .is_ok()
+}
+
 fn spawn_udp_reader(sock: Arc<UdpSocket>, link: Link, tx: mpsc::UnboundedSender<Inbound>) {
     tokio::spawn(async move {
         let mut buf = vec![0u8; 65_536];
         loop {
             match sock.recv_from(&mut buf).await {
                 Ok((n, from)) => {
-                    if tx
-                        .send(Inbound::Bytes {
-                            link,
-                            from,
-                            bytes: buf[..n].to_vec(),
-                        })
-                        .is_err()
-                    {
+                    if !forward(&tx, link, from, &buf[..n]) {
                         return;
                     }
                 }
@@ -339,15 +347,7 @@ impl Server {
                                     return;
                                 }
                                 Ok(k) => {
-                                    let link = Link::Tcp(i, conn);
-                                    if tx
-                                        .send(Inbound::Bytes {
-                                            link,
-                                            from,
-                                            bytes: buf[..k].to_vec(),
-                                        })
-                                        .is_err()
-                                    {
+                                    if !forward(&tx, Link::Tcp(i, conn), from, &buf[..k]) {
                                         return;
                                     }
                                 }

@@ -547,20 +547,32 @@ impl Server {
         }
     }
 
+    /// Runs `f` on vehicle `i` with its view of the world, then queues what it emitted.
+    fn with_vehicle<R>(
+        &mut self,
+        i: usize,
+        f: impl FnOnce(&mut Vehicle, &View<'_>, &crate::camera::Frame, &mut Vec<Outgoing>) -> R,
+    ) -> R {
+        let d = self.env.drones()[i].clone();
+        let frame = self.env.frames()[i];
+        let mut out = std::mem::take(&mut self.pending);
+        let view = View {
+            drone: &d,
+            world: self.env.world(),
+            limits: self.env.limits(),
+        };
+        let r = f(&mut self.vehicles[i], &view, &frame, &mut out);
+        self.pending = out;
+        self.send_pending(i);
+        r
+    }
+
     fn report_all_initial(&mut self) {
         let now = self.env.time();
         for i in 0..self.vehicles.len() {
-            let d = self.env.drones()[i].clone();
-            let view = View {
-                drone: &d,
-                world: self.env.world(),
-                limits: self.env.limits(),
-            };
-            let frame = self.env.frames()[i];
-            let mut out = std::mem::take(&mut self.pending);
-            self.vehicles[i].report(now, &view, &Default::default(), &frame, &mut out);
-            self.pending = out;
-            self.send_pending(i);
+            self.with_vehicle(i, |v, view, frame, out| {
+                v.report(now, view, &Default::default(), frame, out)
+            });
         }
         self.flush_all();
     }
@@ -568,16 +580,7 @@ impl Server {
     fn resend_frame(&mut self) {
         let now = self.env.time();
         for i in 0..self.vehicles.len() {
-            let d = self.env.drones()[i].clone();
-            let view = View {
-                drone: &d,
-                world: self.env.world(),
-                limits: self.env.limits(),
-            };
-            let mut out = std::mem::take(&mut self.pending);
-            self.vehicles[i].frame_messages(now, &view, &mut out);
-            self.pending = out;
-            self.send_pending(i);
+            self.with_vehicle(i, |v, view, _, out| v.frame_messages(now, view, out));
         }
         self.flush_all();
     }
@@ -587,31 +590,14 @@ impl Server {
         let now = self.env.time();
         let mut controls = Vec::with_capacity(self.vehicles.len());
         for i in 0..self.vehicles.len() {
-            let d = self.env.drones()[i].clone();
-            let view = View {
-                drone: &d,
-                world: self.env.world(),
-                limits: self.env.limits(),
-            };
-            let mut out = std::mem::take(&mut self.pending);
-            controls.push(self.vehicles[i].control(now, &view, &mut out));
-            self.pending = out;
-            self.send_pending(i);
+            controls.push(self.with_vehicle(i, |v, view, _, out| v.control(now, view, out)));
         }
         let outcomes = self.env.step_controls(&controls).drones.to_vec();
         let now = self.env.time();
         for (i, outcome) in outcomes.iter().enumerate() {
-            let d = self.env.drones()[i].clone();
-            let view = View {
-                drone: &d,
-                world: self.env.world(),
-                limits: self.env.limits(),
-            };
-            let frame = self.env.frames()[i];
-            let mut out = std::mem::take(&mut self.pending);
-            self.vehicles[i].report(now, &view, outcome, &frame, &mut out);
-            self.pending = out;
-            self.send_pending(i);
+            self.with_vehicle(i, |v, view, frame, out| {
+                v.report(now, view, outcome, frame, out)
+            });
         }
         self.relay_radio(now);
         self.flush_all();
@@ -757,16 +743,7 @@ impl Server {
             return;
         }
         let now = self.env.time();
-        let d = self.env.drones()[i].clone();
-        let view = View {
-            drone: &d,
-            world: self.env.world(),
-            limits: self.env.limits(),
-        };
-        let mut out = std::mem::take(&mut self.pending);
-        self.vehicles[i].handle(now, h, m, &view, &mut out);
-        self.pending = out;
-        self.send_pending(i);
+        self.with_vehicle(i, |v, view, _, out| v.handle(now, h, m, view, out));
         self.flush(i);
     }
 

@@ -241,7 +241,7 @@ fn mavproxy_connects_and_takes_off() {
         "--speedup",
         "2",
         "--steps",
-        "400",
+        "460",
         "--gcs",
         &gcs,
         "--agent-port",
@@ -261,14 +261,17 @@ fn mavproxy_connects_and_takes_off() {
         .spawn()
         .expect("mavproxy starts");
     let mut stdin = mp.stdin.take().expect("stdin");
-    // MAVProxy reads console commands from stdin; give it time to see the vehicle first.
+    // MAVProxy reads console commands from stdin. A slow start (a loaded CI machine) may
+    // miss the first round before it has seen the vehicle, so the sequence goes three times;
+    // repeats are harmless (the same mode, already armed, already flying).
     let script = std::thread::spawn(move || {
-        for (wait_s, cmd) in [
-            (4, "mode guided"),
-            (1, "arm throttle"),
-            (1, "takeoff 10"),
-            (9, "exit"),
-        ] {
+        let round = [(1, "mode guided"), (1, "arm throttle"), (1, "takeoff 10")];
+        let steps = std::iter::once((3, ""))
+            .chain(round)
+            .chain(round)
+            .chain(round)
+            .chain([(8, "exit")]);
+        for (wait_s, cmd) in steps {
             std::thread::sleep(Duration::from_secs(wait_s));
             if writeln!(stdin, "{cmd}").is_err() {
                 return;

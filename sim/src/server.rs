@@ -285,12 +285,12 @@ fn spawn_udp_reader(sock: Arc<UdpSocket>, link: Link, tx: mpsc::UnboundedSender<
 impl Server {
     /// Generates the world and binds every socket.
     pub async fn bind(mut cfg: ServerConfig) -> std::io::Result<Server> {
+        // SITL semantics: a flat drone is forced down and stays down, and episodes do not end
+        // (the largest length the config accepts; `max_steps` stops a run).
         cfg.scenario.episode.respawn = false;
-        cfg.scenario.episode.steps = u64::MAX;
+        cfg.scenario.episode.steps = 100_000_000;
         let world = Arc::new(World::generate(&cfg.scenario.world));
-        let mut scenario = cfg.scenario.clone();
-        scenario.episode.steps = 100_000_000;
-        let env = Env::with_world(scenario, world)
+        let env = Env::with_world(cfg.scenario.clone(), world)
             .map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidInput, e.to_string()))?;
         let n = env.drones().len();
         let (tx, rx) = mpsc::unbounded_channel();

@@ -35,8 +35,9 @@ struct Harness {
     done: tokio::task::JoinHandle<std::io::Result<RunSummary>>,
 }
 
-async fn start(drones: usize, clock: Clock, tlog: Option<std::path::PathBuf>) -> Harness {
-    let mut scenario = ScenarioConfig {
+/// A small, quick world (4 m grid) with `drones` drones.
+fn scenario(drones: usize) -> ScenarioConfig {
+    let mut s = ScenarioConfig {
         world: WorldConfig {
             seed: 2,
             difficulty: 3,
@@ -44,7 +45,12 @@ async fn start(drones: usize, clock: Clock, tlog: Option<std::path::PathBuf>) ->
         },
         ..Default::default()
     };
-    scenario.drones.count = drones;
+    s.drones.count = drones;
+    s
+}
+
+async fn start(drones: usize, clock: Clock, tlog: Option<std::path::PathBuf>) -> Harness {
+    let scenario = scenario(drones);
     let mut agents = Vec::new();
     for _ in 0..drones {
         agents.push(UdpSocket::bind(lo()).await.expect("bind agent"));
@@ -195,15 +201,7 @@ async fn every_link_carries_heartbeats_and_the_gcs_routes_by_target_system() {
 #[tokio::test]
 async fn tcp_link_speaks_mavlink_too() {
     use tokio::io::{AsyncReadExt, AsyncWriteExt};
-    let mut scenario = ScenarioConfig {
-        world: WorldConfig {
-            seed: 2,
-            difficulty: 3,
-            cell_m: 4.0,
-        },
-        ..Default::default()
-    };
-    scenario.drones.count = 2;
+    let scenario = scenario(2);
     let mut cfg = ServerConfig::sitl(scenario, Clock::RealTime { speedup: 5.0 });
     cfg.agent_out = Vec::new();
     cfg.gcs_out = None;

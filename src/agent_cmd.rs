@@ -1,11 +1,8 @@
 //! `reforest agent`: one drone's agent process.
 
-use std::net::SocketAddr;
-
 use anyhow::{Result, bail};
 use clap::{Args, ValueEnum};
 use reforest_agent::core::AgentConfig;
-use reforest_agent::policy::{Policy, RandomPolicy, ScriptedPolicy};
 use reforest_agent::runtime::{self, Link, RuntimeConfig};
 use reforest_bridge::Autopilot;
 
@@ -25,24 +22,22 @@ pub struct AgentArgs {
     /// or udpout:IP:PORT (send there).
     #[arg(long, default_value = "udpin:127.0.0.1:14540")]
     connect: Link,
-    /// The policy: `scripted` (the baseline) or `random`; ONNX files are refused until the ort backend lands.
-    #[arg(long, default_value = "scripted")]
-    model: String,
+    #[command(flatten)]
+    policy: crate::model_cmd::PolicyArgs,
     /// The vehicle's MAVLink system id.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u8).range(1..=255))]
     sysid: u8,
-    /// The radio medium (`reforest sim` serves one at 127.0.0.1:14600); none by default.
+    /// The mesh radio: `sim:IP:PORT` for the simulator's medium (`reforest sim` serves one at
+    /// sim:127.0.0.1:14600), or `mesh:GROUP:PORT[@IFACE]` for a UDP multicast/broadcast mesh
+    /// that gates by range at the receiver (e.g. mesh:239.255.76.67:14700). None by default.
     #[arg(long)]
-    radio: Option<SocketAddr>,
+    radio: Option<reforest_agent::radio::RadioUrl>,
     /// Autopilot flavour.
     #[arg(long, value_enum, default_value_t = AutopilotArg::Ardupilot)]
     autopilot: AutopilotArg,
     /// Take-off height above ground, m.
     #[arg(long, default_value_t = 20.0)]
     takeoff_alt: f32,
-    /// Sample the policy's actions instead of taking the deterministic ones (ONNX only).
-    #[arg(long)]
-    stochastic: bool,
     /// Seed of the random policy.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -56,20 +51,7 @@ pub fn run(args: &AgentArgs) -> Result<()> {
             args.takeoff_alt
         );
     }
-    let policy: Box<dyn Policy> = match args.model.as_str() {
-        "scripted" => Box::new(ScriptedPolicy::default()),
-        "random" => Box::new(RandomPolicy::new(args.seed)),
-        file if file.ends_with(".onnx") => bail!(
-            "--model {file}: ONNX policies are not supported yet (the ort backend lands with the rest of the agent runtime); use --model scripted or --model random"
-        ),
-        other => bail!("--model {other:?}: expected scripted, random, or a .onnx file"),
-    };
-    if args.stochastic && !args.model.ends_with(".onnx") {
-        bail!(
-            "--stochastic samples an ONNX policy's actions; {} has none to sample",
-            args.model
-        );
-    }
+    let policy = args.policy.load(args.seed)?;
     let mut core = AgentConfig::new(args.sysid);
     core.autopilot = match args.autopilot {
         AutopilotArg::Ardupilot => Autopilot::ArduPilot,

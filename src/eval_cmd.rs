@@ -5,15 +5,13 @@ use std::time::Instant;
 use anyhow::{Result, bail};
 use clap::Args;
 use reforest::inprocess::Swarm;
-use reforest_agent::policy::{Policy, RandomPolicy, ScriptedPolicy};
 use reforest_sim::reward::{VALUE_FAR_M, VALUE_NEAR_M};
 
 /// Arguments of `reforest eval`.
 #[derive(Debug, Args)]
 pub struct EvalArgs {
-    /// The policy: scripted (the baseline) or random.
-    #[arg(long, default_value = "scripted")]
-    model: String,
+    #[command(flatten)]
+    policy: crate::model_cmd::PolicyArgs,
     /// Scenario seed (the paper tests on the unseen seed 111).
     #[arg(long, default_value_t = 111)]
     seed: u64,
@@ -55,13 +53,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     let mut rows: Vec<[f64; METRICS.len()]> = Vec::new();
     let t0 = Instant::now();
     for r in 0..args.runs {
-        let policy: Box<dyn Policy> = match args.model.as_str() {
-            "scripted" => Box::new(ScriptedPolicy::default()),
-            "random" => Box::new(RandomPolicy::new(u64::from(r))),
-            other => bail!(
-                "--model {other:?}: expected scripted or random (ONNX policies arrive with the ort backend)"
-            ),
-        };
+        let policy = args.policy.load(u64::from(r))?;
         let mut cfg = reforest_sim::ScenarioConfig::default();
         cfg.world.seed = args.seed;
         cfg.world.difficulty = args.difficulty;
@@ -131,7 +123,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
             })
             .collect();
         let out = serde_json::json!({
-            "model": args.model, "seed": args.seed, "difficulty": args.difficulty, "drones": args.drones,
+            "model": args.policy.model, "seed": args.seed, "difficulty": args.difficulty, "drones": args.drones,
             "steps": args.steps, "runs": args.runs, "per_drone_means": metrics, "wall_s": wall,
         });
         say!("{}", serde_json::to_string_pretty(&out)?);
@@ -139,7 +131,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     }
     say!(
         "reforest eval: {:?} on seed {}, difficulty {}, {} drones, {} runs x {} steps ({:.1} s, {:.0} drone-steps/s)",
-        args.model,
+        args.policy.model,
         args.seed,
         args.difficulty,
         args.drones,

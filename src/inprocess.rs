@@ -2,7 +2,7 @@
 //! MAVLink link (real frames, no sockets, no processes), the policy batched over drones.
 //! Step for step it is what `reforest sitl --lockstep` does, only faster.
 
-use reforest_agent::core::{AgentConfig, AgentCore};
+use reforest_agent::core::{AgentConfig, AgentCore, Phase};
 use reforest_agent::policy::{Policy, PolicyAction};
 use reforest_bridge::dialect::MavMessage;
 use reforest_bridge::frame;
@@ -119,6 +119,10 @@ impl Swarm {
         let mut who = Vec::new();
         let mut batch = Vec::new();
         for (i, a) in self.agents.iter_mut().enumerate() {
+            if a.phase() != Phase::Flying {
+                // A new flight: the policy's memory (if any) starts afresh, as in `runtime`.
+                self.policy.reset(i);
+            }
             if let Some(Ok(o)) = a.observe() {
                 who.push(i);
                 batch.push(o);

@@ -16,6 +16,7 @@ mod agent_cmd;
 mod bench;
 mod bench_sitl;
 mod eval_cmd;
+mod model_cmd;
 mod render_cmd;
 mod sim_cmd;
 mod sitl_cmd;
@@ -69,6 +70,9 @@ enum Command {
     /// cumulative reward, out-of-energy, recharges, crashes, planting precision; per drone,
     /// mean and spread over runs).
     Eval(eval_cmd::EvalArgs),
+    /// Policy files: check one against the ML-Agents interface (`inspect`), or write a
+    /// reference model to try the runtime with (`reference`).
+    Model(model_cmd::ModelArgs),
 }
 
 fn main() -> ExitCode {
@@ -87,6 +91,7 @@ fn main() -> ExitCode {
         Command::Agent(args) => agent_cmd::run(&args),
         Command::Bench(args) => bench::run(&args),
         Command::Eval(args) => eval_cmd::run(&args),
+        Command::Model(args) => model_cmd::run(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -20,9 +20,8 @@ pub struct SitlArgs {
     /// Drones, one agent process each.
     #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u32).range(1..=100))]
     drones: u32,
-    /// The policy every agent flies: scripted (the baseline) or random.
-    #[arg(long, default_value = "scripted")]
-    model: String,
+    #[command(flatten)]
+    policy: crate::model_cmd::PolicyArgs,
     /// Decision steps to run (0.1 s each).
     #[arg(long, default_value_t = 3000)]
     steps: u64,
@@ -78,6 +77,8 @@ pub fn run(args: &SitlArgs) -> Result<()> {
     if args.steps == 0 {
         bail!("--steps 0: expected at least one decision step");
     }
+    // Load the policy once here so a bad model fails before any process starts.
+    drop(args.policy.load(0)?);
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating run folder {}", args.out.display()))?;
     let mut scenario = reforest_sim::ScenarioConfig::default();
@@ -137,8 +138,8 @@ pub fn run(args: &SitlArgs) -> Result<()> {
                 .arg("agent")
                 .arg(format!("--connect=udpin:{}", cfg.agent_out[i]))
                 .arg(format!("--sysid={}", i + 1))
-                .arg(format!("--model={}", args.model))
-                .arg(format!("--radio=127.0.0.1:{}", args.radio_port))
+                .args(args.policy.to_args())
+                .arg(format!("--radio=sim:127.0.0.1:{}", args.radio_port))
                 .env("RUST_LOG", std::env::var("RUST_LOG").unwrap_or_else(|_| "info".into()))
                 .stdin(Stdio::null())
                 .stdout(log.try_clone()?)
@@ -260,7 +261,7 @@ fn metrics_json(args: &SitlArgs, s: &RunSummary) -> serde_json::Value {
         v
     };
     serde_json::json!({
-        "model": args.model,
+        "model": args.policy.model,
         "seed": args.seed,
         "difficulty": args.difficulty,
         "drones": args.drones,
@@ -317,7 +318,7 @@ fn summary_txt(args: &SitlArgs, s: &RunSummary) -> String {
         out,
         "reforest sitl: {} drones flying {:?}, seed {}, difficulty {}, {} steps ({:.0} s simulated)",
         args.drones,
-        args.model,
+        args.policy.model,
         args.seed,
         args.difficulty,
         s.steps,

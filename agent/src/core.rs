@@ -91,6 +91,8 @@ pub struct AgentStats {
     pub takeoffs: u64,
     /// Policy actions that held a NaN or infinity (sent as zero).
     pub non_finite_actions: u64,
+    /// Times the vehicle went silent and was brought up again.
+    pub link_losses: u64,
 }
 
 /// The agent core of one drone.
@@ -172,6 +174,30 @@ impl AgentCore {
         }
     }
 
+    /// The vehicle went silent: forget what it said and wait for it to talk again, then bring
+    /// it up afresh (a rebooted autopilot has forgotten the stream rates; one still flying in
+    /// the right mode and armed is taken over in the air, without a new take-off). The
+    /// memory slot and the counters survive.
+    pub fn link_lost(&mut self) {
+        self.telemetry = Telemetry::new(self.cfg.sysid);
+        self.builder.reset();
+        self.phase = Phase::Connecting;
+        self.configured = false;
+        self.last_try_ms = None;
+        self.frame_ms = None;
+        self.answered_ms = None;
+        self.inbox.clear();
+        self.stats.link_losses += 1;
+    }
+
+    /// The vehicle's position in the local ENU frame, m, once it has reported one.
+    pub fn position_enu(&self) -> Option<[f32; 3]> {
+        self.telemetry.pos_ned_m.map(|p| {
+            let e = ned_to_enu([f64::from(p[0]), f64::from(p[1]), f64::from(p[2])]);
+            [e[0] as f32, e[1] as f32, e[2] as f32]
+        })
+    }
+
     /// Replaces the radio inbox with what the radio heard this step (neighbour memories).
     pub fn set_inbox(&mut self, payloads: &[RadioPayload]) {
         self.inbox.clear();
@@ -220,7 +246,7 @@ impl AgentCore {
         // Phase changes.
         match self.phase {
             Phase::Connecting => {}
-            Phase::BringUp if flying && in_mode && t.armed => {
+            Phase::BringUp if flying && in_mode && t.armed && self.configured => {
                 self.phase = Phase::Flying;
                 self.builder.reset();
             }
@@ -434,5 +460,75 @@ mod tests {
         core.step(None, &mut out, &mut radio);
         assert_eq!(core.phase(), Phase::BringUp);
         assert_eq!(commands(&out), vec![MavCmd::MAV_CMD_NAV_TAKEOFF]);
+    }
+
+    #[test]
+    fn after_a_link_loss_the_vehicle_is_brought_up_again_and_taken_over_in_the_air() {
+        let mut core = AgentCore::new(AgentConfig::new(1));
+        let (mut out, mut radio) = (Vec::new(), Vec::new());
+        // Flying: GUIDED, armed, in the air, streams configured.
+        heartbeat(&mut core, 4, true);
+        landed(&mut core, MavLandedState::MAV_LANDED_STATE_IN_AIR);
+        core.on_message(
+            &VEHICLE,
+            &MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
+                command: MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+                result: MavResult::MAV_RESULT_ACCEPTED,
+            }),
+        );
+        frame(&mut core, 100);
+        core.step(None, &mut out, &mut radio);
+        assert_eq!(core.phase(), Phase::Flying);
+        core.memory_enu_m = Some([1.0, 2.0, 3.0]);
+
+        core.link_lost();
+        assert_eq!(core.phase(), Phase::Connecting);
+        assert_eq!(core.stats.link_losses, 1);
+        assert!(
+            core.telemetry.pos_ned_m.is_none(),
+            "stale telemetry is dropped"
+        );
+        assert_eq!(
+            core.memory_enu_m,
+            Some([1.0, 2.0, 3.0]),
+            "the memory survives"
+        );
+
+        // The vehicle talks again (it rebooted its streams but is still flying).
+        heartbeat(&mut core, 4, true);
+        landed(&mut core, MavLandedState::MAV_LANDED_STATE_IN_AIR);
+        out.clear();
+        frame(&mut core, 5000);
+        core.step(None, &mut out, &mut radio);
+        let cmds = commands(&out);
+        assert!(
+            cmds.contains(&MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL),
+            "streams are requested again: {cmds:?}"
+        );
+        assert!(
+            !cmds.contains(&MavCmd::MAV_CMD_NAV_TAKEOFF),
+            "no take-off in the air"
+        );
+        assert!(
+            !cmds.contains(&MavCmd::MAV_CMD_COMPONENT_ARM_DISARM),
+            "already armed"
+        );
+        assert_eq!(
+            core.phase(),
+            Phase::BringUp,
+            "flying needs the streams back"
+        );
+        core.on_message(
+            &VEHICLE,
+            &MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
+                command: MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+                result: MavResult::MAV_RESULT_ACCEPTED,
+            }),
+        );
+        out.clear();
+        frame(&mut core, 5100);
+        core.step(None, &mut out, &mut radio);
+        assert_eq!(core.phase(), Phase::Flying);
+        assert!(commands(&out).is_empty(), "{:?}", commands(&out));
     }
 }

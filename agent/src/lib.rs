@@ -19,8 +19,14 @@
 //! - [`runtime`] — the core over a UDP MAVLink link and the radio medium (tokio), with logging.
 
 pub mod core;
+pub mod mlagents;
 pub mod observation;
+pub mod onnx_policy;
+pub mod onnx_writer;
+#[cfg(feature = "onnxruntime")]
+mod ort_dylib;
 pub mod policy;
+pub mod radio;
 pub mod runtime;
 
 /// The observation layout this runtime builds, as named in the design and model cards.

@@ -42,6 +42,16 @@ pub struct Observation {
     pub camera: [f32; IMAGE_BYTES],
 }
 
+impl Default for Observation {
+    /// All zeros: what a freshly reset stack holds, and the test input of `model inspect`.
+    fn default() -> Self {
+        Observation {
+            vector: [0.0; VECTOR_LEN],
+            camera: [0.0; IMAGE_BYTES],
+        }
+    }
+}
+
 /// What is still missing before an observation can be built.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Error)]
 pub enum NotReady {

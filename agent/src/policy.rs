@@ -1,8 +1,9 @@
 //! Policies behind one trait: given a batch of observations, one action per drone.
 //!
-//! The ONNX policy (ML-Agents interface) arrives with the rest of the agent-runtime issue;
-//! here are the two that need no model: [`ScriptedPolicy`], the baseline that plays the task
-//! from the observation alone, and [`RandomPolicy`].
+//! The ONNX policy (ML-Agents interface) lives in [`crate::onnx_policy`]; here are the trait,
+//! [`from_spec`] (a policy from its command-line spelling), and the two policies that need no
+//! model: [`ScriptedPolicy`], the baseline that plays the task from the observation alone, and
+//! [`RandomPolicy`].
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -34,9 +35,12 @@ impl PolicyAction {
 /// A policy could not act.
 #[derive(Debug, Clone, PartialEq, Error)]
 pub enum PolicyError {
-    /// The backend failed.
+    /// The backend failed, or cannot be started.
     #[error("policy backend: {0}")]
     Backend(String),
+    /// The model file does not fit the interface (the message names expected and actual).
+    #[error("model {0}")]
+    Model(String),
 }
 
 /// A decision maker for a batch of drones.
@@ -49,6 +53,50 @@ pub trait Policy: std::fmt::Debug + Send {
 
     /// Drone `agent`'s episode restarted (respawn, new take-off).
     fn reset(&mut self, _agent: usize) {}
+}
+
+/// The built-in policy names `from_spec` accepts besides ONNX files.
+pub const BUILTIN: [&str; 2] = ["scripted", "random"];
+
+/// A policy from its command-line spelling: `scripted`, `random`, or a path to an `.onnx` file
+/// run on `backend` (`stochastic` samples its actions). `seed` seeds the random policy.
+pub fn from_spec(
+    spec: &str,
+    backend: crate::onnx_policy::Backend,
+    stochastic: bool,
+    seed: u64,
+) -> Result<Box<dyn Policy>, PolicyError> {
+    let builtin = |what: &str| -> Result<(), PolicyError> {
+        if stochastic {
+            Err(PolicyError::Model(format!(
+                "{what}: sampling (--stochastic) applies to ONNX policies only"
+            )))
+        } else {
+            Ok(())
+        }
+    };
+    match spec {
+        "scripted" => {
+            builtin(spec)?;
+            Ok(Box::new(ScriptedPolicy::default()))
+        }
+        "random" => {
+            builtin(spec)?;
+            Ok(Box::new(RandomPolicy::new(seed)))
+        }
+        path => {
+            let path = std::path::Path::new(path);
+            if !path.exists() {
+                return Err(PolicyError::Model(format!(
+                    "{}: no such file (expected `scripted`, `random`, or an .onnx file)",
+                    path.display()
+                )));
+            }
+            Ok(Box::new(crate::onnx_policy::OnnxPolicy::load(
+                path, backend, stochastic,
+            )?))
+        }
+    }
 }
 
 /// Uniform random continuous actions and rare discrete ones, from a seed.

@@ -13,13 +13,14 @@ use reforest_bridge::dialect::{
     HEARTBEAT_DATA, MavAutopilot, MavMessage, MavModeFlag, MavState, MavType,
 };
 use reforest_bridge::frame::{self, DecodeStats};
-use reforest_bridge::medium::{self, RADIO_COMPONENT_ID, RadioPayload};
+use reforest_bridge::medium::RadioPayload;
 use thiserror::Error;
 use tokio::net::UdpSocket;
 use tracing::{debug, info, warn};
 
-use crate::core::{AgentConfig, AgentCore, AgentStats};
+use crate::core::{AgentConfig, AgentCore, AgentStats, Phase};
 use crate::policy::{Policy, PolicyAction};
+use crate::radio::RadioUrl;
 
 /// Component id the agent sends as (MAV_COMP_ID_ONBOARD_COMPUTER).
 pub const AGENT_COMPONENT_ID: u8 = 191;
@@ -65,13 +66,19 @@ impl std::str::FromStr for Link {
 pub struct RuntimeConfig {
     /// The vehicle link.
     pub link: Link,
-    /// The radio medium to register with (None: no radio).
-    pub radio: Option<SocketAddr>,
+    /// The radio: the simulator's medium or a UDP mesh (None: no radio).
+    pub radio: Option<RadioUrl>,
     /// The core's settings.
     pub core: AgentConfig,
 }
 
 /// Runs one agent until `shutdown` completes; returns what it did.
+///
+/// Per telemetry frame: what the radio heard goes into the inbox, the policy decides, the
+/// radio message goes out first and the MAVLink answer second (so a lockstep simulator has
+/// the radio message before it sees the answer and steps). Silence from the vehicle for
+/// [`LINK_LOST_AFTER`] resets the core to `Connecting`; when the vehicle talks again it is
+/// brought up afresh (streams, mode, arming; a vehicle still flying is taken over in the air).
 pub async fn run(
     cfg: RuntimeConfig,
     mut policy: Box<dyn Policy>,
@@ -81,24 +88,26 @@ pub async fn run(
     let sysid = cfg.core.sysid;
     let sock = match cfg.link {
         Link::UdpIn(a) => UdpSocket::bind(a).await?,
-        Link::UdpOut(_) => UdpSocket::bind(SocketAddr::from(([127, 0, 0, 1], 0))).await?,
+        Link::UdpOut(a) => {
+            let ip: std::net::IpAddr = if a.ip().is_loopback() {
+                [127, 0, 0, 1].into()
+            } else {
+                [0, 0, 0, 0].into()
+            };
+            UdpSocket::bind(SocketAddr::new(ip, 0)).await?
+        }
     };
     let mut peer = match cfg.link {
         Link::UdpIn(_) => None,
         Link::UdpOut(a) => Some(a),
     };
-    let radio = match cfg.radio {
-        Some(medium_addr) => {
-            let r = UdpSocket::bind(SocketAddr::from(([127, 0, 0, 1], 0))).await?;
-            Some((r, medium_addr))
-        }
+    let mut radio = match cfg.radio {
+        Some(url) => Some(url.open(sysid)?),
         None => None,
     };
     let mut core = AgentCore::new(cfg.core);
     let mut seq = 0u8;
-    let mut radio_seq = 0u8;
     let mut buf = vec![0u8; 65_536];
-    let mut rbuf = vec![0u8; 65_536];
     let mut stats = DecodeStats::default();
     let mut out = Vec::new();
     let mut radio_out = Vec::new();
@@ -106,25 +115,17 @@ pub async fn run(
     let mut heard: Vec<RadioPayload> = Vec::new();
     let mut frames_since_heartbeat = u32::MAX;
     let mut link_up = false;
-    info!(drone = sysid, link = ?cfg.link, policy = %policy.name(), "agent starting");
-    // Register with the medium, and say hello so a udpout link learns its peer.
-    if let Some((r, to)) = &radio {
-        let _ = r
-            .send_to(
-                &encode(sysid, RADIO_COMPONENT_ID, &mut radio_seq, &heartbeat()),
-                *to,
-            )
-            .await;
-    }
-    if let Some(p) = peer {
-        let _ = sock
-            .send_to(
-                &encode(sysid, AGENT_COMPONENT_ID, &mut seq, &heartbeat()),
-                p,
-            )
-            .await;
-    }
+    info!(drone = sysid, link = ?cfg.link, radio = ?cfg.radio, policy = %policy.name(), "agent starting");
     loop {
+        // A udpout link says hello until the vehicle answers, so it learns where we are.
+        if let (false, Some(p), Link::UdpOut(_)) = (link_up, peer, cfg.link) {
+            let _ = sock
+                .send_to(
+                    &encode(sysid, AGENT_COMPONENT_ID, &mut seq, &heartbeat()),
+                    p,
+                )
+                .await;
+        }
         let recv = tokio::select! {
             biased;
             _ = &mut shutdown => break,
@@ -138,8 +139,10 @@ pub async fn run(
                 if link_up {
                     warn!(
                         drone = sysid,
-                        "no message from the vehicle for {:?}: link lost, waiting", LINK_LOST_AFTER
+                        "no message from the vehicle for {:?}: link lost; will bring it up again when it talks",
+                        LINK_LOST_AFTER
                     );
+                    core.link_lost();
                     link_up = false;
                 }
                 continue;
@@ -159,16 +162,10 @@ pub async fn run(
         if !new_frame {
             continue;
         }
-        // What the radio heard since the last frame.
-        if let Some((r, _)) = &radio {
+        let own_pos = core.position_enu();
+        if let Some(r) = radio.as_mut() {
             heard.clear();
-            while let Ok((k, _)) = r.try_recv_from(&mut rbuf) {
-                frame::decode_datagram(&rbuf[..k], &mut stats, |_, m| {
-                    if let Some(p @ RadioPayload::Neighbour(_)) = medium::from_message(&m) {
-                        heard.push(p);
-                    }
-                });
-            }
+            r.receive(own_pos, &mut heard);
             core.set_inbox(&heard);
         }
         let action = match core.observe() {
@@ -185,9 +182,20 @@ pub async fn run(
             }
             None => None,
         };
+        if core.phase() != Phase::Flying {
+            // A new flight: the policy's memory (if any) starts afresh.
+            policy.reset(0);
+        }
         out.clear();
         radio_out.clear();
         core.step(action.as_ref(), &mut out, &mut radio_out);
+        if let Some(r) = radio.as_mut() {
+            r.send(
+                own_pos,
+                &radio_out,
+                u64::from(core.telemetry.time_boot_ms) * 1000,
+            );
+        }
         frames_since_heartbeat = frames_since_heartbeat.saturating_add(1);
         if frames_since_heartbeat >= 10 {
             frames_since_heartbeat = 0;
@@ -200,23 +208,12 @@ pub async fn run(
             }
             let _ = sock.send_to(&bytes, p).await;
         }
-        if let Some((r, to)) = &radio {
-            for p in &radio_out {
-                let msg = medium::to_message(*p, u64::from(core.telemetry.time_boot_ms) * 1000);
-                let _ = r
-                    .send_to(
-                        &encode(sysid, RADIO_COMPONENT_ID, &mut radio_seq, &msg),
-                        *to,
-                    )
-                    .await;
-            }
-        }
     }
-    info!(drone = sysid, stats = ?core.stats, "agent stopped");
+    info!(drone = sysid, stats = ?core.stats, radio_errors = radio.as_ref().map_or(0, |r| r.errors()), "agent stopped");
     Ok(core.stats)
 }
 
-fn heartbeat() -> MavMessage {
+pub(crate) fn heartbeat() -> MavMessage {
     MavMessage::HEARTBEAT(HEARTBEAT_DATA {
         custom_mode: 0,
         mavtype: MavType::MAV_TYPE_ONBOARD_CONTROLLER,

@@ -1,0 +1,784 @@
+//! ONNX policies in the ML-Agents interface, run through `ort` on tract or ONNX Runtime.
+//!
+//! One backend serves a process: `ort` keeps its API table in a process-wide cell, so
+//! [`init_backend`] picks tract (pure Rust, always built) or ONNX Runtime (the `onnxruntime`
+//! feature: `libonnxruntime.so` loaded at run time) once, and later calls must agree. Graph
+//! optimisation is always level 3: without it tract runs the unoptimised graph, about 20x
+//! slower.
+//!
+//! [`OnnxPolicy::load`] checks every name, rank, shape and dtype of the interface
+//! ([`crate::mlagents`]) and runs one test inference to read the constants; a mismatch is one
+//! sentence that names what was expected and what the file has. At run time the policy is
+//! batched over drones, feeds `action_masks` (all allowed) when the model has them, carries the
+//! recurrent memory per drone, and replaces a NaN or infinite action with 0 (counted, and
+//! logged the first time): a broken model never reaches an autopilot.
+
+use std::borrow::Cow;
+use std::fmt;
+use std::path::{Path, PathBuf};
+use std::sync::{Mutex, OnceLock};
+
+use ort::session::builder::GraphOptimizationLevel;
+use ort::session::{Session, SessionInputValue};
+use ort::value::{TensorElementType, TensorRef, ValueType};
+
+use crate::mlagents as ml;
+use crate::observation::{Observation, VECTOR_LEN};
+use crate::policy::{Policy, PolicyAction, PolicyError};
+use reforest_bridge::image::IMAGE_PX;
+
+/// An inference backend.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Backend {
+    /// tract, pure Rust, always available.
+    Tract,
+    /// ONNX Runtime, loaded from `libonnxruntime.so` (the `onnxruntime` feature).
+    OnnxRuntime,
+}
+
+impl Backend {
+    /// Every backend, tract first.
+    pub const ALL: [Backend; 2] = [Backend::Tract, Backend::OnnxRuntime];
+
+    /// Its command-line name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Backend::Tract => "tract",
+            Backend::OnnxRuntime => "onnxruntime",
+        }
+    }
+
+    /// Whether this build can run it at all (ONNX Runtime needs the `onnxruntime` feature; the
+    /// library itself is looked for only when [`init_backend`] runs).
+    pub fn compiled_in(self) -> bool {
+        match self {
+            Backend::Tract => true,
+            Backend::OnnxRuntime => cfg!(feature = "onnxruntime"),
+        }
+    }
+}
+
+impl fmt::Display for Backend {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for Backend {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "tract" => Ok(Backend::Tract),
+            "onnxruntime" | "ort" => Ok(Backend::OnnxRuntime),
+            other => Err(format!(
+                "unknown backend `{other}`: expected `tract` or `onnxruntime`"
+            )),
+        }
+    }
+}
+
+static ACTIVE: Mutex<Option<Backend>> = Mutex::new(None);
+static ENVIRONMENT: OnceLock<ort::environment::Environment> = OnceLock::new();
+
+/// Makes `backend` this process's ONNX backend. Idempotent; asking for a second, different
+/// backend is an error, because `ort` binds one API table per process.
+pub fn init_backend(backend: Backend) -> Result<(), PolicyError> {
+    let mut active = ACTIVE.lock().unwrap_or_else(|e| e.into_inner());
+    if let Some(current) = *active {
+        return if current == backend {
+            Ok(())
+        } else {
+            Err(PolicyError::Backend(format!(
+                "this process already runs the {current} backend; ONNX backends cannot be mixed in one process, so start another process for {backend}"
+            )))
+        };
+    }
+    match backend {
+        Backend::Tract => {
+            ort::set_api(ort_tract::api());
+        }
+        Backend::OnnxRuntime => load_onnxruntime()?,
+    }
+    let env = ort::init().with_name("reforest").build().map_err(|e| {
+        PolicyError::Backend(format!("{backend}: cannot create the environment: {e}"))
+    })?;
+    let _ = ENVIRONMENT.set(env);
+    *active = Some(backend);
+    Ok(())
+}
+
+/// The backend this process runs, if one was initialised.
+pub fn active_backend() -> Option<Backend> {
+    *ACTIVE.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+#[cfg(feature = "onnxruntime")]
+fn load_onnxruntime() -> Result<(), PolicyError> {
+    let path = crate::ort_dylib::find_library().map_err(PolicyError::Backend)?;
+    crate::ort_dylib::install(&path).map_err(PolicyError::Backend)
+}
+
+#[cfg(not(feature = "onnxruntime"))]
+fn load_onnxruntime() -> Result<(), PolicyError> {
+    Err(PolicyError::Backend(
+        "this build has no ONNX Runtime backend: rebuild with `--features onnxruntime` (it loads libonnxruntime.so at run time), or use `--backend tract`".into(),
+    ))
+}
+
+/// Where a tensor of the interface lives in the model, with its checked shape.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Port {
+    /// Tensor name in the model.
+    pub name: String,
+    /// Shape as declared (-1 = free dimension).
+    pub shape: Vec<i64>,
+}
+
+/// The model's interface, as found and checked at load.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Interface {
+    /// Camera input (rank 4).
+    pub camera: Port,
+    /// Vector input (rank 2).
+    pub vector: Port,
+    /// `action_masks`, if the model takes them.
+    pub action_masks: Option<Port>,
+    /// `recurrent_in`, if the model has memory.
+    pub recurrent_in: Option<Port>,
+    /// Deterministic continuous output.
+    pub det_continuous: Port,
+    /// Sampled continuous output, if exported.
+    pub continuous: Option<Port>,
+    /// Deterministic discrete output.
+    pub det_discrete: Port,
+    /// Sampled discrete output, if exported.
+    pub discrete: Option<Port>,
+    /// `version_number`.
+    pub version: f32,
+    /// `memory_size` (0 without memory).
+    pub memory_size: usize,
+    /// `continuous_action_output_shape`.
+    pub continuous_actions: usize,
+    /// `discrete_action_output_shape`.
+    pub discrete_branches: Vec<usize>,
+    /// Every other output, by name (ignored).
+    pub extra_outputs: Vec<String>,
+}
+
+impl fmt::Display for Interface {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let port = |f: &mut fmt::Formatter<'_>, what: &str, p: &Port, ty: &str| {
+            writeln!(
+                f,
+                "  {what:<26} {:<34} {} {ty}",
+                p.name,
+                shape_str(&p.shape)
+            )
+        };
+        writeln!(f, "inputs:")?;
+        port(f, "camera", &self.camera, "f32")?;
+        port(f, "vector observation", &self.vector, "f32")?;
+        if let Some(p) = &self.action_masks {
+            port(f, "action masks", p, "f32")?;
+        }
+        if let Some(p) = &self.recurrent_in {
+            port(f, "recurrent memory", p, "f32")?;
+        }
+        writeln!(f, "outputs:")?;
+        port(f, "continuous (deterministic)", &self.det_continuous, "f32")?;
+        if let Some(p) = &self.continuous {
+            port(f, "continuous (sampled)", p, "f32")?;
+        }
+        port(f, "discrete (deterministic)", &self.det_discrete, "i64")?;
+        if let Some(p) = &self.discrete {
+            port(f, "discrete (sampled)", p, "i64")?;
+        }
+        writeln!(
+            f,
+            "constants: version_number {}, memory_size {}, continuous actions {}, discrete branches {:?}",
+            self.version, self.memory_size, self.continuous_actions, self.discrete_branches
+        )?;
+        if !self.extra_outputs.is_empty() {
+            writeln!(
+                f,
+                "other outputs (unused): {}",
+                self.extra_outputs.join(", ")
+            )?;
+        }
+        Ok(())
+    }
+}
+
+fn shape_str(shape: &[i64]) -> String {
+    let dims: Vec<String> = shape
+        .iter()
+        .map(|&d| if d < 0 { "B".to_owned() } else { d.to_string() })
+        .collect();
+    format!("[{}]", dims.join(","))
+}
+
+/// A policy loaded from an ONNX file.
+pub struct OnnxPolicy {
+    session: Session,
+    interface: Interface,
+    path: PathBuf,
+    backend: Backend,
+    stochastic: bool,
+    /// Per-drone recurrent memory (`memory_size` floats each), grown on demand.
+    memory: Vec<Vec<f32>>,
+    nonfinite: u64,
+    // Reused input buffers.
+    camera_buf: Vec<f32>,
+    vector_buf: Vec<f32>,
+    mask_buf: Vec<f32>,
+    memory_buf: Vec<f32>,
+}
+
+impl fmt::Debug for OnnxPolicy {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("OnnxPolicy")
+            .field("path", &self.path)
+            .field("backend", &self.backend)
+            .field("stochastic", &self.stochastic)
+            .field("memory_size", &self.interface.memory_size)
+            .finish_non_exhaustive()
+    }
+}
+
+/// What a load failed on.
+fn load_error(path: &Path, msg: impl fmt::Display) -> PolicyError {
+    PolicyError::Model(format!("{}: {msg}", path.display()))
+}
+
+impl OnnxPolicy {
+    /// Loads and checks a model on `backend` (initialising it for this process).
+    /// `stochastic` picks the sampled outputs where the model exports them.
+    pub fn load(path: &Path, backend: Backend, stochastic: bool) -> Result<Self, PolicyError> {
+        init_backend(backend)?;
+        let bytes =
+            std::fs::read(path).map_err(|e| load_error(path, format!("cannot read: {e}")))?;
+        let env = ENVIRONMENT
+            .get()
+            .ok_or_else(|| PolicyError::Backend("backend not initialised".into()))?;
+        let not_loadable = |e: &dyn fmt::Display| {
+            load_error(path, format!("not a loadable ONNX model ({backend}): {e}"))
+        };
+        let mut builder = Session::builder(env)
+            .map_err(|e| not_loadable(&e))?
+            .with_optimization_level(GraphOptimizationLevel::Level3)
+            .map_err(|e| not_loadable(&e))?
+            .with_intra_threads(1)
+            .map_err(|e| not_loadable(&e))?;
+        let session = builder
+            .commit_from_memory(&bytes)
+            .map_err(|e| not_loadable(&e))?;
+        let interface = find_interface(&session).map_err(|msg| load_error(path, msg))?;
+        let mut policy = OnnxPolicy {
+            session,
+            interface,
+            path: path.to_owned(),
+            backend,
+            stochastic,
+            memory: Vec::new(),
+            nonfinite: 0,
+            camera_buf: Vec::new(),
+            vector_buf: Vec::new(),
+            mask_buf: Vec::new(),
+            memory_buf: Vec::new(),
+        };
+        policy.read_constants()?;
+        Ok(policy)
+    }
+
+    /// The checked interface.
+    pub fn interface(&self) -> &Interface {
+        &self.interface
+    }
+
+    /// The backend running it.
+    pub fn backend(&self) -> Backend {
+        self.backend
+    }
+
+    /// How many NaN or infinite action values were replaced by 0 so far.
+    pub fn nonfinite_count(&self) -> u64 {
+        self.nonfinite
+    }
+
+    /// Runs a test inference on zero inputs to read and check the interface constants.
+    fn read_constants(&mut self) -> Result<(), PolicyError> {
+        // The memory width is known from `recurrent_in`'s shape before the constant is read.
+        let mem = self
+            .interface
+            .recurrent_in
+            .as_ref()
+            .map_or(0, |p| p.shape.last().copied().unwrap_or(0).max(0) as usize);
+        self.interface.memory_size = mem;
+        let names = [
+            ml::VERSION_NUMBER,
+            ml::MEMORY_SIZE,
+            ml::CONTINUOUS_SHAPE,
+            ml::DISCRETE_SHAPE,
+        ];
+        let obs = [Observation::default()];
+        let values = self.run(&obs, &names)?.extras;
+        let path = self.path.clone();
+        let get = |name: &str| -> Result<Vec<f32>, PolicyError> {
+            values
+                .iter()
+                .find(|(n, _)| n == name)
+                .map(|(_, v)| v.clone())
+                .ok_or_else(|| load_error(&path, format!("has no `{name}` output; the ML-Agents interface exports it as a constant")))
+        };
+        let version = get(ml::VERSION_NUMBER)?;
+        let memory = get(ml::MEMORY_SIZE)?;
+        let cont = get(ml::CONTINUOUS_SHAPE)?;
+        let disc = get(ml::DISCRETE_SHAPE)?;
+        self.interface.version = version.first().copied().unwrap_or(f32::NAN);
+        if self.interface.version != ml::INTERFACE_VERSION {
+            return Err(load_error(
+                &path,
+                format!(
+                    "`{}` is {}, expected {} (the ML-Agents 2.x export)",
+                    ml::VERSION_NUMBER,
+                    self.interface.version,
+                    ml::INTERFACE_VERSION
+                ),
+            ));
+        }
+        let memory_size = memory.first().copied().unwrap_or(-1.0);
+        if memory_size != mem as f32 {
+            return Err(load_error(
+                &path,
+                format!(
+                    "`{}` is {memory_size} but `{}` has width {mem}",
+                    ml::MEMORY_SIZE,
+                    ml::RECURRENT_IN
+                ),
+            ));
+        }
+        self.interface.continuous_actions = cont.first().copied().unwrap_or(0.0) as usize;
+        self.interface.discrete_branches = disc.iter().map(|&v| v as usize).collect();
+        if cont != [ml::CONTINUOUS_ACTIONS as f32] {
+            return Err(load_error(
+                &path,
+                format!(
+                    "`{}` is {cont:?}, expected [{}] (forward, yaw, climb)",
+                    ml::CONTINUOUS_SHAPE,
+                    ml::CONTINUOUS_ACTIONS
+                ),
+            ));
+        }
+        if self.interface.discrete_branches != ml::DISCRETE_BRANCHES {
+            return Err(load_error(
+                &path,
+                format!(
+                    "`{}` is {disc:?}, expected {:?} (drop seed, save location)",
+                    ml::DISCRETE_SHAPE,
+                    ml::DISCRETE_BRANCHES
+                ),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Runs the model on a batch; `extra` names f32 outputs to return as well.
+    fn run(&mut self, obs: &[Observation], extra: &[&str]) -> Result<RunOutput, PolicyError> {
+        let b = obs.len();
+        let m = self.interface.memory_size;
+        self.camera_buf.clear();
+        self.vector_buf.clear();
+        for o in obs {
+            self.camera_buf.extend_from_slice(&o.camera);
+            self.vector_buf.extend_from_slice(&o.vector);
+        }
+        let backend_err = |e: ort::Error| PolicyError::Backend(e.to_string());
+        let px = IMAGE_PX;
+        let mut inputs: Vec<(Cow<'_, str>, SessionInputValue<'_>)> = vec![
+            (
+                Cow::from(self.interface.camera.name.as_str()),
+                TensorRef::from_array_view(([b, 1, px, px], &self.camera_buf[..]))
+                    .map_err(backend_err)?
+                    .into(),
+            ),
+            (
+                Cow::from(self.interface.vector.name.as_str()),
+                TensorRef::from_array_view(([b, VECTOR_LEN], &self.vector_buf[..]))
+                    .map_err(backend_err)?
+                    .into(),
+            ),
+        ];
+        if let Some(port) = &self.interface.action_masks {
+            self.mask_buf.clear();
+            self.mask_buf.resize(b * ml::MASK_WIDTH, 1.0);
+            inputs.push((
+                Cow::from(port.name.as_str()),
+                TensorRef::from_array_view(([b, ml::MASK_WIDTH], &self.mask_buf[..]))
+                    .map_err(backend_err)?
+                    .into(),
+            ));
+        }
+        if let Some(port) = &self.interface.recurrent_in {
+            if self.memory.len() < b {
+                self.memory.resize(b, vec![0.0; m]);
+            }
+            self.memory_buf.clear();
+            for mem in &self.memory[..b] {
+                self.memory_buf.extend_from_slice(mem);
+            }
+            inputs.push((
+                Cow::from(port.name.as_str()),
+                TensorRef::from_array_view(([b, 1, m], &self.memory_buf[..]))
+                    .map_err(backend_err)?
+                    .into(),
+            ));
+        }
+        let cont_name = match (&self.interface.continuous, self.stochastic) {
+            (Some(p), true) => p.name.clone(),
+            _ => self.interface.det_continuous.name.clone(),
+        };
+        let disc_name = match (&self.interface.discrete, self.stochastic) {
+            (Some(p), true) => p.name.clone(),
+            _ => self.interface.det_discrete.name.clone(),
+        };
+        let outputs = self.session.run(inputs).map_err(backend_err)?;
+        let f32s = |name: &str| -> Result<Vec<f32>, PolicyError> {
+            let value = outputs
+                .get(name)
+                .ok_or_else(|| PolicyError::Backend(format!("output `{name}` missing")))?;
+            let (_, data) = value.try_extract_tensor::<f32>().map_err(backend_err)?;
+            Ok(data.to_vec())
+        };
+        let continuous = f32s(&cont_name)?;
+        let discrete = {
+            let value = outputs
+                .get(disc_name.as_str())
+                .ok_or_else(|| PolicyError::Backend(format!("output `{disc_name}` missing")))?;
+            let (_, data) = value.try_extract_tensor::<i64>().map_err(backend_err)?;
+            data.to_vec()
+        };
+        let memory = if m > 0 {
+            Some(f32s(ml::RECURRENT_OUT)?)
+        } else {
+            None
+        };
+        let mut extras = Vec::new();
+        for name in extra {
+            extras.push(((*name).to_owned(), f32s(name)?));
+        }
+        let want = |what: &str, got: usize, per: usize| {
+            if got == b * per {
+                Ok(())
+            } else {
+                Err(PolicyError::Backend(format!(
+                    "{what} output has {got} values for a batch of {b}, expected {}",
+                    b * per
+                )))
+            }
+        };
+        want("continuous", continuous.len(), ml::CONTINUOUS_ACTIONS)?;
+        want("discrete", discrete.len(), ml::DISCRETE_BRANCHES.len())?;
+        if let Some(mem) = &memory {
+            want("recurrent", mem.len(), m)?;
+        }
+        Ok(RunOutput {
+            continuous,
+            discrete,
+            memory,
+            extras,
+        })
+    }
+}
+
+/// One inference's outputs, flattened row-major.
+#[derive(Debug, Clone, PartialEq)]
+struct RunOutput {
+    continuous: Vec<f32>,
+    discrete: Vec<i64>,
+    memory: Option<Vec<f32>>,
+    extras: Vec<(String, Vec<f32>)>,
+}
+
+impl Policy for OnnxPolicy {
+    fn name(&self) -> String {
+        self.path
+            .file_stem()
+            .map_or_else(|| "onnx".into(), |s| s.to_string_lossy().into_owned())
+    }
+
+    fn act(&mut self, obs: &[Observation], out: &mut Vec<PolicyAction>) -> Result<(), PolicyError> {
+        out.clear();
+        if obs.is_empty() {
+            return Ok(());
+        }
+        let run = self.run(obs, &[])?;
+        if let Some(mem) = &run.memory {
+            let m = self.interface.memory_size;
+            for (slot, new) in self.memory.iter_mut().zip(mem.chunks_exact(m)) {
+                slot.copy_from_slice(new);
+                for v in slot.iter_mut().filter(|v| !v.is_finite()) {
+                    *v = 0.0;
+                }
+            }
+        }
+        for (i, c) in run
+            .continuous
+            .chunks_exact(ml::CONTINUOUS_ACTIONS)
+            .enumerate()
+        {
+            let mut continuous = [0.0f32; 3];
+            for (dst, &v) in continuous.iter_mut().zip(c) {
+                if v.is_finite() {
+                    *dst = v.clamp(-1.0, 1.0);
+                } else {
+                    if self.nonfinite == 0 {
+                        tracing::warn!(model = %self.path.display(), "the policy produced a NaN or infinite action; sending 0 instead");
+                    }
+                    self.nonfinite += 1;
+                }
+            }
+            let d = &run.discrete[2 * i..2 * i + 2];
+            out.push(PolicyAction {
+                continuous,
+                drop_seed: d[0] == 1,
+                save_location: d[1] == 1,
+            });
+        }
+        Ok(())
+    }
+
+    fn reset(&mut self, agent: usize) {
+        if let Some(mem) = self.memory.get_mut(agent) {
+            mem.iter_mut().for_each(|v| *v = 0.0);
+        }
+    }
+}
+
+impl OnnxPolicy {
+    /// One test inference on `obs`: the raw deterministic or sampled outputs (continuous
+    /// flattened, then discrete), as `reforest model inspect` prints them.
+    pub fn test_inference(
+        &mut self,
+        obs: &[Observation],
+    ) -> Result<(Vec<f32>, Vec<i64>), PolicyError> {
+        let run = self.run(obs, &[])?;
+        Ok((run.continuous, run.discrete))
+    }
+}
+
+/// Finds and checks the interface's tensors by name and rank.
+fn find_interface(session: &Session) -> Result<Interface, String> {
+    let mut camera = None;
+    let mut vector = None;
+    let mut action_masks = None;
+    let mut recurrent_in = None;
+    for input in session.inputs() {
+        let name = input.name();
+        let (ty, shape) = tensor_type(name, "input", input.dtype())?;
+        expect_f32(name, "input", ty)?;
+        let port = Port {
+            name: name.to_owned(),
+            shape: shape.clone(),
+        };
+        match (name, shape.len()) {
+            (ml::ACTION_MASKS, _) => {
+                expect_shape(name, &shape, &[-1, ml::MASK_WIDTH as i64])?;
+                action_masks = Some(port);
+            }
+            (ml::RECURRENT_IN, _) => {
+                if shape.len() != 3 || shape[1] != 1 || shape[2] <= 0 {
+                    return Err(format!(
+                        "input `{name}` has shape {}, expected [B,1,M] with M = memory_size",
+                        shape_str(&shape)
+                    ));
+                }
+                recurrent_in = Some(port);
+            }
+            (_, 4) => {
+                if camera.is_some() {
+                    return Err(format!(
+                        "has two rank-4 (camera) inputs; `paper-v1` has one, [B,1,{IMAGE_PX},{IMAGE_PX}]"
+                    ));
+                }
+                expect_shape(name, &shape, &[-1, 1, IMAGE_PX as i64, IMAGE_PX as i64])?;
+                camera = Some(port);
+            }
+            (_, 2) => {
+                if vector.is_some() {
+                    return Err(format!(
+                        "has two rank-2 (vector) inputs; `paper-v1` has one, [B,{VECTOR_LEN}]"
+                    ));
+                }
+                expect_shape(name, &shape, &[-1, VECTOR_LEN as i64])?;
+                vector = Some(port);
+            }
+            (_, rank) => {
+                return Err(format!(
+                    "input `{name}` has rank {rank} ({}); expected a camera [B,1,{IMAGE_PX},{IMAGE_PX}], a vector [B,{VECTOR_LEN}], `{}` or `{}`",
+                    shape_str(&shape),
+                    ml::ACTION_MASKS,
+                    ml::RECURRENT_IN
+                ));
+            }
+        }
+    }
+    let camera = camera.ok_or_else(|| {
+        format!("has no camera input: expected a rank-4 f32 input [B,1,{IMAGE_PX},{IMAGE_PX}] (ML-Agents names it `{}`)", ml::CAMERA_INPUT)
+    })?;
+    let vector = vector.ok_or_else(|| {
+        format!("has no vector input: expected a rank-2 f32 input [B,{VECTOR_LEN}] (ML-Agents names it `{}`)", ml::VECTOR_INPUT)
+    })?;
+
+    let mut det_continuous = None;
+    let mut continuous = None;
+    let mut det_discrete = None;
+    let mut discrete = None;
+    let mut has_recurrent_out = false;
+    let mut constants_seen = 0;
+    let mut extra_outputs = Vec::new();
+    for output in session.outputs() {
+        let name = output.name();
+        let (ty, shape) = tensor_type(name, "output", output.dtype())?;
+        let port = || Port {
+            name: name.to_owned(),
+            shape: shape.clone(),
+        };
+        match name {
+            ml::DET_CONTINUOUS | ml::CONTINUOUS => {
+                expect_f32(name, "output", ty)?;
+                expect_shape(name, &shape, &[-1, ml::CONTINUOUS_ACTIONS as i64])?;
+                if name == ml::DET_CONTINUOUS {
+                    det_continuous = Some(port());
+                } else {
+                    continuous = Some(port());
+                }
+            }
+            ml::DET_DISCRETE | ml::DISCRETE => {
+                if ty != TensorElementType::Int64 {
+                    return Err(format!("output `{name}` is {ty:?}, expected Int64"));
+                }
+                expect_shape(name, &shape, &[-1, ml::DISCRETE_BRANCHES.len() as i64])?;
+                if name == ml::DET_DISCRETE {
+                    det_discrete = Some(port());
+                } else {
+                    discrete = Some(port());
+                }
+            }
+            ml::RECURRENT_OUT => {
+                expect_f32(name, "output", ty)?;
+                has_recurrent_out = true;
+            }
+            ml::VERSION_NUMBER | ml::MEMORY_SIZE | ml::CONTINUOUS_SHAPE | ml::DISCRETE_SHAPE => {
+                expect_f32(name, "output", ty)?;
+                constants_seen += 1;
+            }
+            _ => extra_outputs.push(name.to_owned()),
+        }
+    }
+    if recurrent_in.is_some() != has_recurrent_out {
+        return Err(format!(
+            "has `{}` without `{}` (or the other way round); a memory model needs both",
+            ml::RECURRENT_IN,
+            ml::RECURRENT_OUT
+        ));
+    }
+    if constants_seen < 4 {
+        return Err(format!(
+            "lacks the interface constants: expected outputs `{}`, `{}`, `{}` and `{}`",
+            ml::VERSION_NUMBER,
+            ml::MEMORY_SIZE,
+            ml::CONTINUOUS_SHAPE,
+            ml::DISCRETE_SHAPE
+        ));
+    }
+    // Either output of a kind will do; the deterministic one is the default.
+    let det_continuous = det_continuous
+        .or_else(|| continuous.clone())
+        .ok_or_else(|| {
+            format!(
+                "has no continuous action output: expected `{}` or `{}` [B,3] f32",
+                ml::DET_CONTINUOUS,
+                ml::CONTINUOUS
+            )
+        })?;
+    let det_discrete = det_discrete.or_else(|| discrete.clone()).ok_or_else(|| {
+        format!(
+            "has no discrete action output: expected `{}` or `{}` [B,2] i64",
+            ml::DET_DISCRETE,
+            ml::DISCRETE
+        )
+    })?;
+    Ok(Interface {
+        camera,
+        vector,
+        action_masks,
+        recurrent_in,
+        det_continuous,
+        continuous,
+        det_discrete,
+        discrete,
+        version: f32::NAN,
+        memory_size: 0,
+        continuous_actions: 0,
+        discrete_branches: Vec::new(),
+        extra_outputs,
+    })
+}
+
+fn tensor_type(
+    name: &str,
+    what: &str,
+    ty: &ValueType,
+) -> Result<(TensorElementType, Vec<i64>), String> {
+    match ty {
+        ValueType::Tensor { ty, shape, .. } => Ok((*ty, shape.iter().copied().collect())),
+        other => Err(format!("{what} `{name}` is a {other:?}, expected a tensor")),
+    }
+}
+
+fn expect_f32(name: &str, what: &str, ty: TensorElementType) -> Result<(), String> {
+    if ty == TensorElementType::Float32 {
+        Ok(())
+    } else {
+        Err(format!("{what} `{name}` is {ty:?}, expected Float32"))
+    }
+}
+
+/// Checks `shape` against `expected`, where -1 in `expected` is the free batch dimension
+/// (which the model may also fix).
+fn expect_shape(name: &str, shape: &[i64], expected: &[i64]) -> Result<(), String> {
+    let fits = shape.len() == expected.len()
+        && shape
+            .iter()
+            .zip(expected)
+            .all(|(&got, &want)| want < 0 || got == want);
+    if fits {
+        Ok(())
+    } else {
+        Err(format!(
+            "`{name}` has shape {}, expected {}",
+            shape_str(shape),
+            shape_str(expected)
+        ))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shapes_match_with_a_free_batch() {
+        assert!(expect_shape("x", &[-1, 30], &[-1, 30]).is_ok());
+        assert!(expect_shape("x", &[1, 30], &[-1, 30]).is_ok());
+        let err = expect_shape("obs_1", &[-1, 31], &[-1, 30]).expect_err("31 is not 30");
+        assert_eq!(err, "`obs_1` has shape [B,31], expected [B,30]");
+    }
+
+    #[test]
+    fn backends_parse_by_name() {
+        assert_eq!("tract".parse::<Backend>(), Ok(Backend::Tract));
+        assert_eq!("onnxruntime".parse::<Backend>(), Ok(Backend::OnnxRuntime));
+        assert!("cuda".parse::<Backend>().is_err());
+    }
+}

@@ -1,0 +1,258 @@
+//! ONNX policies on the tract backend: the interface checks at load, batching, memory, masks,
+//! sampling, and what a broken model does. Models are written by the crate's ONNX writer.
+//! (One backend per process: the tract/ONNX Runtime agreement test lives in the root
+//! package's `tests/policy.rs`, which runs `reforest model inspect` once per backend.)
+
+use std::path::PathBuf;
+
+use reforest_agent::mlagents::{self as ml, ModelSpec, build_graph, build_model};
+use reforest_agent::observation::Observation;
+use reforest_agent::onnx_policy::{Backend, OnnxPolicy};
+use reforest_agent::onnx_writer::DType;
+use reforest_agent::policy::{Policy, PolicyAction, PolicyError};
+
+fn write(dir: &tempfile::TempDir, name: &str, bytes: &[u8]) -> PathBuf {
+    let p = dir.path().join(name);
+    std::fs::write(&p, bytes).expect("write model");
+    p
+}
+
+fn load(dir: &tempfile::TempDir, name: &str, spec: &ModelSpec) -> Result<OnnxPolicy, PolicyError> {
+    OnnxPolicy::load(&write(dir, name, &build_model(spec)), Backend::Tract, false)
+}
+
+fn load_err(dir: &tempfile::TempDir, name: &str, bytes: &[u8]) -> String {
+    let p = write(dir, name, bytes);
+    match OnnxPolicy::load(&p, Backend::Tract, false) {
+        Ok(_) => panic!("{name} loaded but should not"),
+        Err(e) => e.to_string(),
+    }
+}
+
+/// Distinct observations: drone `i` sees a camera and vector that depend on `i`.
+fn observations(n: usize) -> Vec<Observation> {
+    (0..n)
+        .map(|i| {
+            let mut o = Observation::default();
+            for (k, v) in o.camera.iter_mut().enumerate() {
+                *v = ((k * 7 + i * 13) % 17) as f32 / 16.0;
+            }
+            for (k, v) in o.vector.iter_mut().enumerate() {
+                *v = ((k + 3 * i) % 11) as f32 / 5.0 - 1.0;
+            }
+            o
+        })
+        .collect()
+}
+
+fn act(p: &mut OnnxPolicy, obs: &[Observation]) -> Vec<PolicyAction> {
+    let mut out = Vec::new();
+    p.act(obs, &mut out).expect("act");
+    out
+}
+
+#[test]
+fn the_reference_model_loads_and_its_interface_is_read() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let p = load(&dir, "ref.onnx", &ModelSpec::default()).expect("load");
+    let i = p.interface();
+    assert_eq!(i.camera.name, ml::CAMERA_INPUT);
+    assert_eq!(i.camera.shape, vec![-1, 1, 16, 16]);
+    assert_eq!(i.vector.name, ml::VECTOR_INPUT);
+    assert_eq!(i.vector.shape, vec![-1, 30]);
+    assert!(i.action_masks.is_none() && i.recurrent_in.is_none());
+    assert_eq!(i.det_continuous.name, ml::DET_CONTINUOUS);
+    assert_eq!(
+        i.continuous.as_ref().map(|p| p.name.as_str()),
+        Some(ml::CONTINUOUS)
+    );
+    assert_eq!(i.det_discrete.name, ml::DET_DISCRETE);
+    assert_eq!((i.version, i.memory_size), (3.0, 0));
+    assert_eq!(i.continuous_actions, 3);
+    assert_eq!(i.discrete_branches, vec![2, 2]);
+}
+
+#[test]
+fn a_batch_gives_what_each_drone_gets_alone() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let mut p = load(&dir, "ref.onnx", &ModelSpec::default()).expect("load");
+    let obs = observations(10);
+    let batch = act(&mut p, &obs);
+    assert_eq!(batch.len(), 10);
+    let mut distinct = std::collections::HashSet::new();
+    for (o, b) in obs.iter().zip(&batch) {
+        let alone = act(&mut p, std::slice::from_ref(o));
+        for (x, y) in alone[0].continuous.iter().zip(&b.continuous) {
+            assert!((x - y).abs() <= 1e-6, "batch {y} vs alone {x}");
+        }
+        assert_eq!(
+            (alone[0].drop_seed, alone[0].save_location),
+            (b.drop_seed, b.save_location)
+        );
+        assert!(b.continuous.iter().all(|v| v.is_finite() && v.abs() <= 1.0));
+        distinct.insert(b.continuous.map(f32::to_bits));
+    }
+    assert!(
+        distinct.len() > 1,
+        "different observations, different actions"
+    );
+    // Deterministic by default: the same input, the same bits.
+    assert_eq!(act(&mut p, &obs), batch);
+}
+
+#[test]
+fn sampling_is_available_on_request() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let path = write(&dir, "ref.onnx", &build_model(&ModelSpec::default()));
+    let mut p = OnnxPolicy::load(&path, Backend::Tract, true).expect("load stochastic");
+    let obs = observations(4);
+    let a = act(&mut p, &obs);
+    let b = act(&mut p, &obs);
+    assert_ne!(a, b, "sampled actions differ from call to call");
+}
+
+#[test]
+fn a_memory_model_carries_its_memory_per_drone_and_resets_it() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let spec = ModelSpec {
+        memory_size: 8,
+        ..ModelSpec::default()
+    };
+    let mut p = load(&dir, "lstm.onnx", &spec).expect("load");
+    assert_eq!(p.interface().memory_size, 8);
+    assert_eq!(
+        p.interface().recurrent_in.as_ref().map(|r| r.shape.clone()),
+        Some(vec![-1, 1, 8])
+    );
+    let obs = observations(2);
+    let first = act(&mut p, &obs);
+    let second = act(&mut p, &obs);
+    assert_ne!(first, second, "the memory changed the answer");
+    // Drone 0's episode restarts; drone 1 keeps its memory.
+    p.reset(0);
+    let third = act(&mut p, &obs);
+    assert_eq!(
+        third[0], first[0],
+        "a reset memory answers like the first step"
+    );
+    assert_ne!(third[1], first[1]);
+}
+
+#[test]
+fn action_masks_are_fed_when_the_model_has_them() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let spec = ModelSpec {
+        action_masks: true,
+        ..ModelSpec::default()
+    };
+    let masked = load(&dir, "masked.onnx", &spec).expect("load");
+    assert_eq!(
+        masked
+            .interface()
+            .action_masks
+            .as_ref()
+            .map(|m| m.shape.clone()),
+        Some(vec![-1, 4])
+    );
+    // All actions allowed: the mask changes nothing against the same weights without it.
+    let mut masked = masked;
+    let mut plain = load(&dir, "plain.onnx", &ModelSpec::default()).expect("load");
+    let obs = observations(5);
+    assert_eq!(act(&mut masked, &obs), act(&mut plain, &obs));
+}
+
+#[test]
+fn a_nan_model_never_produces_a_nan_action() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let spec = ModelSpec {
+        nan_actions: true,
+        ..ModelSpec::default()
+    };
+    let mut p = load(&dir, "nan.onnx", &spec).expect("a NaN model still loads");
+    let out = act(&mut p, &observations(3));
+    for a in &out {
+        assert_eq!(a.continuous, [0.0; 3], "NaN is sent as 0");
+    }
+    assert_eq!(p.nonfinite_count(), 9);
+}
+
+#[test]
+fn wrong_shapes_names_and_dtypes_are_refused_with_one_sentence() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let cases: Vec<(&str, Vec<u8>, &str)> = vec![
+        (
+            "vector31.onnx",
+            build_model(&ModelSpec {
+                vector_len: 31,
+                ..ModelSpec::default()
+            }),
+            "`obs_1` has shape [B,31], expected [B,30]",
+        ),
+        (
+            "int32.onnx",
+            build_model(&ModelSpec {
+                discrete_dtype: DType::I32,
+                stochastic_outputs: false,
+                ..ModelSpec::default()
+            }),
+            "output `deterministic_discrete_actions` is Int32, expected Int64",
+        ),
+        (
+            "no_actions.onnx",
+            {
+                let mut g = build_graph(&ModelSpec {
+                    stochastic_outputs: false,
+                    ..ModelSpec::default()
+                });
+                g.rename_value(ml::DET_CONTINUOUS, "mean_actions");
+                g.to_model_bytes(ml::OPSET)
+            },
+            "has no continuous action output: expected `deterministic_continuous_actions` or `continuous_actions` [B,3] f32",
+        ),
+        (
+            "no_constants.onnx",
+            {
+                let mut g = build_graph(&ModelSpec::default());
+                g.rename_value(ml::VERSION_NUMBER, "version");
+                g.to_model_bytes(ml::OPSET)
+            },
+            "lacks the interface constants",
+        ),
+        (
+            "renamed_camera.onnx",
+            {
+                // Found by rank, not by name: a camera called `camera` is fine...
+                let mut g = build_graph(&ModelSpec::default());
+                g.rename_value(ml::CAMERA_INPUT, "camera");
+                g.rename_value(ml::VECTOR_INPUT, "camera2");
+                g.to_model_bytes(ml::OPSET)
+            },
+            "",
+        ),
+        (
+            "garbage.onnx",
+            b"not a model at all".to_vec(),
+            "not a loadable ONNX model",
+        ),
+    ];
+    for (name, bytes, expected) in cases {
+        if expected.is_empty() {
+            let p = write(&dir, name, &bytes);
+            let policy = OnnxPolicy::load(&p, Backend::Tract, false).expect("renamed inputs load");
+            assert_eq!(policy.interface().camera.name, "camera");
+            continue;
+        }
+        let err = load_err(&dir, name, &bytes);
+        assert!(err.contains(expected), "{name}: {err}");
+        assert!(err.contains(name), "the error names the file: {err}");
+        assert_eq!(err.lines().count(), 1, "one sentence: {err}");
+    }
+}
+
+#[test]
+fn a_second_backend_in_one_process_is_refused_clearly() {
+    reforest_agent::onnx_policy::init_backend(Backend::Tract).expect("tract");
+    let err = reforest_agent::onnx_policy::init_backend(Backend::OnnxRuntime)
+        .expect_err("one backend per process");
+    assert!(err.to_string().contains("cannot be mixed"), "{err}");
+}

@@ -1,0 +1,196 @@
+//! `reforest model`: look inside a policy file, or write a reference one; and the policy
+//! arguments (`--model`, `--backend`, `--stochastic`) that `agent`, `sitl` and `eval` share.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use clap::{Args, Subcommand};
+use reforest_agent::mlagents::{ModelSpec, build_model};
+use reforest_agent::observation::{LAYOUT, Observation};
+use reforest_agent::onnx_policy::{Backend, OnnxPolicy};
+use reforest_agent::policy::{self, Policy};
+
+fn parse_backend(s: &str) -> Result<Backend, String> {
+    s.parse()
+}
+
+/// The policy a command flies, and how an ONNX one runs.
+#[derive(Debug, Clone, Args)]
+pub struct PolicyArgs {
+    /// The policy: `scripted` (the baseline), `random`, or an ONNX file in the ML-Agents
+    /// interface (see `reforest model inspect FILE`).
+    #[arg(long, default_value = "scripted")]
+    pub model: String,
+    /// ONNX backend: `tract` (pure Rust, built in) or `onnxruntime` (loads
+    /// libonnxruntime.so; install it with scripts/vendor-onnxruntime).
+    #[arg(long, default_value = "tract", value_parser = parse_backend)]
+    pub backend: Backend,
+    /// Sample the policy's actions instead of taking the deterministic ones (ONNX only).
+    #[arg(long)]
+    pub stochastic: bool,
+}
+
+impl PolicyArgs {
+    /// Loads the policy; `seed` seeds the random one.
+    pub fn load(&self, seed: u64) -> Result<Box<dyn Policy>> {
+        policy::from_spec(&self.model, self.backend, self.stochastic, seed)
+            .map_err(|e| anyhow::anyhow!("--model {}: {e}", self.model))
+    }
+
+    /// The same flags for a child process.
+    pub fn to_args(&self) -> Vec<String> {
+        let mut out = vec![
+            format!("--model={}", self.model),
+            format!("--backend={}", self.backend),
+        ];
+        if self.stochastic {
+            out.push("--stochastic".into());
+        }
+        out
+    }
+}
+
+/// Arguments of `reforest model`.
+#[derive(Debug, Args)]
+pub struct ModelArgs {
+    #[command(subcommand)]
+    command: ModelCommand,
+}
+
+#[derive(Debug, Subcommand)]
+enum ModelCommand {
+    /// Print a policy file's interface, the observation layout it fits, and a test inference.
+    ///
+    /// Checks every input and output of the ML-Agents interface (names, ranks, shapes,
+    /// dtypes, constants) and exits non-zero with one sentence naming expected and actual
+    /// when the file does not fit.
+    Inspect(InspectArgs),
+    /// Write a random-weight policy of the reference architecture (two stride-2 3x3 convs on
+    /// the camera, two dense layers of 128) in the ML-Agents interface: a file to try the
+    /// runtime with before a trained policy exists, and the shape `bench policy` times.
+    Reference(ReferenceArgs),
+}
+
+#[derive(Debug, Args)]
+struct InspectArgs {
+    /// The .onnx file.
+    file: PathBuf,
+    /// Backend to load it with.
+    #[arg(long, default_value = "tract", value_parser = parse_backend)]
+    backend: Backend,
+    /// Print JSON instead of text.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Debug, Args)]
+struct ReferenceArgs {
+    /// Where to write the model.
+    #[arg(long, default_value = "out/reference.onnx")]
+    out: PathBuf,
+    /// Seed of the random weights.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Recurrent memory width (0 = a feed-forward model).
+    #[arg(long, default_value_t = 0)]
+    memory: usize,
+    /// Give the model an `action_masks` input.
+    #[arg(long)]
+    action_masks: bool,
+}
+
+/// Runs `reforest model`.
+pub fn run(args: &ModelArgs) -> Result<()> {
+    match &args.command {
+        ModelCommand::Inspect(a) => inspect(a),
+        ModelCommand::Reference(a) => {
+            let spec = ModelSpec {
+                seed: a.seed,
+                memory_size: a.memory,
+                action_masks: a.action_masks,
+                ..ModelSpec::default()
+            };
+            if let Some(dir) = a.out.parent().filter(|d| !d.as_os_str().is_empty()) {
+                std::fs::create_dir_all(dir)
+                    .with_context(|| format!("creating {}", dir.display()))?;
+            }
+            let bytes = build_model(&spec);
+            std::fs::write(&a.out, &bytes)
+                .with_context(|| format!("writing {}", a.out.display()))?;
+            say!("wrote {} ({} bytes)", a.out.display(), bytes.len());
+            Ok(())
+        }
+    }
+}
+
+/// The test input `inspect` feeds: the zero observation and a mid-grey, half-filled one.
+pub fn test_observations() -> [Observation; 2] {
+    let zero = Observation::default();
+    let mut grey = Observation::default();
+    grey.camera.iter_mut().for_each(|v| *v = 0.5);
+    for (i, v) in grey.vector.iter_mut().enumerate() {
+        *v = (i as f32 / 29.0) - 0.5;
+    }
+    [zero, grey]
+}
+
+fn inspect(a: &InspectArgs) -> Result<()> {
+    let mut policy =
+        OnnxPolicy::load(&a.file, a.backend, false).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let obs = test_observations();
+    let (continuous, discrete) = policy
+        .test_inference(&obs)
+        .map_err(|e| anyhow::anyhow!("test inference failed: {e}"))?;
+    let iface = policy.interface().clone();
+    if a.json {
+        let port = |p: &reforest_agent::onnx_policy::Port| serde_json::json!({ "name": p.name, "shape": p.shape });
+        let v = serde_json::json!({
+            "file": a.file.display().to_string(),
+            "backend": a.backend.name(),
+            "layout": LAYOUT,
+            "inputs": {
+                "camera": port(&iface.camera),
+                "vector": port(&iface.vector),
+                "action_masks": iface.action_masks.as_ref().map(port),
+                "recurrent_in": iface.recurrent_in.as_ref().map(port),
+            },
+            "outputs": {
+                "deterministic_continuous": port(&iface.det_continuous),
+                "continuous": iface.continuous.as_ref().map(port),
+                "deterministic_discrete": port(&iface.det_discrete),
+                "discrete": iface.discrete.as_ref().map(port),
+                "extra": iface.extra_outputs,
+            },
+            "version_number": iface.version,
+            "memory_size": iface.memory_size,
+            "test_inference": {
+                "inputs": ["zeros", "grey camera 0.5, vector ramp -0.5..0.5"],
+                "continuous": continuous,
+                "discrete": discrete,
+            },
+        });
+        say!("{}", serde_json::to_string_pretty(&v)?);
+        return Ok(());
+    }
+    say!("{} (backend {})", a.file.display(), a.backend);
+    say!(
+        "fits observation layout {LAYOUT}: camera [B,1,16,16] + vector [B,30] (two stacked frames of 15)"
+    );
+    for line in iface.to_string().lines() {
+        say!("{line}");
+    }
+    say!("test inference (deterministic):");
+    for (i, name) in ["zeros", "grey camera, vector ramp"].iter().enumerate() {
+        let c = &continuous[3 * i..3 * i + 3];
+        let d = &discrete[2 * i..2 * i + 2];
+        say!(
+            "  {name:<26} forward {:+.4}  yaw {:+.4}  climb {:+.4}  drop {}  save {}",
+            c[0],
+            c[1],
+            c[2],
+            d[0],
+            d[1]
+        );
+    }
+    Ok(())
+}

@@ -142,6 +142,7 @@ pub fn run(
         n,
         Clock::Lockstep {
             timeout: Duration::from_secs(1),
+            startup: Duration::from_secs(5),
         },
         agent_addrs,
         None,

@@ -37,20 +37,52 @@ fn wire(
     frame::decode_datagram(&bytes, &mut Default::default(), |h, m| f(&h, &m));
 }
 
+/// Who decides for the swarm.
+#[derive(Debug)]
+enum Policies {
+    /// One policy, batched over every drone that decides this step (the fast path).
+    Shared(Box<dyn Policy>),
+    /// One policy per drone, each asked alone, exactly as one agent process per drone is.
+    PerDrone(Vec<Box<dyn Policy>>),
+}
+
 /// A swarm of vehicles and agents over one env.
 #[derive(Debug)]
 pub struct Swarm {
     env: Env,
     vehicles: Vec<Vehicle>,
     agents: Vec<AgentCore>,
-    policy: Box<dyn Policy>,
+    policies: Policies,
     seq: Vec<[u8; 2]>,
     outcomes: Vec<DroneStep>,
 }
 
 impl Swarm {
-    /// The swarm of `cfg` (respawn is turned off: vehicles land when flat, as in SITL).
-    pub fn new(mut cfg: ScenarioConfig, policy: Box<dyn Policy>) -> Result<Swarm, ConfigError> {
+    /// The swarm of `cfg` with one policy batched over the drones (respawn is turned off:
+    /// vehicles land when flat, as in SITL).
+    pub fn new(cfg: ScenarioConfig, policy: Box<dyn Policy>) -> Result<Swarm, ConfigError> {
+        Self::build(cfg, Policies::Shared(policy))
+    }
+
+    /// The swarm of `cfg` with one policy per drone, each called with a batch of one, as in
+    /// SITL's one process per drone (an ONNX backend may round a batch of ten differently
+    /// from ten batches of one).
+    ///
+    /// # Panics
+    /// If `policies` does not hold exactly one policy per drone.
+    pub fn per_drone(
+        cfg: ScenarioConfig,
+        policies: Vec<Box<dyn Policy>>,
+    ) -> Result<Swarm, ConfigError> {
+        assert_eq!(
+            policies.len(),
+            cfg.drones.count,
+            "Swarm::per_drone needs one policy per drone"
+        );
+        Self::build(cfg, Policies::PerDrone(policies))
+    }
+
+    fn build(mut cfg: ScenarioConfig, policies: Policies) -> Result<Swarm, ConfigError> {
         cfg.episode.respawn = false;
         cfg.episode.steps = cfg.episode.steps.max(1);
         let env = Env::new(cfg)?;
@@ -62,7 +94,7 @@ impl Swarm {
             agents: (0..n)
                 .map(|i| AgentCore::new(AgentConfig::new(u8::try_from(i + 1).unwrap_or(u8::MAX))))
                 .collect(),
-            policy,
+            policies,
             seq: vec![[0; 2]; n],
             outcomes: Vec::new(),
             env,
@@ -121,7 +153,10 @@ impl Swarm {
         for (i, a) in self.agents.iter_mut().enumerate() {
             if a.phase() != Phase::Flying {
                 // A new flight: the policy's memory (if any) starts afresh, as in `runtime`.
-                self.policy.reset(i);
+                match &mut self.policies {
+                    Policies::Shared(p) => p.reset(i),
+                    Policies::PerDrone(ps) => ps[i].reset(0),
+                }
             }
             if let Some(Ok(o)) = a.observe() {
                 who.push(i);
@@ -129,8 +164,19 @@ impl Swarm {
             }
         }
         let mut actions: Vec<PolicyAction> = Vec::new();
-        if self.policy.act(&batch, &mut actions).is_err() {
-            actions = vec![PolicyAction::default(); batch.len()];
+        match &mut self.policies {
+            Policies::Shared(p) => {
+                if p.act(&batch, &mut actions).is_err() {
+                    actions = vec![PolicyAction::default(); batch.len()];
+                }
+            }
+            Policies::PerDrone(ps) => {
+                let mut one = Vec::new();
+                for (k, &i) in who.iter().enumerate() {
+                    let ok = ps[i].act(&batch[k..=k], &mut one).is_ok();
+                    actions.push(if ok { one[0] } else { PolicyAction::default() });
+                }
+            }
         }
         for i in 0..n {
             let action = who

@@ -34,7 +34,7 @@ impl PolicyArgs {
     /// Loads the policy; `seed` seeds the random one.
     pub fn load(&self, seed: u64) -> Result<Box<dyn Policy>> {
         policy::from_spec(&self.model, self.backend, self.stochastic, seed)
-            .map_err(|e| anyhow::anyhow!("--model {}: {e}", self.model))
+            .map_err(|e| anyhow::anyhow!("--model: {e}"))
     }
 
     /// The same flags for a child process.

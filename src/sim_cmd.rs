@@ -88,6 +88,8 @@ pub fn run(args: &SimArgs) -> Result<()> {
     let clock = if args.lockstep {
         Clock::Lockstep {
             timeout: Duration::from_millis(args.lockstep_timeout_ms.max(1)),
+            // Controllers started by hand may never all come: wait no longer than a step.
+            startup: Duration::from_millis(args.lockstep_timeout_ms.max(1)),
         }
     } else {
         Clock::RealTime {
@@ -147,7 +149,7 @@ pub fn run(args: &SimArgs) -> Result<()> {
             st.x,
             st.y,
             match clock {
-                Clock::Lockstep { timeout } => format!("lockstep (timeout {} ms)", timeout.as_millis()),
+                Clock::Lockstep { timeout, .. } => format!("lockstep (timeout {} ms)", timeout.as_millis()),
                 Clock::RealTime { speedup } => format!("real time x{speedup}"),
             }
         );

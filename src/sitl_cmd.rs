@@ -4,7 +4,7 @@ use std::fmt::Write as _;
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
-use std::time::{Duration, SystemTime, UNIX_EPOCH};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
@@ -66,6 +66,22 @@ impl Drop for Agents {
     }
 }
 
+impl Agents {
+    /// Each agent's peak resident memory so far, MB (Linux `/proc`; None elsewhere or once
+    /// a process is gone).
+    fn peak_rss_mb(&self) -> Vec<Option<f64>> {
+        self.0.iter().map(|c| peak_rss_mb(c.id())).collect()
+    }
+}
+
+/// Peak resident set (VmHWM) of process `pid`, MB, from `/proc/PID/status`.
+pub(crate) fn peak_rss_mb(pid: u32) -> Option<f64> {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb / 1024.0)
+}
+
 /// Runs `reforest sitl`.
 pub fn run(args: &SitlArgs) -> Result<()> {
     if !(args.lockstep || args.speedup > 0.0 && args.speedup <= 1000.0) {
@@ -90,6 +106,8 @@ pub fn run(args: &SitlArgs) -> Result<()> {
     let clock = if args.lockstep {
         Clock::Lockstep {
             timeout: Duration::from_secs(2),
+            // Every agent process must be up (and its policy loaded) before the first step.
+            startup: Duration::from_secs(60),
         }
     } else {
         Clock::RealTime {
@@ -128,7 +146,7 @@ pub fn run(args: &SitlArgs) -> Result<()> {
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()?;
-    let (summary, world) = rt.block_on(async {
+    let summary = rt.block_on(async {
         let server = Server::bind(cfg.clone()).await.context("binding the simulator's sockets (is another sim running? try --agent-port / --radio-port)")?;
         let world = server.env().world().clone();
         let mut agents = Agents(Vec::new());
@@ -152,9 +170,13 @@ pub fn run(args: &SitlArgs) -> Result<()> {
         bar.set_style(
             ProgressStyle::with_template("{bar:30} {pos}/{len} steps  {msg}  [{elapsed_precise}]").unwrap_or_else(|_| ProgressStyle::default_bar()),
         );
+        let first_step = std::cell::Cell::new(None::<Instant>);
         let progress = async {
             while rx.changed().await.is_ok() {
                 let p = *rx.borrow();
+                if p.step >= 1 && first_step.get().is_none() {
+                    first_step.set(Some(Instant::now()));
+                }
                 bar.set_position(p.step);
                 bar.set_message(format!(
                     "sim {:.0} s  drops {}  recharges {}  out of energy {}  crashes {}  reward {:.1}",
@@ -174,11 +196,20 @@ pub fn run(args: &SitlArgs) -> Result<()> {
             _ = progress => run.await?,
         };
         bar.finish_and_clear();
+        // Speed after the first step, so process start-up and policy loading do not count.
+        let speed = first_step.get().map(|t| {
+            let s = t.elapsed().as_secs_f64();
+            (summary.steps.saturating_sub(1)) as f64 / s.max(1e-9)
+        });
+        let rss = agents.peak_rss_mb();
         drop(agents);
-        Ok::<_, anyhow::Error>((summary, world))
+        Ok::<_, anyhow::Error>((summary, world, speed, rss))
     })?;
+    let (summary, world, speed, rss) = summary;
 
-    let metrics = metrics_json(args, &summary);
+    let mut metrics = metrics_json(args, &summary);
+    metrics["swarm_steps_per_s"] = serde_json::json!(speed);
+    metrics["agent_peak_rss_mb"] = serde_json::json!(rss);
     let json = serde_json::to_string_pretty(&metrics)?;
     write(&args.out.join("metrics.json"), json.as_bytes())?;
     write(
@@ -271,6 +302,7 @@ fn metrics_json(args: &SitlArgs, s: &RunSummary) -> serde_json::Value {
         "per_drone": s.counters.iter().map(row).collect::<Vec<_>>(),
         "totals": row(&totals(&s.counters)),
         "frames_sent": s.links.sent,
+        "radio_relayed": s.links.radio_relayed,
         "bad_frames": s.links.decode.bad_frames,
         "late_ticks": s.late_ticks,
     })

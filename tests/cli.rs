@@ -167,5 +167,8 @@ fn eval_prints_the_paper_metrics_as_json() {
         .output()
         .expect("runs");
     assert!(!bad.status.success());
-    assert!(String::from_utf8_lossy(&bad.stderr).contains("expected scripted or random"));
+    assert!(
+        String::from_utf8_lossy(&bad.stderr)
+            .contains("nope.onnx: no such file (expected `scripted`, `random`, or an .onnx file)")
+    );
 }

@@ -366,32 +366,14 @@ fn lockstep_sim_with_agent_processes_plants_seeds() {
 }
 
 #[test]
-fn sitl_writes_a_complete_run_folder() {
+fn sitl_writes_a_complete_run_folder_and_the_scripted_swarm_plants() {
+    // The check: `reforest sitl --drones 3 --lockstep --steps 500` with the scripted
+    // policy plants seeds.
     let dir = tempfile::tempdir().expect("tempdir");
-    let agents = free_base(2).to_string();
-    let radio = free_udp_port().to_string();
-    let mut run = Command::new(env!("CARGO_BIN_EXE_reforest"))
-        .args([
-            "sitl",
-            "--drones",
-            "2",
-            "--steps",
-            "600",
-            "--lockstep",
-            "--json",
-            "--agent-port",
-            &agents,
-            "--radio-port",
-            &radio,
-            "--out",
-        ])
-        .arg(dir.path())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("sitl starts");
-    let (ok, out) = wait(&mut run, Duration::from_secs(120));
-    assert!(ok, "sitl failed: {out}");
+    let m = sitl_metrics(
+        dir.path(),
+        &["--drones", "3", "--steps", "500", "--model", "scripted"],
+    );
     for f in [
         "run.tlog",
         "metrics.json",
@@ -400,15 +382,12 @@ fn sitl_writes_a_complete_run_folder() {
         "flight_paths.png",
         "agent_1.log",
         "agent_2.log",
+        "agent_3.log",
     ] {
         assert!(dir.path().join(f).exists(), "{f} missing");
     }
-    let m: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(dir.path().join("metrics.json")).expect("read"),
-    )
-    .expect("json");
-    assert_eq!(m["steps"], 600);
-    assert_eq!(m["per_drone"].as_array().map(Vec::len), Some(2));
+    assert_eq!(m["steps"], 500);
+    assert_eq!(m["per_drone"].as_array().map(Vec::len), Some(3));
     let per_drone_drops: u64 = m["per_drone"]
         .as_array()
         .expect("array")
@@ -420,19 +399,132 @@ fn sitl_writes_a_complete_run_folder() {
         Some(per_drone_drops),
         "totals add up"
     );
-    assert!(out.contains("\"per_drone\""), "--json prints the metrics");
+    assert!(
+        per_drone_drops >= 1,
+        "the scripted swarm planted nothing: {m}"
+    );
     let csv = std::fs::read_to_string(dir.path().join("metrics.csv")).expect("csv");
     let lines: Vec<&str> = csv.lines().collect();
-    assert_eq!(lines.len(), 4, "header, two drones, total:\n{csv}");
-    assert!(lines[3].starts_with("total,"));
+    assert_eq!(lines.len(), 5, "header, three drones, total:\n{csv}");
+    assert!(lines[4].starts_with("total,"));
     let file = std::fs::File::open(dir.path().join("flight_paths.png")).expect("png");
     let info = png::Decoder::new(std::io::BufReader::new(file))
         .read_info()
         .expect("decodes");
     assert_eq!(info.info().width, 900);
-    // The agents flew: both took off and decided.
-    for i in 1..=2 {
+    for i in 1..=3 {
         let log = std::fs::read_to_string(dir.path().join(format!("agent_{i}.log"))).expect("log");
         assert!(log.contains("vehicle link up"), "agent {i}: {log}");
     }
+}
+
+/// Runs `reforest sitl` (lockstep, one agent process per drone) and returns metrics.json.
+fn sitl_metrics(dir: &Path, args: &[&str]) -> serde_json::Value {
+    let agents = free_base(10).to_string();
+    let radio = free_udp_port().to_string();
+    let mut run = Command::new(env!("CARGO_BIN_EXE_reforest"))
+        .args(["sitl", "--lockstep", "--json", "--agent-port", &agents])
+        .args(["--radio-port", &radio])
+        .args(args)
+        .arg("--out")
+        .arg(dir)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("sitl starts");
+    let (ok, out) = wait(&mut run, Duration::from_secs(180));
+    assert!(ok, "sitl failed: {out}");
+    serde_json::from_str(&std::fs::read_to_string(dir.join("metrics.json")).expect("read"))
+        .expect("json")
+}
+
+/// Flies `policy` on seed 7 in-process and as lockstep SITL and asserts identical per-drone
+/// metrics and radio deliveries; returns (drops, radio messages delivered).
+fn one_path(policy: &str, steps: u64, drones: usize, per_drone: bool) -> (u64, u64) {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let m = sitl_metrics(
+        dir.path(),
+        &[
+            "--drones",
+            &drones.to_string(),
+            "--steps",
+            &steps.to_string(),
+            "--seed",
+            "7",
+            "--model",
+            policy,
+        ],
+    );
+    let mut cfg = reforest_sim::ScenarioConfig::default();
+    cfg.world.seed = 7;
+    cfg.drones.count = drones;
+    let load = || {
+        reforest_agent::policy::from_spec(
+            policy,
+            reforest_agent::onnx_policy::Backend::Tract,
+            false,
+            0,
+        )
+        .expect("policy loads")
+    };
+    let mut swarm = if per_drone {
+        reforest::inprocess::Swarm::per_drone(cfg, (0..drones).map(|_| load()).collect())
+    } else {
+        reforest::inprocess::Swarm::new(cfg, load())
+    }
+    .expect("valid");
+    swarm.run(steps);
+    let sitl = m["per_drone"].as_array().expect("per_drone");
+    assert_eq!(sitl.len(), drones);
+    let mut drops = 0;
+    for (i, (c, s)) in swarm.env().counters().iter().zip(sitl).enumerate() {
+        let mut expected = serde_json::to_value(c).expect("counters serialise");
+        let expected = expected.as_object_mut().expect("object");
+        expected.remove("drop_tree_distances_m");
+        for (k, v) in expected.iter() {
+            assert_eq!(
+                &s[k], v,
+                "{policy}, drone {i}: {k} in-process {v} vs SITL {}",
+                s[k]
+            );
+        }
+        drops += c.drops;
+    }
+    let delivered = swarm.env().radio_stats().0;
+    assert_eq!(
+        m["radio_relayed"].as_u64(),
+        Some(delivered),
+        "{policy}: the same radio messages reached the agents"
+    );
+    (drops, delivered)
+}
+
+/// One path: the same seed flown in-process (agent and vehicle cores over an in-memory link)
+/// and as lockstep SITL (separate agent processes over UDP, the radio through the simulator's
+/// medium) gives the same per-drone metrics, bit for bit: here with the scripted baseline,
+/// batched over the drones in-process.
+#[test]
+fn in_process_and_lockstep_sitl_agree_bit_for_bit() {
+    let (drops, delivered) = one_path("scripted", 2000, 4, false);
+    // The comparison is only worth something if the swarm did things.
+    assert!(drops >= 4, "the swarm planted {drops} seeds");
+    assert!(
+        delivered >= 1,
+        "and shared locations: {delivered} radio messages"
+    );
+}
+
+/// The same with an ONNX policy whose observation includes the radio inbox (the reference
+/// model, random weights): one policy per drone in-process, like one process per drone.
+#[test]
+fn an_onnx_policy_flies_the_same_in_process_and_in_sitl() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let model = dir.path().join("reference.onnx");
+    std::fs::write(
+        &model,
+        reforest_agent::mlagents::build_model(&reforest_agent::mlagents::ModelSpec::default()),
+    )
+    .expect("write model");
+    let (drops, _) = one_path(model.to_str().expect("utf-8 path"), 600, 3, true);
+    assert!(drops >= 1, "the policy flew and dropped: {drops}");
 }

@@ -34,6 +34,8 @@ pub const DECISION_STREAMS: &[u32] = &[
 ];
 /// HOME_POSITION (the station) is requested once a second.
 const MSG_HOME_POSITION: u32 = 242;
+/// The agent's own heartbeat goes out every this many frames.
+const HEARTBEAT_EVERY_FRAMES: u32 = 10;
 /// Bring-up commands are re-sent at most this often, ms of vehicle time.
 const RETRY_MS: u32 = 1000;
 
@@ -111,6 +113,8 @@ pub struct AgentCore {
     inbox: Vec<[f32; 3]>,
     /// The memory slot: the last saved location, m, ENU.
     pub memory_enu_m: Option<[f32; 3]>,
+    /// Frames until the next companion heartbeat.
+    heartbeat_in: u32,
     /// What it did.
     pub stats: AgentStats,
 }
@@ -130,6 +134,7 @@ impl AgentCore {
             seed_belief: true,
             inbox: Vec::new(),
             memory_enu_m: None,
+            heartbeat_in: 0,
             stats: AgentStats::default(),
         }
     }
@@ -236,6 +241,12 @@ impl AgentCore {
             return;
         }
         self.answered_ms = Some(ms);
+        if self.heartbeat_in == 0 {
+            // About once a second at 10 Hz: the autopilot's GCS failsafe watches for it.
+            out.push(vocab::companion_heartbeat());
+            self.heartbeat_in = HEARTBEAT_EVERY_FRAMES;
+        }
+        self.heartbeat_in -= 1;
         let sys = self.cfg.sysid;
         let t = &self.telemetry;
         let landed = t.landed == Some(MavLandedState::MAV_LANDED_STATE_ON_GROUND);
@@ -381,7 +392,16 @@ mod tests {
         assert!(frame(&mut core, 100));
         core.step(None, &mut out, &mut radio);
         assert_eq!(core.phase(), Phase::Connecting);
-        assert_eq!(out.len(), 1, "only the lockstep answer before a heartbeat");
+        assert!(
+            matches!(
+                out.as_slice(),
+                [
+                    MavMessage::HEARTBEAT(_),
+                    MavMessage::SET_POSITION_TARGET_LOCAL_NED(_)
+                ]
+            ),
+            "before the vehicle's heartbeat: only our heartbeat and the lockstep answer: {out:?}"
+        );
         heartbeat(&mut core, 0, false);
         landed(&mut core, MavLandedState::MAV_LANDED_STATE_ON_GROUND);
         out.clear();

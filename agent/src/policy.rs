@@ -39,7 +39,7 @@ pub enum PolicyError {
     #[error("policy backend: {0}")]
     Backend(String),
     /// The model file does not fit the interface (the message names expected and actual).
-    #[error("model {0}")]
+    #[error("{0}")]
     Model(String),
 }
 

@@ -122,7 +122,11 @@ impl SimMedium {
             component_id: RADIO_COMPONENT_ID,
             sequence: 0,
         };
-        frame::encode(header, &crate::runtime::heartbeat(), &mut bytes);
+        frame::encode(
+            header,
+            &reforest_bridge::vocab::companion_heartbeat(),
+            &mut bytes,
+        );
         me.seq = 1;
         if me.sock.send_to(&bytes, medium).is_err() {
             me.send_errors += 1;

@@ -9,11 +9,10 @@ use std::net::SocketAddr;
 use std::time::Duration;
 
 use mavlink::MavHeader;
-use reforest_bridge::dialect::{
-    HEARTBEAT_DATA, MavAutopilot, MavMessage, MavModeFlag, MavState, MavType,
-};
+use reforest_bridge::dialect::MavMessage;
 use reforest_bridge::frame::{self, DecodeStats};
 use reforest_bridge::medium::RadioPayload;
+use reforest_bridge::vocab;
 use thiserror::Error;
 use tokio::net::UdpSocket;
 use tracing::{debug, info, warn};
@@ -113,7 +112,6 @@ pub async fn run(
     let mut radio_out = Vec::new();
     let mut actions: Vec<PolicyAction> = Vec::new();
     let mut heard: Vec<RadioPayload> = Vec::new();
-    let mut frames_since_heartbeat = u32::MAX;
     let mut link_up = false;
     info!(drone = sysid, link = ?cfg.link, radio = ?cfg.radio, policy = %policy.name(), "agent starting");
     loop {
@@ -121,7 +119,12 @@ pub async fn run(
         if let (false, Some(p), Link::UdpOut(_)) = (link_up, peer, cfg.link) {
             let _ = sock
                 .send_to(
-                    &encode(sysid, AGENT_COMPONENT_ID, &mut seq, &heartbeat()),
+                    &encode(
+                        sysid,
+                        AGENT_COMPONENT_ID,
+                        &mut seq,
+                        &vocab::companion_heartbeat(),
+                    ),
                     p,
                 )
                 .await;
@@ -196,11 +199,6 @@ pub async fn run(
                 u64::from(core.telemetry.time_boot_ms) * 1000,
             );
         }
-        frames_since_heartbeat = frames_since_heartbeat.saturating_add(1);
-        if frames_since_heartbeat >= 10 {
-            frames_since_heartbeat = 0;
-            out.insert(0, heartbeat());
-        }
         if let Some(p) = peer {
             let mut bytes = Vec::new();
             for m in &out {
@@ -211,17 +209,6 @@ pub async fn run(
     }
     info!(drone = sysid, stats = ?core.stats, radio_errors = radio.as_ref().map_or(0, |r| r.errors()), "agent stopped");
     Ok(core.stats)
-}
-
-pub(crate) fn heartbeat() -> MavMessage {
-    MavMessage::HEARTBEAT(HEARTBEAT_DATA {
-        custom_mode: 0,
-        mavtype: MavType::MAV_TYPE_ONBOARD_CONTROLLER,
-        autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
-        base_mode: MavModeFlag::empty(),
-        system_status: MavState::MAV_STATE_ACTIVE,
-        mavlink_version: 3,
-    })
 }
 
 fn encode(sysid: u8, component: u8, seq: &mut u8, msg: &MavMessage) -> Vec<u8> {

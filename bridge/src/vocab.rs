@@ -546,3 +546,16 @@ mod tests {
         assert!(Autopilot::ArduPilot.is_external_control(4));
     }
 }
+
+/// The heartbeat a companion computer (the agent) sends about once a second, which keeps the
+/// autopilot's GCS failsafe quiet.
+pub fn companion_heartbeat() -> MavMessage {
+    MavMessage::HEARTBEAT(mavlink::dialects::ardupilotmega::HEARTBEAT_DATA {
+        custom_mode: 0,
+        mavtype: mavlink::dialects::ardupilotmega::MavType::MAV_TYPE_ONBOARD_CONTROLLER,
+        autopilot: mavlink::dialects::ardupilotmega::MavAutopilot::MAV_AUTOPILOT_INVALID,
+        base_mode: mavlink::dialects::ardupilotmega::MavModeFlag::empty(),
+        system_status: mavlink::dialects::ardupilotmega::MavState::MAV_STATE_ACTIVE,
+        mavlink_version: 3,
+    })
+}

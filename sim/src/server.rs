@@ -47,9 +47,13 @@ pub enum Clock {
         speedup: f64,
     },
     /// One decision step once every live controller answered the last one, or after `timeout`.
+    /// The first step waits for every vehicle's controller, up to `startup`, so a swarm whose
+    /// agents start at different moments still starts in step.
     Lockstep {
         /// Wall time to wait for silent controllers.
         timeout: Duration,
+        /// Wall time to wait, before the first step, for every controller to answer.
+        startup: Duration,
     },
 }
 
@@ -247,6 +251,9 @@ pub struct Server {
     pending: Vec<Outgoing>,
     buf: Vec<u8>,
     paths: Vec<Vec<Vector3<f64>>>,
+    /// Each vehicle's first telemetry (bytes, frame ends), repeated in lockstep until its
+    /// controller answers: a late agent sees exactly what an early one saw.
+    initial: Vec<(Vec<u8>, Vec<usize>)>,
 }
 
 /// Hands received bytes to the main loop; false once the server has stopped.
@@ -405,6 +412,7 @@ impl Server {
             pending: Vec::new(),
             buf: Vec::with_capacity(512),
             paths: vec![Vec::new(); n],
+            initial: Vec::new(),
             cfg,
         })
     }
@@ -463,12 +471,14 @@ impl Server {
                     }
                 }
             }
-            Clock::Lockstep { timeout } => 'run: loop {
+            Clock::Lockstep { timeout, startup } => 'run: loop {
                 if self.done() {
                     break;
                 }
                 let frame_ms = self.env.time().as_boot_millis();
-                let deadline = Instant::now() + timeout;
+                // Before the first step every vehicle's controller is waited for.
+                let starting = self.env.step_count() == 0;
+                let deadline = Instant::now() + if starting { startup } else { timeout };
                 loop {
                     for (i, v) in self.vehicles.iter().enumerate() {
                         if v.last_answer_ms() == Some(frame_ms) {
@@ -479,7 +489,7 @@ impl Server {
                         .vehicles
                         .iter()
                         .zip(&live)
-                        .any(|(v, &l)| l && v.last_answer_ms() != Some(frame_ms));
+                        .any(|(v, &l)| (l || starting) && v.last_answer_ms() != Some(frame_ms));
                     let any_live = live.iter().any(|&l| l);
                     if any_live && !waiting {
                         break;
@@ -492,23 +502,29 @@ impl Server {
                         }
                         break;
                     }
-                    // Nobody has answered yet (agents still starting): repeat the frame
-                    // every so often so a late listener can answer this step.
-                    let wake = if any_live {
-                        deadline
-                    } else {
+                    // Controllers still starting: repeat the frame every so often so a late
+                    // listener can answer this step.
+                    let resend = starting || !any_live;
+                    let wake = if resend {
                         deadline.min(Instant::now() + RESEND_UNANSWERED)
+                    } else {
+                        deadline
                     };
                     tokio::select! {
                         biased;
                         _ = &mut shutdown => break 'run,
-                        _ = tokio::time::sleep_until(wake) => if !any_live { self.resend_frame() },
+                        _ = tokio::time::sleep_until(wake) => if resend {
+                            if starting { self.resend_initial(frame_ms) } else { self.resend_frame() }
+                        },
                         inbound = self.rx.recv() => match inbound {
                             Some(i) => { self.inbound(i); self.drain_inbound(); }
                             None => break 'run,
                         },
                     }
                 }
+                // An agent sends its radio message before its answer: take every datagram
+                // already queued on the radio socket, so this step sees it, as in-process.
+                self.drain_radio_now();
                 let t = Instant::now();
                 self.tick();
                 tick_time.record(t.elapsed());
@@ -574,7 +590,46 @@ impl Server {
                 v.report(now, view, &Default::default(), frame, out)
             });
         }
+        self.initial = self
+            .outbox
+            .iter()
+            .cloned()
+            .zip(self.outbox_ends.iter().cloned())
+            .collect();
         self.flush_all();
+    }
+
+    /// Sends the first telemetry again, byte for byte, to vehicles whose controller has not
+    /// answered frame `frame_ms` yet (nothing in the vehicles or the tlog changes).
+    fn resend_initial(&mut self, frame_ms: u32) {
+        for i in 0..self.vehicles.len() {
+            if self.vehicles[i].last_answer_ms() == Some(frame_ms) {
+                continue;
+            }
+            if let Some((bytes, ends)) = self.initial.get(i) {
+                self.outbox[i].clone_from(bytes);
+                self.outbox_ends[i].clone_from(ends);
+                self.flush(i);
+            }
+        }
+    }
+
+    /// Handles every datagram waiting on the radio socket now, then whatever the socket
+    /// tasks already queued.
+    fn drain_radio_now(&mut self) {
+        if let Some(sock) = self.radio_sock.clone() {
+            let mut buf = std::mem::take(&mut self.buf);
+            buf.resize(65_536, 0);
+            while let Ok((n, from)) = sock.try_recv_from(&mut buf) {
+                self.inbound(Inbound::Bytes {
+                    link: Link::Radio,
+                    from,
+                    bytes: buf[..n].to_vec(),
+                });
+            }
+            self.buf = buf;
+        }
+        self.drain_inbound();
     }
 
     fn resend_frame(&mut self) {

@@ -253,7 +253,15 @@ async fn tcp_link_speaks_mavlink_too() {
 #[tokio::test]
 async fn lockstep_waits_for_answers_and_gives_up_after_the_timeout() {
     let t = Duration::from_millis(300);
-    let h = start(2, Clock::Lockstep { timeout: t }, None).await;
+    let h = start(
+        2,
+        Clock::Lockstep {
+            timeout: t,
+            startup: t,
+        },
+        None,
+    )
+    .await;
     // With no controller the world steps once per timeout.
     let pos_ms = |m: &MavMessage| match m {
         MavMessage::LOCAL_POSITION_NED(p) => Some(p.time_boot_ms),

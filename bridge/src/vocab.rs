@@ -387,6 +387,19 @@ pub fn parse_target(m: &SET_POSITION_TARGET_LOCAL_NED_DATA) -> Result<Target, Ta
     }
 }
 
+/// The heartbeat a companion computer (the agent) sends about once a second, which keeps the
+/// autopilot's GCS failsafe quiet.
+pub fn companion_heartbeat() -> MavMessage {
+    MavMessage::HEARTBEAT(mavlink::dialects::ardupilotmega::HEARTBEAT_DATA {
+        custom_mode: 0,
+        mavtype: mavlink::dialects::ardupilotmega::MavType::MAV_TYPE_ONBOARD_CONTROLLER,
+        autopilot: mavlink::dialects::ardupilotmega::MavAutopilot::MAV_AUTOPILOT_INVALID,
+        base_mode: mavlink::dialects::ardupilotmega::MavModeFlag::empty(),
+        system_status: mavlink::dialects::ardupilotmega::MavState::MAV_STATE_ACTIVE,
+        mavlink_version: 3,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -545,17 +558,4 @@ mod tests {
         assert!(!Autopilot::Px4.is_external_control(px4_custom_mode(4, 3)));
         assert!(Autopilot::ArduPilot.is_external_control(4));
     }
-}
-
-/// The heartbeat a companion computer (the agent) sends about once a second, which keeps the
-/// autopilot's GCS failsafe quiet.
-pub fn companion_heartbeat() -> MavMessage {
-    MavMessage::HEARTBEAT(mavlink::dialects::ardupilotmega::HEARTBEAT_DATA {
-        custom_mode: 0,
-        mavtype: mavlink::dialects::ardupilotmega::MavType::MAV_TYPE_ONBOARD_CONTROLLER,
-        autopilot: mavlink::dialects::ardupilotmega::MavAutopilot::MAV_AUTOPILOT_INVALID,
-        base_mode: mavlink::dialects::ardupilotmega::MavModeFlag::empty(),
-        system_status: mavlink::dialects::ardupilotmega::MavState::MAV_STATE_ACTIVE,
-        mavlink_version: 3,
-    })
 }

@@ -48,6 +48,10 @@ enum BenchWhat {
         #[arg(long, default_value_t = 2000)]
         round_trips: u32,
     },
+    /// ONNX policy: (a) inference latency per backend, batch 1 and 10, for the reference
+    /// model; (b) lockstep SITL with agent processes flying it: swarm-steps/s and each agent's
+    /// peak memory.
+    Policy(crate::bench_policy::PolicyBenchArgs),
 }
 
 /// Runs `reforest bench`.
@@ -69,6 +73,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
             *lockstep_vehicles as usize,
             *round_trips as usize,
         ),
+        BenchWhat::Policy(a) => crate::bench_policy::run(a),
     }
 }
 

@@ -14,6 +14,7 @@ macro_rules! say {
 
 mod agent_cmd;
 mod bench;
+mod bench_policy;
 mod bench_sitl;
 mod eval_cmd;
 mod model_cmd;

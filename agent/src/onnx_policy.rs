@@ -219,7 +219,12 @@ fn shape_str(shape: &[i64]) -> String {
 
 /// A policy loaded from an ONNX file.
 pub struct OnnxPolicy {
+    /// The model as written (free batch dimension): interface checks, and the fallback.
     session: Session,
+    /// The model bytes, to make fixed-batch copies from.
+    bytes: Vec<u8>,
+    /// Copies with the batch dimension fixed, by batch size (tract plans them much better).
+    fixed: Vec<(usize, Session)>,
     interface: Interface,
     path: PathBuf,
     backend: Backend,
@@ -260,21 +265,13 @@ impl OnnxPolicy {
         let env = ENVIRONMENT
             .get()
             .ok_or_else(|| PolicyError::Backend("backend not initialised".into()))?;
-        let not_loadable = |e: &dyn fmt::Display| {
-            load_error(path, format!("not a loadable ONNX model ({backend}): {e}"))
-        };
-        let mut builder = Session::builder(env)
-            .map_err(|e| not_loadable(&e))?
-            .with_optimization_level(GraphOptimizationLevel::Level3)
-            .map_err(|e| not_loadable(&e))?
-            .with_intra_threads(1)
-            .map_err(|e| not_loadable(&e))?;
-        let session = builder
-            .commit_from_memory(&bytes)
-            .map_err(|e| not_loadable(&e))?;
+        let session = new_session(env, &bytes)
+            .map_err(|e| load_error(path, format!("not a loadable ONNX model ({backend}): {e}")))?;
         let interface = find_interface(&session).map_err(|msg| load_error(path, msg))?;
         let mut policy = OnnxPolicy {
             session,
+            bytes,
+            fixed: Vec::new(),
             interface,
             path: path.to_owned(),
             backend,
@@ -441,7 +438,25 @@ impl OnnxPolicy {
             (Some(p), true) => p.name.clone(),
             _ => self.interface.det_discrete.name.clone(),
         };
-        let outputs = self.session.run(inputs).map_err(backend_err)?;
+        let session = match self.fixed.iter().position(|(n, _)| *n == b) {
+            Some(k) => &mut self.fixed[k].1,
+            None => {
+                // A copy fixed to this batch size, made once; the free-batch model if not.
+                let fixed = crate::onnx_writer::with_fixed_batch(&self.bytes, b as i64)
+                    .ok()
+                    .zip(ENVIRONMENT.get())
+                    .and_then(|(bytes, env)| new_session(env, &bytes).ok());
+                match fixed {
+                    Some(s) => {
+                        self.fixed.push((b, s));
+                        let k = self.fixed.len() - 1;
+                        &mut self.fixed[k].1
+                    }
+                    None => &mut self.session,
+                }
+            }
+        };
+        let outputs = session.run(inputs).map_err(backend_err)?;
         let f32s = |name: &str| -> Result<Vec<f32>, PolicyError> {
             let value = outputs
                 .get(name)
@@ -564,6 +579,14 @@ impl OnnxPolicy {
         let run = self.run(obs, &[])?;
         Ok((run.continuous, run.discrete))
     }
+}
+
+/// A session on the process's backend: graph optimisation level 3, one thread.
+fn new_session(env: &ort::environment::Environment, bytes: &[u8]) -> ort::Result<Session> {
+    Session::builder(env)?
+        .with_optimization_level(GraphOptimizationLevel::Level3)?
+        .with_intra_threads(1)?
+        .commit_from_memory(bytes)
 }
 
 /// Finds and checks the interface's tensors by name and rank.

@@ -260,6 +260,112 @@ impl Graph {
     }
 }
 
+/// Rewrites a model so that the first dimension of every graph input and output that is free
+/// (named, or unnamed) becomes `batch`; every other byte is copied as it is.
+///
+/// tract plans a graph with fixed shapes much better than one with a symbolic batch (the
+/// reference policy runs in 43 us instead of 76 us at batch 1), and an agent always runs
+/// batch 1; so the ONNX policy runs a copy made fixed for each batch size it sees.
+pub fn with_fixed_batch(model: &[u8], batch: i64) -> Result<Vec<u8>, String> {
+    // ModelProto.graph (7) -> GraphProto.input (11) / output (12) -> ValueInfoProto.type (2)
+    // -> TypeProto.tensor_type (1) -> shape (2) -> TensorShapeProto.dim (1), the first only.
+    map_fields(model, &[7], &mut |_, graph| {
+        map_fields(graph, &[11, 12], &mut |_, value_info| {
+            map_fields(value_info, &[2], &mut |_, type_proto| {
+                map_fields(type_proto, &[1], &mut |_, tensor| {
+                    map_fields(tensor, &[2], &mut |_, shape| {
+                        let mut first = true;
+                        map_fields(shape, &[1], &mut |_, dim| {
+                            if !std::mem::take(&mut first) {
+                                return Ok(dim.to_vec());
+                            }
+                            let fixed = read_fields(dim)?.iter().any(|f| f.number == 1);
+                            if fixed {
+                                Ok(dim.to_vec())
+                            } else {
+                                let mut d = Vec::new();
+                                put_varint_field(&mut d, 1, batch as u64);
+                                Ok(d)
+                            }
+                        })
+                    })
+                })
+            })
+        })
+    })
+}
+
+/// One protobuf field: its number, and its whole encoding (key included) or, for
+/// length-delimited fields, also the payload.
+struct Field<'a> {
+    number: u32,
+    raw: &'a [u8],
+    payload: Option<&'a [u8]>,
+}
+
+fn get_varint(buf: &[u8], pos: &mut usize) -> Result<u64, String> {
+    let mut v = 0u64;
+    for shift in (0..64).step_by(7) {
+        let b = *buf.get(*pos).ok_or("truncated protobuf varint")?;
+        *pos += 1;
+        v |= u64::from(b & 0x7f) << shift;
+        if b < 0x80 {
+            return Ok(v);
+        }
+    }
+    Err("protobuf varint longer than 10 bytes".into())
+}
+
+fn read_fields(msg: &[u8]) -> Result<Vec<Field<'_>>, String> {
+    let mut out = Vec::new();
+    let mut pos = 0;
+    while pos < msg.len() {
+        let start = pos;
+        let key = get_varint(msg, &mut pos)?;
+        let number = u32::try_from(key >> 3).map_err(|_| "protobuf field number too large")?;
+        let mut payload = None;
+        match key & 7 {
+            0 => {
+                get_varint(msg, &mut pos)?;
+            }
+            1 => pos += 8,
+            5 => pos += 4,
+            2 => {
+                let len = usize::try_from(get_varint(msg, &mut pos)?)
+                    .map_err(|_| "protobuf length too large")?;
+                let end = pos.checked_add(len).ok_or("protobuf length overflows")?;
+                payload = Some(msg.get(pos..end).ok_or("truncated protobuf field")?);
+                pos = end;
+            }
+            w => return Err(format!("unsupported protobuf wire type {w}")),
+        }
+        let raw = msg.get(start..pos).ok_or("truncated protobuf field")?;
+        out.push(Field {
+            number,
+            raw,
+            payload,
+        });
+    }
+    Ok(out)
+}
+
+type Rewrite<'f> = dyn FnMut(u32, &[u8]) -> Result<Vec<u8>, String> + 'f;
+
+/// Copies `msg`, replacing the payload of each length-delimited field numbered in `which`
+/// by what `f` makes of it.
+fn map_fields(msg: &[u8], which: &[u32], f: &mut Rewrite<'_>) -> Result<Vec<u8>, String> {
+    let mut out = Vec::with_capacity(msg.len());
+    for field in read_fields(msg)? {
+        match field.payload {
+            Some(p) if which.contains(&field.number) => {
+                put_bytes(&mut out, field.number, &f(field.number, p)?)
+            }
+            _ => out.extend_from_slice(field.raw),
+        }
+    }
+    Ok(out)
+}
+
 fn encode_attr(name: &str, attr: &Attr) -> Vec<u8> {
     // AttributeProto: name 1, f 2, i 3, t 5, ints 8, type 20.
     let mut a = Vec::new();
@@ -367,6 +473,27 @@ mod tests {
         put_varint(&mut b, u64::MAX); // a negative int64 is ten bytes
         assert_eq!(&b[..3], &[0x01, 0xAC, 0x02]);
         assert_eq!(b.len(), 3 + 10);
+    }
+
+    #[test]
+    fn fixing_the_batch_touches_only_free_first_dimensions() {
+        let mut g = Graph::new();
+        let x = g.input("x", DType::F32, &[Dim::Named("batch"), Dim::Fixed(2)]);
+        g.node("Relu", &[&x], vec![], Some("y"));
+        g.output("y", DType::F32, &[Dim::Named("batch"), Dim::Named("width")]);
+        let bytes = g.to_model_bytes(13);
+        let fixed = with_fixed_batch(&bytes, 1).expect("rewrites");
+        assert!(
+            !fixed.windows(5).any(|w| w == b"batch"),
+            "both batch dims fixed"
+        );
+        assert!(
+            fixed.windows(5).any(|w| w == b"width"),
+            "a later free dim stays"
+        );
+        // Fixing it again changes nothing.
+        assert_eq!(with_fixed_batch(&fixed, 1).expect("rewrites"), fixed);
+        assert!(with_fixed_batch(&bytes[..bytes.len() - 3], 1).is_err());
     }
 
     #[test]

@@ -62,7 +62,7 @@ enum Command {
     /// policy, send setpoints and seed drops, talk to neighbours over the radio.
     ///
     /// Against `reforest sim`: `reforest agent --connect udpin:127.0.0.1:14540 --sysid 1
-    /// --model scripted --radio 127.0.0.1:14600` (vehicle i of `reforest sim` sends to 14540+i).
+    /// --model scripted --radio sim:127.0.0.1:14600` (vehicle i of `reforest sim` sends to 14540+i).
     Agent(agent_cmd::AgentArgs),
     /// Measure the headline speeds on this machine.
     Bench(bench::BenchArgs),

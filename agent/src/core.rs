@@ -95,6 +95,10 @@ pub struct AgentStats {
     pub non_finite_actions: u64,
     /// Times the vehicle went silent and was brought up again.
     pub link_losses: u64,
+    /// Neighbour memories received over the radio.
+    pub radio_heard: u64,
+    /// Memories this agent put on the radio.
+    pub radio_sent: u64,
 }
 
 /// The agent core of one drone.
@@ -205,6 +209,7 @@ impl AgentCore {
 
     /// Replaces the radio inbox with what the radio heard this step (neighbour memories).
     pub fn set_inbox(&mut self, payloads: &[RadioPayload]) {
+        self.stats.radio_heard += payloads.len() as u64;
         self.inbox.clear();
         self.inbox.extend(payloads.iter().filter_map(|p| match p {
             RadioPayload::Neighbour(v) | RadioPayload::Memory(v) => Some(*v),
@@ -286,6 +291,7 @@ impl AgentCore {
                         let loc = [e[0] as f32, e[1] as f32, e[2] as f32];
                         self.memory_enu_m = Some(loc);
                         radio.push(RadioPayload::Memory(loc));
+                        self.stats.radio_sent += 1;
                     }
                 }
             }

@@ -6,17 +6,21 @@
 //! its neighbours over a mesh-radio transport, and sends only forward / yaw / climb setpoints
 //! and drop / save-location actions above the autopilot's PID layer.
 //!
-//! Status: the observation builder, the model-free policies, the control core and the UDP
-//! runtime are here; the policies, the radio transports and the
-//! runtime arrive with the rest of the agent-runtime issue. `sim` and `agent` never depend on
-//! each other: they meet only through MAVLink bytes and the vocabulary in `reforest-bridge`.
+//! `sim` and `agent` never depend on each other: they meet only through MAVLink bytes and the
+//! vocabulary in `reforest-bridge`.
 //!
 //! Layout:
 //! - [`observation`] — the one function that builds `paper-v1` from a telemetry snapshot.
-//! - [`policy`] — the [`policy::Policy`] trait, the scripted baseline and the random policy (ONNX planned).
-//! - `radio` (planned) — the mesh-radio transport trait, simulated medium and UDP.
-//! - [`core`] — the agent's control core without I/O: bring-up, one decision per frame, re-take-off.
-//! - [`runtime`] — the core over a UDP MAVLink link and the radio medium (tokio), with logging.
+//! - [`policy`] — the [`policy::Policy`] trait, [`policy::from_spec`], the scripted baseline
+//!   and the random policy.
+//! - [`mlagents`] — the ML-Agents ONNX interface, and a builder for models in it.
+//! - [`onnx_policy`] — ONNX policies through `ort` on tract or ONNX Runtime, checked at load.
+//! - [`onnx_writer`] — a small ONNX (protobuf) writer for test and reference models.
+//! - [`radio`] — the mesh-radio transport trait, the simulator's medium, a UDP multicast mesh
+//!   gated at the receiver.
+//! - [`core`] — the agent's control core without I/O: bring-up, one decision per frame,
+//!   re-take-off, link-loss recovery.
+//! - [`runtime`] — the core over a UDP MAVLink link and a radio transport (tokio), with logging.
 
 pub mod core;
 pub mod mlagents;

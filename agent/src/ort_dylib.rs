@@ -23,17 +23,15 @@ fn vendored_relative() -> PathBuf {
         .join(format!("libonnxruntime.so.{VENDORED_VERSION}"))
 }
 
-/// Where the library is looked for, in order: `ORT_DYLIB_PATH`, the vendored wheel under the
-/// current directory, the vendored wheel in the workspace this binary was built from.
+/// Where the library is looked for, in order: the vendored wheel under the current
+/// directory, then in the workspace this binary was built from. `ORT_DYLIB_PATH`, when set,
+/// is the only place looked at.
 pub fn candidates() -> Vec<PathBuf> {
-    let mut out = Vec::new();
     if let Some(p) = std::env::var_os("ORT_DYLIB_PATH").filter(|p| !p.is_empty()) {
-        out.push(PathBuf::from(p));
+        return vec![PathBuf::from(p)];
     }
-    out.push(vendored_relative());
     let workspace = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-    out.push(workspace.join(vendored_relative()));
-    out
+    vec![vendored_relative(), workspace.join(vendored_relative())]
 }
 
 /// The first candidate that exists, or a sentence that says how to install it.

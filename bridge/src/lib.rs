@@ -18,7 +18,10 @@
 //! step by sending a SET_POSITION_TARGET_LOCAL_NED whose `time_boot_ms` equals the step's (any
 //! DO_GRIPPER for that step goes before it). The world advances one step once every live
 //! controller has answered the latest step, or after a timeout; a controller silent past the
-//! timeout is no longer waited for until it answers again.
+//! timeout is no longer waited for until it answers again. Before the first step every
+//! vehicle's controller is waited for (the first telemetry is repeated, byte for byte, until
+//! it answers). A controller that also talks on the radio medium sends its radio message
+//! before its answer; the simulator takes every queued radio datagram before it steps.
 //!
 //! Known limitations: COMMAND_ACK, MISSION_COUNT and STATUSTEXT carry no MAVLink 2 extension
 //! fields (the `mavlink` crate's generated dialect omits them; receivers read them as zero).

@@ -25,9 +25,10 @@
 pub mod core;
 pub mod mlagents;
 pub mod observation;
+#[cfg(feature = "onnx")]
 pub mod onnx_policy;
 pub mod onnx_writer;
-#[cfg(feature = "onnxruntime")]
+#[cfg(all(feature = "onnx", feature = "onnxruntime"))]
 mod ort_dylib;
 pub mod policy;
 pub mod radio;

@@ -1,8 +1,8 @@
 //! Policies behind one trait: given a batch of observations, one action per drone.
 //!
-//! The ONNX policy (ML-Agents interface) lives in [`crate::onnx_policy`]; here are the trait,
-//! [`from_spec`] (a policy from its command-line spelling), and the two policies that need no
-//! model: [`ScriptedPolicy`], the baseline that plays the task from the observation alone, and
+//! The ONNX policy (ML-Agents interface) lives in `crate::onnx_policy` (feature `onnx`); here
+//! are the trait, `from_spec` (a policy from its command-line spelling, feature `onnx`), and
+//! the two policies that need no model: [`ScriptedPolicy`], the baseline that plays the task from the observation alone, and
 //! [`RandomPolicy`].
 
 use rand::{Rng, SeedableRng};
@@ -58,6 +58,7 @@ pub trait Policy: std::fmt::Debug + Send {
 /// The built-in policy names `from_spec` accepts besides ONNX files.
 pub const BUILTIN: [&str; 2] = ["scripted", "random"];
 
+#[cfg(feature = "onnx")]
 /// A policy from its command-line spelling: `scripted`, `random`, or a path to an `.onnx` file
 /// run on `backend` (`stochastic` samples its actions). `seed` seeds the random policy.
 pub fn from_spec(

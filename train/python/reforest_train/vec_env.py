@@ -1,0 +1,59 @@
+"""Batched env over numpy arrays: N = worlds x drones agents, agent k = world * drones + drone."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import _native
+
+CAMERA_SHAPE = (1, 16, 16)
+VECTOR_LEN = 30
+
+
+class VecEnv:
+    """Many worlds of many drones, stepped in one call.
+
+    Observations: ``camera`` float32 [N,1,16,16] (0..1, row 0 forward) and ``vector``
+    float32 [N,30] (``paper-v1``). Actions: ``continuous`` float32 [N,3] (forward, yaw, climb
+    in -1..1) and ``discrete`` int64 [N,2] (drop seed, save location). A terminated agent
+    (out of energy, crashed) has already respawned; a truncated world has already started its
+    next episode on the next seed: the observation returned is the new episode's first.
+    """
+
+    def __init__(self, seeds=(0,), worlds=1, drones=10, difficulty=5, communication=True,
+                 episode_steps=5000):
+        self._env = _native.VecEnv(list(seeds), worlds, drones, difficulty, communication,
+                                   episode_steps)
+        self.num_agents = self._env.num_agents
+        self.worlds, self.drones = worlds, drones
+        n = self.num_agents
+        self.camera = np.zeros((n, *CAMERA_SHAPE), np.float32)
+        self.vector = np.zeros((n, VECTOR_LEN), np.float32)
+        self.reward = np.zeros(n, np.float32)
+        self.terminated = np.zeros(n, np.uint8)
+        self.truncated = np.zeros(n, np.uint8)
+
+    def reset(self):
+        """Starts every world's next episode; returns (camera, vector) copies."""
+        self._env.reset(self.camera, self.vector)
+        return self.camera.copy(), self.vector.copy()
+
+    def step(self, continuous, discrete):
+        """Returns (camera, vector, reward, terminated, truncated), copies."""
+        c = np.ascontiguousarray(continuous, dtype=np.float32)
+        d = np.ascontiguousarray(discrete, dtype=np.int64)
+        if c.shape != (self.num_agents, 3) or d.shape != (self.num_agents, 2):
+            raise ValueError(
+                f"actions: continuous {c.shape} and discrete {d.shape}, expected "
+                f"({self.num_agents}, 3) and ({self.num_agents}, 2)")
+        self._env.step(c, d, self.camera, self.vector, self.reward, self.terminated,
+                       self.truncated)
+        return (self.camera.copy(), self.vector.copy(), self.reward.copy(),
+                self.terminated.astype(bool), self.truncated.astype(bool))
+
+    def seed_of(self, world):
+        return self._env.seed_of(world)
+
+    def counters(self):
+        """Per world, per drone: the paper's counters since the world's episode began."""
+        return self._env.counters()

@@ -1,0 +1,189 @@
+//! The Python module `reforest_train._native`: [`crate::VecEnv`] over the buffer protocol.
+//! Python owns the arrays (numpy, C-contiguous); Rust copies into and out of them. The
+//! friendly wrappers (numpy allocation, PettingZoo) live in `train/python/reforest_train`.
+
+use pyo3::buffer::PyBuffer;
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+
+use crate::vec_env::{VecEnv, VecEnvConfig};
+
+fn value_error(e: impl std::fmt::Display) -> PyErr {
+    PyValueError::new_err(e.to_string())
+}
+
+/// Batched training env: `worlds` worlds of `drones` drones, flat arrays.
+#[pyclass(name = "VecEnv", module = "reforest_train._native", unsendable)]
+struct PyVecEnv {
+    inner: VecEnv,
+    continuous: Vec<f32>,
+    discrete: Vec<i64>,
+    camera: Vec<f32>,
+    vector: Vec<f32>,
+    reward: Vec<f32>,
+    terminated: Vec<bool>,
+    truncated: Vec<bool>,
+}
+
+fn read<T: pyo3::buffer::Element + Copy + Default>(
+    py: Python<'_>,
+    buf: &PyBuffer<T>,
+    into: &mut [T],
+    what: &str,
+) -> PyResult<()> {
+    if buf.item_count() != into.len() {
+        return Err(value_error(format!(
+            "{what}: {} values, expected {}",
+            buf.item_count(),
+            into.len()
+        )));
+    }
+    buf.copy_to_slice(py, into)
+}
+
+fn write<T: pyo3::buffer::Element + Copy>(
+    py: Python<'_>,
+    buf: &PyBuffer<T>,
+    from: &[T],
+    what: &str,
+) -> PyResult<()> {
+    if buf.item_count() != from.len() || buf.readonly() {
+        return Err(value_error(format!(
+            "{what}: a writable buffer of {} values expected, got {}",
+            from.len(),
+            buf.item_count()
+        )));
+    }
+    buf.copy_from_slice(py, from)
+}
+
+#[pymethods]
+impl PyVecEnv {
+    #[new]
+    #[pyo3(signature = (seeds, worlds=1, drones=10, difficulty=5, communication=true, episode_steps=5000))]
+    fn new(
+        seeds: Vec<u64>,
+        worlds: usize,
+        drones: usize,
+        difficulty: u8,
+        communication: bool,
+        episode_steps: u64,
+    ) -> PyResult<Self> {
+        let inner = VecEnv::new(VecEnvConfig {
+            seeds,
+            worlds,
+            drones,
+            difficulty,
+            communication,
+            episode_steps,
+        })
+        .map_err(value_error)?;
+        let n = inner.num_agents();
+        Ok(PyVecEnv {
+            inner,
+            continuous: vec![0.0; n * 3],
+            discrete: vec![0; n * 2],
+            camera: vec![0.0; n * 256],
+            vector: vec![0.0; n * 30],
+            reward: vec![0.0; n],
+            terminated: vec![false; n],
+            truncated: vec![false; n],
+        })
+    }
+
+    /// Agents in all worlds (worlds x drones).
+    #[getter]
+    fn num_agents(&self) -> usize {
+        self.inner.num_agents()
+    }
+
+    /// The seed world `w` currently flies.
+    fn seed_of(&self, w: usize) -> PyResult<u64> {
+        if w >= self.inner.config().worlds {
+            return Err(value_error(format!("world {w} does not exist")));
+        }
+        Ok(self.inner.seed_of(w))
+    }
+
+    /// Restarts every world on its next seed; writes camera (N*256 f32) and vector (N*30 f32).
+    fn reset(
+        &mut self,
+        py: Python<'_>,
+        camera: PyBuffer<f32>,
+        vector: PyBuffer<f32>,
+    ) -> PyResult<()> {
+        self.inner
+            .reset(&mut self.camera, &mut self.vector)
+            .map_err(value_error)?;
+        write(py, &camera, &self.camera, "camera")?;
+        write(py, &vector, &self.vector, "vector")
+    }
+
+    /// One step of every world: reads continuous (N*3 f32) and discrete (N*2 i64), writes
+    /// camera, vector, reward (N f32), terminated and truncated (N u8).
+    #[allow(clippy::too_many_arguments)]
+    fn step(
+        &mut self,
+        py: Python<'_>,
+        continuous: PyBuffer<f32>,
+        discrete: PyBuffer<i64>,
+        camera: PyBuffer<f32>,
+        vector: PyBuffer<f32>,
+        reward: PyBuffer<f32>,
+        terminated: PyBuffer<u8>,
+        truncated: PyBuffer<u8>,
+    ) -> PyResult<()> {
+        read(py, &continuous, &mut self.continuous, "continuous")?;
+        read(py, &discrete, &mut self.discrete, "discrete")?;
+        let Self {
+            inner,
+            continuous: c,
+            discrete: d,
+            camera: cam,
+            vector: vec,
+            reward: r,
+            terminated: te,
+            truncated: tr,
+        } = self;
+        py.allow_threads(|| inner.step(c, d, cam, vec, r, te, tr))
+            .map_err(value_error)?;
+        write(py, &camera, &self.camera, "camera")?;
+        write(py, &vector, &self.vector, "vector")?;
+        write(py, &reward, &self.reward, "reward")?;
+        let te: Vec<u8> = self.terminated.iter().map(|&b| u8::from(b)).collect();
+        let tr: Vec<u8> = self.truncated.iter().map(|&b| u8::from(b)).collect();
+        write(py, &terminated, &te, "terminated")?;
+        write(py, &truncated, &tr, "truncated")
+    }
+
+    /// Per world, per drone: the paper's counters as dicts.
+    fn counters(&self, py: Python<'_>) -> PyResult<Vec<Vec<PyObject>>> {
+        self.inner
+            .counters()
+            .iter()
+            .map(|world| {
+                world
+                    .iter()
+                    .map(|c| {
+                        let d = pyo3::types::PyDict::new(py);
+                        d.set_item("cumulative_reward", c.cumulative_reward)?;
+                        d.set_item("drops", c.drops)?;
+                        d.set_item("drop_proximity_reward", c.drop_proximity_reward)?;
+                        d.set_item("distance_bonus_reward", c.distance_bonus_reward)?;
+                        d.set_item("out_of_energy", c.out_of_energy)?;
+                        d.set_item("recharges", c.recharges)?;
+                        d.set_item("crashes", c.crashes)?;
+                        Ok(d.into_any().unbind())
+                    })
+                    .collect()
+            })
+            .collect()
+    }
+}
+
+#[pymodule]
+fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<PyVecEnv>()?;
+    m.add("OBSERVATION_LAYOUT", reforest_agent::OBSERVATION_LAYOUT)?;
+    Ok(())
+}

@@ -1,0 +1,46 @@
+"""The binding as the trainer uses it: PettingZoo's API test, batched stepping, determinism."""
+
+import numpy as np
+from pettingzoo.test import parallel_api_test
+
+import reforest_train
+from reforest_train import VecEnv, parallel_env
+
+
+def test_layout_is_paper_v1():
+    assert reforest_train.OBSERVATION_LAYOUT == "paper-v1"
+
+
+def test_pettingzoo_parallel_api():
+    env = parallel_env(seed=3, drones=3, difficulty=3, episode_steps=60)
+    parallel_api_test(env, num_cycles=100)
+
+
+def test_batched_steps_are_deterministic_and_shaped():
+    def rollout():
+        env = VecEnv(seeds=[3, 4], worlds=2, drones=3, difficulty=3, episode_steps=50)
+        camera, vector = env.reset()
+        assert camera.shape == (6, 1, 16, 16) and vector.shape == (6, 30)
+        rng = np.random.default_rng(0)
+        total = 0.0
+        for _ in range(60):
+            c = rng.uniform(-1, 1, (6, 3)).astype(np.float32)
+            c[:, 2] = 1.0
+            d = rng.integers(0, 2, (6, 2))
+            camera, vector, reward, term, trunc = env.step(c, d)
+            total += float(reward.sum())
+        return camera, vector, total
+
+    a, b = rollout(), rollout()
+    assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1]) and a[2] == b[2]
+
+
+def test_bad_action_shapes_are_refused():
+    env = VecEnv(seeds=[3], worlds=1, drones=2, difficulty=3, episode_steps=10)
+    env.reset()
+    try:
+        env.step(np.zeros((3, 3)), np.zeros((2, 2)))
+    except ValueError as e:
+        assert "expected (2, 3)" in str(e)
+    else:
+        raise AssertionError("a wrong shape was accepted")

@@ -1,0 +1,93 @@
+"""ONNX export in Unity ML-Agents' interface (DESIGN.md section 5), built with onnx.helper.
+
+The graph is network.py's, op for op: AveragePool(2) -> Flatten -> Gemm -> Relu, Concat with
+obs_1, two Gemm/Relu, then the heads. Outputs: deterministic_continuous_actions =
+clip(mu,-3,3)/3; continuous_actions = clip(mu + std * N(0,1), -3, 3)/3 (the RandomNormalLike
+node's name ends in "Like": tract picks that op by node name); deterministic_discrete_actions
+and discrete_actions = the arg-max per branch (int64); and the four constants.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import onnx
+from onnx import TensorProto, helper, numpy_helper
+
+OPSET = 13
+
+
+def to_onnx(params, path, producer="reforest-train"):
+    p = {k: (np.asarray(v) if not isinstance(v, dict) else {kk: np.asarray(vv) for kk, vv in v.items()})
+         for k, v in params.items()}
+    inits, nodes = [], []
+
+    def const(name, arr):
+        inits.append(numpy_helper.from_array(np.asarray(arr), name))
+        return name
+
+    def node(op, inputs, output, name=None, **attrs):
+        nodes.append(helper.make_node(op, inputs, [output], name=name or f"{op}_{len(nodes)}", **attrs))
+        return output
+
+    def dense(x, layer, out):
+        w = const(f"{layer}.w", p[layer]["w"].astype(np.float32))
+        b = const(f"{layer}.b", p[layer]["b"].astype(np.float32))
+        return node("Gemm", [x, w, b], out)
+
+    pooled = node("AveragePool", ["obs_0"], "cam_pool", kernel_shape=[2, 2], strides=[2, 2])
+    flat = node("Flatten", [pooled], "cam_flat", axis=1)
+    cam = node("Relu", [dense(flat, "cam", "cam_pre")], "cam_feat")
+    x = node("Concat", [cam, "obs_1"], "trunk_in", axis=1)
+    x = node("Relu", [dense(x, "h1", "h1_pre")], "h1_out")
+    x = node("Relu", [dense(x, "h2", "h2_pre")], "h2_out")
+    mu = dense(x, "mu", "mu")
+    logits = dense(x, "logits", "logits")
+
+    lo, hi, three = const("clip_lo", np.float32(-3.0)), const("clip_hi", np.float32(3.0)), const("three", np.array([3.0], np.float32))
+    clipped = node("Clip", [mu, lo, hi], "mu_clipped")
+    node("Div", [clipped, three], "deterministic_continuous_actions")
+    std = const("std", np.exp(p["log_std"]).astype(np.float32))
+    noise = node("RandomNormalLike", [mu], "noise", name="action_noise_RandomNormalLike",
+                 mean=0.0, scale=1.0)
+    scaled = node("Mul", [noise, std], "noise_scaled")
+    sample = node("Add", [mu, scaled], "sample")
+    node("Div", [node("Clip", [sample, lo, hi], "sample_clipped"), three], "continuous_actions")
+
+    branches = []
+    for i in range(2):
+        s = const(f"b{i}.start", np.array([2 * i], np.int64))
+        e = const(f"b{i}.end", np.array([2 * i + 2], np.int64))
+        a = const(f"b{i}.axes", np.array([1], np.int64))
+        sl = node("Slice", [logits, s, e, a], f"branch{i}")
+        branches.append(node("ArgMax", [sl], f"branch{i}_argmax", axis=1, keepdims=1))
+    node("Concat", branches, "deterministic_discrete_actions", axis=1)
+    node("Identity", ["deterministic_discrete_actions"], "discrete_actions")
+
+    constants = {
+        "version_number": np.array([3.0], np.float32),
+        "memory_size": np.array([0.0], np.float32),
+        "continuous_action_output_shape": np.array([3.0], np.float32),
+        "discrete_action_output_shape": np.array([[2.0, 2.0]], np.float32),
+    }
+    for name, value in constants.items():
+        nodes.append(helper.make_node("Constant", [], [name], name=f"{name}_const",
+                                      value=numpy_helper.from_array(value)))
+
+    B = "batch"
+    inputs = [
+        helper.make_tensor_value_info("obs_0", TensorProto.FLOAT, [B, 1, 16, 16]),
+        helper.make_tensor_value_info("obs_1", TensorProto.FLOAT, [B, 30]),
+    ]
+    outputs = [
+        helper.make_tensor_value_info("deterministic_continuous_actions", TensorProto.FLOAT, [B, 3]),
+        helper.make_tensor_value_info("continuous_actions", TensorProto.FLOAT, [B, 3]),
+        helper.make_tensor_value_info("deterministic_discrete_actions", TensorProto.INT64, [B, 2]),
+        helper.make_tensor_value_info("discrete_actions", TensorProto.INT64, [B, 2]),
+    ] + [helper.make_tensor_value_info(n, TensorProto.FLOAT, list(v.shape)) for n, v in constants.items()]
+    graph = helper.make_graph(nodes, "reforest_policy", inputs, outputs, inits)
+    model = helper.make_model(graph, producer_name=producer,
+                              opset_imports=[helper.make_opsetid("", OPSET)])
+    model.ir_version = 8
+    onnx.checker.check_model(model)
+    onnx.save(model, str(path))
+    return path

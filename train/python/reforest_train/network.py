@@ -1,0 +1,66 @@
+"""The policy network, in plain JAX (parameters are a dict of arrays).
+
+camera [B,1,16,16] -> 2x2 average pool -> 64 -> dense 64, ReLU
+concat with the vector [B,30] -> dense H, ReLU -> dense H, ReLU (shared trunk)
+heads: continuous mean mu [B,3] with a learned log-std [3]; discrete logits [B,4] (two
+branches of two); value [B].
+
+ML-Agents' action convention: a continuous sample u ~ N(mu, std) is sent as clip(u,-3,3)/3,
+the deterministic action as clip(mu,-3,3)/3. The ONNX export (export.py) writes the same graph.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+CAMERA_FEATURES = 64  # 8 x 8 after the pool
+
+
+def _dense(key, fan_in, fan_out, scale=1.0):
+    w = jax.random.normal(key, (fan_in, fan_out), jnp.float32) * (scale / jnp.sqrt(fan_in))
+    return {"w": w, "b": jnp.zeros((fan_out,), jnp.float32)}
+
+
+def init(key, hidden=128):
+    ks = jax.random.split(key, 6)
+    return {
+        "cam": _dense(ks[0], CAMERA_FEATURES, 64, jnp.sqrt(2.0)),
+        "h1": _dense(ks[1], 64 + 30, hidden, jnp.sqrt(2.0)),
+        "h2": _dense(ks[2], hidden, hidden, jnp.sqrt(2.0)),
+        "mu": _dense(ks[3], hidden, 3, 0.01),
+        "logits": _dense(ks[4], hidden, 4, 0.01),
+        "value": _dense(ks[5], hidden, 1, 1.0),
+        "log_std": jnp.full((3,), -0.5, jnp.float32),
+    }
+
+
+def pool(camera):
+    """[B,1,16,16] -> [B,64]: 2x2 average pooling, then row-major flatten (as ONNX does)."""
+    b = camera.shape[0]
+    x = camera.reshape(b, 8, 2, 8, 2).mean(axis=(2, 4))
+    return x.reshape(b, CAMERA_FEATURES)
+
+
+def trunk(params, camera, vector):
+    c = jax.nn.relu(pool(camera) @ params["cam"]["w"] + params["cam"]["b"])
+    x = jnp.concatenate([c, vector], axis=1)
+    x = jax.nn.relu(x @ params["h1"]["w"] + params["h1"]["b"])
+    return jax.nn.relu(x @ params["h2"]["w"] + params["h2"]["b"])
+
+
+def forward(params, camera, vector):
+    """Returns (mu [B,3], logits [B,4], value [B])."""
+    h = trunk(params, camera, vector)
+    mu = h @ params["mu"]["w"] + params["mu"]["b"]
+    logits = h @ params["logits"]["w"] + params["logits"]["b"]
+    value = (h @ params["value"]["w"] + params["value"]["b"])[:, 0]
+    return mu, logits, value
+
+
+def deterministic(params, camera, vector):
+    """What the exported model's deterministic outputs are: (continuous [B,3], discrete [B,2])."""
+    mu, logits, _ = forward(params, camera, vector)
+    cont = jnp.clip(mu, -3.0, 3.0) / 3.0
+    disc = jnp.stack([jnp.argmax(logits[:, 0:2], axis=1), jnp.argmax(logits[:, 2:4], axis=1)], 1)
+    return cont, disc

@@ -1,0 +1,177 @@
+"""PPO with parameter sharing over every drone of every world (CleanRL-style, one update a
+rollout). All drones are agents of one shared policy; rollouts come from the batched env."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from . import network
+
+
+@dataclass
+class Config:
+    """The paper's hyperparameters (appendix) where they fit a 2-core CPU budget."""
+    seeds: list = field(default_factory=lambda: [0])
+    communication: bool = True
+    difficulty: int = 5
+    worlds: int = 4
+    drones: int = 10
+    episode_steps: int = 5000
+    total_steps: int = 1_000_000       # agent-steps
+    rollout: int = 256                 # steps per agent per update: 40 agents -> 10240 = the paper's buffer
+    minibatch: int = 1024              # the paper's batch size
+    epochs: int = 3
+    lr: float = 3e-4
+    gamma: float = 0.99
+    lam: float = 0.95                  # the paper's lambd
+    clip: float = 0.2                  # the paper's epsilon
+    entropy: float = 0.005             # the paper's beta
+    value_coef: float = 0.5
+    max_grad_norm: float = 0.5
+    reward_scale: float = 0.1
+    hidden: int = 128                  # the paper's hidden_units, 2 layers
+    seed: int = 1
+
+
+def _log_prob(params, mu, logits, u, d):
+    std = jnp.exp(params["log_std"])
+    lp_c = -0.5 * (((u - mu) / std) ** 2 + 2 * params["log_std"] + jnp.log(2 * jnp.pi))
+    lp_c = lp_c.sum(axis=1)
+    l0 = jax.nn.log_softmax(logits[:, 0:2])
+    l1 = jax.nn.log_softmax(logits[:, 2:4])
+    lp_d = jnp.take_along_axis(l0, d[:, 0:1], 1)[:, 0] + jnp.take_along_axis(l1, d[:, 1:2], 1)[:, 0]
+    return lp_c + lp_d
+
+
+def _entropy(params, logits):
+    ent_c = (0.5 + 0.5 * jnp.log(2 * jnp.pi) + params["log_std"]).sum()
+    ent_d = 0.0
+    for lo, hi in ((0, 2), (2, 4)):
+        p = jax.nn.softmax(logits[:, lo:hi])
+        ent_d = ent_d - (p * jax.nn.log_softmax(logits[:, lo:hi])).sum(axis=1)
+    return ent_c + ent_d
+
+
+@jax.jit
+def act(params, key, camera, vector):
+    mu, logits, value = network.forward(params, camera, vector)
+    k1, k2, k3 = jax.random.split(key, 3)
+    u = mu + jnp.exp(params["log_std"]) * jax.random.normal(k1, mu.shape)
+    d = jnp.stack([jax.random.categorical(k2, logits[:, 0:2]),
+                   jax.random.categorical(k3, logits[:, 2:4])], axis=1)
+    return u, d, _log_prob(params, mu, logits, u, d), value
+
+
+def make_update(cfg: Config, tx):
+    def loss_fn(params, b):
+        mu, logits, value = network.forward(params, b["camera"], b["vector"])
+        lp = _log_prob(params, mu, logits, b["u"], b["d"])
+        ratio = jnp.exp(lp - b["logp"])
+        adv = (b["adv"] - b["adv"].mean()) / (b["adv"].std() + 1e-8)
+        pg = -jnp.minimum(ratio * adv, jnp.clip(ratio, 1 - cfg.clip, 1 + cfg.clip) * adv).mean()
+        v = 0.5 * ((value - b["ret"]) ** 2).mean()
+        ent = _entropy(params, logits).mean()
+        return pg + cfg.value_coef * v - cfg.entropy * ent, (pg, v, ent)
+
+    @jax.jit
+    def update(params, opt_state, b):
+        (loss, aux), grads = jax.value_and_grad(loss_fn, has_aux=True)(params, b)
+        updates, opt_state = tx.update(grads, opt_state, params)
+        return optax.apply_updates(params, updates), opt_state, loss, aux
+
+    return update
+
+
+def gae(rewards, values, dones, last_value, gamma, lam):
+    """rewards, values, dones: [T,N]; dones[t] = the episode ended after step t."""
+    t_max = rewards.shape[0]
+    adv = np.zeros_like(rewards)
+    last = np.zeros(rewards.shape[1], np.float32)
+    for t in reversed(range(t_max)):
+        nxt = last_value if t == t_max - 1 else values[t + 1]
+        nonterm = 1.0 - dones[t]
+        delta = rewards[t] + gamma * nxt * nonterm - values[t]
+        last = delta + gamma * lam * nonterm * last
+        adv[t] = last
+    return adv, adv + values
+
+
+def train(cfg: Config, log=print):
+    """Trains; returns (params, curve rows). A row per update: agent-steps, mean reward per
+    agent-step, drops per 1000 agent-steps, losses, throughput."""
+    from .vec_env import VecEnv
+
+    env = VecEnv(seeds=cfg.seeds, worlds=cfg.worlds, drones=cfg.drones,
+                 difficulty=cfg.difficulty, communication=cfg.communication,
+                 episode_steps=cfg.episode_steps)
+    n = env.num_agents
+    key = jax.random.PRNGKey(cfg.seed)
+    key, k = jax.random.split(key)
+    params = network.init(k, cfg.hidden)
+    tx = optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), optax.adam(cfg.lr))
+    opt_state = tx.init(params)
+    update = make_update(cfg, tx)
+    camera, vector = env.reset()
+    T = cfg.rollout
+    buf = {
+        "camera": np.zeros((T, n, 1, 16, 16), np.float32),
+        "vector": np.zeros((T, n, 30), np.float32),
+        "u": np.zeros((T, n, 3), np.float32),
+        "d": np.zeros((T, n, 2), np.int32),
+        "logp": np.zeros((T, n), np.float32),
+        "value": np.zeros((T, n), np.float32),
+        "reward": np.zeros((T, n), np.float32),
+        "done": np.zeros((T, n), np.float32),
+    }
+    rows, steps, t0 = [], 0, time.time()
+    rng = np.random.default_rng(cfg.seed)
+    while steps < cfg.total_steps:
+        t_roll = time.time()
+        drops = 0
+        raw_reward = 0.0
+        for t in range(T):
+            key, k = jax.random.split(key)
+            u, d, logp, value = act(params, k, camera, vector)
+            u, d = np.asarray(u), np.asarray(d)
+            buf["camera"][t], buf["vector"][t] = camera, vector
+            buf["u"][t], buf["d"][t] = u, d
+            buf["logp"][t], buf["value"][t] = np.asarray(logp), np.asarray(value)
+            had_seed = vector[:, 25] > 0.5
+            camera, vector, reward, term, trunc = env.step(np.clip(u, -3, 3) / 3, d)
+            drops += int(((d[:, 0] == 1) & had_seed & (vector[:, 25] < 0.5)).sum())
+            raw_reward += float(reward.sum())
+            buf["reward"][t] = reward * cfg.reward_scale
+            buf["done"][t] = (term | trunc).astype(np.float32)
+        _, _, last_value = network.forward(params, camera, vector)
+        adv, ret = gae(buf["reward"], buf["value"], buf["done"], np.asarray(last_value),
+                       cfg.gamma, cfg.lam)
+        flat = {k2: v.reshape(T * n, *v.shape[2:]) for k2, v in buf.items()}
+        flat["adv"], flat["ret"] = adv.reshape(-1), ret.reshape(-1)
+        t_upd = time.time()
+        for _ in range(cfg.epochs):
+            idx = rng.permutation(T * n)
+            for s in range(0, T * n - cfg.minibatch + 1, cfg.minibatch):
+                mb = {k2: jnp.asarray(flat[k2][idx[s:s + cfg.minibatch]])
+                      for k2 in ("camera", "vector", "u", "d", "logp", "adv", "ret")}
+                params, opt_state, loss, (pg, v, ent) = update(params, opt_state, mb)
+        steps += T * n
+        elapsed = time.time() - t0
+        row = {
+            "agent_steps": steps,
+            "reward_per_step": raw_reward / (T * n),
+            "drops_per_1000": 1000.0 * drops / (T * n),
+            "policy_loss": float(pg), "value_loss": float(v), "entropy": float(ent),
+            "rollout_s": t_upd - t_roll, "update_s": time.time() - t_upd,
+            "agent_steps_per_s": steps / elapsed,
+        }
+        rows.append(row)
+        log(f"{steps:>9} steps  reward/step {row['reward_per_step']:+.4f}  "
+            f"drops/1k {row['drops_per_1000']:.2f}  entropy {row['entropy']:.2f}  "
+            f"{row['agent_steps_per_s']:.0f} steps/s")
+    return params, rows

@@ -1,0 +1,95 @@
+#!/usr/bin/env python3
+"""Train one of the paper's experiments and export it as ONNX in the ML-Agents interface.
+
+    python train/train.py --experiment mac_0-99 --steps 1000000 --out models/mac_0-99.onnx
+
+Experiments (difficulty 5): ma_0 (no communication, seed 0), ma_0-99 (no communication, seeds
+0..99 in sequence), mac_0 (communication, seed 0), mac_0-99 (communication, seeds 0..99).
+Writes the model, its learning curve (CSV and PNG) and a JSON card beside it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import subprocess
+import sys
+import time
+from dataclasses import asdict
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent / "python"))
+
+from reforest_train import export, ppo  # noqa: E402
+
+EXPERIMENTS = {
+    "ma_0": dict(seeds=[0], communication=False),
+    "ma_0-99": dict(seeds=list(range(100)), communication=False),
+    "mac_0": dict(seeds=[0], communication=True),
+    "mac_0-99": dict(seeds=list(range(100)), communication=True),
+}
+
+
+def plot(rows, png, title):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(1, 2, figsize=(10, 3.5))
+    x = [r["agent_steps"] for r in rows]
+    ax[0].plot(x, [r["reward_per_step"] for r in rows])
+    ax[0].set_title("mean reward per agent-step")
+    ax[1].plot(x, [r["drops_per_1000"] for r in rows])
+    ax[1].set_title("seed drops per 1000 agent-steps")
+    for a in ax:
+        a.set_xlabel("agent-steps")
+        a.grid(alpha=0.3)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(png, dpi=100)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--experiment", choices=sorted(EXPERIMENTS), required=True)
+    ap.add_argument("--steps", type=int, default=1_000_000, help="agent-steps to train (default 1e6)")
+    ap.add_argument("--out", type=Path, required=True, help="the .onnx file to write")
+    ap.add_argument("--seed", type=int, default=1, help="training seed (network init, sampling)")
+    ap.add_argument("--worlds", type=int, default=4, help="worlds stepped side by side")
+    ap.add_argument("--episode-steps", type=int, default=5000)
+    args = ap.parse_args()
+
+    cfg = ppo.Config(total_steps=args.steps, seed=args.seed, worlds=args.worlds,
+                     episode_steps=args.episode_steps, **EXPERIMENTS[args.experiment])
+    t0 = time.time()
+    params, rows = ppo.train(cfg)
+    wall = time.time() - t0
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    export.to_onnx(params, args.out)
+    stem = args.out.with_suffix("")
+    with open(f"{stem}.curve.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    plot(rows, f"{stem}.curve.png", f"{args.experiment}: PPO, {args.steps} agent-steps")
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                            cwd=Path(__file__).parent).stdout.strip()
+    card = {
+        "experiment": args.experiment,
+        "layout": "paper-v1",
+        "command": " ".join([Path(sys.argv[0]).as_posix()] + sys.argv[1:]),
+        "agent_steps": rows[-1]["agent_steps"],
+        "wall_s": round(wall, 1),
+        "agent_steps_per_s": round(rows[-1]["agent_steps"] / wall),
+        "seeds": f"{cfg.seeds[0]}..{cfg.seeds[-1]}" if len(cfg.seeds) > 1 else str(cfg.seeds[0]),
+        "communication": cfg.communication,
+        "commit": commit,
+        "config": {k: v for k, v in asdict(cfg).items() if k != "seeds"},
+        "final": rows[-1],
+    }
+    Path(f"{stem}.card.json").write_text(json.dumps(card, indent=2))
+    print(f"wrote {args.out} ({wall:.0f} s, {card['agent_steps_per_s']} agent-steps/s)")
+
+
+if __name__ == "__main__":
+    main()

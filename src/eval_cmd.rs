@@ -30,6 +30,17 @@ pub struct EvalArgs {
     /// Print the results as JSON.
     #[arg(long)]
     json: bool,
+    /// Evaluate these ONNX files side by side with the scripted baseline and the random
+    /// policy (the paper's results table); --model is then ignored.
+    #[arg(long, num_args = 1.., value_name = "FILE")]
+    compare: Vec<String>,
+}
+
+/// One policy's results: per metric (mean, std) over runs, and the wall time.
+struct Evaluated {
+    model: String,
+    stats: Vec<(f64, f64)>,
+    wall_s: f64,
 }
 
 /// The metrics, each a per-drone mean over the swarm of one run.
@@ -50,10 +61,70 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     if args.steps == 0 {
         bail!("--steps 0: expected at least one decision step");
     }
+    if !args.compare.is_empty() {
+        return compare(args);
+    }
+    let e = evaluate(args, &args.policy)?;
+    report(args, &e)
+}
+
+/// The paper's table: the files, the scripted baseline and the random policy, side by side.
+fn compare(args: &EvalArgs) -> Result<()> {
+    let mut models = vec!["scripted".to_string(), "random".to_string()];
+    models.extend(args.compare.iter().cloned());
+    let mut results = Vec::new();
+    for m in &models {
+        let mut p = args.policy.clone();
+        p.model = m.clone();
+        p.stochastic = p.stochastic && m.ends_with(".onnx");
+        if !args.json {
+            eprintln!("evaluating {m} ...");
+        }
+        results.push(evaluate(args, &p)?);
+    }
+    if args.json {
+        let v: Vec<serde_json::Value> = results.iter().map(|e| result_json(args, e)).collect();
+        say!(
+            "{}",
+            serde_json::to_string_pretty(&serde_json::json!({ "policies": v }))?
+        );
+        return Ok(());
+    }
+    say!(
+        "reforest eval --compare: seed {}, difficulty {}, {} drones, {} runs x {} steps; per drone, mean +- std over runs",
+        args.seed,
+        args.difficulty,
+        args.drones,
+        args.runs,
+        args.steps
+    );
+    let name = |m: &str| {
+        std::path::Path::new(m)
+            .file_stem()
+            .map_or_else(|| m.to_string(), |s| s.to_string_lossy().into_owned())
+    };
+    let mut header = format!("{:<32}", "metric");
+    for e in &results {
+        header.push_str(&format!(" {:>20}", name(&e.model)));
+    }
+    say!("{header}");
+    for (k, metric) in METRICS.iter().enumerate() {
+        let mut line = format!("{metric:<32}");
+        for e in &results {
+            let (m, s) = e.stats[k];
+            line.push_str(&format!(" {:>20}", format!("{m:.3} +- {s:.3}")));
+        }
+        say!("{line}");
+    }
+    Ok(())
+}
+
+/// Runs `args.runs` in-process runs of `policy`.
+fn evaluate(args: &EvalArgs, policy_args: &crate::model_cmd::PolicyArgs) -> Result<Evaluated> {
     let mut rows: Vec<[f64; METRICS.len()]> = Vec::new();
     let t0 = Instant::now();
     for r in 0..args.runs {
-        let policy = args.policy.load(u64::from(r))?;
+        let policy = policy_args.load(u64::from(r))?;
         let mut cfg = reforest_sim::ScenarioConfig::default();
         cfg.world.seed = args.seed;
         cfg.world.difficulty = args.difficulty;
@@ -95,7 +166,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
             in_band,
         ]);
     }
-    let wall = t0.elapsed().as_secs_f64();
+    let wall_s = t0.elapsed().as_secs_f64();
     let stats: Vec<(f64, f64)> = (0..METRICS.len())
         .map(|k| {
             let v: Vec<f64> = rows
@@ -111,22 +182,34 @@ pub fn run(args: &EvalArgs) -> Result<()> {
             (mean, var.sqrt())
         })
         .collect();
+    Ok(Evaluated {
+        model: policy_args.model.clone(),
+        stats,
+        wall_s,
+    })
+}
+
+fn result_json(args: &EvalArgs, e: &Evaluated) -> serde_json::Value {
+    let metrics: serde_json::Map<String, serde_json::Value> = METRICS
+        .iter()
+        .zip(&e.stats)
+        .map(|(name, (m, s))| {
+            (
+                (*name).to_string(),
+                serde_json::json!({ "mean": finite_or_null(*m), "std": finite_or_null(*s) }),
+            )
+        })
+        .collect();
+    serde_json::json!({
+        "model": e.model, "seed": args.seed, "difficulty": args.difficulty, "drones": args.drones,
+        "steps": args.steps, "runs": args.runs, "per_drone_means": metrics, "wall_s": e.wall_s,
+    })
+}
+
+fn report(args: &EvalArgs, e: &Evaluated) -> Result<()> {
+    let (stats, wall) = (&e.stats, e.wall_s);
     if args.json {
-        let metrics: serde_json::Map<String, serde_json::Value> = METRICS
-            .iter()
-            .zip(&stats)
-            .map(|(name, (m, s))| {
-                (
-                    (*name).to_string(),
-                    serde_json::json!({ "mean": finite_or_null(*m), "std": finite_or_null(*s) }),
-                )
-            })
-            .collect();
-        let out = serde_json::json!({
-            "model": args.policy.model, "seed": args.seed, "difficulty": args.difficulty, "drones": args.drones,
-            "steps": args.steps, "runs": args.runs, "per_drone_means": metrics, "wall_s": wall,
-        });
-        say!("{}", serde_json::to_string_pretty(&out)?);
+        say!("{}", serde_json::to_string_pretty(&result_json(args, e))?);
         return Ok(());
     }
     say!(
@@ -146,7 +229,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         "mean",
         "std"
     );
-    for (name, (m, s)) in METRICS.iter().zip(&stats) {
+    for (name, (m, s)) in METRICS.iter().zip(stats) {
         say!("{name:<32} {m:>12.3} {s:>10.3}");
     }
     Ok(())

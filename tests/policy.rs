@@ -209,3 +209,45 @@ fn agents_refuse_a_model_that_does_not_fit_before_flying() {
         "nothing started, nothing written"
     );
 }
+
+#[test]
+fn eval_compare_puts_models_beside_the_baselines() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let model = write_model(dir.path(), "candidate.onnx", &ModelSpec::default());
+    let out = reforest()
+        .args([
+            "eval",
+            "--steps",
+            "60",
+            "--runs",
+            "2",
+            "--drones",
+            "3",
+            "--json",
+            "--compare",
+        ])
+        .arg(&model)
+        .output()
+        .expect("runs");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
+    let policies = v["policies"].as_array().expect("policies");
+    let names: Vec<&str> = policies
+        .iter()
+        .filter_map(|p| p["model"].as_str())
+        .collect();
+    assert_eq!(names.len(), 3);
+    assert_eq!(&names[..2], &["scripted", "random"]);
+    assert!(names[2].ends_with("candidate.onnx"));
+    for p in policies {
+        assert!(
+            p["per_drone_means"]["cumulative reward"]["mean"].is_number(),
+            "{p}"
+        );
+        assert_eq!(p["runs"], 2);
+    }
+}

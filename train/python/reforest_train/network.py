@@ -31,7 +31,7 @@ def init(key, hidden=128):
         "mu": _dense(ks[3], hidden, 3, 0.01),
         "logits": _dense(ks[4], hidden, 4, 0.01),
         "value": _dense(ks[5], hidden, 1, 1.0),
-        "log_std": jnp.full((3,), -0.5, jnp.float32),
+        "log_std": jnp.zeros((3,), jnp.float32),  # std 1, as ML-Agents initialises it
     }
 
 

@@ -1,5 +1,5 @@
-//! `reforest`: the one entry point — pictures, benchmarks, and (with later issues) the SITL
-//! swarm, the simulator alone, one drone's agent, evaluation and model inspection.
+//! `reforest`: the one entry point — the SITL swarm, the simulator alone, one drone's agent,
+//! in-process evaluation, policy files, pictures and benchmarks.
 
 /// Prints a line to stdout; a closed pipe (`reforest bench ... | head -1`) ends the program
 /// quietly instead of panicking the way `println!` does.

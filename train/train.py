@@ -57,10 +57,13 @@ def main():
     ap.add_argument("--seed", type=int, default=1, help="training seed (network init, sampling)")
     ap.add_argument("--worlds", type=int, default=4, help="worlds stepped side by side")
     ap.add_argument("--episode-steps", type=int, default=5000)
+    ap.add_argument("--curiosity", type=float, default=0.1,
+                    help="strength of the curiosity (RND) reward beside 0.9 extrinsic; 0 = off")
     args = ap.parse_args()
 
     cfg = ppo.Config(total_steps=args.steps, seed=args.seed, worlds=args.worlds,
-                     episode_steps=args.episode_steps, **EXPERIMENTS[args.experiment])
+                     episode_steps=args.episode_steps, curiosity=args.curiosity,
+                     **EXPERIMENTS[args.experiment])
     t0 = time.time()
     params, rows = ppo.train(cfg)
     wall = time.time() - t0

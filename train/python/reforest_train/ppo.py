@@ -37,6 +37,8 @@ class Config:
     reward_scale: float = 0.1
     hidden: int = 128                  # the paper's hidden_units, 2 layers
     seed: int = 1
+    curiosity: float = 0.1             # the paper's curiosity strength (0 = off)
+    extrinsic: float = 0.9             # the paper's extrinsic strength
 
 
 def _log_prob(params, mu, logits, u, d):
@@ -118,6 +120,10 @@ def train(cfg: Config, log=print):
     opt_state = tx.init(params)
     update = make_update(cfg, tx)
     camera, vector = env.reset()
+    from .curiosity import Curiosity
+    from .curiosity import features as curiosity_features
+    key, k = jax.random.split(key)
+    cur = Curiosity(k) if cfg.curiosity > 0 else None
     T = cfg.rollout
     buf = {
         "camera": np.zeros((T, n, 1, 16, 16), np.float32),
@@ -128,6 +134,8 @@ def train(cfg: Config, log=print):
         "value": np.zeros((T, n), np.float32),
         "reward": np.zeros((T, n), np.float32),
         "done": np.zeros((T, n), np.float32),
+        "next_camera": np.zeros((T, n, 1, 16, 16), np.float32),
+        "next_vector": np.zeros((T, n, 30), np.float32),
     }
     rows, steps, t0 = [], 0, time.time()
     rng = np.random.default_rng(cfg.seed)
@@ -148,10 +156,24 @@ def train(cfg: Config, log=print):
             raw_reward += float(reward.sum())
             buf["reward"][t] = reward * cfg.reward_scale
             buf["done"][t] = (term | trunc).astype(np.float32)
+            buf["next_camera"][t], buf["next_vector"][t] = camera, vector
+        rewards = buf["reward"]
+        intrinsic = 0.0
+        if cur is not None:
+            nc = buf["next_camera"].reshape(T * n, 1, 16, 16)
+            nv = buf["next_vector"].reshape(T * n, 30)
+            if steps == 0:
+                # Seed the running statistics before the first rewards are computed.
+                cur.observe_stats(np.asarray(curiosity_features(jnp.asarray(nc), jnp.asarray(nv))))
+            r_int = cur.normalise(cur.reward(nc, nv)).reshape(T, n)
+            intrinsic = float(r_int.mean())
+            rewards = cfg.extrinsic * rewards + cfg.curiosity * r_int
+            cur.train(nc, nv, rng, cfg.minibatch)
         _, _, last_value = network.forward(params, camera, vector)
-        adv, ret = gae(buf["reward"], buf["value"], buf["done"], np.asarray(last_value),
+        adv, ret = gae(rewards, buf["value"], buf["done"], np.asarray(last_value),
                        cfg.gamma, cfg.lam)
-        flat = {k2: v.reshape(T * n, *v.shape[2:]) for k2, v in buf.items()}
+        flat = {k2: v.reshape(T * n, *v.shape[2:]) for k2, v in buf.items()
+                if not k2.startswith("next_")}
         flat["adv"], flat["ret"] = adv.reshape(-1), ret.reshape(-1)
         t_upd = time.time()
         for _ in range(cfg.epochs):
@@ -167,11 +189,12 @@ def train(cfg: Config, log=print):
             "reward_per_step": raw_reward / (T * n),
             "drops_per_1000": 1000.0 * drops / (T * n),
             "policy_loss": float(pg), "value_loss": float(v), "entropy": float(ent),
+            "intrinsic": intrinsic,
             "rollout_s": t_upd - t_roll, "update_s": time.time() - t_upd,
             "agent_steps_per_s": steps / elapsed,
         }
         rows.append(row)
-        log(f"{steps:>9} steps  reward/step {row['reward_per_step']:+.4f}  "
+        log(f"{steps:>9} steps  reward/step {row['reward_per_step']:+.4f}  intrinsic {intrinsic:.3f}  "
             f"drops/1k {row['drops_per_1000']:.2f}  entropy {row['entropy']:.2f}  "
             f"{row['agent_steps_per_s']:.0f} steps/s")
     return params, rows

@@ -481,4 +481,59 @@ mod tests {
         }
         assert!((0..n).any(|k| b.vector[k * 30 + 27..k * 30 + 30] != [0.0; 3]));
     }
+
+    /// The training env pays for planting: the scripted baseline, reading the observations
+    /// this env returns, earns drop rewards (so a policy can learn them).
+    #[test]
+    fn the_scripted_baseline_earns_drop_rewards_here() {
+        use reforest_agent::policy::{Policy, ScriptedPolicy};
+        let cfg = VecEnvConfig {
+            seeds: vec![111],
+            worlds: 1,
+            drones: 4,
+            difficulty: 5,
+            communication: true,
+            episode_steps: 100_000,
+        };
+        let mut env = VecEnv::new(cfg).expect("valid");
+        let n = env.num_agents();
+        let mut b = bufs(n);
+        env.reset(&mut b.camera, &mut b.vector).expect("reset");
+        let mut policy = ScriptedPolicy::default();
+        let (mut cont, mut disc) = (vec![0.0f32; 3 * n], vec![0i64; 2 * n]);
+        let (mut obs, mut acts) = (Vec::new(), Vec::new());
+        let mut best = 0.0f32;
+        for _ in 0..3000 {
+            obs.clear();
+            for k in 0..n {
+                let mut o = Observation::default();
+                o.camera.copy_from_slice(&b.camera[k * 256..(k + 1) * 256]);
+                o.vector.copy_from_slice(&b.vector[k * 30..(k + 1) * 30]);
+                obs.push(o);
+            }
+            policy.act(&obs, &mut acts).expect("act");
+            for (k, a) in acts.iter().enumerate() {
+                cont[3 * k..3 * k + 3].copy_from_slice(&a.continuous);
+                disc[2 * k] = i64::from(a.drop_seed);
+                disc[2 * k + 1] = i64::from(a.save_location);
+            }
+            env.step(
+                &cont,
+                &disc,
+                &mut b.camera,
+                &mut b.vector,
+                &mut b.reward,
+                &mut b.term,
+                &mut b.trunc,
+            )
+            .expect("step");
+            best = b.reward.iter().copied().fold(best, f32::max);
+        }
+        let planted: f64 = env.counters()[0]
+            .iter()
+            .map(|c| c.drop_proximity_reward)
+            .sum();
+        assert!(best > 1.0, "no step paid more than {best}");
+        assert!(planted > 10.0, "drop rewards {planted}");
+    }
 }

@@ -22,6 +22,20 @@ def _dense(key, fan_in, fan_out, scale=1.0):
     return {"w": w, "b": jnp.zeros((fan_out,), jnp.float32)}
 
 
+# Initial log-odds of "do it" for the two discrete actions. A drop at even odds empties the
+# seed within two steps of every take-off, next to the pad where no drop is worth anything,
+# and no drone ever carries a seed to the forest to find out what a drop is worth. Starting
+# rare (about 1 step in 150 for a drop, 1 in 20 for a save) lets exploration reach the forest
+# edge with the seed still on board. It is a prior on the policy, not a change to the reward.
+RARE_DROP_LOGIT = -5.0
+RARE_SAVE_LOGIT = -3.0
+
+
+def _rare_actions(layer):
+    layer["b"] = jnp.array([0.0, RARE_DROP_LOGIT, 0.0, RARE_SAVE_LOGIT], jnp.float32)
+    return layer
+
+
 def init(key, hidden=128):
     ks = jax.random.split(key, 6)
     return {
@@ -29,7 +43,7 @@ def init(key, hidden=128):
         "h1": _dense(ks[1], 64 + 30, hidden, jnp.sqrt(2.0)),
         "h2": _dense(ks[2], hidden, hidden, jnp.sqrt(2.0)),
         "mu": _dense(ks[3], hidden, 3, 0.01),
-        "logits": _dense(ks[4], hidden, 4, 0.01),
+        "logits": _rare_actions(_dense(ks[4], hidden, 4, 0.01)),
         "value": _dense(ks[5], hidden, 1, 1.0),
         "log_std": jnp.zeros((3,), jnp.float32),  # std 1, as ML-Agents initialises it
     }

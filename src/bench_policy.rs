@@ -1,6 +1,7 @@
 //! `reforest bench policy`: what the ONNX policy costs an agent.
 //!
-//! (a) Inference latency per backend for the reference model (the bundled shape): batch 1
+//! (a) Inference latency per backend for the reference model (convolutional, heavier than
+//! the trainer's pooled network, so an upper bound for trained policies): batch 1
 //! (one agent process) and batch 10 (the in-process evaluator), the median of many calls,
 //! through the same `OnnxPolicy::act` an agent runs. `ort` binds one backend per process, so
 //! each backend is timed in a child process (`--latency-only`).
@@ -18,10 +19,6 @@ use reforest_agent::observation::Observation;
 use reforest_agent::onnx_policy::{Backend, OnnxPolicy};
 use reforest_agent::policy::Policy;
 
-fn parse_backend(s: &str) -> Result<Backend, String> {
-    s.parse()
-}
-
 /// Arguments of `reforest bench policy`.
 #[derive(Debug, Args)]
 pub struct PolicyBenchArgs {
@@ -38,7 +35,7 @@ pub struct PolicyBenchArgs {
     #[arg(long, default_value_t = 2000)]
     steps: u64,
     /// Time only this backend, in this process, and print JSON (used by the parent run).
-    #[arg(long, hide = true, value_parser = parse_backend)]
+    #[arg(long, hide = true, value_parser = crate::model_cmd::parse_backend)]
     latency_only: Option<Backend>,
 }
 
@@ -108,6 +105,13 @@ pub fn run(args: &PolicyBenchArgs) -> Result<()> {
     );
     say!("(a) inference, median of calls through OnnxPolicy::act, one thread:");
     for backend in Backend::ALL {
+        if !backend.compiled_in() {
+            say!(
+                "  {:<12} not in this build (feature `onnxruntime`)",
+                backend.name()
+            );
+            continue;
+        }
         let out = Command::new(&exe)
             .args(["bench", "policy", "--latency-only", backend.name()])
             .arg(format!("--seconds={}", args.seconds))

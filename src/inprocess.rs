@@ -166,14 +166,21 @@ impl Swarm {
         let mut actions: Vec<PolicyAction> = Vec::new();
         match &mut self.policies {
             Policies::Shared(p) => {
-                if p.act(&batch, &mut actions).is_err() {
+                if let Err(e) = p.act_for(&who, &batch, &mut actions) {
+                    tracing::warn!(error = %e, "policy failed: every drone hovers this step");
                     actions = vec![PolicyAction::default(); batch.len()];
                 }
             }
             Policies::PerDrone(ps) => {
                 let mut one = Vec::new();
                 for (k, &i) in who.iter().enumerate() {
-                    let ok = ps[i].act(&batch[k..=k], &mut one).is_ok();
+                    let ok = match ps[i].act(&batch[k..=k], &mut one) {
+                        Ok(()) => true,
+                        Err(e) => {
+                            tracing::warn!(drone = i + 1, error = %e, "policy failed: hovering this step");
+                            false
+                        }
+                    };
                     actions.push(if ok { one[0] } else { PolicyAction::default() });
                 }
             }

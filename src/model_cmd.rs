@@ -10,7 +10,8 @@ use reforest_agent::observation::{LAYOUT, Observation};
 use reforest_agent::onnx_policy::{Backend, OnnxPolicy};
 use reforest_agent::policy::{self, Policy};
 
-fn parse_backend(s: &str) -> Result<Backend, String> {
+/// `--backend` for clap.
+pub(crate) fn parse_backend(s: &str) -> Result<Backend, String> {
     s.parse()
 }
 
@@ -25,7 +26,9 @@ pub struct PolicyArgs {
     /// libonnxruntime.so; install it with scripts/vendor-onnxruntime).
     #[arg(long, default_value = "tract", value_parser = parse_backend)]
     pub backend: Backend,
-    /// Sample the policy's actions instead of taking the deterministic ones (ONNX only).
+    /// Take the model's sampled outputs (`continuous_actions`, `discrete_actions`) instead of
+    /// the deterministic ones (ONNX only). Models exported by train/ sample the continuous
+    /// actions; their `discrete_actions` is the arg-max, as the deterministic output is.
     #[arg(long)]
     pub stochastic: bool,
 }

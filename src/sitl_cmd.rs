@@ -170,12 +170,12 @@ pub fn run(args: &SitlArgs) -> Result<()> {
         bar.set_style(
             ProgressStyle::with_template("{bar:30} {pos}/{len} steps  {msg}  [{elapsed_precise}]").unwrap_or_else(|_| ProgressStyle::default_bar()),
         );
-        let first_step = std::cell::Cell::new(None::<Instant>);
+        let first_step = std::cell::Cell::new(None::<(Instant, u64)>);
         let progress = async {
             while rx.changed().await.is_ok() {
                 let p = *rx.borrow();
                 if p.step >= 1 && first_step.get().is_none() {
-                    first_step.set(Some(Instant::now()));
+                    first_step.set(Some((Instant::now(), p.step)));
                 }
                 bar.set_position(p.step);
                 bar.set_message(format!(
@@ -197,9 +197,9 @@ pub fn run(args: &SitlArgs) -> Result<()> {
         };
         bar.finish_and_clear();
         // Speed after the first step, so process start-up and policy loading do not count.
-        let speed = first_step.get().map(|t| {
+        let speed = first_step.get().map(|(t, first)| {
             let s = t.elapsed().as_secs_f64();
-            (summary.steps.saturating_sub(1)) as f64 / s.max(1e-9)
+            summary.steps.saturating_sub(first) as f64 / s.max(1e-9)
         });
         let rss = agents.peak_rss_mb();
         drop(agents);

@@ -33,7 +33,9 @@ pub const DECISION_STREAMS: &[u32] = &[
     252, // NAMED_VALUE_INT SEED
 ];
 /// HOME_POSITION (the station) is requested once a second.
-const MSG_HOME_POSITION: u32 = 242;
+pub const MSG_HOME_POSITION: u32 = 242;
+/// How often HOME_POSITION is asked for, us.
+pub const HOME_INTERVAL_US: u32 = 1_000_000;
 /// The agent's own heartbeat goes out every this many frames.
 const HEARTBEAT_EVERY_FRAMES: u32 = 10;
 /// Bring-up commands are re-sent at most this often, ms of vehicle time.
@@ -286,9 +288,7 @@ impl AgentCore {
                     self.stats.drops += 1;
                 }
                 if a.save_location {
-                    if let Some(p) = t.pos_ned_m {
-                        let e = ned_to_enu([f64::from(p[0]), f64::from(p[1]), f64::from(p[2])]);
-                        let loc = [e[0] as f32, e[1] as f32, e[2] as f32];
+                    if let Some(loc) = self.position_enu() {
                         self.memory_enu_m = Some(loc);
                         radio.push(RadioPayload::Memory(loc));
                         self.stats.radio_sent += 1;
@@ -309,7 +309,7 @@ impl AgentCore {
                 out.push(vocab::set_message_interval(
                     sys,
                     MSG_HOME_POSITION,
-                    1_000_000.0,
+                    HOME_INTERVAL_US as f32,
                 ));
             }
             if !in_mode {

@@ -11,8 +11,9 @@
 //! | `version_number`, `memory_size`, `continuous_action_output_shape`, `discrete_action_output_shape` | f32 constants 3, M, 3, `[[2,2]]` |
 //!
 //! [`build_model`] writes models in this interface with the [`crate::onnx_writer`]: the
-//! reference architecture (the shape the trainer exports, used by `reforest bench policy`) and
-//! deliberately broken variants for the loader's tests.
+//! reference architecture (a convolutional camera encoder, heavier than the trainer's current
+//! pooled one, which `reforest bench policy` times as an upper bound) and deliberately broken
+//! variants for the loader's tests.
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;

@@ -9,9 +9,10 @@
 //! [`OnnxPolicy::load`] checks every name, rank, shape and dtype of the interface
 //! ([`crate::mlagents`]) and runs one test inference to read the constants; a mismatch is one
 //! sentence that names what was expected and what the file has. At run time the policy is
-//! batched over drones, feeds `action_masks` (all allowed) when the model has them, carries the
-//! recurrent memory per drone, and replaces a NaN or infinite action with 0 (counted, and
-//! logged the first time): a broken model never reaches an autopilot.
+//! batched over drones, feeds `action_masks` (all allowed) when the model has them, and
+//! carries the recurrent memory per drone (by agent id, see [`Policy::act_for`]). A NaN or
+//! infinite action is passed on as it is: the agent core, the one place actions become
+//! MAVLink, counts it and sends 0, so a broken model never reaches an autopilot.
 
 use std::borrow::Cow;
 use std::fmt;
@@ -95,21 +96,22 @@ pub fn init_backend(backend: Backend) -> Result<(), PolicyError> {
     }
     match backend {
         Backend::Tract => {
-            ort::set_api(ort_tract::api());
+            if !ort::set_api(ort_tract::api()) {
+                return Err(PolicyError::Backend(
+                    "an ort API table was installed outside reforest; cannot switch it to tract"
+                        .into(),
+                ));
+            }
         }
         Backend::OnnxRuntime => load_onnxruntime()?,
     }
+    // The API table is bound now, whatever happens next: no other backend may follow.
+    *active = Some(backend);
     let env = ort::init().with_name("reforest").build().map_err(|e| {
         PolicyError::Backend(format!("{backend}: cannot create the environment: {e}"))
     })?;
     let _ = ENVIRONMENT.set(env);
-    *active = Some(backend);
     Ok(())
-}
-
-/// The backend this process runs, if one was initialised.
-pub fn active_backend() -> Option<Backend> {
-    *ACTIVE.lock().unwrap_or_else(|e| e.into_inner())
 }
 
 #[cfg(feature = "onnxruntime")]
@@ -223,15 +225,17 @@ pub struct OnnxPolicy {
     session: Session,
     /// The model bytes, to make fixed-batch copies from.
     bytes: Vec<u8>,
-    /// Copies with the batch dimension fixed, by batch size (tract plans them much better).
-    fixed: Vec<(usize, Session)>,
+    /// Copies with the batch dimension fixed, by batch size (tract plans them much better);
+    /// `None` where making one failed (the free-batch session serves that size).
+    fixed: Vec<(usize, Option<Session>)>,
+    /// The file fixes the batch at 1: larger batches run row by row.
+    row_by_row: bool,
     interface: Interface,
     path: PathBuf,
     backend: Backend,
     stochastic: bool,
-    /// Per-drone recurrent memory (`memory_size` floats each), grown on demand.
+    /// Per-drone recurrent memory (`memory_size` floats each), by agent id, grown on demand.
     memory: Vec<Vec<f32>>,
-    nonfinite: u64,
     // Reused input buffers.
     camera_buf: Vec<f32>,
     vector_buf: Vec<f32>,
@@ -268,16 +272,26 @@ impl OnnxPolicy {
         let session = new_session(env, &bytes)
             .map_err(|e| load_error(path, format!("not a loadable ONNX model ({backend}): {e}")))?;
         let interface = find_interface(&session).map_err(|msg| load_error(path, msg))?;
+        let batch = interface.camera.shape[0].max(interface.vector.shape[0]);
+        if batch > 1 {
+            return Err(load_error(
+                path,
+                format!(
+                    "fixes the batch at {batch}; export it with a free (named) batch dimension"
+                ),
+            ));
+        }
+        let row_by_row = batch == 1;
         let mut policy = OnnxPolicy {
             session,
             bytes,
             fixed: Vec::new(),
+            row_by_row,
             interface,
             path: path.to_owned(),
             backend,
             stochastic,
             memory: Vec::new(),
-            nonfinite: 0,
             camera_buf: Vec::new(),
             vector_buf: Vec::new(),
             mask_buf: Vec::new(),
@@ -297,11 +311,6 @@ impl OnnxPolicy {
         self.backend
     }
 
-    /// How many NaN or infinite action values were replaced by 0 so far.
-    pub fn nonfinite_count(&self) -> u64 {
-        self.nonfinite
-    }
-
     /// Runs a test inference on zero inputs to read and check the interface constants.
     fn read_constants(&mut self) -> Result<(), PolicyError> {
         // The memory width is known from `recurrent_in`'s shape before the constant is read.
@@ -318,7 +327,7 @@ impl OnnxPolicy {
             ml::DISCRETE_SHAPE,
         ];
         let obs = [Observation::default()];
-        let values = self.run(&obs, &names)?.extras;
+        let values = self.run(&[0], &obs, &names)?.extras;
         let path = self.path.clone();
         let get = |name: &str| -> Result<Vec<f32>, PolicyError> {
             values
@@ -379,8 +388,14 @@ impl OnnxPolicy {
         Ok(())
     }
 
-    /// Runs the model on a batch; `extra` names f32 outputs to return as well.
-    fn run(&mut self, obs: &[Observation], extra: &[&str]) -> Result<RunOutput, PolicyError> {
+    /// Runs the model on a batch; `agents[k]` owns `obs[k]` (its memory is fed); `extra`
+    /// names f32 outputs to return as well.
+    fn run(
+        &mut self,
+        agents: &[usize],
+        obs: &[Observation],
+        extra: &[&str],
+    ) -> Result<RunOutput, PolicyError> {
         let b = obs.len();
         let m = self.interface.memory_size;
         self.camera_buf.clear();
@@ -416,12 +431,13 @@ impl OnnxPolicy {
             ));
         }
         if let Some(port) = &self.interface.recurrent_in {
-            if self.memory.len() < b {
-                self.memory.resize(b, vec![0.0; m]);
+            let most = agents.iter().copied().max().map_or(0, |a| a + 1);
+            if self.memory.len() < most {
+                self.memory.resize(most, vec![0.0; m]);
             }
             self.memory_buf.clear();
-            for mem in &self.memory[..b] {
-                self.memory_buf.extend_from_slice(mem);
+            for &a in agents {
+                self.memory_buf.extend_from_slice(&self.memory[a]);
             }
             inputs.push((
                 Cow::from(port.name.as_str()),
@@ -438,23 +454,26 @@ impl OnnxPolicy {
             (Some(p), true) => p.name.clone(),
             _ => self.interface.det_discrete.name.clone(),
         };
-        let session = match self.fixed.iter().position(|(n, _)| *n == b) {
-            Some(k) => &mut self.fixed[k].1,
+        let k = match self.fixed.iter().position(|(n, _)| *n == b) {
+            Some(k) => k,
             None => {
                 // A copy fixed to this batch size, made once; the free-batch model if not.
                 let fixed = crate::onnx_writer::with_fixed_batch(&self.bytes, b as i64)
-                    .ok()
-                    .zip(ENVIRONMENT.get())
-                    .and_then(|(bytes, env)| new_session(env, &bytes).ok());
-                match fixed {
-                    Some(s) => {
-                        self.fixed.push((b, s));
-                        let k = self.fixed.len() - 1;
-                        &mut self.fixed[k].1
-                    }
-                    None => &mut self.session,
+                    .map_err(|e| e.to_string())
+                    .and_then(|bytes| {
+                        let env = ENVIRONMENT.get().ok_or("backend not initialised")?;
+                        new_session(env, &bytes).map_err(|e| e.to_string())
+                    });
+                if let Err(e) = &fixed {
+                    tracing::warn!(model = %self.path.display(), batch = b, error = %e, "no fixed-batch copy; running the model as written");
                 }
+                self.fixed.push((b, fixed.ok()));
+                self.fixed.len() - 1
             }
+        };
+        let session = match &mut self.fixed[k].1 {
+            Some(s) => s,
+            None => &mut self.session,
         };
         let outputs = session.run(inputs).map_err(backend_err)?;
         let f32s = |name: &str| -> Result<Vec<f32>, PolicyError> {
@@ -522,14 +541,35 @@ impl Policy for OnnxPolicy {
     }
 
     fn act(&mut self, obs: &[Observation], out: &mut Vec<PolicyAction>) -> Result<(), PolicyError> {
+        let agents: Vec<usize> = (0..obs.len()).collect();
+        self.act_for(&agents, obs, out)
+    }
+
+    /// Actions as the model gives them (finite values clamped to -1..1; a NaN or infinity is
+    /// passed on, for the agent core to count and send as 0).
+    fn act_for(
+        &mut self,
+        agents: &[usize],
+        obs: &[Observation],
+        out: &mut Vec<PolicyAction>,
+    ) -> Result<(), PolicyError> {
         out.clear();
         if obs.is_empty() {
             return Ok(());
         }
-        let run = self.run(obs, &[])?;
+        if self.row_by_row && obs.len() > 1 {
+            let mut one = Vec::new();
+            for k in 0..obs.len() {
+                self.act_for(&agents[k..=k], &obs[k..=k], &mut one)?;
+                out.extend_from_slice(&one);
+            }
+            return Ok(());
+        }
+        let run = self.run(agents, obs, &[])?;
         if let Some(mem) = &run.memory {
             let m = self.interface.memory_size;
-            for (slot, new) in self.memory.iter_mut().zip(mem.chunks_exact(m)) {
+            for (&a, new) in agents.iter().zip(mem.chunks_exact(m)) {
+                let slot = &mut self.memory[a];
                 slot.copy_from_slice(new);
                 for v in slot.iter_mut().filter(|v| !v.is_finite()) {
                     *v = 0.0;
@@ -543,14 +583,7 @@ impl Policy for OnnxPolicy {
         {
             let mut continuous = [0.0f32; 3];
             for (dst, &v) in continuous.iter_mut().zip(c) {
-                if v.is_finite() {
-                    *dst = v.clamp(-1.0, 1.0);
-                } else {
-                    if self.nonfinite == 0 {
-                        tracing::warn!(model = %self.path.display(), "the policy produced a NaN or infinite action; sending 0 instead");
-                    }
-                    self.nonfinite += 1;
-                }
+                *dst = if v.is_finite() { v.clamp(-1.0, 1.0) } else { v };
             }
             let d = &run.discrete[2 * i..2 * i + 2];
             out.push(PolicyAction {
@@ -576,7 +609,17 @@ impl OnnxPolicy {
         &mut self,
         obs: &[Observation],
     ) -> Result<(Vec<f32>, Vec<i64>), PolicyError> {
-        let run = self.run(obs, &[])?;
+        if self.row_by_row && obs.len() > 1 {
+            let (mut c, mut d) = (Vec::new(), Vec::new());
+            for (k, o) in obs.iter().enumerate() {
+                let run = self.run(&[k], std::slice::from_ref(o), &[])?;
+                c.extend(run.continuous);
+                d.extend(run.discrete);
+            }
+            return Ok((c, d));
+        }
+        let agents: Vec<usize> = (0..obs.len()).collect();
+        let run = self.run(&agents, obs, &[])?;
         Ok((run.continuous, run.discrete))
     }
 }

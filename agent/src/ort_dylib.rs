@@ -69,12 +69,9 @@ pub fn install(path: &Path) -> Result<(), String> {
     let version = unsafe { CStr::from_ptr(((*base).GetVersionString)()) }
         .to_string_lossy()
         .into_owned();
-    let minor = version
-        .split('.')
-        .nth(1)
-        .and_then(|m| m.parse::<u32>().ok())
-        .unwrap_or(0);
-    if minor < MIN_MINOR {
+    let mut parts = version.split('.').map(|p| p.parse::<u32>().unwrap_or(0));
+    let (major, minor) = (parts.next().unwrap_or(0), parts.next().unwrap_or(0));
+    if major == 1 && minor < MIN_MINOR {
         return Err(format!(
             "{shown} is ONNX Runtime {version}; this build needs 1.{MIN_MINOR} or newer (the vendored {VENDORED_VERSION} works)"
         ));

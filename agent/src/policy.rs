@@ -51,12 +51,21 @@ pub trait Policy: std::fmt::Debug + Send {
     /// One action per observation, in order, written to `out` (cleared first).
     fn act(&mut self, obs: &[Observation], out: &mut Vec<PolicyAction>) -> Result<(), PolicyError>;
 
+    /// Like [`Policy::act`], where `agents[k]` is the drone `obs[k]` belongs to: policies
+    /// with per-drone state (a recurrent memory) keep it by this id, so a batch may hold any
+    /// subset of the drones in any order.
+    fn act_for(
+        &mut self,
+        _agents: &[usize],
+        obs: &[Observation],
+        out: &mut Vec<PolicyAction>,
+    ) -> Result<(), PolicyError> {
+        self.act(obs, out)
+    }
+
     /// Drone `agent`'s episode restarted (respawn, new take-off).
     fn reset(&mut self, _agent: usize) {}
 }
-
-/// The built-in policy names `from_spec` accepts besides ONNX files.
-pub const BUILTIN: [&str; 2] = ["scripted", "random"];
 
 #[cfg(feature = "onnx")]
 /// A policy from its command-line spelling: `scripted`, `random`, or a path to an `.onnx` file

@@ -4,9 +4,11 @@
 //! drones within 200 m. In SITL the simulator *is* the medium ([`SimMedium`]): agents send
 //! `RF_MEM` when they save a location, and the medium applies range, the 3 nearest, loss and
 //! latency, then relays `RF_NBR`. Over a real mesh radio nobody sits in the middle, so
-//! [`UdpMesh`] broadcasts (or multicasts) the drone's position (`RF_POS`) and memory (`RF_MEM`)
-//! every decision, and each receiver gates what it heard by the sender positions carried in
-//! the messages ([`gate`]): the same rule, decided at the receiving end.
+//! [`UdpMesh`] broadcasts (or multicasts) the drone's position (`RF_POS`) every decision, with
+//! its memory (`RF_MEM`) once it has one, and each receiver gates what it heard by the sender
+//! positions carried in the messages ([`gate`]): the same rule, decided at the receiving end.
+//! As in the simulator, a near drone with an empty memory slot still takes one of the three
+//! places; it just delivers nothing.
 //!
 //! Both transports use non-blocking sockets and never wait: a lost or late datagram is simply
 //! not heard this decision, and garbage is counted and dropped.
@@ -48,13 +50,14 @@ pub struct Heard {
     pub from: u8,
     /// Where it was, ENU m.
     pub position: [f32; 3],
-    /// Its memory slot, ENU m.
-    pub memory: [f32; 3],
+    /// Its memory slot, ENU m (None while empty).
+    pub memory: Option<[f32; 3]>,
 }
 
-/// The receiver-side network rule: the memories of the up-to-`k` nearest senders within
-/// `range_m` of `own` (3-D distance), nearest first, ties broken by the lower system id.
-/// A sender heard twice counts once, with its latest message. Pure: values in, values out.
+/// The receiver-side network rule: of the up-to-`k` nearest senders within `range_m` of `own`
+/// (3-D distance, ties broken by the lower system id), the memories of those that have one,
+/// nearest first. A sender heard twice counts once, with its latest message. Pure: values
+/// in, values out.
 pub fn gate(own: [f32; 3], heard: &[Heard], range_m: f32, k: usize) -> Vec<[f32; 3]> {
     let mut latest: BTreeMap<u8, Heard> = BTreeMap::new();
     for h in heard {
@@ -64,14 +67,19 @@ pub fn gate(own: [f32; 3], heard: &[Heard], range_m: f32, k: usize) -> Vec<[f32;
         let d = [p[0] - own[0], p[1] - own[1], p[2] - own[2]];
         d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
     };
-    let mut near: Vec<(f32, u8, [f32; 3])> = latest
+    let mut near: Vec<(f32, u8, Option<[f32; 3]>)> = latest
         .values()
-        .filter(|h| h.position.iter().chain(&h.memory).all(|v| v.is_finite()))
+        .filter(|h| {
+            h.position
+                .iter()
+                .chain(h.memory.iter().flatten())
+                .all(|v| v.is_finite())
+        })
         .map(|h| (dist2(h.position), h.from, h.memory))
         .filter(|(d2, _, _)| *d2 <= range_m * range_m)
         .collect();
     near.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-    near.into_iter().take(k).map(|(_, _, m)| m).collect()
+    near.into_iter().take(k).filter_map(|(_, _, m)| m).collect()
 }
 
 fn encode_into(buf: &mut Vec<u8>, sysid: u8, seq: &mut u8, payload: RadioPayload, time_us: u64) {
@@ -236,18 +244,13 @@ impl UdpMesh {
             send_errors: 0,
         })
     }
-
-    /// The settings.
-    pub fn config(&self) -> &MeshConfig {
-        &self.cfg
-    }
 }
 
 impl RadioTransport for UdpMesh {
     fn receive(&mut self, own_pos: Option<[f32; 3]>, heard: &mut Vec<RadioPayload>) {
         self.heard.clear();
         while let Ok((n, _)) = self.sock.recv_from(&mut self.buf) {
-            // One datagram = one sender's RF_POS and RF_MEM.
+            // One datagram = one sender's RF_POS and, once it has one, its RF_MEM.
             let (mut from, mut pos, mut mem) = (None, None, None);
             frame::decode_datagram(&self.buf[..n], &mut self.stats, |h, m| {
                 match medium::from_message(&m) {
@@ -257,12 +260,12 @@ impl RadioTransport for UdpMesh {
                 }
                 from = u8::try_from(h.system_id).ok();
             });
-            if let (Some(from), Some(position), Some(memory)) = (from, pos, mem) {
+            if let (Some(from), Some(position)) = (from, pos) {
                 if from != self.sysid {
                     self.heard.push(Heard {
                         from,
                         position,
-                        memory,
+                        memory: mem,
                     });
                 }
             }
@@ -282,25 +285,17 @@ impl RadioTransport for UdpMesh {
                 self.memory = Some(*v);
             }
         }
-        // Like the simulator's medium, a drone with an empty memory slot says nothing.
-        let (Some(pos), Some(mem)) = (own_pos, self.memory) else {
+        // The position always goes out, so that a near drone with an empty slot still takes
+        // its place among a receiver's three, as in the simulator's medium.
+        let Some(pos) = own_pos else {
             return;
         };
+        let (id, seq) = (self.sysid, &mut self.seq);
         let mut bytes = Vec::new();
-        encode_into(
-            &mut bytes,
-            self.sysid,
-            &mut self.seq,
-            RadioPayload::Position(pos),
-            time_us,
-        );
-        encode_into(
-            &mut bytes,
-            self.sysid,
-            &mut self.seq,
-            RadioPayload::Memory(mem),
-            time_us,
-        );
+        encode_into(&mut bytes, id, seq, RadioPayload::Position(pos), time_us);
+        if let Some(mem) = self.memory {
+            encode_into(&mut bytes, id, seq, RadioPayload::Memory(mem), time_us);
+        }
         if self.sock.send_to(&bytes, self.cfg.group).is_err() {
             self.send_errors += 1;
         }
@@ -362,7 +357,7 @@ mod tests {
         Heard {
             from,
             position,
-            memory,
+            memory: Some(memory),
         }
     }
 
@@ -401,6 +396,27 @@ mod tests {
     }
 
     #[test]
+    fn a_near_drone_without_a_memory_still_takes_its_place() {
+        let own = [0.0; 3];
+        let silent = |from, x| Heard {
+            from,
+            position: [x, 0.0, 0.0],
+            memory: None,
+        };
+        let heard = [
+            silent(2, 5.0),
+            silent(3, 6.0),
+            h(4, [7.0, 0.0, 0.0], [4.0; 3]),
+            h(5, [8.0, 0.0, 0.0], [5.0; 3]),
+        ];
+        assert_eq!(
+            gate(own, &heard, 200.0, 3),
+            vec![[4.0; 3]],
+            "5 is the fourth nearest"
+        );
+    }
+
+    #[test]
     fn radio_urls() {
         assert_eq!(
             "127.0.0.1:14600".parse(),
@@ -433,7 +449,7 @@ mod tests {
         let mut b = UdpMesh::join(cfg.clone(), 2).expect("join");
         let mut c = UdpMesh::join(cfg, 3).expect("join");
         let (pa, pb, pc) = ([0.0, 0.0, 20.0], [50.0, 0.0, 20.0], [500.0, 0.0, 20.0]);
-        // Nobody says anything until it has a memory.
+        // a has no memory yet: it sends its position only.
         a.send(Some(pa), &[], 0);
         b.send(Some(pb), &[RadioPayload::Memory([1.0, 2.0, 3.0])], 0);
         c.send(Some(pc), &[RadioPayload::Memory([7.0, 8.0, 9.0])], 0);

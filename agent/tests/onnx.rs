@@ -162,7 +162,9 @@ fn action_masks_are_fed_when_the_model_has_them() {
 }
 
 #[test]
-fn a_nan_model_never_produces_a_nan_action() {
+fn a_nan_model_passes_its_nan_on_to_the_core() {
+    // The agent core is the one place actions become MAVLink: it counts a NaN and sends 0
+    // (core::tests::bring_up_sequence_then_flying). The policy does not hide it.
     let dir = tempfile::tempdir().expect("tmp");
     let spec = ModelSpec {
         nan_actions: true,
@@ -170,10 +172,58 @@ fn a_nan_model_never_produces_a_nan_action() {
     };
     let mut p = load(&dir, "nan.onnx", &spec).expect("a NaN model still loads");
     let out = act(&mut p, &observations(3));
-    for a in &out {
-        assert_eq!(a.continuous, [0.0; 3], "NaN is sent as 0");
+    assert!(out.iter().all(|a| a.continuous.iter().all(|v| v.is_nan())));
+    let sp = out[0].setpoint(&reforest_bridge::vocab::CommandScale::PAPER);
+    assert_eq!(
+        (sp.forward_m_s, sp.yaw_rate_rad_s, sp.climb_m_s),
+        (0.0, 0.0, 0.0)
+    );
+}
+
+#[test]
+fn memory_follows_the_drone_whatever_the_batch_holds() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let spec = ModelSpec {
+        memory_size: 8,
+        ..ModelSpec::default()
+    };
+    let obs = observations(2);
+    let mut mixed = load(&dir, "a.onnx", &spec).expect("load");
+    let mut alone = load(&dir, "b.onnx", &spec).expect("load");
+    let mut out = Vec::new();
+    // Drone 1 decides with drone 0, then alone; elsewhere it decides alone twice.
+    mixed.act_for(&[0, 1], &obs, &mut out).expect("act");
+    mixed.act_for(&[1], &obs[1..2], &mut out).expect("act");
+    let second_mixed = out[0];
+    alone.act_for(&[1], &obs[1..2], &mut out).expect("act");
+    alone.act_for(&[1], &obs[1..2], &mut out).expect("act");
+    for (x, y) in second_mixed.continuous.iter().zip(&out[0].continuous) {
+        assert!(
+            (x - y).abs() <= 1e-6,
+            "drone 1 was fed another drone's memory: {x} vs {y}"
+        );
     }
-    assert_eq!(p.nonfinite_count(), 9);
+}
+
+#[test]
+fn a_model_with_batch_one_runs_row_by_row_and_other_fixed_batches_are_refused() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let free = build_model(&ModelSpec::default());
+    let one = reforest_agent::onnx_writer::with_fixed_batch(&free, 1).expect("rewrite");
+    let mut p1 = OnnxPolicy::load(&write(&dir, "one.onnx", &one), Backend::Tract, false)
+        .expect("batch-1 model loads");
+    let mut pf =
+        OnnxPolicy::load(&write(&dir, "free.onnx", &free), Backend::Tract, false).expect("load");
+    let obs = observations(3);
+    let (a, b) = (act(&mut p1, &obs), act(&mut pf, &obs));
+    for (x, y) in a.iter().zip(&b) {
+        for (u, v) in x.continuous.iter().zip(&y.continuous) {
+            assert!((u - v).abs() <= 1e-6);
+        }
+    }
+    let four = reforest_agent::onnx_writer::with_fixed_batch(&free, 4).expect("rewrite");
+    let err = load_err(&dir, "four.onnx", &four);
+    assert!(err.contains("fixes the batch at 4"), "{err}");
 }
 
 #[test]

@@ -7,6 +7,9 @@ use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 
 use crate::vec_env::{VecEnv, VecEnvConfig};
+use reforest_agent::mlagents::{CONTINUOUS_ACTIONS, DISCRETE_BRANCHES};
+use reforest_agent::observation::VECTOR_LEN;
+use reforest_bridge::image::IMAGE_BYTES;
 
 fn value_error(e: impl std::fmt::Display) -> PyErr {
     PyValueError::new_err(e.to_string())
@@ -81,10 +84,10 @@ impl PyVecEnv {
         let n = inner.num_agents();
         Ok(PyVecEnv {
             inner,
-            continuous: vec![0.0; n * 3],
-            discrete: vec![0; n * 2],
-            camera: vec![0.0; n * 256],
-            vector: vec![0.0; n * 30],
+            continuous: vec![0.0; n * CONTINUOUS_ACTIONS],
+            discrete: vec![0; n * DISCRETE_BRANCHES.len()],
+            camera: vec![0.0; n * IMAGE_BYTES],
+            vector: vec![0.0; n * VECTOR_LEN],
             reward: vec![0.0; n],
             terminated: vec![false; n],
             truncated: vec![false; n],

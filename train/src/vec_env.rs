@@ -12,7 +12,7 @@
 //! episode truncates all its drones (`truncated`). The observation returned with a
 //! terminated or truncated flag is already the first of the next episode.
 
-use reforest_agent::core::DECISION_STREAMS;
+use reforest_agent::core::{DECISION_STREAMS, HOME_INTERVAL_US, MSG_HOME_POSITION};
 use reforest_agent::observation::{Observation, ObservationBuilder, VECTOR_LEN};
 use reforest_bridge::Telemetry;
 use reforest_bridge::image::IMAGE_BYTES;
@@ -21,10 +21,6 @@ use reforest_sim::ConfigError;
 use reforest_sim::config::ScenarioConfig;
 use reforest_sim::env::{Action, DroneStep, Env};
 use reforest_sim::vehicle::{Outgoing, Vehicle, View};
-
-/// HOME_POSITION, which the agent asks for once a second.
-const MSG_HOME_POSITION: u32 = 242;
-const HOME_INTERVAL_US: u64 = 1_000_000;
 
 /// What to train on.
 #[derive(Debug, Clone, PartialEq)]
@@ -84,7 +80,7 @@ fn vehicles(n: usize, decision_ms: u64) -> Vec<Vehicle> {
             for id in DECISION_STREAMS {
                 v.set_stream_interval(*id, Some(decision_ms * 1000));
             }
-            v.set_stream_interval(MSG_HOME_POSITION, Some(HOME_INTERVAL_US));
+            v.set_stream_interval(MSG_HOME_POSITION, Some(u64::from(HOME_INTERVAL_US)));
             v
         })
         .collect()

@@ -91,8 +91,8 @@ class Curiosity:
         return r_int / np.sqrt(self.ret_var + 1e-8)
 
     def train(self, camera, vector, rng, minibatch=1024):
+        """Fits the predictor to these observations (statistics already observed)."""
         f = np.asarray(features(jnp.asarray(camera), jnp.asarray(vector)))
-        self.observe_stats(f)
         x = self._norm(f)
         idx = rng.permutation(len(x))
         loss = 0.0

@@ -109,6 +109,9 @@ def train(cfg: Config, log=print):
     agent-step, drops per 1000 agent-steps, losses, throughput."""
     from .vec_env import VecEnv
 
+    if cfg.rollout * cfg.worlds * cfg.drones < cfg.minibatch:
+        raise ValueError(f"a rollout of {cfg.rollout} steps x {cfg.worlds * cfg.drones} agents is "
+                         f"smaller than one minibatch of {cfg.minibatch}")
     env = VecEnv(seeds=cfg.seeds, worlds=cfg.worlds, drones=cfg.drones,
                  difficulty=cfg.difficulty, communication=cfg.communication,
                  episode_steps=cfg.episode_steps)
@@ -162,9 +165,8 @@ def train(cfg: Config, log=print):
         if cur is not None:
             nc = buf["next_camera"].reshape(T * n, 1, 16, 16)
             nv = buf["next_vector"].reshape(T * n, 30)
-            if steps == 0:
-                # Seed the running statistics before the first rewards are computed.
-                cur.observe_stats(np.asarray(curiosity_features(jnp.asarray(nc), jnp.asarray(nv))))
+            # The running statistics take this rollout before its rewards are computed.
+            cur.observe_stats(np.asarray(curiosity_features(jnp.asarray(nc), jnp.asarray(nv))))
             r_int = cur.normalise(cur.reward(nc, nv)).reshape(T, n)
             intrinsic = float(r_int.mean())
             rewards = cfg.extrinsic * rewards + cfg.curiosity * r_int

@@ -347,6 +347,22 @@ mod tests {
         trunc: Vec<bool>,
     }
 
+    impl Bufs {
+        /// One step of `env` into these buffers.
+        fn step(&mut self, env: &mut VecEnv, cont: &[f32], disc: &[i64]) {
+            env.step(
+                cont,
+                disc,
+                &mut self.camera,
+                &mut self.vector,
+                &mut self.reward,
+                &mut self.term,
+                &mut self.trunc,
+            )
+            .expect("step");
+        }
+    }
+
     fn bufs(n: usize) -> Bufs {
         Bufs {
             camera: vec![0.0; n * IMAGE_BYTES],
@@ -363,16 +379,7 @@ mod tests {
         let disc = vec![0i64; 2 * n];
         let mut hashes = Vec::new();
         for _ in 0..steps {
-            env.step(
-                &cont,
-                &disc,
-                &mut b.camera,
-                &mut b.vector,
-                &mut b.reward,
-                &mut b.term,
-                &mut b.trunc,
-            )
-            .expect("step");
+            b.step(env, &cont, &disc);
             let mut h = 0u64;
             for v in b.vector.iter().chain(&b.camera).chain(&b.reward) {
                 h = h.rotate_left(5) ^ u64::from(v.to_bits());
@@ -446,16 +453,7 @@ mod tests {
         let disc: Vec<i64> = (0..n).flat_map(|_| [0, 1]).collect(); // save every step
         let cont: Vec<f32> = (0..n).flat_map(|_| [0.0, 0.0, 1.0]).collect();
         for _ in 0..20 {
-            env.step(
-                &cont,
-                &disc,
-                &mut b.camera,
-                &mut b.vector,
-                &mut b.reward,
-                &mut b.term,
-                &mut b.trunc,
-            )
-            .expect("step");
+            b.step(&mut env, &cont, &disc);
         }
         for k in 0..n {
             assert_eq!(&b.vector[k * 30 + 27..k * 30 + 30], &[0.0; 3]);
@@ -464,16 +462,7 @@ mod tests {
         let mut env = VecEnv::new(small()).expect("valid");
         env.reset(&mut b.camera, &mut b.vector).expect("reset");
         for _ in 0..20 {
-            env.step(
-                &cont,
-                &disc,
-                &mut b.camera,
-                &mut b.vector,
-                &mut b.reward,
-                &mut b.term,
-                &mut b.trunc,
-            )
-            .expect("step");
+            b.step(&mut env, &cont, &disc);
         }
         assert!((0..n).any(|k| b.vector[k * 30 + 27..k * 30 + 30] != [0.0; 3]));
     }
@@ -513,16 +502,7 @@ mod tests {
                 disc[2 * k] = i64::from(a.drop_seed);
                 disc[2 * k + 1] = i64::from(a.save_location);
             }
-            env.step(
-                &cont,
-                &disc,
-                &mut b.camera,
-                &mut b.vector,
-                &mut b.reward,
-                &mut b.term,
-                &mut b.trunc,
-            )
-            .expect("step");
+            b.step(&mut env, &cont, &disc);
             best = b.reward.iter().copied().fold(best, f32::max);
         }
         let planted: f64 = env.counters()[0]

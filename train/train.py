@@ -57,12 +57,20 @@ def main():
     ap.add_argument("--seed", type=int, default=1, help="training seed (network init, sampling)")
     ap.add_argument("--worlds", type=int, default=4, help="worlds stepped side by side")
     ap.add_argument("--episode-steps", type=int, default=5000)
+    ap.add_argument("--bc-steps", type=int, default=0,
+                    help="warm start: clone the scripted baseline over this many env steps first")
+    ap.add_argument("--critic-warmup", type=int, default=0,
+                    help="updates that train only the value head first (use with --bc-steps)")
+    ap.add_argument("--lr", type=float, default=3e-4)
+    ap.add_argument("--gamma", type=float, default=0.99,
+                    help="discount; 0.99 sees about 10 s ahead at 10 decisions a second")
     ap.add_argument("--curiosity", type=float, default=0.1,
                     help="strength of the curiosity (RND) reward beside 0.9 extrinsic; 0 = off")
     args = ap.parse_args()
 
     cfg = ppo.Config(total_steps=args.steps, seed=args.seed, worlds=args.worlds,
-                     episode_steps=args.episode_steps, curiosity=args.curiosity,
+                     episode_steps=args.episode_steps, curiosity=args.curiosity, bc_steps=args.bc_steps,
+                     critic_warmup=args.critic_warmup, lr=args.lr, gamma=args.gamma,
                      **EXPERIMENTS[args.experiment])
     t0 = time.time()
     params, rows = ppo.train(cfg)

@@ -159,6 +159,41 @@ impl PyVecEnv {
         write(py, &truncated, &tr, "truncated")
     }
 
+    /// The scripted baseline's actions for the current observations (the last `reset` or
+    /// `step`): writes continuous (N*3 f32, -1..1) and discrete (N*2 i64). A teacher for
+    /// behaviour cloning.
+    fn scripted_actions(
+        &self,
+        py: Python<'_>,
+        continuous: PyBuffer<f32>,
+        discrete: PyBuffer<i64>,
+    ) -> PyResult<()> {
+        use reforest_agent::observation::Observation;
+        use reforest_agent::policy::{Policy, ScriptedPolicy};
+        let n = self.inner.num_agents();
+        let obs: Vec<Observation> = (0..n)
+            .map(|k| {
+                let mut o = Observation::default();
+                o.camera
+                    .copy_from_slice(&self.camera[k * IMAGE_BYTES..(k + 1) * IMAGE_BYTES]);
+                o.vector
+                    .copy_from_slice(&self.vector[k * VECTOR_LEN..(k + 1) * VECTOR_LEN]);
+                o
+            })
+            .collect();
+        let mut acts = Vec::new();
+        ScriptedPolicy::default()
+            .act(&obs, &mut acts)
+            .map_err(value_error)?;
+        let c: Vec<f32> = acts.iter().flat_map(|a| a.continuous).collect();
+        let d: Vec<i64> = acts
+            .iter()
+            .flat_map(|a| [i64::from(a.drop_seed), i64::from(a.save_location)])
+            .collect();
+        write(py, &continuous, &c, "continuous")?;
+        write(py, &discrete, &d, "discrete")
+    }
+
     /// Per world, per drone: the paper's counters as dicts.
     fn counters(&self, py: Python<'_>) -> PyResult<Vec<Vec<PyObject>>> {
         self.inner

@@ -4,7 +4,8 @@ The graph is network.py's, op for op: AveragePool(2) -> Flatten -> Gemm -> Relu,
 obs_1, two Gemm/Relu, then the heads. Outputs: deterministic_continuous_actions =
 clip(mu,-3,3)/3; continuous_actions = clip(mu + std * N(0,1), -3, 3)/3 (the RandomNormalLike
 node's name ends in "Like": tract picks that op by node name); deterministic_discrete_actions
-and discrete_actions = the arg-max per branch (int64); and the four constants.
+= the arg-max per branch (int64); discrete_actions = a sample per branch (Gumbel-max, through
+a RandomUniformLike node); and the four constants.
 """
 
 from __future__ import annotations
@@ -53,15 +54,21 @@ def to_onnx(params, path, producer="reforest-train"):
     sample = node("Add", [mu, scaled], "sample")
     node("Div", [node("Clip", [sample, lo, hi], "sample_clipped"), three], "continuous_actions")
 
-    branches = []
-    for i in range(2):
-        s = const(f"b{i}.start", np.array([2 * i], np.int64))
-        e = const(f"b{i}.end", np.array([2 * i + 2], np.int64))
-        a = const(f"b{i}.axes", np.array([1], np.int64))
-        sl = node("Slice", [logits, s, e, a], f"branch{i}")
-        branches.append(node("ArgMax", [sl], f"branch{i}_argmax", axis=1, keepdims=1))
-    node("Concat", branches, "deterministic_discrete_actions", axis=1)
-    node("Identity", ["deterministic_discrete_actions"], "discrete_actions")
+    # Sampled discrete actions by the Gumbel-max trick: argmax(logits - log(-log(U))).
+    uniform = node("RandomUniformLike", [logits], "gumbel_u", name="gumbel_RandomUniformLike",
+                   low=1e-6, high=1.0 - 1e-6)
+    gumbel = node("Neg", [node("Log", [node("Neg", [node("Log", [uniform], "log_u")], "neg_log_u")],
+                                "log_neg_log_u")], "gumbel")
+    perturbed = node("Add", [logits, gumbel], "logits_sampled")
+    for out, source in (("deterministic_discrete_actions", logits), ("discrete_actions", perturbed)):
+        branches = []
+        for i in range(2):
+            s = const(f"{out}.b{i}.start", np.array([2 * i], np.int64))
+            e = const(f"{out}.b{i}.end", np.array([2 * i + 2], np.int64))
+            a = const(f"{out}.b{i}.axes", np.array([1], np.int64))
+            sl = node("Slice", [source, s, e, a], f"{out}_branch{i}")
+            branches.append(node("ArgMax", [sl], f"{out}_branch{i}_argmax", axis=1, keepdims=1))
+        node("Concat", branches, out, axis=1)
 
     constants = {
         "version_number": np.array([3.0], np.float32),

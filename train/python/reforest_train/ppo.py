@@ -38,6 +38,9 @@ class Config:
     hidden: int = 128                  # the paper's hidden_units, 2 layers
     seed: int = 1
     curiosity: float = 0.1             # the paper's curiosity strength (0 = off)
+    bc_steps: int = 0                  # env steps of scripted-baseline data to clone first (0 = off)
+    bc_epochs: int = 4
+    critic_warmup: int = 0             # updates that train only the value head (after cloning)
     extrinsic: float = 0.9             # the paper's extrinsic strength
 
 
@@ -71,7 +74,7 @@ def act(params, key, camera, vector):
 
 
 def make_update(cfg: Config, tx):
-    def loss_fn(params, b):
+    def loss_fn(params, b, pg_coef):
         mu, logits, value = network.forward(params, b["camera"], b["vector"])
         lp = _log_prob(params, mu, logits, b["u"], b["d"])
         ratio = jnp.exp(lp - b["logp"])
@@ -79,11 +82,11 @@ def make_update(cfg: Config, tx):
         pg = -jnp.minimum(ratio * adv, jnp.clip(ratio, 1 - cfg.clip, 1 + cfg.clip) * adv).mean()
         v = 0.5 * ((value - b["ret"]) ** 2).mean()
         ent = _entropy(params, logits).mean()
-        return pg + cfg.value_coef * v - cfg.entropy * ent, (pg, v, ent)
+        return pg_coef * (pg - cfg.entropy * ent) + cfg.value_coef * v, (pg, v, ent)
 
     @jax.jit
-    def update(params, opt_state, b):
-        (loss, aux), grads = jax.value_and_grad(loss_fn, has_aux=True)(params, b)
+    def update(params, opt_state, b, pg_coef=1.0):
+        (loss, aux), grads = jax.value_and_grad(loss_fn, has_aux=True)(params, b, pg_coef)
         updates, opt_state = tx.update(grads, opt_state, params)
         return optax.apply_updates(params, updates), opt_state, loss, aux
 
@@ -119,6 +122,11 @@ def train(cfg: Config, log=print):
     key = jax.random.PRNGKey(cfg.seed)
     key, k = jax.random.split(key)
     params = network.init(k, cfg.hidden)
+    if cfg.bc_steps > 0:
+        from . import bc
+        params = bc.fit(params, bc.collect(env, cfg.bc_steps), epochs=cfg.bc_epochs,
+                        minibatch=cfg.minibatch, seed=cfg.seed, log=log)
+        params["log_std"] = jnp.full((3,), -1.0, jnp.float32)  # explore near the teacher
     tx = optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), optax.adam(cfg.lr))
     opt_state = tx.init(params)
     update = make_update(cfg, tx)
@@ -183,7 +191,9 @@ def train(cfg: Config, log=print):
             for s in range(0, T * n - cfg.minibatch + 1, cfg.minibatch):
                 mb = {k2: jnp.asarray(flat[k2][idx[s:s + cfg.minibatch]])
                       for k2 in ("camera", "vector", "u", "d", "logp", "adv", "ret")}
-                params, opt_state, loss, (pg, v, ent) = update(params, opt_state, mb)
+                warm = len(rows) < cfg.critic_warmup
+                params, opt_state, loss, (pg, v, ent) = update(params, opt_state, mb,
+                                                               0.0 if warm else 1.0)
         steps += T * n
         elapsed = time.time() - t0
         row = {

@@ -51,6 +51,13 @@ class VecEnv:
         return (self.camera.copy(), self.vector.copy(), self.reward.copy(),
                 self.terminated.astype(bool), self.truncated.astype(bool))
 
+    def scripted_actions(self):
+        """The scripted baseline's (continuous [N,3], discrete [N,2]) for the current observations."""
+        c = np.zeros((self.num_agents, 3), np.float32)
+        d = np.zeros((self.num_agents, 2), np.int64)
+        self._env.scripted_actions(c, d)
+        return c, d
+
     def seed_of(self, world):
         return self._env.seed_of(world)
 

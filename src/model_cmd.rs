@@ -27,8 +27,8 @@ pub struct PolicyArgs {
     #[arg(long, default_value = "tract", value_parser = parse_backend)]
     pub backend: Backend,
     /// Take the model's sampled outputs (`continuous_actions`, `discrete_actions`) instead of
-    /// the deterministic ones (ONNX only). Models exported by train/ sample the continuous
-    /// actions; their `discrete_actions` is the arg-max, as the deterministic output is.
+    /// the deterministic ones (ONNX only). Policies trained by train/ sample both, and need
+    /// it: a rare drop is never the deterministic arg-max.
     #[arg(long)]
     pub stochastic: bool,
 }

@@ -59,31 +59,27 @@ pub struct Tensor {
 impl Tensor {
     /// A float tensor.
     pub fn f32(name: &str, dims: &[i64], values: &[f32]) -> Tensor {
-        assert_eq!(
-            dims.iter().product::<i64>() as usize,
-            values.len(),
-            "{name}: dims vs data"
-        );
-        Tensor {
-            name: name.into(),
-            dims: dims.to_vec(),
-            dtype: DType::F32,
-            raw: values.iter().flat_map(|v| v.to_le_bytes()).collect(),
-        }
+        let raw = values.iter().flat_map(|v| v.to_le_bytes()).collect();
+        Tensor::from_le_bytes(name, dims, DType::F32, values.len(), raw)
     }
 
     /// A 64-bit integer tensor.
     pub fn i64(name: &str, dims: &[i64], values: &[i64]) -> Tensor {
+        let raw = values.iter().flat_map(|v| v.to_le_bytes()).collect();
+        Tensor::from_le_bytes(name, dims, DType::I64, values.len(), raw)
+    }
+
+    fn from_le_bytes(name: &str, dims: &[i64], dtype: DType, count: usize, raw: Vec<u8>) -> Tensor {
         assert_eq!(
             dims.iter().product::<i64>() as usize,
-            values.len(),
+            count,
             "{name}: dims vs data"
         );
         Tensor {
             name: name.into(),
             dims: dims.to_vec(),
-            dtype: DType::I64,
-            raw: values.iter().flat_map(|v| v.to_le_bytes()).collect(),
+            dtype,
+            raw,
         }
     }
 }

@@ -59,6 +59,12 @@ def main():
     ap.add_argument("--episode-steps", type=int, default=5000)
     ap.add_argument("--bc-steps", type=int, default=0,
                     help="warm start: clone the scripted baseline over this many env steps first")
+    ap.add_argument("--bc-epochs", type=int, default=8, help="passes over the cloning data")
+    ap.add_argument("--kickstart", type=float, default=0.0,
+                    help="weight of imitating the scripted teacher on visited states inside the "
+                         "PPO loss, fading to 0 by --kickstart-until (Schmitt et al. 2018)")
+    ap.add_argument("--kickstart-until", type=float, default=0.5,
+                    help="fraction of the run at which the kickstart weight reaches 0")
     ap.add_argument("--critic-warmup", type=int, default=0,
                     help="updates that train only the value head first (use with --bc-steps)")
     ap.add_argument("--lr", type=float, default=3e-4)
@@ -70,6 +76,8 @@ def main():
 
     cfg = ppo.Config(total_steps=args.steps, seed=args.seed, worlds=args.worlds,
                      episode_steps=args.episode_steps, curiosity=args.curiosity, bc_steps=args.bc_steps,
+                     bc_epochs=args.bc_epochs, kickstart=args.kickstart,
+                     kickstart_until=args.kickstart_until,
                      critic_warmup=args.critic_warmup, lr=args.lr, gamma=args.gamma,
                      **EXPERIMENTS[args.experiment])
     t0 = time.time()

@@ -30,21 +30,45 @@ def collect(env, steps):
     return cat(cams), cat(vecs), cat(conts), cat(discs)
 
 
-def fit(params, data, epochs=4, minibatch=1024, lr=1e-3, seed=0, log=print):
+def yes_weights(disc):
+    """Per branch, the weight of a "do it" sample: the square root of the branch's no/yes
+    ratio in `disc` [N,2]."""
+    yes = np.maximum(disc.sum(axis=0), 1)
+    return np.sqrt((len(disc) - yes) / yes).astype(np.float32)
+
+
+def imitation_loss(mu, logits, cont, disc, w_yes):
+    """Squared error of mu to the teacher's continuous action (in ML-Agents' pre-clip units,
+    3 x action) plus the yes-weighted cross-entropy of each discrete branch."""
+    mse = ((mu - 3.0 * cont) ** 2).mean()
+    ce = 0.0
+    for i, (lo, hi) in enumerate(((0, 2), (2, 4))):
+        lp = jax.nn.log_softmax(logits[:, lo:hi])
+        w = jnp.where(disc[:, i] == 1, w_yes[i], 1.0)
+        ce = ce - (w * jnp.take_along_axis(lp, disc[:, i:i + 1], 1)[:, 0]).sum() / w.sum()
+    return mse + ce
+
+
+def fit(params, data, epochs=4, minibatch=1024, lr=1e-3, seed=0, pos_weight=None, log=print):
     """Fits mu to the teacher's continuous actions (as ML-Agents' pre-clip units, 3 x action)
-    and the logits to its discrete choices."""
+    and the logits to its discrete choices.
+
+    A drop is about one step in 700 of the teacher's, so an unweighted loss learns "never
+    drop". Each branch's "do it" samples weigh `pos_weight` (default: the square root of the
+    branch's no/yes ratio), which makes the rare decision worth learning without moving the
+    boundary as far as full balancing would."""
     camera, vector, cont, disc = data
+    if pos_weight is None:
+        pos_weight = yes_weights(disc)
+    w_yes = jnp.asarray(np.broadcast_to(np.asarray(pos_weight, np.float32), (2,)))
+    log(f"behaviour cloning: {len(disc)} samples, {int(disc[:, 0].sum())} drops, "
+        f"{int(disc[:, 1].sum())} saves; yes-weights {np.round(np.asarray(w_yes), 1).tolist()}")
     tx = optax.adam(lr)
     opt = tx.init(params)
 
     def loss_fn(p, cam, vec, c, d):
         mu, logits, _ = network.forward(p, cam, vec)
-        mse = ((mu - 3.0 * c) ** 2).mean()
-        ce = 0.0
-        for i, (lo, hi) in enumerate(((0, 2), (2, 4))):
-            lp = jax.nn.log_softmax(logits[:, lo:hi])
-            ce = ce - jnp.take_along_axis(lp, d[:, i:i + 1], 1).mean()
-        return mse + ce
+        return imitation_loss(mu, logits, c, d, w_yes)
 
     @jax.jit
     def step(p, o, cam, vec, c, d):

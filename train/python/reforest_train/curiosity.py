@@ -17,7 +17,7 @@ import optax
 
 from . import network
 
-FEATURES = network.CAMERA_FEATURES + 30
+FEATURES = network.CAMERA_PIXELS // 4 + 30
 
 
 def _mlp(key, sizes):
@@ -35,7 +35,7 @@ def _apply(layers, x):
 
 
 def features(camera, vector):
-    return jnp.concatenate([network.pool(camera), vector], axis=1)
+    return jnp.concatenate([network.pool(camera, 2), vector], axis=1)
 
 
 class Curiosity:

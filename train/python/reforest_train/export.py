@@ -1,6 +1,7 @@
 """ONNX export in Unity ML-Agents' interface (DESIGN.md section 5), built with onnx.helper.
 
-The graph is network.py's, op for op: AveragePool(2) -> Flatten -> Gemm -> Relu, Concat with
+The graph is network.py's, op for op: [AveragePool(2) when the network pools] -> Flatten ->
+Gemm -> Relu, Concat with
 obs_1, two Gemm/Relu, then the heads. Outputs: deterministic_continuous_actions =
 clip(mu,-3,3)/3; continuous_actions = clip(mu + std * N(0,1), -3, 3)/3 (the RandomNormalLike
 node's name ends in "Like": tract picks that op by node name); deterministic_discrete_actions
@@ -13,6 +14,8 @@ from __future__ import annotations
 import numpy as np
 import onnx
 from onnx import TensorProto, helper, numpy_helper
+
+from . import network
 
 OPSET = 13
 
@@ -35,7 +38,9 @@ def to_onnx(params, path, producer="reforest-train"):
         b = const(f"{layer}.b", p[layer]["b"].astype(np.float32))
         return node("Gemm", [x, w, b], out)
 
-    pooled = node("AveragePool", ["obs_0"], "cam_pool", kernel_shape=[2, 2], strides=[2, 2])
+    k = network.camera_pool(params)
+    pooled = "obs_0" if k == 1 else node("AveragePool", ["obs_0"], "cam_pool", kernel_shape=[k, k],
+                                         strides=[k, k])
     flat = node("Flatten", [pooled], "cam_flat", axis=1)
     cam = node("Relu", [dense(flat, "cam", "cam_pre")], "cam_feat")
     x = node("Concat", [cam, "obs_1"], "trunk_in", axis=1)

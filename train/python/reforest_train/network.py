@@ -14,7 +14,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-CAMERA_FEATURES = 64  # 8 x 8 after the pool
+CAMERA_PIXELS = 256  # 16 x 16
 
 
 def _dense(key, fan_in, fan_out, scale=1.0):
@@ -36,10 +36,12 @@ def _rare_actions(layer):
     return layer
 
 
-def init(key, hidden=128):
+def init(key, hidden=128, camera_pool=2):
+    """camera_pool: 2 averages 2x2 blocks of the camera first; 1 keeps every pixel (tried for
+    cloning the scripted pilot's per-pixel tests: no better, and slower)."""
     ks = jax.random.split(key, 6)
     return {
-        "cam": _dense(ks[0], CAMERA_FEATURES, 64, jnp.sqrt(2.0)),
+        "cam": _dense(ks[0], CAMERA_PIXELS // camera_pool ** 2, 64, jnp.sqrt(2.0)),
         "h1": _dense(ks[1], 64 + 30, hidden, jnp.sqrt(2.0)),
         "h2": _dense(ks[2], hidden, hidden, jnp.sqrt(2.0)),
         "mu": _dense(ks[3], hidden, 3, 0.01),
@@ -49,15 +51,21 @@ def init(key, hidden=128):
     }
 
 
-def pool(camera):
-    """[B,1,16,16] -> [B,64]: 2x2 average pooling, then row-major flatten (as ONNX does)."""
-    b = camera.shape[0]
-    x = camera.reshape(b, 8, 2, 8, 2).mean(axis=(2, 4))
-    return x.reshape(b, CAMERA_FEATURES)
+def camera_pool(params):
+    """The pooling factor the camera layer was built for, read from its weights' shape."""
+    return {CAMERA_PIXELS: 1, CAMERA_PIXELS // 4: 2}[params["cam"]["w"].shape[0]]
+
+
+def pool(camera, k):
+    """[B,1,16,16] -> [B,256/k^2]: k x k average pooling, then row-major flatten (as ONNX does)."""
+    b, side = camera.shape[0], 16 // k
+    x = camera.reshape(b, side, k, side, k).mean(axis=(2, 4))
+    return x.reshape(b, side * side)
 
 
 def trunk(params, camera, vector):
-    c = jax.nn.relu(pool(camera) @ params["cam"]["w"] + params["cam"]["b"])
+    x = pool(camera, camera_pool(params))
+    c = jax.nn.relu(x @ params["cam"]["w"] + params["cam"]["b"])
     x = jnp.concatenate([c, vector], axis=1)
     x = jax.nn.relu(x @ params["h1"]["w"] + params["h1"]["b"])
     return jax.nn.relu(x @ params["h2"]["w"] + params["h2"]["b"])

@@ -39,8 +39,10 @@ class Config:
     seed: int = 1
     curiosity: float = 0.1             # the paper's curiosity strength (0 = off)
     bc_steps: int = 0                  # env steps of scripted-baseline data to clone first (0 = off)
-    bc_epochs: int = 4
+    bc_epochs: int = 8
     critic_warmup: int = 0             # updates that train only the value head (after cloning)
+    kickstart: float = 0.0             # weight of the teacher-imitation term in the PPO loss ...
+    kickstart_until: float = 0.5       # ... fading linearly to 0 at this fraction of the run
     extrinsic: float = 0.9             # the paper's extrinsic strength
 
 
@@ -74,7 +76,9 @@ def act(params, key, camera, vector):
 
 
 def make_update(cfg: Config, tx):
-    def loss_fn(params, b, pg_coef):
+    from .bc import imitation_loss
+
+    def loss_fn(params, b, pg_coef, kick_coef, w_yes):
         mu, logits, value = network.forward(params, b["camera"], b["vector"])
         lp = _log_prob(params, mu, logits, b["u"], b["d"])
         ratio = jnp.exp(lp - b["logp"])
@@ -82,11 +86,17 @@ def make_update(cfg: Config, tx):
         pg = -jnp.minimum(ratio * adv, jnp.clip(ratio, 1 - cfg.clip, 1 + cfg.clip) * adv).mean()
         v = 0.5 * ((value - b["ret"]) ** 2).mean()
         ent = _entropy(params, logits).mean()
-        return pg_coef * (pg - cfg.entropy * ent) + cfg.value_coef * v, (pg, v, ent)
+        # Kickstarting (Schmitt et al., 2018): imitate the scripted teacher on the states this
+        # policy visits, with a weight that fades out, so PPO improves on the teacher instead
+        # of first forgetting it.
+        kick = imitation_loss(mu, logits, b["teacher_u"], b["teacher_d"], w_yes)
+        loss = pg_coef * (pg - cfg.entropy * ent) + cfg.value_coef * v + kick_coef * kick
+        return loss, (pg, v, ent)
 
     @jax.jit
-    def update(params, opt_state, b, pg_coef=1.0):
-        (loss, aux), grads = jax.value_and_grad(loss_fn, has_aux=True)(params, b, pg_coef)
+    def update(params, opt_state, b, pg_coef=1.0, kick_coef=0.0, w_yes=jnp.ones(2)):
+        (loss, aux), grads = jax.value_and_grad(loss_fn, has_aux=True)(params, b, pg_coef,
+                                                                       kick_coef, w_yes)
         updates, opt_state = tx.update(grads, opt_state, params)
         return optax.apply_updates(params, updates), opt_state, loss, aux
 
@@ -122,10 +132,14 @@ def train(cfg: Config, log=print):
     key = jax.random.PRNGKey(cfg.seed)
     key, k = jax.random.split(key)
     params = network.init(k, cfg.hidden)
+    w_yes = jnp.ones(2)
     if cfg.bc_steps > 0:
         from . import bc
-        params = bc.fit(params, bc.collect(env, cfg.bc_steps), epochs=cfg.bc_epochs,
-                        minibatch=cfg.minibatch, seed=cfg.seed, log=log)
+        data = bc.collect(env, cfg.bc_steps)
+        w_yes = jnp.asarray(bc.yes_weights(data[3]))
+        params = bc.fit(params, data, epochs=cfg.bc_epochs, minibatch=cfg.minibatch,
+                        seed=cfg.seed, log=log)
+        del data
         params["log_std"] = jnp.full((3,), -1.0, jnp.float32)  # explore near the teacher
     tx = optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), optax.adam(cfg.lr))
     opt_state = tx.init(params)
@@ -141,6 +155,8 @@ def train(cfg: Config, log=print):
         "vector": np.zeros((T, n, 30), np.float32),
         "u": np.zeros((T, n, 3), np.float32),
         "d": np.zeros((T, n, 2), np.int32),
+        "teacher_u": np.zeros((T, n, 3), np.float32),
+        "teacher_d": np.zeros((T, n, 2), np.int32),
         "logp": np.zeros((T, n), np.float32),
         "value": np.zeros((T, n), np.float32),
         "reward": np.zeros((T, n), np.float32),
@@ -160,6 +176,8 @@ def train(cfg: Config, log=print):
             u, d = np.asarray(u), np.asarray(d)
             buf["camera"][t], buf["vector"][t] = camera, vector
             buf["u"][t], buf["d"][t] = u, d
+            if cfg.kickstart > 0:
+                buf["teacher_u"][t], buf["teacher_d"][t] = env.scripted_actions()
             buf["logp"][t], buf["value"][t] = np.asarray(logp), np.asarray(value)
             had_seed = vector[:, 25] > 0.5
             camera, vector, reward, term, trunc = env.step(np.clip(u, -3, 3) / 3, d)
@@ -186,14 +204,17 @@ def train(cfg: Config, log=print):
                 if not k2.startswith("next_")}
         flat["adv"], flat["ret"] = adv.reshape(-1), ret.reshape(-1)
         t_upd = time.time()
+        fade = max(0.0, 1.0 - steps / max(cfg.kickstart_until * cfg.total_steps, 1.0))
+        kick_coef = cfg.kickstart * fade
         for _ in range(cfg.epochs):
             idx = rng.permutation(T * n)
             for s in range(0, T * n - cfg.minibatch + 1, cfg.minibatch):
                 mb = {k2: jnp.asarray(flat[k2][idx[s:s + cfg.minibatch]])
-                      for k2 in ("camera", "vector", "u", "d", "logp", "adv", "ret")}
+                      for k2 in ("camera", "vector", "u", "d", "logp", "adv", "ret",
+                                 "teacher_u", "teacher_d")}
                 warm = len(rows) < cfg.critic_warmup
-                params, opt_state, loss, (pg, v, ent) = update(params, opt_state, mb,
-                                                               0.0 if warm else 1.0)
+                params, opt_state, loss, (pg, v, ent) = update(
+                    params, opt_state, mb, 0.0 if warm else 1.0, kick_coef, w_yes)
         steps += T * n
         elapsed = time.time() - t0
         row = {
@@ -201,7 +222,7 @@ def train(cfg: Config, log=print):
             "reward_per_step": raw_reward / (T * n),
             "drops_per_1000": 1000.0 * drops / (T * n),
             "policy_loss": float(pg), "value_loss": float(v), "entropy": float(ent),
-            "intrinsic": intrinsic,
+            "intrinsic": intrinsic, "kickstart": kick_coef,
             "rollout_s": t_upd - t_roll, "update_s": time.time() - t_upd,
             "agent_steps_per_s": steps / elapsed,
         }

@@ -20,6 +20,11 @@ use crate::world::Station;
 /// `tan(CAMERA_FOV_DEG / 2)` = tan(60 degrees) = sqrt(3).
 const TAN_HALF_FOV: f64 = 1.732_050_807_568_877_2;
 
+/// Half the side of the square of ground the camera sees from `agl_m` above it, m.
+pub fn footprint_half_width_m(agl_m: f64) -> f64 {
+    agl_m.max(CAMERA_MIN_HEIGHT_M) * TAN_HALF_FOV
+}
+
 /// Pixels per image side.
 pub const CAMERA_PX: usize = 16;
 /// Full field of view across the image side, degrees.
@@ -127,8 +132,7 @@ impl GroundTexture {
     /// Renders the frame of a drone at `pos_enu_m` with NED yaw `yaw_rad` (0 = north,
     /// clockwise positive) above ground at height `ground_m`.
     pub fn render(&self, pos_enu_m: &Vector3<f64>, yaw_rad: f64, ground_m: f64, out: &mut Frame) {
-        let h = (pos_enu_m.z - ground_m).max(CAMERA_MIN_HEIGHT_M);
-        let half_width_m = h * TAN_HALF_FOV;
+        let half_width_m = footprint_half_width_m(pos_enu_m.z - ground_m);
         let pixel_m = 2.0 * half_width_m / CAMERA_PX as f64;
         let mut level = 0;
         while level + 1 < self.levels.len() && self.cell_m * f64::from(2u32 << level) <= pixel_m {

@@ -14,6 +14,7 @@ use reforest_bridge::time::SimDuration;
 
 use crate::camera::{CAMERA_PX, Frame};
 use crate::config::{ConfigError, ScenarioConfig};
+use crate::coverage::Coverage;
 use crate::flight::{self, Command, FlightLimits, FlightOutcome, FlightState};
 use crate::hash::{Fnv1a, sub_seed};
 use crate::radio::{Message, RadioMedium};
@@ -33,6 +34,10 @@ pub const FORCED_DESCENT_M_S: f64 = 1.0;
 pub const SPAWN_RING_M: f64 = 3.0;
 
 const STREAM_RADIO: u64 = 16;
+
+/// The explored area samples every camera footprint once in this many decision steps
+/// (0.5 s: at most a few metres flown, under a coverage cell, and a fifth of the cost).
+pub const COVERAGE_EVERY_STEPS: u64 = 5;
 
 /// One drone's decision: the paper's three continuous and two discrete actions.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -207,6 +212,7 @@ pub struct Env {
     inboxes: Vec<Vec<Message>>,
     radio: RadioMedium,
     drops: Vec<DropRecord>,
+    coverage: Coverage,
     step: u64,
     time: SimTime,
     positions: Vec<Vector3<f64>>,
@@ -247,6 +253,7 @@ impl Env {
             inboxes: vec![Vec::new(); n],
             radio: RadioMedium::new(cfg.radio.clone(), sub_seed(world.seed, STREAM_RADIO)),
             drops: Vec::new(),
+            coverage: Coverage::new(),
             step: 0,
             time: SimTime::ZERO,
             positions: vec![Vector3::zeros(); n],
@@ -276,6 +283,7 @@ impl Env {
             sub_seed(self.world.seed, STREAM_RADIO),
         );
         self.drops.clear();
+        self.coverage.clear();
         self.step = 0;
         self.time = SimTime::ZERO;
         self.render_frames();
@@ -376,6 +384,10 @@ impl Env {
         for (i, d) in self.drones.iter().enumerate() {
             self.positions[i] = d.flight.pos_enu_m;
             self.memories[i] = d.memory_enu_m;
+            if !d.wrecked {
+                self.coverage
+                    .mark(&d.flight.pos_enu_m, d.flight.yaw_rad, d.agl_m);
+            }
         }
         self.radio.exchange(
             self.step,
@@ -541,6 +553,11 @@ impl Env {
                 .texture
                 .render(p, d.flight.yaw_rad, p.z - d.agl_m, frame);
         }
+    }
+
+    /// The ground the swarm's cameras have seen this episode (the explored area).
+    pub fn coverage(&self) -> &Coverage {
+        &self.coverage
     }
 
     /// The scenario config in force.

@@ -29,6 +29,7 @@
 
 pub mod camera;
 pub mod config;
+pub mod coverage;
 pub mod env;
 pub mod flight;
 pub mod forest;

@@ -91,8 +91,11 @@ def main():
         w.writeheader()
         w.writerows(rows)
     plot(rows, f"{stem}.curve.png", f"{args.experiment}: PPO, {args.steps} agent-steps")
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                            cwd=Path(__file__).parent).stdout.strip()
+    git = lambda *a: subprocess.run(["git", *a], capture_output=True, text=True,
+                                    cwd=Path(__file__).parent).stdout.strip()
+    commit = git("rev-parse", "--short", "HEAD")
+    if git("status", "--porcelain", "--untracked-files=no"):
+        commit += "-dirty"  # trained from uncommitted changes: the hash alone does not name the code
     card = {
         "experiment": args.experiment,
         "layout": "paper-v1",

@@ -1,0 +1,100 @@
+#!/usr/bin/env python3
+"""Writes models/README.md, the model cards, from the cards train.py leaves beside each
+bundled policy (models/NAME.card.json). Standard library only.
+
+    python3 train/model_cards.py            # rewrite models/README.md
+    python3 train/model_cards.py --check    # exit 1 if models/README.md is out of date
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+MODELS = Path(__file__).resolve().parent.parent / "models"
+ORDER = ["ma_0", "ma_0-99", "mac_0", "mac_0-99"]
+WHAT = {
+    "ma_0": "no communication, trained on seed 0 only",
+    "ma_0-99": "no communication, trained on seeds 0..99 in sequence",
+    "mac_0": "communication (the neighbours' memories in the observation), seed 0 only",
+    "mac_0-99": "communication, seeds 0..99 in sequence; the default policy of every command",
+}
+
+HEAD = """# Bundled policies
+
+The paper's four experiments at difficulty 5, trained by `train/` on the Rust world and
+exported in Unity ML-Agents' ONNX interface (DESIGN.md section 5; `agent/src/mlagents.rs`
+lists every tensor). Every command takes them by name: `--model mac_0-99` (the default),
+`mac_0`, `ma_0-99`, `ma_0`. `reforest eval --compare` puts all four beside the scripted
+baseline and the random policy; the README has that table beside the paper's.
+
+This file is written by `python3 train/model_cards.py` from the `NAME.card.json` files that
+`train/train.py` leaves beside each model; the tests check every card and model here.
+
+Check a file with `cargo run --release -- model inspect models/FILE.onnx`.
+`cargo run --release -- model reference --out out/reference.onnx` writes a random-weight
+model of the heavier reference architecture that `reforest bench policy` times.
+"""
+
+
+def card_md(name: str, card: dict) -> str:
+    cfg = card.get("config", {})
+    wall = card["wall_s"]
+    lines = [
+        f"## `{name}.onnx`: {WHAT.get(name, '')}",
+        "",
+        f"![learning curve]({name}.curve.png)",
+        "",
+        "| | |",
+        "|---|---|",
+        f"| observation layout | `{card['layout']}` (30-vector + 16 x 16 camera) |",
+        f"| training command | `{card['command']}` |",
+        f"| agent-steps | {card['agent_steps']:,} |",
+        f"| wall time | {wall:.0f} s ({wall / 60:.1f} min), {card['agent_steps_per_s']:,} agent-steps/s, 2-core CPU |",
+        f"| seeds | {card['seeds']} (difficulty {cfg.get('difficulty', 5)}) |",
+        f"| communication | {'on' if card['communication'] else 'off'} |",
+        f"| commit | `{card['commit']}` |",
+        f"| recipe | behaviour cloning of the scripted baseline ({cfg.get('bc_steps', 0)} env steps, "
+        f"{cfg.get('bc_epochs', 0)} epochs), {cfg.get('critic_warmup', 0)} critic-only updates, then PPO "
+        f"(lr {cfg.get('lr')}, gamma {cfg.get('gamma')}, lambda {cfg.get('lam')}, clip {cfg.get('clip')}, "
+        f"entropy {cfg.get('entropy')}, buffer {cfg.get('rollout', 0) * cfg.get('worlds', 0) * cfg.get('drones', 0)}, "
+        f"minibatch {cfg.get('minibatch')}, {cfg.get('epochs')} epochs) with a kickstarting weight of "
+        f"{cfg.get('kickstart')} fading to 0 by {cfg.get('kickstart_until', 0):.0%} of the run |",
+        f"| network | camera 2 x 2 average pool -> dense 64; with the vector -> 2 x {cfg.get('hidden')} ReLU; "
+        f"Gaussian (3) and two categorical (2 + 2) heads |",
+        f"| files | `{name}.onnx`, `{name}.card.json`, `{name}.curve.csv`, `{name}.curve.png` |",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def render() -> str:
+    parts = [HEAD]
+    for name in ORDER:
+        path = MODELS / f"{name}.card.json"
+        if not path.is_file():
+            parts.append(f"## `{name}.onnx`\n\nNot trained yet.\n")
+            continue
+        parts.append(card_md(name, json.loads(path.read_text())))
+    return "\n".join(parts)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--check", action="store_true", help="exit 1 if models/README.md is out of date")
+    args = ap.parse_args()
+    text = render()
+    out = MODELS / "README.md"
+    if args.check:
+        if not out.is_file() or out.read_text() != text:
+            print(f"{out} is out of date: run python3 train/model_cards.py", file=sys.stderr)
+            sys.exit(1)
+        return
+    out.write_text(text)
+    print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    main()

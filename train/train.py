@@ -80,6 +80,14 @@ def main():
                      kickstart_until=args.kickstart_until,
                      critic_warmup=args.critic_warmup, lr=args.lr, gamma=args.gamma,
                      **EXPERIMENTS[args.experiment])
+    # The code this run trains with, taken before it starts: the trainer and the crates the
+    # binding is built from. "-dirty" when those have uncommitted changes.
+    git = lambda *a: subprocess.run(["git", *a], capture_output=True, text=True,
+                                    cwd=Path(__file__).parent).stdout.strip()
+    commit = git("rev-parse", "--short", "HEAD")
+    if git("status", "--porcelain", "--untracked-files=no", "--", ":/train", ":/sim", ":/agent",
+           ":/bridge", ":/Cargo.lock"):
+        commit += "-dirty"
     t0 = time.time()
     params, rows = ppo.train(cfg)
     wall = time.time() - t0
@@ -91,11 +99,6 @@ def main():
         w.writeheader()
         w.writerows(rows)
     plot(rows, f"{stem}.curve.png", f"{args.experiment}: PPO, {args.steps} agent-steps")
-    git = lambda *a: subprocess.run(["git", *a], capture_output=True, text=True,
-                                    cwd=Path(__file__).parent).stdout.strip()
-    commit = git("rev-parse", "--short", "HEAD")
-    if git("status", "--porcelain", "--untracked-files=no"):
-        commit += "-dirty"  # trained from uncommitted changes: the hash alone does not name the code
     card = {
         "experiment": args.experiment,
         "layout": "paper-v1",

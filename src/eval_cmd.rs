@@ -1,10 +1,20 @@
 //! `reforest eval`: the paper's metrics from in-process runs (no sockets, no processes).
+//!
+//! A run is `--steps` decision steps on one world, cut into episodes of `--episode-steps`;
+//! every episode starts the swarm afresh at the station. Each metric is taken per drone per
+//! episode (the swarm's mean over its drones), averaged over the run's episodes; the table
+//! gives the mean and standard deviation of that over runs. Runs differ only in the
+//! policy's random draws, so a deterministic policy is run once: its runs repeat bit for
+//! bit (`in_process_runs_are_deterministic`).
 
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
 use anyhow::{Result, bail};
 use clap::Args;
 use reforest::inprocess::Swarm;
+use reforest_sim::env::DroneCounters;
 use reforest_sim::reward::{VALUE_FAR_M, VALUE_NEAR_M};
 
 /// Arguments of `reforest eval`.
@@ -21,153 +31,331 @@ pub struct EvalArgs {
     /// Drones.
     #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u32).range(1..=250))]
     drones: u32,
-    /// Decision steps per run.
-    #[arg(long, default_value_t = 5000)]
+    /// Decision steps per run. The default, with 10 drones, is the paper's 1e6 agent-steps
+    /// per run.
+    #[arg(long, default_value_t = 100_000)]
     steps: u64,
-    /// Runs (a random policy draws differently each run; deterministic ones repeat exactly).
-    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(1..=1000))]
+    /// Decision steps per episode (the last one may be shorter). Metrics are per episode.
+    #[arg(long, default_value_t = 5000, value_parser = clap::value_parser!(u64).range(1..))]
+    episode_steps: u64,
+    /// Runs (the paper's protocol is 10). A deterministic policy repeats exactly, so it is
+    /// run once and stands for all of them.
+    #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u32).range(1..=1000))]
     runs: u32,
-    /// Print the results as JSON.
+    /// Runs evaluated at the same time, one per thread [default: the CPU count].
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=256))]
+    jobs: Option<u32>,
+    /// Print the results as JSON (progress still goes to stderr).
     #[arg(long)]
     json: bool,
-    /// Evaluate these ONNX files side by side with the scripted baseline and the random
-    /// policy (the paper's results table); --model is then ignored.
-    #[arg(long, num_args = 1.., value_name = "FILE")]
-    compare: Vec<String>,
+    /// Evaluate these policies (bundled names or ONNX files) side by side with the scripted
+    /// baseline and the random policy; alone, the four bundled ones: the paper's results
+    /// table. --model is then ignored.
+    #[arg(long, num_args = 0.., value_name = "MODEL")]
+    compare: Option<Vec<String>>,
 }
 
-/// One policy's results: per metric (mean, std) over runs, and the wall time.
+/// How one metric is shown.
+struct Metric {
+    name: &'static str,
+    /// Per drone (a mean over the swarm) or of the whole swarm.
+    per_drone: bool,
+}
+
+/// The metrics, in table order. Per episode; see the README for each definition.
+const METRICS: [Metric; 12] = [
+    Metric {
+        name: "distance reward",
+        per_drone: true,
+    },
+    Metric {
+        name: "tree drop count",
+        per_drone: true,
+    },
+    Metric {
+        name: "cumulative reward",
+        per_drone: true,
+    },
+    Metric {
+        name: "tree drop reward",
+        per_drone: true,
+    },
+    Metric {
+        name: "paying drops",
+        per_drone: true,
+    },
+    Metric {
+        name: "out of energy",
+        per_drone: true,
+    },
+    Metric {
+        name: "recharges",
+        per_drone: true,
+    },
+    Metric {
+        name: "crashes",
+        per_drone: true,
+    },
+    Metric {
+        name: "mean drop distance to tree (m)",
+        per_drone: false,
+    },
+    Metric {
+        name: "drops inside 2.5-75 m (share)",
+        per_drone: false,
+    },
+    Metric {
+        name: "explored area (km2)",
+        per_drone: false,
+    },
+    Metric {
+        name: "explored area (share of map)",
+        per_drone: false,
+    },
+];
+
+/// One policy's results: per metric (mean, std) over runs.
 struct Evaluated {
     model: String,
+    runs: u32,
     stats: Vec<(f64, f64)>,
     wall_s: f64,
+    agent_steps: u64,
 }
 
-/// The metrics, each a per-drone mean over the swarm of one run.
-const METRICS: [&str; 9] = [
-    "distance reward",
-    "tree drop count",
-    "cumulative reward",
-    "tree drop reward",
-    "out of energy",
-    "recharges",
-    "crashes",
-    "mean drop distance to tree (m)",
-    "drops inside 2.5-75 m (share)",
-];
+/// One evaluation to do: a policy and how many runs it needs.
+#[derive(Clone)]
+struct Job {
+    policy: crate::model_cmd::PolicyArgs,
+    runs: u32,
+}
 
 /// Runs `reforest eval`.
 pub fn run(args: &EvalArgs) -> Result<()> {
     if args.steps == 0 {
         bail!("--steps 0: expected at least one decision step");
     }
-    if !args.compare.is_empty() {
-        return compare(args);
-    }
-    let e = evaluate(args, &args.policy)?;
-    report(args, &e)
-}
-
-/// The paper's table: the files, the scripted baseline and the random policy, side by side.
-fn compare(args: &EvalArgs) -> Result<()> {
-    let mut models = vec!["scripted".to_string(), "random".to_string()];
-    models.extend(args.compare.iter().cloned());
-    let mut results = Vec::new();
-    for m in &models {
-        let mut p = args.policy.clone();
-        p.model = m.clone();
-        p.stochastic = p.stochastic && m.ends_with(".onnx");
-        if !args.json {
-            eprintln!("evaluating {m} ...");
+    let mut models = Vec::new();
+    if let Some(compare) = &args.compare {
+        let candidates: Vec<String> = if compare.is_empty() {
+            crate::model_cmd::BUNDLED_MODELS
+                .iter()
+                .map(|s| s.to_string())
+                .collect()
+        } else {
+            compare.clone()
+        };
+        for m in ["scripted".to_string(), "random".to_string()]
+            .into_iter()
+            .chain(candidates)
+        {
+            let mut p = args.policy.clone();
+            p.stochastic = p.stochastic && !matches!(m.as_str(), "scripted" | "random");
+            p.model = m;
+            models.push(p);
         }
-        results.push(evaluate(args, &p)?);
+    } else {
+        models.push(args.policy.clone());
     }
+    let jobs: Vec<Job> = models
+        .into_iter()
+        .map(|policy| {
+            let runs = if policy.deterministic() { 1 } else { args.runs };
+            Job { policy, runs }
+        })
+        .collect();
+    // Every file is checked before any run starts.
+    for j in &jobs {
+        j.policy.load(0)?;
+    }
+    let results = evaluate_all(args, &jobs)?;
     if args.json {
         let v: Vec<serde_json::Value> = results.iter().map(|e| result_json(args, e)).collect();
-        say!(
-            "{}",
-            serde_json::to_string_pretty(&serde_json::json!({ "policies": v }))?
-        );
+        let out = if args.compare.is_some() {
+            serde_json::json!({ "policies": v })
+        } else {
+            v.into_iter().next().unwrap_or_default()
+        };
+        say!("{}", serde_json::to_string_pretty(&out)?);
         return Ok(());
     }
-    say!(
-        "reforest eval --compare: seed {}, difficulty {}, {} drones, {} runs x {} steps; per drone, mean +- std over runs",
-        args.seed,
-        args.difficulty,
-        args.drones,
-        args.runs,
-        args.steps
-    );
-    let name = |m: &str| {
-        std::path::Path::new(m)
-            .file_stem()
-            .map_or_else(|| m.to_string(), |s| s.to_string_lossy().into_owned())
-    };
-    let mut header = format!("{:<32}", "metric");
-    for e in &results {
-        header.push_str(&format!(" {:>20}", name(&e.model)));
-    }
-    say!("{header}");
-    for (k, metric) in METRICS.iter().enumerate() {
-        let mut line = format!("{metric:<32}");
-        for e in &results {
-            let (m, s) = e.stats[k];
-            line.push_str(&format!(" {:>20}", format!("{m:.3} +- {s:.3}")));
-        }
-        say!("{line}");
-    }
+    table(args, &results);
     Ok(())
 }
 
-/// Runs `args.runs` in-process runs of `policy`.
-fn evaluate(args: &EvalArgs, policy_args: &crate::model_cmd::PolicyArgs) -> Result<Evaluated> {
-    let mut rows: Vec<[f64; METRICS.len()]> = Vec::new();
+/// Every run of every job, `--jobs` at a time; results in job order.
+fn evaluate_all(args: &EvalArgs, jobs: &[Job]) -> Result<Vec<Evaluated>> {
+    let tasks: Vec<(usize, u32)> = jobs
+        .iter()
+        .enumerate()
+        .flat_map(|(k, j)| (0..j.runs).map(move |r| (k, r)))
+        .collect();
+    let threads = args
+        .jobs
+        .map(|j| j as usize)
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+        .min(tasks.len())
+        .max(1);
+    let episodes = args.steps.div_ceil(args.episode_steps);
+    eprintln!(
+        "reforest eval: {} policies, {} runs in all, {} episodes of up to {} steps each, {} drones, {} threads",
+        jobs.len(),
+        tasks.len(),
+        episodes,
+        args.episode_steps,
+        args.drones,
+        threads
+    );
+    let next = AtomicUsize::new(0);
+    let done = AtomicUsize::new(0);
+    let rows: Mutex<Vec<Option<Result<[f64; METRICS.len()]>>>> =
+        Mutex::new((0..tasks.len()).map(|_| None).collect());
+    let walls: Mutex<Vec<f64>> = Mutex::new(vec![0.0; jobs.len()]);
     let t0 = Instant::now();
-    for r in 0..args.runs {
-        let policy = policy_args.load(u64::from(r))?;
-        let mut cfg = reforest_sim::ScenarioConfig::default();
-        cfg.world.seed = args.seed;
-        cfg.world.difficulty = args.difficulty;
-        cfg.drones.count = args.drones as usize;
-        let mut swarm = Swarm::new(cfg, policy)?;
-        swarm.run(args.steps);
-        let c = swarm.env().counters();
-        let n = c.len() as f64;
-        let sum =
-            |f: &dyn Fn(&reforest_sim::env::DroneCounters) -> f64| c.iter().map(f).sum::<f64>() / n;
-        let dists: Vec<f64> = c
-            .iter()
-            .flat_map(|c| c.drop_tree_distances_m.iter().copied())
-            .collect();
-        let finite: Vec<f64> = dists.iter().copied().filter(|d| d.is_finite()).collect();
-        let mean_d = if finite.is_empty() {
-            f64::NAN
-        } else {
-            finite.iter().sum::<f64>() / finite.len() as f64
-        };
-        let in_band = if dists.is_empty() {
-            f64::NAN
-        } else {
-            dists
-                .iter()
-                .filter(|&&d| (VALUE_NEAR_M..=VALUE_FAR_M).contains(&d))
-                .count() as f64
-                / dists.len() as f64
-        };
-        rows.push([
-            sum(&|c| c.distance_bonus_reward),
-            sum(&|c| c.drops as f64),
-            sum(&|c| c.cumulative_reward),
-            sum(&|c| c.drop_proximity_reward + c.distance_bonus_reward),
-            sum(&|c| c.out_of_energy as f64),
-            sum(&|c| c.recharges as f64),
-            sum(&|c| c.crashes as f64),
-            mean_d,
-            in_band,
-        ]);
+    std::thread::scope(|s| {
+        for _ in 0..threads {
+            s.spawn(|| {
+                loop {
+                    let t = next.fetch_add(1, Ordering::Relaxed);
+                    let Some(&(k, r)) = tasks.get(t) else { break };
+                    let started = Instant::now();
+                    let row = one_run(args, &jobs[k].policy, r);
+                    let secs = started.elapsed().as_secs_f64();
+                    let n = done.fetch_add(1, Ordering::Relaxed) + 1;
+                    eprintln!(
+                        "  [{n}/{}] {} run {}: {:.1} s ({:.0} agent-steps/s)",
+                        tasks.len(),
+                        jobs[k].policy.model,
+                        r + 1,
+                        secs,
+                        (args.steps * u64::from(args.drones)) as f64 / secs
+                    );
+                    if let Ok(mut w) = walls.lock() {
+                        w[k] += secs;
+                    }
+                    if let Ok(mut rows) = rows.lock() {
+                        rows[t] = Some(row);
+                    }
+                }
+            });
+        }
+    });
+    let rows = rows.into_inner().unwrap_or_default();
+    let walls = walls.into_inner().unwrap_or_default();
+    eprintln!("reforest eval: done in {:.1} s", t0.elapsed().as_secs_f64());
+    let mut per_job: Vec<Vec<[f64; METRICS.len()]>> = vec![Vec::new(); jobs.len()];
+    for (row, &(k, _)) in rows.into_iter().zip(&tasks) {
+        match row {
+            Some(Ok(r)) => per_job[k].push(r),
+            Some(Err(e)) => return Err(e),
+            None => bail!("an evaluation thread stopped before its run finished"),
+        }
     }
-    let wall_s = t0.elapsed().as_secs_f64();
-    let stats: Vec<(f64, f64)> = (0..METRICS.len())
+    Ok(jobs
+        .iter()
+        .zip(per_job)
+        .zip(walls)
+        .map(|((j, rows), wall_s)| Evaluated {
+            model: j.policy.model.clone(),
+            runs: j.runs,
+            stats: mean_std(&rows),
+            wall_s,
+            agent_steps: args.steps * u64::from(args.drones) * u64::from(j.runs),
+        })
+        .collect())
+}
+
+/// One run: its episodes, each metric averaged over them.
+fn one_run(
+    args: &EvalArgs,
+    policy_args: &crate::model_cmd::PolicyArgs,
+    run: u32,
+) -> Result<[f64; METRICS.len()]> {
+    let policy = policy_args.load(u64::from(run))?;
+    let mut cfg = reforest_sim::ScenarioConfig::default();
+    cfg.world.seed = args.seed;
+    cfg.world.difficulty = args.difficulty;
+    cfg.drones.count = args.drones as usize;
+    cfg.episode.steps = args.episode_steps;
+    let mut swarm = Swarm::new(cfg, policy)?;
+    let mut episodes = Vec::new();
+    let mut left = args.steps;
+    while left > 0 {
+        let steps = left.min(args.episode_steps);
+        if !episodes.is_empty() {
+            swarm.restart();
+        }
+        swarm.run(steps);
+        let env = swarm.env();
+        episodes.push(episode_metrics(env.counters(), env.coverage()));
+        left -= steps;
+    }
+    Ok(mean_over_episodes(&episodes))
+}
+
+/// The metrics of one episode from the env's counters.
+fn episode_metrics(
+    c: &[DroneCounters],
+    coverage: &reforest_sim::coverage::Coverage,
+) -> [f64; METRICS.len()] {
+    let n = c.len() as f64;
+    let per_drone = |f: &dyn Fn(&DroneCounters) -> f64| c.iter().map(f).sum::<f64>() / n;
+    let dists: Vec<f64> = c
+        .iter()
+        .flat_map(|c| c.drop_tree_distances_m.iter().copied())
+        .collect();
+    let finite: Vec<f64> = dists.iter().copied().filter(|d| d.is_finite()).collect();
+    let mean_d = if finite.is_empty() {
+        f64::NAN
+    } else {
+        finite.iter().sum::<f64>() / finite.len() as f64
+    };
+    let in_band = |d: &f64| (VALUE_NEAR_M..=VALUE_FAR_M).contains(d);
+    let share = if dists.is_empty() {
+        f64::NAN
+    } else {
+        dists.iter().filter(|d| in_band(d)).count() as f64 / dists.len() as f64
+    };
+    [
+        per_drone(&|c| c.distance_bonus_reward),
+        per_drone(&|c| c.drops as f64),
+        per_drone(&|c| c.cumulative_reward),
+        per_drone(&|c| c.drop_proximity_reward + c.distance_bonus_reward),
+        per_drone(&|c| {
+            c.drop_tree_distances_m
+                .iter()
+                .filter(|d| in_band(d))
+                .count() as f64
+        }),
+        per_drone(&|c| c.out_of_energy as f64),
+        per_drone(&|c| c.recharges as f64),
+        per_drone(&|c| c.crashes as f64),
+        mean_d,
+        share,
+        coverage.area_m2() / 1e6,
+        coverage.fraction(),
+    ]
+}
+
+/// Each metric's mean over the episodes where it is defined (NaN where it never is).
+fn mean_over_episodes(episodes: &[[f64; METRICS.len()]]) -> [f64; METRICS.len()] {
+    let mut out = [f64::NAN; METRICS.len()];
+    for (k, o) in out.iter_mut().enumerate() {
+        let v: Vec<f64> = episodes
+            .iter()
+            .map(|e| e[k])
+            .filter(|x| x.is_finite())
+            .collect();
+        if !v.is_empty() {
+            *o = v.iter().sum::<f64>() / v.len() as f64;
+        }
+    }
+    out
+}
+
+/// Per metric, the mean and (population) standard deviation over runs.
+fn mean_std(rows: &[[f64; METRICS.len()]]) -> Vec<(f64, f64)> {
+    (0..METRICS.len())
         .map(|k| {
             let v: Vec<f64> = rows
                 .iter()
@@ -181,58 +369,77 @@ fn evaluate(args: &EvalArgs, policy_args: &crate::model_cmd::PolicyArgs) -> Resu
             let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / v.len() as f64;
             (mean, var.sqrt())
         })
-        .collect();
-    Ok(Evaluated {
-        model: policy_args.model.clone(),
-        stats,
-        wall_s,
-    })
+        .collect()
 }
 
 fn result_json(args: &EvalArgs, e: &Evaluated) -> serde_json::Value {
     let metrics: serde_json::Map<String, serde_json::Value> = METRICS
         .iter()
         .zip(&e.stats)
-        .map(|(name, (m, s))| {
+        .map(|(m, (mean, std))| {
             (
-                (*name).to_string(),
-                serde_json::json!({ "mean": finite_or_null(*m), "std": finite_or_null(*s) }),
+                m.name.to_string(),
+                serde_json::json!({
+                    "mean": finite_or_null(*mean), "std": finite_or_null(*std),
+                    "per_drone": m.per_drone,
+                }),
             )
         })
         .collect();
     serde_json::json!({
         "model": e.model, "seed": args.seed, "difficulty": args.difficulty, "drones": args.drones,
-        "steps": args.steps, "runs": args.runs, "per_drone_means": metrics, "wall_s": e.wall_s,
+        "steps": args.steps, "episode_steps": args.episode_steps, "runs": e.runs,
+        "runs_requested": args.runs, "per_episode": metrics, "wall_s": e.wall_s,
+        "agent_steps_per_s": e.agent_steps as f64 / e.wall_s.max(1e-9),
     })
 }
 
-fn report(args: &EvalArgs, e: &Evaluated) -> Result<()> {
-    let (stats, wall) = (&e.stats, e.wall_s);
-    if args.json {
-        say!("{}", serde_json::to_string_pretty(&result_json(args, e))?);
-        return Ok(());
-    }
+/// The side-by-side table (one column per policy).
+fn table(args: &EvalArgs, results: &[Evaluated]) {
     say!(
-        "reforest eval: {:?} on seed {}, difficulty {}, {} drones, {} runs x {} steps ({:.1} s, {:.0} drone-steps/s)",
-        args.policy.model,
+        "reforest eval: seed {}, difficulty {}, {} drones, {} steps per run in episodes of {}; per episode, mean +- std over runs",
         args.seed,
         args.difficulty,
         args.drones,
-        args.runs,
         args.steps,
-        wall,
-        f64::from(args.runs) * args.steps as f64 * f64::from(args.drones) / wall
+        args.episode_steps
     );
-    say!(
-        "{:<32} {:>12} {:>10}   (per drone, mean over runs)",
-        "metric",
-        "mean",
-        "std"
-    );
-    for (name, (m, s)) in METRICS.iter().zip(stats) {
-        say!("{name:<32} {m:>12.3} {s:>10.3}");
+    let name = |m: &str| {
+        std::path::Path::new(m)
+            .file_stem()
+            .map_or_else(|| m.to_string(), |s| s.to_string_lossy().into_owned())
+    };
+    let mut header = format!("{:<40}", "metric");
+    for e in results {
+        header.push_str(&format!(" {:>20}", name(&e.model)));
     }
-    Ok(())
+    say!("{header}");
+    for (k, m) in METRICS.iter().enumerate() {
+        let label = if m.per_drone {
+            format!("{}, per drone", m.name)
+        } else {
+            format!("{}, swarm", m.name)
+        };
+        let mut line = format!("{label:<40}");
+        for e in results {
+            let (mean, std) = e.stats[k];
+            line.push_str(&format!(" {:>20}", format!("{mean:.3} +- {std:.3}")));
+        }
+        say!("{line}");
+    }
+    let mut runs = format!("{:<40}", "runs (a deterministic policy runs once)");
+    for e in results {
+        runs.push_str(&format!(" {:>20}", e.runs));
+    }
+    say!("{runs}");
+    let mut speed = format!("{:<40}", "agent-steps/s (one thread)");
+    for e in results {
+        speed.push_str(&format!(
+            " {:>20.0}",
+            e.agent_steps as f64 / e.wall_s.max(1e-9)
+        ));
+    }
+    say!("{speed}");
 }
 
 fn finite_or_null(v: f64) -> serde_json::Value {

@@ -87,18 +87,43 @@ impl Swarm {
         cfg.episode.steps = cfg.episode.steps.max(1);
         let env = Env::new(cfg)?;
         let n = env.drones().len();
-        Ok(Swarm {
-            vehicles: (0..n)
-                .map(|i| Vehicle::new(i, Default::default(), 0))
-                .collect(),
-            agents: (0..n)
-                .map(|i| AgentCore::new(AgentConfig::new(u8::try_from(i + 1).unwrap_or(u8::MAX))))
-                .collect(),
+        let mut swarm = Swarm {
+            vehicles: Vec::new(),
+            agents: Vec::new(),
             policies,
             seq: vec![[0; 2]; n],
             outcomes: Vec::new(),
             env,
-        })
+        };
+        swarm.fresh_stacks();
+        Ok(swarm)
+    }
+
+    /// Powered-up vehicles and agents for every drone, as at the start of a SITL run.
+    fn fresh_stacks(&mut self) {
+        let n = self.env.drones().len();
+        self.vehicles = (0..n)
+            .map(|i| Vehicle::new(i, Default::default(), 0))
+            .collect();
+        self.agents = (0..n)
+            .map(|i| AgentCore::new(AgentConfig::new(u8::try_from(i + 1).unwrap_or(u8::MAX))))
+            .collect();
+        self.seq = vec![[0; 2]; n];
+        self.outcomes.clear();
+    }
+
+    /// Starts a new episode on the same world, as a fresh SITL run would: the env restarts,
+    /// vehicles and agents power up again, and the policies forget every drone's memory.
+    /// The policies themselves are kept (a sampling one keeps drawing from where it was).
+    pub fn restart(&mut self) {
+        self.env.restart();
+        self.fresh_stacks();
+        for i in 0..self.vehicles.len() {
+            match &mut self.policies {
+                Policies::Shared(p) => p.reset(i),
+                Policies::PerDrone(ps) => ps[i].reset(0),
+            }
+        }
     }
 
     /// The env (world, drones, counters, drops).

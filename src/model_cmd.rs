@@ -15,12 +15,25 @@ pub(crate) fn parse_backend(s: &str) -> Result<Backend, String> {
     s.parse()
 }
 
+/// The bundled policy every command flies unless told otherwise.
+pub const DEFAULT_MODEL: &str = "scripted";
+
+/// The policies bundled in `models/`: the paper's four experiments.
+pub const BUNDLED_MODELS: [&str; 4] = ["ma_0", "ma_0-99", "mac_0", "mac_0-99"];
+
+/// Where the bundled policies live: `models/` of this repository.
+pub fn models_dir() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("models")
+}
+
 /// The policy a command flies, and how an ONNX one runs.
 #[derive(Debug, Clone, Args)]
 pub struct PolicyArgs {
-    /// The policy: `scripted` (the baseline), `random`, or an ONNX file in the ML-Agents
-    /// interface (see `reforest model inspect FILE`).
-    #[arg(long, default_value = "scripted")]
+    /// The policy: a bundled one by name (`mac_0-99`, `mac_0`, `ma_0-99`, `ma_0`: the
+    /// paper's four experiments, in models/), `scripted` (the hand-written baseline),
+    /// `random`, or an ONNX file in the ML-Agents interface (see `reforest model inspect
+    /// FILE`).
+    #[arg(long, default_value = DEFAULT_MODEL)]
     pub model: String,
     /// ONNX backend: `tract` (pure Rust, built in) or `onnxruntime` (loads
     /// libonnxruntime.so; install it with scripts/vendor-onnxruntime).
@@ -34,16 +47,33 @@ pub struct PolicyArgs {
 }
 
 impl PolicyArgs {
+    /// `--model` as `from_spec` takes it: a bundled name becomes its file in models/.
+    pub fn resolved_model(&self) -> String {
+        if BUNDLED_MODELS.contains(&self.model.as_str()) {
+            models_dir()
+                .join(format!("{}.onnx", self.model))
+                .to_string_lossy()
+                .into_owned()
+        } else {
+            self.model.clone()
+        }
+    }
+
     /// Loads the policy; `seed` seeds the random one.
     pub fn load(&self, seed: u64) -> Result<Box<dyn Policy>> {
-        policy::from_spec(&self.model, self.backend, self.stochastic, seed)
+        policy::from_spec(&self.resolved_model(), self.backend, self.stochastic, seed)
             .map_err(|e| anyhow::anyhow!("--model: {e}"))
+    }
+
+    /// Whether every run of this policy is the same (no random draws).
+    pub fn deterministic(&self) -> bool {
+        self.model != "random" && !self.stochastic
     }
 
     /// The same flags for a child process.
     pub fn to_args(&self) -> Vec<String> {
         let mut out = vec![
-            format!("--model={}", self.model),
+            format!("--model={}", self.resolved_model()),
             format!("--backend={}", self.backend),
         ];
         if self.stochastic {

@@ -136,7 +136,20 @@ fn help_explains_every_subcommand() {
 fn eval_prints_the_paper_metrics_as_json() {
     let out = reforest()
         .args([
-            "eval", "--drones", "2", "--steps", "300", "--runs", "2", "--seed", "3", "--json",
+            "eval",
+            "--model",
+            "scripted",
+            "--drones",
+            "2",
+            "--steps",
+            "300",
+            "--episode-steps",
+            "120",
+            "--runs",
+            "2",
+            "--seed",
+            "3",
+            "--json",
         ])
         .output()
         .expect("runs");
@@ -150,18 +163,32 @@ fn eval_prints_the_paper_metrics_as_json() {
         "distance reward",
         "tree drop count",
         "cumulative reward",
+        "tree drop reward",
+        "paying drops",
         "out of energy",
         "recharges",
+        "crashes",
+        "explored area (km2)",
+        "explored area (share of map)",
     ] {
         assert!(
-            v["per_drone_means"][metric]["mean"].is_number(),
+            v["per_episode"][metric]["mean"].is_number(),
             "{metric} missing in {v}"
         );
     }
-    assert_eq!(
-        v["per_drone_means"]["tree drop count"]["std"], 0.0,
-        "the scripted baseline repeats exactly"
+    let explored = v["per_episode"]["explored area (km2)"]["mean"]
+        .as_f64()
+        .unwrap_or(0.0);
+    assert!(
+        explored > 0.0 && explored < 1.44,
+        "explored {explored} km2 of a 1.44 km2 map"
     );
+    assert_eq!(v["episode_steps"], 120);
+    assert_eq!(
+        v["runs"], 1,
+        "the scripted baseline is deterministic: one run stands for the two asked"
+    );
+    assert_eq!(v["runs_requested"], 2);
     let bad = reforest()
         .args(["eval", "--model", "nope.onnx"])
         .output()

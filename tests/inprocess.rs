@@ -60,3 +60,48 @@ fn in_process_runs_are_deterministic() {
     assert_eq!(a, b, "same seed, same bits");
     assert_eq!(ca, cb);
 }
+
+#[test]
+fn a_restarted_swarm_flies_its_next_episode_as_a_fresh_one_and_explores() {
+    let cfg = || {
+        let mut cfg = ScenarioConfig {
+            world: WorldConfig {
+                seed: 9,
+                difficulty: 5,
+                cell_m: 2.0,
+            },
+            ..Default::default()
+        };
+        cfg.drones.count = 3;
+        cfg
+    };
+    let mut fresh = Swarm::new(cfg(), Box::new(ScriptedPolicy::default())).expect("valid");
+    fresh.run(800);
+    let mut reused = Swarm::new(cfg(), Box::new(ScriptedPolicy::default())).expect("valid");
+    reused.run(300);
+    let first_area = reused.env().coverage().area_m2();
+    assert!(
+        first_area > 0.0,
+        "flying drones see ground: the explored area grows"
+    );
+    reused.run(200);
+    assert!(
+        reused.env().coverage().area_m2() >= first_area,
+        "and never shrinks"
+    );
+    reused.restart();
+    assert_eq!(
+        reused.env().coverage().cells(),
+        0,
+        "a new episode has seen nothing"
+    );
+    assert!(reused.env().counters().iter().all(|c| c.drops == 0));
+    reused.run(800);
+    assert_eq!(
+        reused.env().state_hash(),
+        fresh.env().state_hash(),
+        "the episode after a restart is bit for bit a fresh swarm's"
+    );
+    assert_eq!(reused.env().counters(), fresh.env().counters());
+    assert_eq!(reused.env().coverage(), fresh.env().coverage());
+}

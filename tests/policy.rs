@@ -245,9 +245,11 @@ fn eval_compare_puts_models_beside_the_baselines() {
     assert!(names[2].ends_with("candidate.onnx"));
     for p in policies {
         assert!(
-            p["per_drone_means"]["cumulative reward"]["mean"].is_number(),
+            p["per_episode"]["cumulative reward"]["mean"].is_number(),
             "{p}"
         );
-        assert_eq!(p["runs"], 2);
+        // Only the random policy draws: the others are deterministic and run once.
+        let expected = if p["model"] == "random" { 2 } else { 1 };
+        assert_eq!(p["runs"], expected, "{p}");
     }
 }

@@ -81,12 +81,12 @@ def main():
                      critic_warmup=args.critic_warmup, lr=args.lr, gamma=args.gamma,
                      **EXPERIMENTS[args.experiment])
     # The code this run trains with, taken before it starts: the trainer and the crates the
-    # binding is built from. "-dirty" when those have uncommitted changes.
+    # binding is built from. "-dirty" when those have uncommitted changes (documents aside).
     git = lambda *a: subprocess.run(["git", *a], capture_output=True, text=True,
                                     cwd=Path(__file__).parent).stdout.strip()
     commit = git("rev-parse", "--short", "HEAD")
     if git("status", "--porcelain", "--untracked-files=no", "--", ":/train", ":/sim", ":/agent",
-           ":/bridge", ":/Cargo.lock"):
+           ":/bridge", ":/Cargo.lock", ":(exclude,glob)**/*.md"):
         commit += "-dirty"
     t0 = time.time()
     params, rows = ppo.train(cfg)

@@ -41,7 +41,7 @@ enum Command {
     /// shows the swarm's progress, and writes a run folder: run.tlog, metrics.json,
     /// metrics.csv, summary.txt and flight_paths.png.
     ///
-    /// With no flags: 10 drones, the scripted baseline, seed 0, difficulty 5, 3000 steps
+    /// With no flags: 10 drones, the bundled policy mac_0-99, seed 0, difficulty 5, 3000 steps
     /// (5 simulated minutes) at 10x real time, into out/sitl. Ctrl-C stops every process and
     /// still writes every file.
     Sitl(sitl_cmd::SitlArgs),
@@ -67,9 +67,13 @@ enum Command {
     /// Measure the headline speeds on this machine.
     Bench(bench::BenchArgs),
     /// The paper's metrics from in-process runs: agent and vehicle cores joined by an
-    /// in-memory MAVLink link, no sockets, no processes (distance reward, tree drops,
-    /// cumulative reward, out-of-energy, recharges, crashes, planting precision; per drone,
-    /// mean and spread over runs).
+    /// in-memory MAVLink link, no sockets, no processes.
+    ///
+    /// Distance reward, tree drops, cumulative reward, tree-drop reward, paying drops,
+    /// out-of-energy, recharges, crashes, planting precision and explored area; per episode,
+    /// mean and spread over runs. `reforest eval --compare` is the paper's results table: the
+    /// four bundled policies beside the scripted baseline and the random policy on seed 111,
+    /// 10 runs x 1e6 agent-steps.
     Eval(eval_cmd::EvalArgs),
     /// Policy files: check one against the ML-Agents interface (`inspect`), or write a
     /// reference model to try the runtime with (`reference`).

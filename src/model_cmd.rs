@@ -40,8 +40,8 @@ pub struct PolicyArgs {
     #[arg(long, default_value = "tract", value_parser = parse_backend)]
     pub backend: Backend,
     /// Take the model's sampled outputs (`continuous_actions`, `discrete_actions`) instead of
-    /// the deterministic ones (ONNX only). Policies trained by train/ sample both, and need
-    /// it: a rare drop is never the deterministic arg-max.
+    /// the deterministic ones (ONNX only). The draws come from the backend's own generator,
+    /// not the scenario seed, so sampled runs do not repeat.
     #[arg(long)]
     pub stochastic: bool,
 }

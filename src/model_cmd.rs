@@ -61,6 +61,14 @@ impl PolicyArgs {
 
     /// Loads the policy; `seed` seeds the random one.
     pub fn load(&self, seed: u64) -> Result<Box<dyn Policy>> {
+        let m = self.model.as_str();
+        let builtin = matches!(m, "scripted" | "random") || BUNDLED_MODELS.contains(&m);
+        if !builtin && !m.contains(['/', '.']) {
+            anyhow::bail!(
+                "--model: unknown policy `{m}`: expected a bundled one ({}), `scripted`, `random`, or an .onnx file",
+                BUNDLED_MODELS.join(", ")
+            );
+        }
         policy::from_spec(&self.resolved_model(), self.backend, self.stochastic, seed)
             .map_err(|e| anyhow::anyhow!("--model: {e}"))
     }

@@ -198,4 +198,16 @@ fn eval_prints_the_paper_metrics_as_json() {
         String::from_utf8_lossy(&bad.stderr)
             .contains("nope.onnx: no such file (expected `scripted`, `random`, or an .onnx file)")
     );
+    let unknown = reforest()
+        .args(["eval", "--model", "mac_7"])
+        .output()
+        .expect("runs");
+    assert!(!unknown.status.success());
+    assert!(
+        String::from_utf8_lossy(&unknown.stderr).contains(
+            "unknown policy `mac_7`: expected a bundled one (ma_0, ma_0-99, mac_0, mac_0-99)"
+        ),
+        "{}",
+        String::from_utf8_lossy(&unknown.stderr)
+    );
 }

@@ -65,6 +65,8 @@ def main():
                          "PPO loss, fading to 0 by --kickstart-until (Schmitt et al. 2018)")
     ap.add_argument("--kickstart-until", type=float, default=0.5,
                     help="fraction of the run at which the kickstart weight reaches 0")
+    ap.add_argument("--kickstart-floor", type=float, default=0.0,
+                    help="share of the kickstart weight kept after --kickstart-until (0 = none)")
     ap.add_argument("--critic-warmup", type=int, default=0,
                     help="updates that train only the value head first (use with --bc-steps)")
     ap.add_argument("--lr", type=float, default=3e-4)
@@ -77,7 +79,7 @@ def main():
     cfg = ppo.Config(total_steps=args.steps, seed=args.seed, worlds=args.worlds,
                      episode_steps=args.episode_steps, curiosity=args.curiosity, bc_steps=args.bc_steps,
                      bc_epochs=args.bc_epochs, kickstart=args.kickstart,
-                     kickstart_until=args.kickstart_until,
+                     kickstart_until=args.kickstart_until, kickstart_floor=args.kickstart_floor,
                      critic_warmup=args.critic_warmup, lr=args.lr, gamma=args.gamma,
                      **EXPERIMENTS[args.experiment])
     # The code this run trains with, taken before it starts: the trainer and the crates the

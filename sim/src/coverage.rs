@@ -185,7 +185,11 @@ mod tests {
             let agl = next() * 60.0;
             let mut c = Coverage::new();
             c.mark(&p, yaw, agl);
-            assert_eq!(c.cells(), brute_force(&p, yaw, agl), "at {p:?}, yaw {yaw}, {agl} m");
+            assert_eq!(
+                c.cells(),
+                brute_force(&p, yaw, agl),
+                "at {p:?}, yaw {yaw}, {agl} m"
+            );
         }
         // Exactly square to the grid, where a slope is zero.
         for yaw in [0.0, std::f64::consts::FRAC_PI_2, std::f64::consts::PI] {

@@ -42,7 +42,8 @@ class Config:
     bc_epochs: int = 8
     critic_warmup: int = 0             # updates that train only the value head (after cloning)
     kickstart: float = 0.0             # weight of the teacher-imitation term in the PPO loss ...
-    kickstart_until: float = 0.5       # ... fading linearly to 0 at this fraction of the run
+    kickstart_until: float = 0.5       # ... fading linearly at this fraction of the run ...
+    kickstart_floor: float = 0.0       # ... to this share of it, kept to the end
     extrinsic: float = 0.9             # the paper's extrinsic strength
 
 
@@ -205,7 +206,7 @@ def train(cfg: Config, log=print):
         flat["adv"], flat["ret"] = adv.reshape(-1), ret.reshape(-1)
         t_upd = time.time()
         fade = max(0.0, 1.0 - steps / max(cfg.kickstart_until * cfg.total_steps, 1.0))
-        kick_coef = cfg.kickstart * fade
+        kick_coef = cfg.kickstart * max(fade, cfg.kickstart_floor)
         for _ in range(cfg.epochs):
             idx = rng.permutation(T * n)
             for s in range(0, T * n - cfg.minibatch + 1, cfg.minibatch):

@@ -39,6 +39,28 @@ model of the heavier reference architecture that `reforest bench policy` times.
 """
 
 
+# `reforest eval --compare --json` results kept beside the models (see the README).
+EVALS = [("eval_seed111.json", "unseen seed 111 (the paper's test)"),
+         ("eval_seeds100-109.json", "unseen seeds 100-109")]
+
+
+def eval_rows(name: str) -> list[str]:
+    rows = []
+    for file, what in EVALS:
+        path = MODELS / file
+        if not path.is_file():
+            continue
+        for p in json.loads(path.read_text())["policies"]:
+            if Path(p["model"]).stem != name and p["model"] != name:
+                continue
+            m = p["per_episode"]
+            f = lambda k: f"{m[k]['mean']:.1f}" if m[k]["mean"] is not None else "n/a"
+            rows.append(f"| {what} | cumulative reward {f('cumulative reward')}, tree drops "
+                        f"{f('tree drop count')} ({f('paying drops')} paying), distance reward "
+                        f"{f('distance reward')} per drone and episode |")
+    return rows
+
+
 def card_md(name: str, card: dict) -> str:
     cfg = card.get("config", {})
     wall = card["wall_s"]
@@ -65,8 +87,7 @@ def card_md(name: str, card: dict) -> str:
         f"| network | camera 2 x 2 average pool -> dense 64; with the vector -> 2 x {cfg.get('hidden')} ReLU; "
         f"Gaussian (3) and two categorical (2 + 2) heads |",
         f"| files | `{name}.onnx`, `{name}.card.json`, `{name}.curve.csv`, `{name}.curve.png` |",
-        "",
-    ]
+    ] + eval_rows(name) + [""]
     return "\n".join(lines)
 
 

@@ -83,7 +83,8 @@ def card_md(name: str, card: dict) -> str:
         f"(lr {cfg.get('lr')}, gamma {cfg.get('gamma')}, lambda {cfg.get('lam')}, clip {cfg.get('clip')}, "
         f"entropy {cfg.get('entropy')}, buffer {cfg.get('rollout', 0) * cfg.get('worlds', 0) * cfg.get('drones', 0)}, "
         f"minibatch {cfg.get('minibatch')}, {cfg.get('epochs')} epochs) with a kickstarting weight of "
-        f"{cfg.get('kickstart')} fading to 0 by {cfg.get('kickstart_until', 0):.0%} of the run |",
+        f"{cfg.get('kickstart')} fading to {cfg.get('kickstart_floor', 0.0):.0%} of it by "
+        f"{cfg.get('kickstart_until', 0):.0%} of the run |",
         f"| network | camera 2 x 2 average pool -> dense 64; with the vector -> 2 x {cfg.get('hidden')} ReLU; "
         f"Gaussian (3) and two categorical (2 + 2) heads |",
         f"| files | `{name}.onnx`, `{name}.card.json`, `{name}.curve.csv`, `{name}.curve.png` |",

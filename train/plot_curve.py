@@ -1,6 +1,7 @@
 #!/usr/bin/env python3
 """Draws a learning curve (train.py's CSV) as a PNG: the raw per-update values, a rolling
-mean, where kickstarting ended, and the scripted teacher's level in the same env.
+mean, where the kickstart weight stopped fading, and the scripted teacher's level in the
+same env.
 
     python train/plot_curve.py models/mac_0-99.curve.csv   # writes models/mac_0-99.curve.png
 """
@@ -41,8 +42,10 @@ def plot(rows, png, title, teacher=None, window=25):
     import matplotlib.pyplot as plt
     import numpy as np
     x = np.array([float(r["agent_steps"]) for r in rows])
-    kick_end = next((float(r["agent_steps"]) for r in rows if float(r.get("kickstart", 0) or 0) == 0.0
-                     and float(r["agent_steps"]) > x[0]), None)
+    # Where the kickstart weight stops fading: the first update at its final value.
+    kick = [float(r.get("kickstart", 0) or 0) for r in rows]
+    kick_end = next((xi for xi, k in zip(x, kick) if k == kick[-1] and xi > x[0]), None) \
+        if max(kick) > kick[-1] else None
     fig, ax = plt.subplots(1, 2, figsize=(11, 3.8))
     for a, key, label, ref in ((ax[0], "reward_per_step", "mean reward per agent-step", 0),
                                (ax[1], "drops_per_1000", "seed drops per 1000 agent-steps", 1)):
@@ -54,7 +57,7 @@ def plot(rows, png, title, teacher=None, window=25):
         if teacher is not None:
             a.axhline(teacher[ref], color="tab:green", ls="--", lw=1.5, label="scripted teacher")
         if kick_end is not None:
-            a.axvline(kick_end, color="tab:gray", ls=":", lw=1.5, label="kickstarting ends")
+            a.axvline(kick_end, color="tab:gray", ls=":", lw=1.5, label="kickstart fade ends")
         a.set_title(label)
         a.set_xlabel("agent-steps")
         a.grid(alpha=0.3)

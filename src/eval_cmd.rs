@@ -22,9 +22,10 @@ use reforest_sim::reward::{VALUE_FAR_M, VALUE_NEAR_M};
 pub struct EvalArgs {
     #[command(flatten)]
     policy: crate::model_cmd::PolicyArgs,
-    /// Scenario seed (the paper tests on the unseen seed 111).
-    #[arg(long, default_value_t = 111)]
-    seed: u64,
+    /// Scenario seed (the paper tests on the unseen seed 111), or a range `FIRST-LAST`:
+    /// every seed is run, and the spread is then over seeds and runs.
+    #[arg(long, default_value = "111", value_parser = parse_seeds)]
+    seed: Seeds,
     /// Terrain difficulty, 1 to 10.
     #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u8).range(1..=10))]
     difficulty: u8,
@@ -53,6 +54,47 @@ pub struct EvalArgs {
     /// table. --model is then ignored.
     #[arg(long, num_args = 0.., value_name = "MODEL")]
     compare: Option<Vec<String>>,
+}
+
+/// `--seed`: one seed or an inclusive range.
+#[derive(Debug, Clone, Copy)]
+struct Seeds {
+    first: u64,
+    last: u64,
+}
+
+impl Seeds {
+    fn list(self) -> Vec<u64> {
+        (self.first..=self.last).collect()
+    }
+}
+
+impl std::fmt::Display for Seeds {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        if self.first == self.last {
+            write!(f, "{}", self.first)
+        } else {
+            write!(f, "{}-{}", self.first, self.last)
+        }
+    }
+}
+
+fn parse_seeds(s: &str) -> Result<Seeds, String> {
+    let num = |t: &str| {
+        t.trim()
+            .parse::<u64>()
+            .map_err(|_| format!("`{s}`: expected a seed like 111 or a range like 100-109"))
+    };
+    let (first, last) = match s.split_once('-') {
+        Some((a, b)) => (num(a)?, num(b)?),
+        None => (num(s)?, num(s)?),
+    };
+    if last < first || last - first >= 10_000 {
+        return Err(format!(
+            "`{s}`: a range goes from low to high, at most 10000 seeds"
+        ));
+    }
+    Ok(Seeds { first, last })
 }
 
 /// How one metric is shown.
@@ -185,10 +227,14 @@ pub fn run(args: &EvalArgs) -> Result<()> {
 
 /// Every run of every job, `--jobs` at a time; results in job order.
 fn evaluate_all(args: &EvalArgs, jobs: &[Job]) -> Result<Vec<Evaluated>> {
-    let tasks: Vec<(usize, u32)> = jobs
+    let seeds = args.seed.list();
+    let tasks: Vec<(usize, u32, u64)> = jobs
         .iter()
         .enumerate()
-        .flat_map(|(k, j)| (0..j.runs).map(move |r| (k, r)))
+        .flat_map(|(k, j)| {
+            let seeds = &seeds;
+            (0..j.runs).flat_map(move |r| seeds.iter().map(move |&s| (k, r, s)))
+        })
         .collect();
     let threads = args
         .jobs
@@ -217,13 +263,15 @@ fn evaluate_all(args: &EvalArgs, jobs: &[Job]) -> Result<Vec<Evaluated>> {
             s.spawn(|| {
                 loop {
                     let t = next.fetch_add(1, Ordering::Relaxed);
-                    let Some(&(k, r)) = tasks.get(t) else { break };
+                    let Some(&(k, r, seed)) = tasks.get(t) else {
+                        break;
+                    };
                     let started = Instant::now();
-                    let row = one_run(args, &jobs[k].policy, r);
+                    let row = one_run(args, &jobs[k].policy, r, seed);
                     let secs = started.elapsed().as_secs_f64();
                     let n = done.fetch_add(1, Ordering::Relaxed) + 1;
                     eprintln!(
-                        "  [{n}/{}] {} run {}: {:.1} s ({:.0} agent-steps/s)",
+                        "  [{n}/{}] {} seed {seed} run {}: {:.1} s ({:.0} agent-steps/s)",
                         tasks.len(),
                         jobs[k].policy.model,
                         r + 1,
@@ -244,7 +292,7 @@ fn evaluate_all(args: &EvalArgs, jobs: &[Job]) -> Result<Vec<Evaluated>> {
     let walls = walls.into_inner().unwrap_or_default();
     eprintln!("reforest eval: done in {:.1} s", t0.elapsed().as_secs_f64());
     let mut per_job: Vec<Vec<[f64; METRICS.len()]>> = vec![Vec::new(); jobs.len()];
-    for (row, &(k, _)) in rows.into_iter().zip(&tasks) {
+    for (row, &(k, _, _)) in rows.into_iter().zip(&tasks) {
         match row {
             Some(Ok(r)) => per_job[k].push(r),
             Some(Err(e)) => return Err(e),
@@ -260,7 +308,10 @@ fn evaluate_all(args: &EvalArgs, jobs: &[Job]) -> Result<Vec<Evaluated>> {
             runs: j.runs,
             stats: mean_std(&rows),
             wall_s,
-            agent_steps: args.steps * u64::from(args.drones) * u64::from(j.runs),
+            agent_steps: args.steps
+                * u64::from(args.drones)
+                * u64::from(j.runs)
+                * seeds.len() as u64,
         })
         .collect())
 }
@@ -270,10 +321,11 @@ fn one_run(
     args: &EvalArgs,
     policy_args: &crate::model_cmd::PolicyArgs,
     run: u32,
+    seed: u64,
 ) -> Result<[f64; METRICS.len()]> {
     let policy = policy_args.load(u64::from(run))?;
     let mut cfg = reforest_sim::ScenarioConfig::default();
-    cfg.world.seed = args.seed;
+    cfg.world.seed = seed;
     cfg.world.difficulty = args.difficulty;
     cfg.drones.count = args.drones as usize;
     cfg.episode.steps = args.episode_steps;
@@ -387,7 +439,7 @@ fn result_json(args: &EvalArgs, e: &Evaluated) -> serde_json::Value {
         })
         .collect();
     serde_json::json!({
-        "model": e.model, "seed": args.seed, "difficulty": args.difficulty, "drones": args.drones,
+        "model": e.model, "seeds": args.seed.list(), "difficulty": args.difficulty, "drones": args.drones,
         "steps": args.steps, "episode_steps": args.episode_steps, "runs": e.runs,
         "runs_requested": args.runs, "per_episode": metrics, "wall_s": e.wall_s,
         "agent_steps_per_s": e.agent_steps as f64 / e.wall_s.max(1e-9),
@@ -397,7 +449,7 @@ fn result_json(args: &EvalArgs, e: &Evaluated) -> serde_json::Value {
 /// The side-by-side table (one column per policy).
 fn table(args: &EvalArgs, results: &[Evaluated]) {
     say!(
-        "reforest eval: seed {}, difficulty {}, {} drones, {} steps per run in episodes of {}; per episode, mean +- std over runs",
+        "reforest eval: seed {}, difficulty {}, {} drones, {} steps per run in episodes of {}; per episode, mean +- std over runs (and seeds)",
         args.seed,
         args.difficulty,
         args.drones,

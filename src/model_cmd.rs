@@ -16,7 +16,7 @@ pub(crate) fn parse_backend(s: &str) -> Result<Backend, String> {
 }
 
 /// The bundled policy every command flies unless told otherwise.
-pub const DEFAULT_MODEL: &str = "scripted";
+pub const DEFAULT_MODEL: &str = "mac_0-99";
 
 /// The policies bundled in `models/`: the paper's four experiments.
 pub const BUNDLED_MODELS: [&str; 4] = ["ma_0", "ma_0-99", "mac_0", "mac_0-99"];

@@ -198,6 +198,35 @@ fn eval_prints_the_paper_metrics_as_json() {
         String::from_utf8_lossy(&bad.stderr)
             .contains("nope.onnx: no such file (expected `scripted`, `random`, or an .onnx file)")
     );
+    let range = reforest()
+        .args([
+            "eval", "--model", "scripted", "--drones", "2", "--steps", "300", "--seed", "3-5",
+            "--json",
+        ])
+        .output()
+        .expect("runs");
+    assert!(
+        range.status.success(),
+        "{}",
+        String::from_utf8_lossy(&range.stderr)
+    );
+    let r: serde_json::Value = serde_json::from_slice(&range.stdout).expect("json");
+    assert_eq!(r["seeds"], serde_json::json!([3, 4, 5]));
+    assert!(
+        r["per_episode"]["explored area (km2)"]["std"]
+            .as_f64()
+            .unwrap_or(0.0)
+            > 0.0,
+        "three worlds explore differently: the spread is over seeds"
+    );
+    let backwards = reforest()
+        .args(["eval", "--seed", "9-3"])
+        .output()
+        .expect("runs");
+    assert!(!backwards.status.success());
+    assert!(
+        String::from_utf8_lossy(&backwards.stderr).contains("`9-3`: a range goes from low to high")
+    );
     let unknown = reforest()
         .args(["eval", "--model", "mac_7"])
         .output()

@@ -33,6 +33,14 @@ baseline and the random policy; the README has that table beside the paper's.
 This file is written by `python3 train/model_cards.py` from the `NAME.card.json` files that
 `train/train.py` leaves beside each model; the tests check every card and model here.
 
+The scores under each card come from `eval_seed111.json` (`reforest eval --compare --json`:
+10 runs x 1e6 agent-steps on the unseen seed 111, the paper's protocol) and
+`eval_seeds100-109.json` (`reforest eval --compare --seed 100-109 --steps 5000 --json`: one
+episode on each of ten more unseen worlds; a deterministic policy repeats its episodes
+exactly, so more steps give the same numbers). Per drone and 5000-step episode; the metrics
+are defined in the README. Each card's learning curve shows the scripted teacher's level in
+the same training env (dashed) and where the kickstart weight stopped fading (dotted).
+
 Check a file with `cargo run --release -- model inspect models/FILE.onnx`.
 `cargo run --release -- model reference --out out/reference.onnx` writes a random-weight
 model of the heavier reference architecture that `reforest bench policy` times.

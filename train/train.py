@@ -1,11 +1,16 @@
 #!/usr/bin/env python3
 """Train one of the paper's experiments and export it as ONNX in the ML-Agents interface.
 
-    python train/train.py --experiment mac_0-99 --steps 1000000 --out models/mac_0-99.onnx
+    python train/train.py --experiment mac_0-99 --out models/mac_0-99.onnx
 
 Experiments (difficulty 5): ma_0 (no communication, seed 0), ma_0-99 (no communication, seeds
 0..99 in sequence), mac_0 (communication, seed 0), mac_0-99 (communication, seeds 0..99).
 Writes the model, its learning curve (CSV and PNG) and a JSON card beside it.
+
+The defaults are the recipe of the bundled models (train/README.md): cloning of the scripted
+baseline, then PPO with kickstarting, gamma 0.999, lr 1e-4, no curiosity, 1e7 agent-steps
+(8-10 min on 2 cores). The paper's own settings, which never planted here:
+--bc-steps 0 --kickstart 0 --critic-warmup 0 --lr 3e-4 --gamma 0.99 --curiosity 0.1
 """
 
 from __future__ import annotations
@@ -21,6 +26,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent / "python"))
 
+import plot_curve  # noqa: E402
 from reforest_train import export, ppo  # noqa: E402
 
 EXPERIMENTS = {
@@ -31,49 +37,38 @@ EXPERIMENTS = {
 }
 
 
-def plot(rows, png, title):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    fig, ax = plt.subplots(1, 2, figsize=(10, 3.5))
-    x = [r["agent_steps"] for r in rows]
-    ax[0].plot(x, [r["reward_per_step"] for r in rows])
-    ax[0].set_title("mean reward per agent-step")
-    ax[1].plot(x, [r["drops_per_1000"] for r in rows])
-    ax[1].set_title("seed drops per 1000 agent-steps")
-    for a in ax:
-        a.set_xlabel("agent-steps")
-        a.grid(alpha=0.3)
-    fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(png, dpi=100)
-
-
 def main():
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    class Fmt(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefaultsHelpFormatter):
+        pass
+
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=Fmt)
     ap.add_argument("--experiment", choices=sorted(EXPERIMENTS), required=True)
-    ap.add_argument("--steps", type=int, default=1_000_000, help="agent-steps to train (default 1e6)")
+    ap.add_argument("--steps", type=int, default=10_000_000, help="agent-steps to train")
     ap.add_argument("--out", type=Path, required=True, help="the .onnx file to write")
     ap.add_argument("--seed", type=int, default=1, help="training seed (network init, sampling)")
     ap.add_argument("--worlds", type=int, default=4, help="worlds stepped side by side")
-    ap.add_argument("--episode-steps", type=int, default=5000)
-    ap.add_argument("--bc-steps", type=int, default=0,
-                    help="warm start: clone the scripted baseline over this many env steps first")
+    ap.add_argument("--episode-steps", type=int, default=5000, help="decision steps per episode")
+    ap.add_argument("--bc-steps", type=int, default=20_000,
+                    help="warm start: clone the scripted baseline over this many env steps first "
+                         "(0 = from scratch)")
     ap.add_argument("--bc-epochs", type=int, default=8, help="passes over the cloning data")
-    ap.add_argument("--kickstart", type=float, default=0.0,
+    ap.add_argument("--kickstart", type=float, default=1.0,
                     help="weight of imitating the scripted teacher on visited states inside the "
-                         "PPO loss, fading to 0 by --kickstart-until (Schmitt et al. 2018)")
-    ap.add_argument("--kickstart-until", type=float, default=0.5,
-                    help="fraction of the run at which the kickstart weight reaches 0")
-    ap.add_argument("--kickstart-floor", type=float, default=0.0,
+                         "PPO loss, fading to --kickstart-floor of it by --kickstart-until "
+                         "(Schmitt et al. 2018)")
+    ap.add_argument("--kickstart-until", type=float, default=0.25,
+                    help="fraction of the run at which the kickstart weight stops fading")
+    ap.add_argument("--kickstart-floor", type=float, default=0.1,
                     help="share of the kickstart weight kept after --kickstart-until (0 = none)")
-    ap.add_argument("--critic-warmup", type=int, default=0,
+    ap.add_argument("--critic-warmup", type=int, default=10,
                     help="updates that train only the value head first (use with --bc-steps)")
-    ap.add_argument("--lr", type=float, default=3e-4)
-    ap.add_argument("--gamma", type=float, default=0.99,
-                    help="discount; 0.99 sees about 10 s ahead at 10 decisions a second")
-    ap.add_argument("--curiosity", type=float, default=0.1,
-                    help="strength of the curiosity (RND) reward beside 0.9 extrinsic; 0 = off")
+    ap.add_argument("--lr", type=float, default=1e-4, help="Adam step size (the paper's: 3e-4)")
+    ap.add_argument("--gamma", type=float, default=0.999,
+                    help="discount (the paper's: 0.99, which sees only about 10 s ahead at 10 "
+                         "decisions a second)")
+    ap.add_argument("--curiosity", type=float, default=0.0,
+                    help="strength of the curiosity (RND) reward beside 0.9 extrinsic (the "
+                         "paper's: 0.1); 0 = off")
     args = ap.parse_args()
 
     cfg = ppo.Config(total_steps=args.steps, seed=args.seed, worlds=args.worlds,
@@ -100,7 +95,9 @@ def main():
         w = csv.DictWriter(f, fieldnames=list(rows[0]))
         w.writeheader()
         w.writerows(rows)
-    plot(rows, f"{stem}.curve.png", f"{args.experiment}: PPO, {args.steps} agent-steps")
+    teacher = plot_curve.teacher_level(cfg.seeds, cfg.communication, cfg.episode_steps)
+    plot_curve.plot(rows, f"{stem}.curve.png",
+                    f"{args.experiment}: {rows[-1]['agent_steps']:,} agent-steps", teacher)
     card = {
         "experiment": args.experiment,
         "layout": "paper-v1",

@@ -1,0 +1,74 @@
+//! The bundled policies in models/: every one loads on the built-in backend, fits the
+//! observation layout the agent builds, has its card, and the default one plants seeds.
+
+use std::path::PathBuf;
+
+use reforest::inprocess::Swarm;
+use reforest_agent::onnx_policy::{Backend, OnnxPolicy};
+use reforest_agent::policy::Policy;
+use reforest_sim::config::ScenarioConfig;
+
+/// The paper's four experiments, as bundled.
+const BUNDLED: [&str; 4] = ["ma_0", "ma_0-99", "mac_0", "mac_0-99"];
+
+fn model(name: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("models")
+        .join(format!("{name}.onnx"))
+}
+
+#[test]
+fn every_bundled_model_loads_and_fits_the_paper_v1_layout() {
+    for name in BUNDLED {
+        let path = model(name);
+        let policy = OnnxPolicy::load(&path, Backend::Tract, false)
+            .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        let i = policy.interface();
+        assert_eq!(i.camera.shape[1..], [1, 16, 16], "{name}: camera");
+        assert_eq!(i.vector.shape[1..], [30], "{name}: the 30-value paper-v1 vector");
+        assert_eq!(i.continuous_actions, 3, "{name}: forward, yaw, climb");
+        assert_eq!(i.discrete_branches, [2, 2], "{name}: drop seed, save location");
+        assert_eq!(i.memory_size, 0, "{name}: no recurrent memory");
+        assert!(
+            i.continuous.is_some() && i.discrete.is_some(),
+            "{name}: sampled outputs for --stochastic"
+        );
+        // Sampling works on the built-in backend too.
+        OnnxPolicy::load(&path, Backend::Tract, true)
+            .unwrap_or_else(|e| panic!("{name} --stochastic: {e}"));
+
+        let card = path.with_extension("card.json");
+        let text = std::fs::read_to_string(&card)
+            .unwrap_or_else(|e| panic!("{}: {e}", card.display()));
+        let card: serde_json::Value = serde_json::from_str(&text).expect("card is JSON");
+        assert_eq!(card["experiment"], name, "{}", card);
+        assert_eq!(card["layout"], "paper-v1");
+        assert!(card["agent_steps"].as_u64().unwrap_or(0) >= 1_000_000, "{name}: {card}");
+        assert!(card["command"].as_str().unwrap_or("").contains(name));
+        let comm = name.starts_with("mac");
+        assert_eq!(card["communication"], comm, "{name}: MAC talks, MA does not");
+        let curve = path.with_extension("curve.png");
+        assert!(curve.is_file(), "{}: the learning curve", curve.display());
+    }
+}
+
+#[test]
+fn the_default_policy_flies_out_and_plants_on_the_unseen_seed() {
+    let policy: Box<dyn Policy> =
+        Box::new(OnnxPolicy::load(&model("mac_0-99"), Backend::Tract, false).expect("loads"));
+    let mut cfg = ScenarioConfig::default();
+    cfg.world.seed = 111;
+    cfg.drones.count = 3;
+    let mut swarm = Swarm::new(cfg, policy).expect("valid");
+    swarm.run(2500);
+    let c = swarm.env().counters();
+    let planted: f64 = c.iter().map(|c| c.drop_proximity_reward).sum();
+    let recharges: u64 = c.iter().map(|c| c.recharges).sum();
+    assert!(
+        swarm.agents().iter().all(|a| a.stats.takeoffs >= 1),
+        "every drone took off"
+    );
+    assert!(planted > 0.0, "seeds dropped near trees: {c:?}");
+    assert!(recharges >= 1, "and it came home for another: {c:?}");
+    assert_eq!(c.iter().map(|c| c.crashes).sum::<u64>(), 0);
+}

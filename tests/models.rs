@@ -25,9 +25,17 @@ fn every_bundled_model_loads_and_fits_the_paper_v1_layout() {
             .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
         let i = policy.interface();
         assert_eq!(i.camera.shape[1..], [1, 16, 16], "{name}: camera");
-        assert_eq!(i.vector.shape[1..], [30], "{name}: the 30-value paper-v1 vector");
+        assert_eq!(
+            i.vector.shape[1..],
+            [30],
+            "{name}: the 30-value paper-v1 vector"
+        );
         assert_eq!(i.continuous_actions, 3, "{name}: forward, yaw, climb");
-        assert_eq!(i.discrete_branches, [2, 2], "{name}: drop seed, save location");
+        assert_eq!(
+            i.discrete_branches,
+            [2, 2],
+            "{name}: drop seed, save location"
+        );
         assert_eq!(i.memory_size, 0, "{name}: no recurrent memory");
         assert!(
             i.continuous.is_some() && i.discrete.is_some(),
@@ -38,15 +46,21 @@ fn every_bundled_model_loads_and_fits_the_paper_v1_layout() {
             .unwrap_or_else(|e| panic!("{name} --stochastic: {e}"));
 
         let card = path.with_extension("card.json");
-        let text = std::fs::read_to_string(&card)
-            .unwrap_or_else(|e| panic!("{}: {e}", card.display()));
+        let text =
+            std::fs::read_to_string(&card).unwrap_or_else(|e| panic!("{}: {e}", card.display()));
         let card: serde_json::Value = serde_json::from_str(&text).expect("card is JSON");
         assert_eq!(card["experiment"], name, "{}", card);
         assert_eq!(card["layout"], "paper-v1");
-        assert!(card["agent_steps"].as_u64().unwrap_or(0) >= 1_000_000, "{name}: {card}");
+        assert!(
+            card["agent_steps"].as_u64().unwrap_or(0) >= 1_000_000,
+            "{name}: {card}"
+        );
         assert!(card["command"].as_str().unwrap_or("").contains(name));
         let comm = name.starts_with("mac");
-        assert_eq!(card["communication"], comm, "{name}: MAC talks, MA does not");
+        assert_eq!(
+            card["communication"], comm,
+            "{name}: MAC talks, MA does not"
+        );
         let curve = path.with_extension("curve.png");
         assert!(curve.is_file(), "{}: the learning curve", curve.display());
     }

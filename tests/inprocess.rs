@@ -7,17 +7,23 @@ use reforest_agent::core::Phase;
 use reforest_agent::policy::ScriptedPolicy;
 use reforest_sim::config::{ScenarioConfig, WorldConfig};
 
-#[test]
-fn scripted_swarm_comes_up_plants_and_returns_over_mavlink() {
+/// A scenario of `drones` on the world `(seed, difficulty)` with a `cell_m` terrain grid.
+fn scenario(seed: u64, difficulty: u8, cell_m: f64, drones: usize) -> ScenarioConfig {
     let mut cfg = ScenarioConfig {
         world: WorldConfig {
-            seed: 23,
-            difficulty: 5,
-            cell_m: 1.0,
+            seed,
+            difficulty,
+            cell_m,
         },
         ..Default::default()
     };
-    cfg.drones.count = 4;
+    cfg.drones.count = drones;
+    cfg
+}
+
+#[test]
+fn scripted_swarm_comes_up_plants_and_returns_over_mavlink() {
+    let cfg = scenario(23, 5, 1.0, 4);
     let mut swarm = Swarm::new(cfg, Box::new(ScriptedPolicy::default())).expect("valid");
     swarm.run(4000);
     let c = swarm.env().counters();
@@ -42,15 +48,7 @@ fn scripted_swarm_comes_up_plants_and_returns_over_mavlink() {
 #[test]
 fn in_process_runs_are_deterministic() {
     let run = || {
-        let mut cfg = ScenarioConfig {
-            world: WorldConfig {
-                seed: 5,
-                difficulty: 4,
-                cell_m: 2.0,
-            },
-            ..Default::default()
-        };
-        cfg.drones.count = 3;
+        let cfg = scenario(5, 4, 2.0, 3);
         let mut swarm = Swarm::new(cfg, Box::new(ScriptedPolicy::default())).expect("valid");
         swarm.run(1500);
         (swarm.env().state_hash(), swarm.env().counters().to_vec())
@@ -63,18 +61,7 @@ fn in_process_runs_are_deterministic() {
 
 #[test]
 fn a_restarted_swarm_flies_its_next_episode_as_a_fresh_one_and_explores() {
-    let cfg = || {
-        let mut cfg = ScenarioConfig {
-            world: WorldConfig {
-                seed: 9,
-                difficulty: 5,
-                cell_m: 2.0,
-            },
-            ..Default::default()
-        };
-        cfg.drones.count = 3;
-        cfg
-    };
+    let cfg = || scenario(9, 5, 2.0, 3);
     let mut fresh = Swarm::new(cfg(), Box::new(ScriptedPolicy::default())).expect("valid");
     fresh.run(800);
     let mut reused = Swarm::new(cfg(), Box::new(ScriptedPolicy::default())).expect("valid");

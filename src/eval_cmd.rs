@@ -342,7 +342,12 @@ fn one_run(
         episodes.push(episode_metrics(env.counters(), env.coverage()));
         left -= steps;
     }
-    Ok(mean_over_episodes(&episodes))
+    // Each metric's mean over the episodes where it is defined (NaN where it never is).
+    let mut out = [f64::NAN; METRICS.len()];
+    for (o, (mean, _)) in out.iter_mut().zip(mean_std(&episodes)) {
+        *o = mean;
+    }
+    Ok(out)
 }
 
 /// The metrics of one episode from the env's counters.
@@ -387,22 +392,6 @@ fn episode_metrics(
         coverage.area_m2() / 1e6,
         coverage.fraction(),
     ]
-}
-
-/// Each metric's mean over the episodes where it is defined (NaN where it never is).
-fn mean_over_episodes(episodes: &[[f64; METRICS.len()]]) -> [f64; METRICS.len()] {
-    let mut out = [f64::NAN; METRICS.len()];
-    for (k, o) in out.iter_mut().enumerate() {
-        let v: Vec<f64> = episodes
-            .iter()
-            .map(|e| e[k])
-            .filter(|x| x.is_finite())
-            .collect();
-        if !v.is_empty() {
-            *o = v.iter().sum::<f64>() / v.len() as f64;
-        }
-    }
-    out
 }
 
 /// Per metric, the mean and (population) standard deviation over runs.

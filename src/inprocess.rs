@@ -112,18 +112,13 @@ impl Swarm {
         self.outcomes.clear();
     }
 
-    /// Starts a new episode on the same world, as a fresh SITL run would: the env restarts,
-    /// vehicles and agents power up again, and the policies forget every drone's memory.
-    /// The policies themselves are kept (a sampling one keeps drawing from where it was).
+    /// Starts a new episode on the same world, as a fresh SITL run would: the env restarts
+    /// and vehicles and agents power up again. The policies are kept (a sampling one keeps
+    /// drawing from where it was); each forgets a drone's memory when that drone's agent is
+    /// not flying, as on every step, so the fresh agents start with none.
     pub fn restart(&mut self) {
         self.env.restart();
         self.fresh_stacks();
-        for i in 0..self.vehicles.len() {
-            match &mut self.policies {
-                Policies::Shared(p) => p.reset(i),
-                Policies::PerDrone(ps) => ps[i].reset(0),
-            }
-        }
     }
 
     /// The env (world, drones, counters, drops).

@@ -21,17 +21,17 @@ def teacher_level(seeds, communication, episode_steps=5000, steps=5000, worlds=1
     """The scripted baseline's reward per agent-step and drops per 1000 agent-steps in the
     training env (same seeds, respawn, episode length)."""
     import numpy as np
-    from reforest_train.vec_env import VecEnv
+    from reforest_train.vec_env import VecEnv, seed_drops
     env = VecEnv(seeds=seeds, worlds=worlds, drones=10, communication=communication,
                  episode_steps=episode_steps)
     env.reset()
     total, drops = 0.0, 0
     for _ in range(steps):
         c, d = env.scripted_actions()
-        had = env.vector[:, 25] > 0.5
+        before = env.vector.copy()
         _, vector, reward, _, _ = env.step(c, d)
         total += float(reward.sum())
-        drops += int(((d[:, 0] == 1) & had & (vector[:, 25] < 0.5)).sum())
+        drops += seed_drops(d, before, vector)
     n = steps * env.num_agents
     return total / n, 1000.0 * drops / n
 

@@ -121,7 +121,7 @@ def gae(rewards, values, dones, last_value, gamma, lam):
 def train(cfg: Config, log=print):
     """Trains; returns (params, curve rows). A row per update: agent-steps, mean reward per
     agent-step, drops per 1000 agent-steps, losses, throughput."""
-    from .vec_env import VecEnv
+    from .vec_env import VecEnv, seed_drops
 
     if cfg.rollout * cfg.worlds * cfg.drones < cfg.minibatch:
         raise ValueError(f"a rollout of {cfg.rollout} steps x {cfg.worlds * cfg.drones} agents is "
@@ -180,9 +180,9 @@ def train(cfg: Config, log=print):
             if cfg.kickstart > 0:
                 buf["teacher_u"][t], buf["teacher_d"][t] = env.scripted_actions()
             buf["logp"][t], buf["value"][t] = np.asarray(logp), np.asarray(value)
-            had_seed = vector[:, 25] > 0.5
+            before = vector
             camera, vector, reward, term, trunc = env.step(np.clip(u, -3, 3) / 3, d)
-            drops += int(((d[:, 0] == 1) & had_seed & (vector[:, 25] < 0.5)).sum())
+            drops += seed_drops(d, before, vector)
             raw_reward += float(reward.sum())
             buf["reward"][t] = reward * cfg.reward_scale
             buf["done"][t] = (term | trunc).astype(np.float32)

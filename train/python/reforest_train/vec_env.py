@@ -10,6 +10,15 @@ CAMERA_SHAPE = (1, 16, 16)
 VECTOR_LEN = 30
 
 
+HAS_SEED = 25  # index of "holding a seed" in the vector (the current frame's)
+
+
+def seed_drops(discrete, vector_before, vector_after):
+    """Seeds actually released this step: drop chosen while holding one, none held after."""
+    return int(((discrete[:, 0] == 1) & (vector_before[:, HAS_SEED] > 0.5)
+                & (vector_after[:, HAS_SEED] < 0.5)).sum())
+
+
 class VecEnv:
     """Many worlds of many drones, stepped in one call.
 

@@ -39,8 +39,14 @@ def to_onnx(params, path, producer="reforest-train"):
         return node("Gemm", [x, w, b], out)
 
     k = network.camera_pool(params)
-    pooled = "obs_0" if k == 1 else node("AveragePool", ["obs_0"], "cam_pool", kernel_shape=[k, k],
-                                         strides=[k, k])
+    px = "obs_0"
+    c = network.pixel_channels(params)
+    if c > 0:
+        w = const("pix.w", p["pix"]["w"].astype(np.float32).reshape(c, 1, 1, 1))
+        b = const("pix.b", p["pix"]["b"].astype(np.float32))
+        px = node("Relu", [node("Conv", [px, w, b], "pix_pre", kernel_shape=[1, 1])], "pix_out")
+    pooled = px if k == 1 else node("AveragePool", [px], "cam_pool", kernel_shape=[k, k],
+                                    strides=[k, k])
     flat = node("Flatten", [pooled], "cam_flat", axis=1)
     cam = node("Relu", [dense(flat, "cam", "cam_pre")], "cam_feat")
     x = node("Concat", [cam, "obs_1"], "trunk_in", axis=1)

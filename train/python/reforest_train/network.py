@@ -1,7 +1,7 @@
 """The policy network, in plain JAX (parameters are a dict of arrays).
 
-camera [B,1,16,16] -> 2x2 average pool -> 64 -> dense 64, ReLU
-concat with the vector [B,30] -> dense H, ReLU -> dense H, ReLU (shared trunk)
+camera [B,1,16,16] -> per-pixel 1x1 convolution to C channels, ReLU -> 2x2 average pool
+-> C*64 -> dense 64, ReLU; concat with the vector [B,30] -> dense H, ReLU -> dense H, ReLU (shared trunk)
 heads: continuous mean mu [B,3] with a learned log-std [3]; discrete logits [B,4] (two
 branches of two); value [B].
 
@@ -36,12 +36,28 @@ def _rare_actions(layer):
     return layer
 
 
-def init(key, hidden=128, camera_pool=2):
-    """camera_pool: 2 averages 2x2 blocks of the camera first; 1 keeps every pixel (tried for
-    cloning the scripted pilot's per-pixel tests: no better, and slower)."""
+# The per-pixel layer starts as ramps relu(w * (v - t)) at thresholds t spread over the grey
+# scale, half rising and half falling, so the layers above can tell canopy from grass from
+# bare ground pixel by pixel. A dense layer on pooled raw greys cannot: one canopy pixel moves
+# a pooled value by less than the texture of the grass around it, and the first policies
+# trained without this layer learned to drop at a distance from the station instead of where
+# the camera shows trees (train/runs/README.md).
+RAMP_SLOPE = 6.0
+
+
+def _pixel_ramps(channels):
+    t = jnp.linspace(0.1, 0.9, channels)
+    w = jnp.where(jnp.arange(channels) % 2 == 0, -RAMP_SLOPE, RAMP_SLOPE).astype(jnp.float32)
+    return {"w": w, "b": (-w * t).astype(jnp.float32)}
+
+
+def init(key, hidden=128, camera_pool=2, pixel_channels=8):
+    """camera_pool: 2 averages 2x2 blocks of the per-pixel features; 1 keeps every pixel.
+    pixel_channels: channels of the per-pixel layer (0 = none, the raw greys are pooled)."""
     ks = jax.random.split(key, 6)
-    return {
-        "cam": _dense(ks[0], CAMERA_PIXELS // camera_pool ** 2, 64, jnp.sqrt(2.0)),
+    per_pixel = max(pixel_channels, 1)
+    params = {
+        "cam": _dense(ks[0], per_pixel * CAMERA_PIXELS // camera_pool ** 2, 64, jnp.sqrt(2.0)),
         "h1": _dense(ks[1], 64 + 30, hidden, jnp.sqrt(2.0)),
         "h2": _dense(ks[2], hidden, hidden, jnp.sqrt(2.0)),
         "mu": _dense(ks[3], hidden, 3, 0.01),
@@ -49,22 +65,41 @@ def init(key, hidden=128, camera_pool=2):
         "value": _dense(ks[5], hidden, 1, 1.0),
         "log_std": jnp.zeros((3,), jnp.float32),  # std 1, as ML-Agents initialises it
     }
+    if pixel_channels > 0:
+        params["pix"] = _pixel_ramps(pixel_channels)
+    return params
+
+
+def pixel_channels(params):
+    """Channels of the per-pixel layer; 0 when the model has none."""
+    return params["pix"]["w"].shape[0] if "pix" in params else 0
 
 
 def camera_pool(params):
     """The pooling factor the camera layer was built for, read from its weights' shape."""
-    return {CAMERA_PIXELS: 1, CAMERA_PIXELS // 4: 2}[params["cam"]["w"].shape[0]]
+    per_pixel = CAMERA_PIXELS * max(pixel_channels(params), 1)
+    return {per_pixel: 1, per_pixel // 4: 2}[params["cam"]["w"].shape[0]]
 
 
-def pool(camera, k):
-    """[B,1,16,16] -> [B,256/k^2]: k x k average pooling, then row-major flatten (as ONNX does)."""
-    b, side = camera.shape[0], 16 // k
-    x = camera.reshape(b, side, k, side, k).mean(axis=(2, 4))
-    return x.reshape(b, side * side)
+def pixels(params, camera):
+    """[B,1,16,16] -> [B,C,16,16]: the per-pixel layer (a 1x1 convolution, ReLU), or the
+    camera itself when the model has none."""
+    if "pix" not in params:
+        return camera
+    w, b = params["pix"]["w"], params["pix"]["b"]
+    return jax.nn.relu(camera * w[None, :, None, None] + b[None, :, None, None])
+
+
+def pool(x, k):
+    """[B,C,16,16] -> [B,C*256/k^2]: k x k average pooling, then flattening channel-major
+    and row-major (as ONNX's Flatten does)."""
+    b, c, side = x.shape[0], x.shape[1], 16 // k
+    x = x.reshape(b, c, side, k, side, k).mean(axis=(3, 5))
+    return x.reshape(b, c * side * side)
 
 
 def trunk(params, camera, vector):
-    x = pool(camera, camera_pool(params))
+    x = pool(pixels(params, camera), camera_pool(params))
     c = jax.nn.relu(x @ params["cam"]["w"] + params["cam"]["b"])
     x = jnp.concatenate([c, vector], axis=1)
     x = jax.nn.relu(x @ params["h1"]["w"] + params["h1"]["b"])

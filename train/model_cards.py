@@ -93,11 +93,20 @@ def card_md(name: str, card: dict) -> str:
         f"minibatch {cfg.get('minibatch')}, {cfg.get('epochs')} epochs) with a kickstarting weight of "
         f"{cfg.get('kickstart')} fading to {cfg.get('kickstart_floor', 0.0):.0%} of it by "
         f"{cfg.get('kickstart_until', 0):.0%} of the run |",
-        f"| network | camera 2 x 2 average pool -> dense 64; with the vector -> 2 x {cfg.get('hidden')} ReLU; "
+        f"| network | {camera_encoder(cfg)} -> dense 64; with the vector -> 2 x {cfg.get('hidden')} ReLU; "
         f"Gaussian (3) and two categorical (2 + 2) heads |",
         f"| files | `{name}.onnx`, `{name}.card.json`, `{name}.curve.csv`, `{name}.curve.png` |",
     ] + eval_rows(name) + [""]
     return "\n".join(lines)
+
+
+def camera_encoder(cfg) -> str:
+    """The camera's path into the trunk, from the card's config (cards written before the
+    per-pixel layer existed have no `pixel_channels`: they had none)."""
+    channels = cfg.get("pixel_channels", 0)
+    if channels:
+        return f"camera per pixel 1 x 1 convolution to {channels} channels, ReLU -> 2 x 2 average pool"
+    return "camera 2 x 2 average pool"
 
 
 def render() -> str:

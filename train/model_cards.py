@@ -102,10 +102,10 @@ def card_md(name: str, card: dict) -> str:
 
 def camera_encoder(cfg) -> str:
     """The camera's path into the trunk, from the card's config (cards written before the
-    per-pixel layer existed have no `pixel_channels`: they had none)."""
-    channels = cfg.get("pixel_channels", 0)
-    if channels:
-        return f"camera per pixel 1 x 1 convolution to {channels} channels, ReLU -> 2 x 2 average pool"
+    per-pixel layer existed have no `pixel_ramps`: they had none)."""
+    if cfg.get("pixel_ramps", False):
+        return ("camera -> fixed per-pixel ramps (1 x 1 convolution to 6 channels, ReLU) "
+                "-> 2 x 2 average pool")
     return "camera 2 x 2 average pool"
 
 

@@ -69,9 +69,9 @@ def main():
     ap.add_argument("--curiosity", type=float, default=0.0,
                     help="strength of the curiosity (RND) reward beside 0.9 extrinsic (the "
                          "paper's: 0.1); 0 = off")
-    ap.add_argument("--pixel-channels", type=int, default=8,
-                    help="channels of the per-pixel camera layer before pooling (0 = pool the raw "
-                         "greys, as the first bundled models did)")
+    ap.add_argument("--pixel-ramps", action=argparse.BooleanOptionalAction, default=True,
+                    help="the fixed per-pixel camera layer before pooling (--no-pixel-ramps pools "
+                         "the raw greys, as the first bundled models did)")
     args = ap.parse_args()
 
     cfg = ppo.Config(total_steps=args.steps, seed=args.seed, worlds=args.worlds,
@@ -79,7 +79,7 @@ def main():
                      bc_epochs=args.bc_epochs, kickstart=args.kickstart,
                      kickstart_until=args.kickstart_until, kickstart_floor=args.kickstart_floor,
                      critic_warmup=args.critic_warmup, lr=args.lr, gamma=args.gamma,
-                     pixel_channels=args.pixel_channels,
+                     pixel_ramps=args.pixel_ramps,
                      **EXPERIMENTS[args.experiment])
     # The code this run trains with, taken before it starts: the trainer and the crates the
     # binding is built from. "-dirty" when those have uncommitted changes (documents aside).

@@ -59,12 +59,12 @@ def test_exported_graph_matches_jax_on_textured_cameras(tmp_path):
     rng = np.random.default_rng(3)
     camera = rng.uniform(0.0, 1.0, (5, 1, 16, 16)).astype(np.float32)
     vector = rng.uniform(-1.0, 1.0, (5, 30)).astype(np.float32)
-    for channels in (8, 0):
-        params = network.init(jax.random.PRNGKey(11), hidden=64, pixel_channels=channels)
+    for ramps in (True, False):
+        params = network.init(jax.random.PRNGKey(11), hidden=64, pixel_ramps=ramps)
         params["mu"]["w"] = jax.random.normal(jax.random.PRNGKey(12), params["mu"]["w"].shape)
-        path = export.to_onnx(params, tmp_path / f"policy{channels}.onnx")
+        path = export.to_onnx(params, tmp_path / f"policy{ramps}.onnx")
         (onnx_cont,) = ReferenceEvaluator(str(path)).run(
             ["deterministic_continuous_actions"], {"obs_0": camera, "obs_1": vector})
         cont, _ = network.deterministic(params, jnp.asarray(camera), jnp.asarray(vector))
-        assert np.abs(onnx_cont - np.asarray(cont)).max() <= 1e-5, channels
+        assert np.abs(onnx_cont - np.asarray(cont)).max() <= 1e-5, ramps
         assert np.abs(np.asarray(cont)).std() > 1e-2, "the outputs must differ between inputs"

@@ -11,8 +11,11 @@ the deterministic action as clip(mu,-3,3)/3. The ONNX export (export.py) writes 
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 CAMERA_PIXELS = 256  # 16 x 16
 
@@ -36,26 +39,33 @@ def _rare_actions(layer):
     return layer
 
 
-# The per-pixel layer starts as ramps relu(w * (v - t)) at thresholds t spread over the grey
-# scale, half rising and half falling, so the layers above can tell canopy from grass from
-# bare ground pixel by pixel. A dense layer on pooled raw greys cannot: one canopy pixel moves
-# a pooled value by less than the texture of the grass around it, and the first policies
-# trained without this layer learned to drop at a distance from the station instead of where
-# the camera shows trees (train/runs/README.md).
+# The per-pixel layer: fixed ramps relu(w * (v - t)), falling and rising by turns, with knots
+# t placed on the camera's grey scale (sim/src/camera.rs: off-map 0, canopy 0.18, grass 0.5,
+# bare 0.8, pad 1, all shaded): at the off-map edge, three around the canopy/grass boundary
+# where shaded canopy and mixed edge pixels fall, at the grass/bare boundary and below the
+# pad. The layers above are linear after the pooling, so they can weigh any piecewise-linear
+# function of each pixel's grey with those knots, such as "this pixel is canopy", and count
+# it over a block. A dense layer on pooled raw greys cannot: one canopy pixel moves a pooled
+# value by less than the texture of the grass around it. Clones of the scripted baseline,
+# scored on seeds 100-102 (train/runs/README.md): raw greys 59 per drone, 55% of drops paying;
+# these ramps 96 and 86%; four knots at the class boundaries only 56 and 50%; eight learned
+# ramps 101 and 85%, but learning them triples the update's time on 2 cores.
+RAMP_KNOTS = (0.09, 0.26, 0.34, 0.42, 0.65, 0.9)
 RAMP_SLOPE = 6.0
 
 
-def _pixel_ramps(channels):
-    t = jnp.linspace(0.1, 0.9, channels)
-    w = jnp.where(jnp.arange(channels) % 2 == 0, -RAMP_SLOPE, RAMP_SLOPE).astype(jnp.float32)
-    return {"w": w, "b": (-w * t).astype(jnp.float32)}
+def _pixel_ramps():
+    t = jnp.asarray(RAMP_KNOTS, jnp.float32)
+    w = jnp.where(jnp.arange(len(RAMP_KNOTS)) % 2 == 0, -RAMP_SLOPE, RAMP_SLOPE).astype(jnp.float32)
+    return {"w": w, "b": -w * t}
 
 
-def init(key, hidden=128, camera_pool=2, pixel_channels=8):
+def init(key, hidden=128, camera_pool=2, pixel_ramps=True):
     """camera_pool: 2 averages 2x2 blocks of the per-pixel features; 1 keeps every pixel.
-    pixel_channels: channels of the per-pixel layer (0 = none, the raw greys are pooled)."""
+    pixel_ramps: the fixed per-pixel layer first (False: the raw greys are pooled, as the
+    first bundled models did)."""
     ks = jax.random.split(key, 6)
-    per_pixel = max(pixel_channels, 1)
+    per_pixel = len(RAMP_KNOTS) if pixel_ramps else 1
     params = {
         "cam": _dense(ks[0], per_pixel * CAMERA_PIXELS // camera_pool ** 2, 64, jnp.sqrt(2.0)),
         "h1": _dense(ks[1], 64 + 30, hidden, jnp.sqrt(2.0)),
@@ -65,8 +75,8 @@ def init(key, hidden=128, camera_pool=2, pixel_channels=8):
         "value": _dense(ks[5], hidden, 1, 1.0),
         "log_std": jnp.zeros((3,), jnp.float32),  # std 1, as ML-Agents initialises it
     }
-    if pixel_channels > 0:
-        params["pix"] = _pixel_ramps(pixel_channels)
+    if pixel_ramps:
+        params["pix"] = _pixel_ramps()
     return params
 
 
@@ -82,20 +92,32 @@ def camera_pool(params):
 
 
 def pixels(params, camera):
-    """[B,1,16,16] -> [B,C,16,16]: the per-pixel layer (a 1x1 convolution, ReLU), or the
-    camera itself when the model has none."""
+    """[B,1,16,16] -> [B,C,256]: the per-pixel layer (a 1x1 convolution, ReLU; not trained),
+    or the camera itself, flattened, when the model has none."""
+    x = camera.reshape(camera.shape[0], 1, CAMERA_PIXELS)
     if "pix" not in params:
-        return camera
-    w, b = params["pix"]["w"], params["pix"]["b"]
-    return jax.nn.relu(camera * w[None, :, None, None] + b[None, :, None, None])
+        return x
+    w = jax.lax.stop_gradient(params["pix"]["w"])[None, :, None]
+    b = jax.lax.stop_gradient(params["pix"]["b"])[None, :, None]
+    return jax.nn.relu(x * w + b)
+
+
+@functools.cache
+def _pool_matrix(k):
+    """[256, 256/k^2]: k x k average pooling of a row-major 16 x 16 image as one product (much
+    faster on CPU than a reshaped mean)."""
+    side = 16 // k
+    m = np.zeros((CAMERA_PIXELS, side * side), np.float32)
+    for r in range(16):
+        for c in range(16):
+            m[r * 16 + c, (r // k) * side + c // k] = 1.0 / (k * k)
+    return m
 
 
 def pool(x, k):
-    """[B,C,16,16] -> [B,C*256/k^2]: k x k average pooling, then flattening channel-major
-    and row-major (as ONNX's Flatten does)."""
-    b, c, side = x.shape[0], x.shape[1], 16 // k
-    x = x.reshape(b, c, side, k, side, k).mean(axis=(3, 5))
-    return x.reshape(b, c * side * side)
+    """[B,C,256] -> [B,C*256/k^2]: k x k average pooling of each channel, then flattening
+    channel-major and row-major (as ONNX's AveragePool and Flatten do)."""
+    return jnp.matmul(x, _pool_matrix(k)).reshape(x.shape[0], -1)
 
 
 def trunk(params, camera, vector):

@@ -36,7 +36,7 @@ class Config:
     max_grad_norm: float = 0.5
     reward_scale: float = 0.1
     hidden: int = 128                  # the paper's hidden_units, 2 layers
-    pixel_channels: int = 8            # per-pixel camera layer before pooling (0 = none)
+    pixel_ramps: bool = True           # the fixed per-pixel camera layer (network.RAMP_KNOTS)
     seed: int = 1
     curiosity: float = 0.1             # the paper's curiosity strength (0 = off)
     bc_steps: int = 0                  # env steps of scripted-baseline data to clone first (0 = off)
@@ -133,7 +133,7 @@ def train(cfg: Config, log=print):
     n = env.num_agents
     key = jax.random.PRNGKey(cfg.seed)
     key, k = jax.random.split(key)
-    params = network.init(k, cfg.hidden, pixel_channels=cfg.pixel_channels)
+    params = network.init(k, cfg.hidden, pixel_ramps=cfg.pixel_ramps)
     w_yes = jnp.ones(2)
     if cfg.bc_steps > 0:
         from . import bc

@@ -47,6 +47,8 @@ def main():
     ap.add_argument("--out", type=Path, required=True, help="the .onnx file to write")
     ap.add_argument("--seed", type=int, default=1, help="training seed (network init, sampling)")
     ap.add_argument("--worlds", type=int, default=4, help="worlds stepped side by side")
+    ap.add_argument("--rollout", type=int, default=256,
+                    help="steps per agent between updates (buffer = rollout x worlds x 10 drones)")
     ap.add_argument("--episode-steps", type=int, default=5000, help="decision steps per episode")
     ap.add_argument("--bc-steps", type=int, default=20_000,
                     help="warm start: clone the scripted baseline over this many env steps first "
@@ -74,7 +76,7 @@ def main():
                          "the raw greys, as the first bundled models did)")
     args = ap.parse_args()
 
-    cfg = ppo.Config(total_steps=args.steps, seed=args.seed, worlds=args.worlds,
+    cfg = ppo.Config(total_steps=args.steps, seed=args.seed, worlds=args.worlds, rollout=args.rollout,
                      episode_steps=args.episode_steps, curiosity=args.curiosity, bc_steps=args.bc_steps,
                      bc_epochs=args.bc_epochs, kickstart=args.kickstart,
                      kickstart_until=args.kickstart_until, kickstart_floor=args.kickstart_floor,

@@ -35,7 +35,7 @@ def _apply(layers, x):
 
 
 def features(camera, vector):
-    return jnp.concatenate([network.pool(camera, 2), vector], axis=1)
+    return jnp.concatenate([network.pool(camera.reshape(camera.shape[0], 1, -1), 2), vector], axis=1)
 
 
 class Curiosity:

@@ -120,21 +120,28 @@ def pool(x, k):
     return jnp.matmul(x, _pool_matrix(k)).reshape(x.shape[0], -1)
 
 
-def trunk(params, camera, vector):
-    x = pool(pixels(params, camera), camera_pool(params))
-    c = jax.nn.relu(x @ params["cam"]["w"] + params["cam"]["b"])
+def camera_features(params, camera):
+    """[B,1,16,16] -> [B, C*256/k^2]: the camera's path up to the first trained layer (the
+    fixed per-pixel ramps, the pooling). Nothing in it is trained, so PPO computes it once per
+    observation, in the rollout, rather than again in every epoch of the update."""
+    return jax.lax.stop_gradient(pool(pixels(params, camera), camera_pool(params)))
+
+
+def forward_features(params, features, vector):
+    """`forward` from `camera_features`: returns (mu [B,3], logits [B,4], value [B])."""
+    c = jax.nn.relu(features @ params["cam"]["w"] + params["cam"]["b"])
     x = jnp.concatenate([c, vector], axis=1)
     x = jax.nn.relu(x @ params["h1"]["w"] + params["h1"]["b"])
-    return jax.nn.relu(x @ params["h2"]["w"] + params["h2"]["b"])
-
-
-def forward(params, camera, vector):
-    """Returns (mu [B,3], logits [B,4], value [B])."""
-    h = trunk(params, camera, vector)
+    h = jax.nn.relu(x @ params["h2"]["w"] + params["h2"]["b"])
     mu = h @ params["mu"]["w"] + params["mu"]["b"]
     logits = h @ params["logits"]["w"] + params["logits"]["b"]
     value = (h @ params["value"]["w"] + params["value"]["b"])[:, 0]
     return mu, logits, value
+
+
+def forward(params, camera, vector):
+    """Returns (mu [B,3], logits [B,4], value [B])."""
+    return forward_features(params, camera_features(params, camera), vector)
 
 
 def deterministic(params, camera, vector):

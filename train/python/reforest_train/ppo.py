@@ -69,19 +69,21 @@ def _entropy(params, logits):
 
 @jax.jit
 def act(params, key, camera, vector):
-    mu, logits, value = network.forward(params, camera, vector)
+    """Samples actions; also returns the camera features the update trains on."""
+    feat = network.camera_features(params, camera)
+    mu, logits, value = network.forward_features(params, feat, vector)
     k1, k2, k3 = jax.random.split(key, 3)
     u = mu + jnp.exp(params["log_std"]) * jax.random.normal(k1, mu.shape)
     d = jnp.stack([jax.random.categorical(k2, logits[:, 0:2]),
                    jax.random.categorical(k3, logits[:, 2:4])], axis=1)
-    return u, d, _log_prob(params, mu, logits, u, d), value
+    return u, d, _log_prob(params, mu, logits, u, d), value, feat
 
 
 def make_update(cfg: Config, tx):
     from .bc import imitation_loss
 
     def loss_fn(params, b, pg_coef, kick_coef, w_yes):
-        mu, logits, value = network.forward(params, b["camera"], b["vector"])
+        mu, logits, value = network.forward_features(params, b["feat"], b["vector"])
         lp = _log_prob(params, mu, logits, b["u"], b["d"])
         ratio = jnp.exp(lp - b["logp"])
         adv = (b["adv"] - b["adv"].mean()) / (b["adv"].std() + 1e-8)
@@ -153,7 +155,7 @@ def train(cfg: Config, log=print):
     cur = Curiosity(k) if cfg.curiosity > 0 else None
     T = cfg.rollout
     buf = {
-        "camera": np.zeros((T, n, 1, 16, 16), np.float32),
+        "feat": np.zeros((T, n, network.camera_features(params, camera[:1]).shape[1]), np.float32),
         "vector": np.zeros((T, n, 30), np.float32),
         "u": np.zeros((T, n, 3), np.float32),
         "d": np.zeros((T, n, 2), np.int32),
@@ -174,9 +176,9 @@ def train(cfg: Config, log=print):
         raw_reward = 0.0
         for t in range(T):
             key, k = jax.random.split(key)
-            u, d, logp, value = act(params, k, camera, vector)
+            u, d, logp, value, feat = act(params, k, camera, vector)
             u, d = np.asarray(u), np.asarray(d)
-            buf["camera"][t], buf["vector"][t] = camera, vector
+            buf["feat"][t], buf["vector"][t] = np.asarray(feat), vector
             buf["u"][t], buf["d"][t] = u, d
             if cfg.kickstart > 0:
                 buf["teacher_u"][t], buf["teacher_d"][t] = env.scripted_actions()
@@ -187,7 +189,8 @@ def train(cfg: Config, log=print):
             raw_reward += float(reward.sum())
             buf["reward"][t] = reward * cfg.reward_scale
             buf["done"][t] = (term | trunc).astype(np.float32)
-            buf["next_camera"][t], buf["next_vector"][t] = camera, vector
+            if cur is not None:
+                buf["next_camera"][t], buf["next_vector"][t] = camera, vector
         rewards = buf["reward"]
         intrinsic = 0.0
         if cur is not None:
@@ -212,7 +215,7 @@ def train(cfg: Config, log=print):
             idx = rng.permutation(T * n)
             for s in range(0, T * n - cfg.minibatch + 1, cfg.minibatch):
                 mb = {k2: jnp.asarray(flat[k2][idx[s:s + cfg.minibatch]])
-                      for k2 in ("camera", "vector", "u", "d", "logp", "adv", "ret",
+                      for k2 in ("feat", "vector", "u", "d", "logp", "adv", "ret",
                                  "teacher_u", "teacher_d")}
                 warm = len(rows) < cfg.critic_warmup
                 params, opt_state, loss, (pg, v, ent) = update(

@@ -89,7 +89,8 @@ def card_md(name: str, card: dict) -> str:
         f"| recipe | behaviour cloning of the scripted baseline ({cfg.get('bc_steps', 0)} env steps, "
         f"{cfg.get('bc_epochs', 0)} epochs), {cfg.get('critic_warmup', 0)} critic-only updates, then PPO "
         f"(lr {cfg.get('lr')}, gamma {cfg.get('gamma')}, lambda {cfg.get('lam')}, clip {cfg.get('clip')}, "
-        f"entropy {cfg.get('entropy')}, buffer {cfg.get('rollout', 0) * cfg.get('worlds', 0) * cfg.get('drones', 0)}, "
+        f"entropy {cfg.get('entropy')}, buffer {cfg.get('rollout', 0) * cfg.get('worlds', 0) * cfg.get('drones', 0)} = "
+        f"{cfg.get('worlds')} worlds x {cfg.get('drones')} drones x {cfg.get('rollout')} steps, "
         f"minibatch {cfg.get('minibatch')}, {cfg.get('epochs')} epochs) with a kickstarting weight of "
         f"{cfg.get('kickstart')} fading to {cfg.get('kickstart_floor', 0.0):.0%} of it by "
         f"{cfg.get('kickstart_until', 0):.0%} of the run |",

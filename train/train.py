@@ -8,8 +8,8 @@ Experiments (difficulty 5): ma_0 (no communication, seed 0), ma_0-99 (no communi
 Writes the model, its learning curve (CSV and PNG) and a JSON card beside it.
 
 The defaults are the recipe of the bundled models (train/README.md): cloning of the scripted
-baseline, then PPO with kickstarting, gamma 0.999, lr 1e-4, no curiosity, 1e7 agent-steps
-(8-10 min on 2 cores). The paper's own settings, which never planted here:
+baseline, then PPO with kickstarting, gamma 0.999, lr 1e-4, no curiosity, 16 worlds of 64 steps a
+rollout, 1e7 agent-steps (6-8 min on 2 cores). The paper's own settings, which never planted here:
 --bc-steps 0 --kickstart 0 --critic-warmup 0 --lr 3e-4 --gamma 0.99 --curiosity 0.1
 """
 
@@ -46,11 +46,11 @@ def main():
     ap.add_argument("--steps", type=int, default=10_000_000, help="agent-steps to train")
     ap.add_argument("--out", type=Path, required=True, help="the .onnx file to write")
     ap.add_argument("--seed", type=int, default=1, help="training seed (network init, sampling)")
-    ap.add_argument("--worlds", type=int, default=4, help="worlds stepped side by side")
-    ap.add_argument("--rollout", type=int, default=256,
+    ap.add_argument("--worlds", type=int, default=16, help="worlds stepped side by side")
+    ap.add_argument("--rollout", type=int, default=64,
                     help="steps per agent between updates (buffer = rollout x worlds x 10 drones)")
     ap.add_argument("--episode-steps", type=int, default=5000, help="decision steps per episode")
-    ap.add_argument("--bc-steps", type=int, default=20_000,
+    ap.add_argument("--bc-steps", type=int, default=5_000,
                     help="warm start: clone the scripted baseline over this many env steps first "
                          "(0 = from scratch)")
     ap.add_argument("--bc-epochs", type=int, default=8, help="passes over the cloning data")
@@ -60,7 +60,7 @@ def main():
                          "(Schmitt et al. 2018)")
     ap.add_argument("--kickstart-until", type=float, default=0.25,
                     help="fraction of the run at which the kickstart weight stops fading")
-    ap.add_argument("--kickstart-floor", type=float, default=0.1,
+    ap.add_argument("--kickstart-floor", type=float, default=0.3,
                     help="share of the kickstart weight kept after --kickstart-until (0 = none)")
     ap.add_argument("--critic-warmup", type=int, default=10,
                     help="updates that train only the value head first (use with --bc-steps)")

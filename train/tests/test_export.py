@@ -68,3 +68,16 @@ def test_exported_graph_matches_jax_on_textured_cameras(tmp_path):
         cont, _ = network.deterministic(params, jnp.asarray(camera), jnp.asarray(vector))
         assert np.abs(onnx_cont - np.asarray(cont)).max() <= 1e-5, ramps
         assert np.abs(np.asarray(cont)).std() > 1e-2, "the outputs must differ between inputs"
+
+
+def test_pixel_ramps_are_fixed():
+    """The per-pixel ramps are part of the exported graph but never trained: no gradient
+    reaches them, while the layer above them learns."""
+    params = network.init(jax.random.PRNGKey(5))
+    camera = jnp.asarray(np.random.default_rng(5).uniform(0, 1, (4, 1, 16, 16)).astype(np.float32))
+    grads = jax.grad(lambda p: network.forward(p, camera, jnp.zeros((4, 30)))[0].sum())(params)
+    assert float(jnp.abs(grads["pix"]["w"]).max()) == 0.0
+    assert float(jnp.abs(grads["pix"]["b"]).max()) == 0.0
+    assert float(jnp.abs(grads["cam"]["w"]).max()) > 0.0
+    assert np.allclose(np.asarray(params["pix"]["b"]) / -np.asarray(params["pix"]["w"]),
+                       network.RAMP_KNOTS)

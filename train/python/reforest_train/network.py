@@ -1,7 +1,8 @@
 """The policy network, in plain JAX (parameters are a dict of arrays).
 
-camera [B,1,16,16] -> per-pixel 1x1 convolution to C channels, ReLU -> 2x2 average pool
--> C*64 -> dense 64, ReLU; concat with the vector [B,30] -> dense H, ReLU -> dense H, ReLU (shared trunk)
+camera [B,1,16,16] -> fixed per-pixel ramps (1x1 convolution to 6 channels, ReLU; not trained)
+-> 2x2 average pool -> 6*64 -> dense 64, ReLU; concat with the vector [B,30] -> dense H, ReLU
+-> dense H, ReLU (shared trunk)
 heads: continuous mean mu [B,3] with a learned log-std [3]; discrete logits [B,4] (two
 branches of two); value [B].
 
@@ -92,13 +93,12 @@ def camera_pool(params):
 
 
 def pixels(params, camera):
-    """[B,1,16,16] -> [B,C,256]: the per-pixel layer (a 1x1 convolution, ReLU; not trained),
-    or the camera itself, flattened, when the model has none."""
+    """[B,1,16,16] -> [B,C,256]: the per-pixel layer (a 1x1 convolution, ReLU), or the camera
+    itself, flattened, when the model has none. `camera_features` keeps it from training."""
     x = camera.reshape(camera.shape[0], 1, CAMERA_PIXELS)
     if "pix" not in params:
         return x
-    w = jax.lax.stop_gradient(params["pix"]["w"])[None, :, None]
-    b = jax.lax.stop_gradient(params["pix"]["b"])[None, :, None]
+    w, b = params["pix"]["w"][None, :, None], params["pix"]["b"][None, :, None]
     return jax.nn.relu(x * w + b)
 
 

@@ -89,7 +89,7 @@ def pixel_channels(params):
 def camera_pool(params):
     """The pooling factor the camera layer was built for, read from its weights' shape."""
     per_pixel = CAMERA_PIXELS * max(pixel_channels(params), 1)
-    return {per_pixel: 1, per_pixel // 4: 2}[params["cam"]["w"].shape[0]]
+    return {per_pixel: 1, per_pixel // 4: 2}[feature_size(params)]
 
 
 def pixels(params, camera):
@@ -118,6 +118,11 @@ def pool(x, k):
     """[B,C,256] -> [B,C*256/k^2]: k x k average pooling of each channel, then flattening
     channel-major and row-major (as ONNX's AveragePool and Flatten do)."""
     return jnp.matmul(x, _pool_matrix(k)).reshape(x.shape[0], -1)
+
+
+def feature_size(params):
+    """Length of `camera_features`: the first trained layer's input."""
+    return params["cam"]["w"].shape[0]
 
 
 def camera_features(params, camera):

@@ -155,7 +155,7 @@ def train(cfg: Config, log=print):
     cur = Curiosity(k) if cfg.curiosity > 0 else None
     T = cfg.rollout
     buf = {
-        "feat": np.zeros((T, n, network.camera_features(params, camera[:1]).shape[1]), np.float32),
+        "feat": np.zeros((T, n, network.feature_size(params)), np.float32),
         "vector": np.zeros((T, n, 30), np.float32),
         "u": np.zeros((T, n, 3), np.float32),
         "d": np.zeros((T, n, 2), np.int32),

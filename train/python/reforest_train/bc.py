@@ -40,13 +40,19 @@ def yes_weights(disc):
 def imitation_loss(mu, logits, cont, disc, w_yes):
     """Squared error of mu to the teacher's continuous action (in ML-Agents' pre-clip units,
     3 x action) plus the yes-weighted cross-entropy of each discrete branch."""
+    mse, ce = imitation_terms(mu, logits, cont, disc, w_yes)
+    return mse + ce
+
+
+def imitation_terms(mu, logits, cont, disc, w_yes):
+    """`imitation_loss`'s two parts: (continuous squared error, discrete cross-entropy)."""
     mse = ((mu - 3.0 * cont) ** 2).mean()
     ce = 0.0
     for i, (lo, hi) in enumerate(((0, 2), (2, 4))):
         lp = jax.nn.log_softmax(logits[:, lo:hi])
         w = jnp.where(disc[:, i] == 1, w_yes[i], 1.0)
         ce = ce - (w * jnp.take_along_axis(lp, disc[:, i:i + 1], 1)[:, 0]).sum() / w.sum()
-    return mse + ce
+    return mse, ce
 
 
 def fit(params, data, epochs=4, minibatch=1024, lr=1e-3, seed=0, pos_weight=None, log=print):

@@ -62,9 +62,10 @@ def main():
                     help="fraction of the run at which the kickstart weight stops fading")
     ap.add_argument("--kickstart-floor", type=float, default=0.3,
                     help="share of the kickstart weight kept after --kickstart-until (0 = none)")
-    ap.add_argument("--kickstart-floor-continuous", type=float, default=None,
-                    help="the same share for the continuous actions alone (forward, yaw, climb); "
-                         "default: --kickstart-floor")
+    ap.add_argument("--kickstart-floor-homing", type=float, default=None,
+                    help="the same share for the continuous actions (forward, yaw, climb) of "
+                         "drones that carry no seed: the flight home and the landing "
+                         "(default: --kickstart-floor)")
     ap.add_argument("--critic-warmup", type=int, default=10,
                     help="updates that train only the value head first (use with --bc-steps)")
     ap.add_argument("--lr", type=float, default=1e-4, help="Adam step size (the paper's: 3e-4)")
@@ -83,7 +84,7 @@ def main():
                      episode_steps=args.episode_steps, curiosity=args.curiosity, bc_steps=args.bc_steps,
                      bc_epochs=args.bc_epochs, kickstart=args.kickstart,
                      kickstart_until=args.kickstart_until, kickstart_floor=args.kickstart_floor,
-                     kickstart_floor_continuous=args.kickstart_floor_continuous,
+                     kickstart_floor_homing=args.kickstart_floor_homing,
                      critic_warmup=args.critic_warmup, lr=args.lr, gamma=args.gamma,
                      pixel_ramps=args.pixel_ramps,
                      **EXPERIMENTS[args.experiment])

@@ -44,15 +44,16 @@ def imitation_loss(mu, logits, cont, disc, w_yes):
     return mse + ce
 
 
-def imitation_terms(mu, logits, cont, disc, w_yes):
-    """`imitation_loss`'s two parts: (continuous squared error, discrete cross-entropy)."""
-    mse = ((mu - 3.0 * cont) ** 2).mean()
+def imitation_terms(mu, logits, cont, disc, w_yes, mean=True):
+    """`imitation_loss`'s two parts: (continuous squared error, discrete cross-entropy); with
+    mean=False the squared error is per sample [B] (averaged over the three actions)."""
+    sq = ((mu - 3.0 * cont) ** 2).mean(axis=1)
     ce = 0.0
     for i, (lo, hi) in enumerate(((0, 2), (2, 4))):
         lp = jax.nn.log_softmax(logits[:, lo:hi])
         w = jnp.where(disc[:, i] == 1, w_yes[i], 1.0)
         ce = ce - (w * jnp.take_along_axis(lp, disc[:, i:i + 1], 1)[:, 0]).sum() / w.sum()
-    return mse, ce
+    return (sq.mean() if mean else sq), ce
 
 
 def fit(params, data, epochs=4, minibatch=1024, lr=1e-3, seed=0, pos_weight=None, log=print):

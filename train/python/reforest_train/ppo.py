@@ -45,8 +45,8 @@ class Config:
     kickstart: float = 0.0             # weight of the teacher-imitation term in the PPO loss ...
     kickstart_until: float = 0.5       # ... fading linearly at this fraction of the run ...
     kickstart_floor: float = 0.0       # ... to this share of it, kept to the end ...
-    kickstart_floor_continuous: float | None = None  # ... or this share for the continuous
-                                       # actions (None: the same floor)
+    kickstart_floor_homing: float | None = None  # ... or this share for the continuous actions
+                                       # of drones without a seed (home, landing); None: the same
     extrinsic: float = 0.9             # the paper's extrinsic strength
 
 
@@ -83,6 +83,7 @@ def act(params, key, camera, vector):
 
 def make_update(cfg: Config, tx):
     from .bc import imitation_terms
+    from .vec_env import HAS_SEED
 
     def loss_fn(params, b, pg_coef, kick_coef, w_yes):
         mu, logits, value = network.forward_features(params, b["feat"], b["vector"])
@@ -94,14 +95,16 @@ def make_update(cfg: Config, tx):
         ent = _entropy(params, logits).mean()
         # Kickstarting (Schmitt et al., 2018): imitate the scripted teacher on the states this
         # policy visits, with a weight that fades out, so PPO improves on the teacher instead
-        # of first forgetting it. kick_coef: (continuous, discrete) weights.
-        mse, ce = imitation_terms(mu, logits, b["teacher_u"], b["teacher_d"], w_yes)
-        kick = kick_coef[0] * mse + kick_coef[1] * ce
+        # of first forgetting it. kick_coef: the weights of (the continuous actions with a
+        # seed on board, the discrete actions, the continuous actions without a seed).
+        sq, ce = imitation_terms(mu, logits, b["teacher_u"], b["teacher_d"], w_yes, mean=False)
+        w_c = jnp.where(b["vector"][:, HAS_SEED] > 0.5, kick_coef[0], kick_coef[2])
+        kick = (w_c * sq).mean() + kick_coef[1] * ce
         loss = pg_coef * (pg - cfg.entropy * ent) + cfg.value_coef * v + kick
         return loss, (pg, v, ent)
 
     @jax.jit
-    def update(params, opt_state, b, pg_coef=1.0, kick_coef=jnp.zeros(2), w_yes=jnp.ones(2)):
+    def update(params, opt_state, b, pg_coef=1.0, kick_coef=jnp.zeros(3), w_yes=jnp.ones(2)):
         (loss, aux), grads = jax.value_and_grad(loss_fn, has_aux=True)(params, b, pg_coef,
                                                                        kick_coef, w_yes)
         updates, opt_state = tx.update(grads, opt_state, params)
@@ -213,11 +216,11 @@ def train(cfg: Config, log=print):
         flat["adv"], flat["ret"] = adv.reshape(-1), ret.reshape(-1)
         t_upd = time.time()
         fade = max(0.0, 1.0 - steps / max(cfg.kickstart_until * cfg.total_steps, 1.0))
-        floor_c = (cfg.kickstart_floor if cfg.kickstart_floor_continuous is None
-                   else cfg.kickstart_floor_continuous)
-        kick_c = cfg.kickstart * max(fade, floor_c)
         kick_coef = cfg.kickstart * max(fade, cfg.kickstart_floor)
-        kick = jnp.asarray([kick_c, kick_coef], jnp.float32)
+        floor_home = (cfg.kickstart_floor if cfg.kickstart_floor_homing is None
+                      else cfg.kickstart_floor_homing)
+        kick_home = cfg.kickstart * max(fade, floor_home)
+        kick = jnp.asarray([kick_coef, kick_coef, kick_home], jnp.float32)
         for _ in range(cfg.epochs):
             idx = rng.permutation(T * n)
             for s in range(0, T * n - cfg.minibatch + 1, cfg.minibatch):
@@ -234,7 +237,7 @@ def train(cfg: Config, log=print):
             "reward_per_step": raw_reward / (T * n),
             "drops_per_1000": 1000.0 * drops / (T * n),
             "policy_loss": float(pg), "value_loss": float(v), "entropy": float(ent),
-            "intrinsic": intrinsic, "kickstart": kick_coef, "kickstart_continuous": kick_c,
+            "intrinsic": intrinsic, "kickstart": kick_coef, "kickstart_homing": kick_home,
             "rollout_s": t_upd - t_roll, "update_s": time.time() - t_upd,
             "agent_steps_per_s": steps / elapsed,
         }

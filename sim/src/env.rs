@@ -13,7 +13,7 @@ use reforest_bridge::SimTime;
 use reforest_bridge::time::SimDuration;
 
 use crate::camera::{CAMERA_PX, Frame};
-use crate::config::{ConfigError, ScenarioConfig};
+use crate::config::{ConfigError, ScenarioConfig, WorldConfig};
 use crate::coverage::Coverage;
 use crate::flight::{self, Command, FlightLimits, FlightOutcome, FlightState};
 use crate::hash::{Fnv1a, sub_seed};
@@ -293,17 +293,39 @@ impl Env {
     /// the current one.
     pub fn reset(&mut self, seed: u64, difficulty: u8) -> Result<(), ConfigError> {
         if seed != self.world.seed || difficulty != self.world.difficulty {
-            let mut wc = self.cfg.world.clone();
-            wc.seed = seed;
-            wc.difficulty = difficulty;
-            let mut check = self.cfg.clone();
-            check.world = wc.clone();
-            check.validate()?;
-            self.cfg.world = wc;
-            self.world = Arc::new(World::generate(&self.cfg.world));
+            let wc = self.world_config_for(seed, difficulty)?;
+            let world = Arc::new(World::generate(&wc));
+            self.reset_with(wc, world);
+        } else {
+            self.restart();
         }
-        self.restart();
         Ok(())
+    }
+
+    /// The world config that `reset(seed, difficulty)` generates from: this env's, with the
+    /// seed and difficulty replaced and checked.
+    pub fn world_config_for(&self, seed: u64, difficulty: u8) -> Result<WorldConfig, ConfigError> {
+        let mut check = self.cfg.clone();
+        check.world.seed = seed;
+        check.world.difficulty = difficulty;
+        check.validate()?;
+        Ok(check.world)
+    }
+
+    /// `reset` on a world already generated from `cfg`, a [`Env::world_config_for`] result
+    /// (so that a trainer can generate the next world while this one flies).
+    pub fn reset_with(&mut self, cfg: WorldConfig, world: Arc<World>) {
+        assert!(
+            (world.seed, world.difficulty) == (cfg.seed, cfg.difficulty),
+            "world {}/{} is not the one of its config {}/{}",
+            world.seed,
+            world.difficulty,
+            cfg.seed,
+            cfg.difficulty
+        );
+        self.cfg.world = cfg;
+        self.world = world;
+        self.restart();
     }
 
     /// Drone `i` as it spawns: landed on the pad ring, facing outward.

@@ -12,15 +12,19 @@
 //! episode truncates all its drones (`truncated`). The observation returned with a
 //! terminated or truncated flag is already the first of the next episode.
 
+use std::sync::Arc;
+use std::thread::JoinHandle;
+
 use reforest_agent::core::{DECISION_STREAMS, HOME_INTERVAL_US, MSG_HOME_POSITION};
 use reforest_agent::observation::{Observation, ObservationBuilder, VECTOR_LEN};
 use reforest_bridge::Telemetry;
 use reforest_bridge::image::IMAGE_BYTES;
 use reforest_bridge::mavlink::MavHeader;
 use reforest_sim::ConfigError;
-use reforest_sim::config::ScenarioConfig;
+use reforest_sim::config::{ScenarioConfig, WorldConfig};
 use reforest_sim::env::{Action, DroneStep, Env};
 use reforest_sim::vehicle::{Outgoing, Vehicle, View};
+use reforest_sim::world::World;
 
 /// What to train on.
 #[derive(Debug, Clone, PartialEq)]
@@ -60,6 +64,16 @@ struct Slot {
     telemetry: Vec<Telemetry>,
     builders: Vec<ObservationBuilder>,
     episodes: u64,
+    /// The next episode's world when it is on another seed, generated on its own thread while
+    /// this episode flies: generation takes about half a second, and with 16 worlds on 100
+    /// seeds it would otherwise stall the rollout for 7 s every episode.
+    next: Option<Prefetch>,
+}
+
+#[derive(Debug)]
+struct Prefetch {
+    cfg: WorldConfig,
+    world: JoinHandle<World>,
 }
 
 /// The batched training env.
@@ -106,12 +120,28 @@ impl Slot {
             builders: vec![ObservationBuilder::new(); n],
             env,
             episodes: 0,
+            next: None,
         })
     }
 
-    /// Starts the next episode on `seed`: a fresh world state, fresh vehicles and agents.
-    fn restart(&mut self, seed: u64, difficulty: u8) -> Result<(), ConfigError> {
-        self.env.reset(seed, difficulty)?;
+    /// Starts the next episode on `seed`: a fresh world state, fresh vehicles and agents; and
+    /// starts generating the world of the episode after, on `next_seed`.
+    fn restart(&mut self, seed: u64, next_seed: u64, difficulty: u8) -> Result<(), ConfigError> {
+        match self.next.take() {
+            Some(p) if (p.cfg.seed, p.cfg.difficulty) == (seed, difficulty) => {
+                let world = p.world.join().expect("world generation panicked");
+                self.env.reset_with(p.cfg, Arc::new(world));
+            }
+            _ => self.env.reset(seed, difficulty)?,
+        }
+        if next_seed != seed {
+            let cfg = self.env.world_config_for(next_seed, difficulty)?;
+            let of = cfg.clone();
+            self.next = Some(Prefetch {
+                cfg,
+                world: std::thread::spawn(move || World::generate(&of)),
+            });
+        }
         let n = self.vehicles.len();
         let decision_ms = (self.env.config().drones.decision_dt_s * 1000.0).round() as u64;
         self.vehicles = vehicles(n, decision_ms);
@@ -220,9 +250,9 @@ impl VecEnv {
     pub fn reset(&mut self, camera: &mut [f32], vector: &mut [f32]) -> Result<(), ConfigError> {
         self.check_obs(camera, vector);
         for w in 0..self.slots.len() {
-            let seed = self.seed_for(w, self.slots[w].episodes);
-            let difficulty = self.cfg.difficulty;
-            self.slots[w].restart(seed, difficulty)?;
+            let episode = self.slots[w].episodes;
+            let (seed, next) = (self.seed_for(w, episode), self.seed_for(w, episode + 1));
+            self.slots[w].restart(seed, next, self.cfg.difficulty)?;
             for i in 0..self.cfg.drones {
                 let k = w * self.cfg.drones + i;
                 let o =
@@ -296,9 +326,9 @@ impl VecEnv {
                 }
             }
             if episode_done {
-                let seed = self.seed_for(w, self.slots[w].episodes);
-                let difficulty = self.cfg.difficulty;
-                self.slots[w].restart(seed, difficulty)?;
+                let episode = self.slots[w].episodes;
+                let (seed, next) = (self.seed_for(w, episode), self.seed_for(w, episode + 1));
+                self.slots[w].restart(seed, next, self.cfg.difficulty)?;
                 for i in 0..d {
                     let o = self.slots[w].observe(
                         i,
@@ -438,6 +468,34 @@ mod tests {
             (5, 3),
             "episode 2 of world 0 takes the third seed, world 1 wraps to the first"
         );
+    }
+
+    #[test]
+    fn a_world_generated_ahead_starts_its_episode_as_a_fresh_one_would() {
+        // World 0 flies seed 3, then seed 5, whose world is generated while seed 3 flies.
+        let mut env = VecEnv::new(small()).expect("valid");
+        let mut b = bufs(env.num_agents());
+        env.reset(&mut b.camera, &mut b.vector).expect("reset");
+        run(&mut env, &mut b, 40, 1.0);
+        assert!(b.trunc.iter().all(|&t| t), "step 40 ends the episode");
+        assert_eq!(env.seed_of(0), 5);
+        // The same world generated at once, by a fresh env that starts on it.
+        let cfg = VecEnvConfig {
+            seeds: vec![5],
+            worlds: 1,
+            ..small()
+        };
+        let mut fresh = VecEnv::new(cfg).expect("valid");
+        let mut f = bufs(fresh.num_agents());
+        fresh.reset(&mut f.camera, &mut f.vector).expect("reset");
+        let d = small().drones;
+        assert_eq!(b.vector[..d * VECTOR_LEN], f.vector[..]);
+        assert_eq!(b.camera[..d * IMAGE_BYTES], f.camera[..]);
+        assert!(f.camera.iter().any(|&p| p > 0.0));
+        // And both fly on alike.
+        run(&mut env, &mut b, 5, 1.0);
+        run(&mut fresh, &mut f, 5, 1.0);
+        assert_eq!(b.vector[..d * VECTOR_LEN], f.vector[..]);
     }
 
     #[test]

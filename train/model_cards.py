@@ -93,12 +93,20 @@ def card_md(name: str, card: dict) -> str:
         f"{cfg.get('worlds')} worlds x {cfg.get('drones')} drones x {cfg.get('rollout')} steps, "
         f"minibatch {cfg.get('minibatch')}, {cfg.get('epochs')} epochs) with a kickstarting weight of "
         f"{cfg.get('kickstart')} fading to {cfg.get('kickstart_floor', 0.0):.0%} of it by "
-        f"{cfg.get('kickstart_until', 0):.0%} of the run |",
+        f"{cfg.get('kickstart_until', 0):.0%} of the run{homing_floor(cfg)} |",
         f"| network | {camera_encoder(cfg)} -> dense 64; with the vector -> 2 x {cfg.get('hidden')} ReLU; "
         f"Gaussian (3) and two categorical (2 + 2) heads |",
         f"| files | `{name}.onnx`, `{name}.card.json`, `{name}.curve.csv`, `{name}.curve.png` |",
     ] + eval_rows(name) + [""]
     return "\n".join(lines)
+
+
+def homing_floor(cfg) -> str:
+    """The kickstart floor of a drone's continuous actions on its way home, where it differs."""
+    home = cfg.get("kickstart_floor_homing")
+    if home is None or home == cfg.get("kickstart_floor", 0.0):
+        return ""
+    return f" ({home:.0%} for the continuous actions of a drone without a seed: the way home)"
 
 
 def camera_encoder(cfg) -> str:

@@ -8,8 +8,9 @@ Experiments (difficulty 5): ma_0 (no communication, seed 0), ma_0-99 (no communi
 Writes the model, its learning curve (CSV and PNG) and a JSON card beside it.
 
 The defaults are the recipe of the bundled models (train/README.md): cloning of the scripted
-baseline, then PPO with kickstarting, gamma 0.999, lr 1e-4, no curiosity, 16 worlds of 64 steps a
-rollout, 1e7 agent-steps (6-8 min on 2 cores). The paper's own settings, which never planted here:
+baseline, then PPO with kickstarting (kept at 60 % of its weight, except on the way home),
+gamma 0.999, lr 1e-4, no curiosity, 16 worlds of 64 steps a rollout, 1e7 agent-steps (6-9 min
+on 2 cores). The paper's own settings, which never planted here:
 --bc-steps 0 --kickstart 0 --critic-warmup 0 --lr 3e-4 --gamma 0.99 --curiosity 0.1
 """
 
@@ -60,12 +61,11 @@ def main():
                          "(Schmitt et al. 2018)")
     ap.add_argument("--kickstart-until", type=float, default=0.25,
                     help="fraction of the run at which the kickstart weight stops fading")
-    ap.add_argument("--kickstart-floor", type=float, default=0.3,
+    ap.add_argument("--kickstart-floor", type=float, default=0.6,
                     help="share of the kickstart weight kept after --kickstart-until (0 = none)")
-    ap.add_argument("--kickstart-floor-homing", type=float, default=None,
+    ap.add_argument("--kickstart-floor-homing", type=float, default=0.0,
                     help="the same share for the continuous actions (forward, yaw, climb) of "
-                         "drones that carry no seed: the flight home and the landing "
-                         "(default: --kickstart-floor)")
+                         "drones that carry no seed: the flight home and the landing")
     ap.add_argument("--critic-warmup", type=int, default=10,
                     help="updates that train only the value head first (use with --bc-steps)")
     ap.add_argument("--lr", type=float, default=1e-4, help="Adam step size (the paper's: 3e-4)")

@@ -1,22 +1,50 @@
-"""Two PPO iterations with curiosity, on a tiny swarm, then export: the trainer runs end to end."""
+"""Two PPO iterations with curiosity and kickstarting, on a tiny swarm, then export: the trainer
+runs end to end. And the kickstart term's weighting."""
 
 import json
 import subprocess
 
+import jax.numpy as jnp
+import numpy as np
+
 from reforest_train import export, ppo
+from reforest_train.vec_env import HAS_SEED
 
 from test_export import reforest_binary
 
 
 def test_two_iterations_train_and_export(tmp_path):
     cfg = ppo.Config(seeds=[3], difficulty=3, worlds=1, drones=2, episode_steps=100,
-                     rollout=64, minibatch=64, total_steps=2 * 64 * 2, curiosity=0.1)
+                     rollout=64, minibatch=64, total_steps=2 * 64 * 2, curiosity=0.1,
+                     kickstart=1.0, kickstart_until=0.25, kickstart_floor=0.6,
+                     kickstart_floor_homing=0.0, bc_steps=40, bc_epochs=1)
     lines = []
     params, rows = ppo.train(cfg, log=lines.append)
-    assert len(rows) == 2 and len(lines) == 2
+    assert len(rows) == 2
+    assert sum(line.startswith("behaviour cloning") for line in lines) == 4, lines  # 80 samples
     assert rows[-1]["agent_steps"] == 256
     assert all(r["intrinsic"] > 0 for r in rows), rows
+    # Full imitation first; after a quarter of the run, the floor, and none for the way home.
+    assert (rows[0]["kickstart"], rows[0]["kickstart_homing"]) == (1.0, 1.0)
+    assert rows[1]["kickstart"] == 0.6 and rows[1]["kickstart_homing"] == 0.0
     path = export.to_onnx(params, tmp_path / "smoke.onnx")
     out = subprocess.run([str(reforest_binary()), "model", "inspect", "--json", str(path)],
                          capture_output=True, text=True, check=True)
     assert json.loads(out.stdout)["layout"] == "paper-v1"
+
+
+def test_kickstart_weighs_the_way_home_apart():
+    """The continuous imitation of a drone with a seed takes the first weight, of one without a
+    seed the third; the discrete imitation takes the second."""
+    vector = np.zeros((4, 30), np.float32)
+    vector[:2, HAS_SEED] = 1.0  # two drones carry a seed, two fly home
+    b = {"vector": jnp.asarray(vector),
+         "teacher_u": jnp.full((4, 3), 0.5), "teacher_d": jnp.zeros((4, 2), jnp.int32)}
+    mu, logits, w_yes = jnp.zeros((4, 3)), jnp.zeros((4, 4)), jnp.ones(2)
+    loss = lambda *k: float(ppo.kickstart_loss(mu, logits, b, jnp.asarray(k), w_yes))
+    sq = 1.5 ** 2  # mu 0 against the teacher's 0.5, in pre-clip units (x 3)
+    assert np.isclose(loss(1.0, 0.0, 0.0), sq / 2)
+    assert np.isclose(loss(0.0, 0.0, 1.0), sq / 2)
+    assert np.isclose(loss(1.0, 0.0, 1.0), sq)
+    assert np.isclose(loss(0.0, 1.0, 0.0), 2 * np.log(2.0))  # two even branches
+    assert loss(0.0, 0.0, 0.0) == 0.0

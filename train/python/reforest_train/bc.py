@@ -15,19 +15,23 @@ import optax
 from . import network
 
 
-def collect(env, steps):
-    """Runs the teacher for `steps` env steps; returns arrays of observations and actions."""
+def collect(env, steps, params):
+    """Runs the teacher for `steps` env steps; returns arrays of (camera features, vectors,
+    continuous actions, discrete actions). The camera features (`network.camera_features`,
+    the untrained part of `params`) are computed once here rather than in every epoch of
+    `fit` (1.5 times the memory of the cameras: about 1.2 GB for the recipe's 800,000)."""
     camera, vector = env.reset()
-    cams, vecs, conts, discs = [], [], [], []
+    featurize = jax.jit(network.camera_features)
+    feats, vecs, conts, discs = [], [], [], []
     for _ in range(steps):
         c, d = env.scripted_actions()
-        cams.append(camera)
+        feats.append(np.asarray(featurize(params, camera)))
         vecs.append(vector)
         conts.append(c)
         discs.append(d)
         camera, vector, *_ = env.step(c, d)
     cat = lambda xs: np.concatenate(xs, axis=0)
-    return cat(cams), cat(vecs), cat(conts), cat(discs)
+    return cat(feats), cat(vecs), cat(conts), cat(discs)
 
 
 def yes_weights(disc):
@@ -64,7 +68,7 @@ def fit(params, data, epochs=4, minibatch=1024, lr=1e-3, seed=0, pos_weight=None
     drop". Each branch's "do it" samples weigh `pos_weight` (default: the square root of the
     branch's no/yes ratio), which makes the rare decision worth learning without moving the
     boundary as far as full balancing would."""
-    camera, vector, cont, disc = data
+    feat, vector, cont, disc = data
     if pos_weight is None:
         pos_weight = yes_weights(disc)
     w_yes = jnp.asarray(np.broadcast_to(np.asarray(pos_weight, np.float32), (2,)))
@@ -73,24 +77,24 @@ def fit(params, data, epochs=4, minibatch=1024, lr=1e-3, seed=0, pos_weight=None
     tx = optax.adam(lr)
     opt = tx.init(params)
 
-    def loss_fn(p, cam, vec, c, d):
-        mu, logits, _ = network.forward(p, cam, vec)
+    def loss_fn(p, feat, vec, c, d):
+        mu, logits, _ = network.forward_features(p, feat, vec)
         return imitation_loss(mu, logits, c, d, w_yes)
 
     @jax.jit
-    def step(p, o, cam, vec, c, d):
-        l, g = jax.value_and_grad(loss_fn)(p, cam, vec, c, d)
+    def step(p, o, feat, vec, c, d):
+        l, g = jax.value_and_grad(loss_fn)(p, feat, vec, c, d)
         u, o = tx.update(g, o, p)
         return optax.apply_updates(p, u), o, l
 
     rng = np.random.default_rng(seed)
-    n = len(camera)
+    n = len(feat)
     for e in range(epochs):
         idx = rng.permutation(n)
         total, count = 0.0, 0
         for s in range(0, n - minibatch + 1, minibatch):
             j = idx[s:s + minibatch]
-            params, opt, l = step(params, opt, jnp.asarray(camera[j]), jnp.asarray(vector[j]),
+            params, opt, l = step(params, opt, jnp.asarray(feat[j]), jnp.asarray(vector[j]),
                                   jnp.asarray(cont[j]), jnp.asarray(disc[j], dtype=jnp.int32))
             total, count = total + float(l), count + 1
         log(f"behaviour cloning epoch {e + 1}/{epochs}: loss {total / max(count, 1):.4f}")

@@ -81,10 +81,18 @@ def act(params, key, camera, vector):
     return u, d, _log_prob(params, mu, logits, u, d), value, feat
 
 
-def make_update(cfg: Config, tx):
+def kickstart_loss(mu, logits, b, kick_coef, w_yes):
+    """Kickstarting (Schmitt et al., 2018): imitation of the scripted teacher on the states this
+    policy visits. kick_coef: the weights of (the continuous actions of drones with a seed on
+    board, the discrete actions, the continuous actions of drones without one)."""
     from .bc import imitation_terms
     from .vec_env import HAS_SEED
+    sq, ce = imitation_terms(mu, logits, b["teacher_u"], b["teacher_d"], w_yes, mean=False)
+    w_c = jnp.where(b["vector"][:, HAS_SEED] > 0.5, kick_coef[0], kick_coef[2])
+    return (w_c * sq).mean() + kick_coef[1] * ce
 
+
+def make_update(cfg: Config, tx):
     def loss_fn(params, b, pg_coef, kick_coef, w_yes):
         mu, logits, value = network.forward_features(params, b["feat"], b["vector"])
         lp = _log_prob(params, mu, logits, b["u"], b["d"])
@@ -93,13 +101,9 @@ def make_update(cfg: Config, tx):
         pg = -jnp.minimum(ratio * adv, jnp.clip(ratio, 1 - cfg.clip, 1 + cfg.clip) * adv).mean()
         v = 0.5 * ((value - b["ret"]) ** 2).mean()
         ent = _entropy(params, logits).mean()
-        # Kickstarting (Schmitt et al., 2018): imitate the scripted teacher on the states this
-        # policy visits, with a weight that fades out, so PPO improves on the teacher instead
-        # of first forgetting it. kick_coef: the weights of (the continuous actions with a
-        # seed on board, the discrete actions, the continuous actions without a seed).
-        sq, ce = imitation_terms(mu, logits, b["teacher_u"], b["teacher_d"], w_yes, mean=False)
-        w_c = jnp.where(b["vector"][:, HAS_SEED] > 0.5, kick_coef[0], kick_coef[2])
-        kick = (w_c * sq).mean() + kick_coef[1] * ce
+        # Imitating the teacher with a weight that fades, so PPO improves on the teacher
+        # instead of first forgetting it.
+        kick = kickstart_loss(mu, logits, b, kick_coef, w_yes)
         loss = pg_coef * (pg - cfg.entropy * ent) + cfg.value_coef * v + kick
         return loss, (pg, v, ent)
 
@@ -145,11 +149,14 @@ def train(cfg: Config, log=print):
     w_yes = jnp.ones(2)
     if cfg.bc_steps > 0:
         from . import bc
-        data = bc.collect(env, cfg.bc_steps)
+        t_bc = time.time()
+        data = bc.collect(env, cfg.bc_steps, params)
+        log(f"behaviour cloning: {cfg.bc_steps} teacher steps collected in {time.time() - t_bc:.0f} s")
         w_yes = jnp.asarray(bc.yes_weights(data[3]))
         params = bc.fit(params, data, epochs=cfg.bc_epochs, minibatch=cfg.minibatch,
                         seed=cfg.seed, log=log)
         del data
+        log(f"behaviour cloning took {time.time() - t_bc:.0f} s")
         params["log_std"] = jnp.full((3,), -1.0, jnp.float32)  # explore near the teacher
     tx = optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), optax.adam(cfg.lr))
     opt_state = tx.init(params)

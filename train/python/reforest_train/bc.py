@@ -21,17 +21,24 @@ def collect(env, steps, params):
     the untrained part of `params`) are computed once here rather than in every epoch of
     `fit` (1.5 times the memory of the cameras: about 1.2 GB for the recipe's 800,000)."""
     camera, vector = env.reset()
-    featurize = jax.jit(network.camera_features)
-    feats, vecs, conts, discs = [], [], [], []
+    cams, vecs, conts, discs = [], [], [], []
     for _ in range(steps):
         c, d = env.scripted_actions()
-        feats.append(np.asarray(featurize(params, camera)))
+        cams.append(camera)
         vecs.append(vector)
         conts.append(c)
         discs.append(d)
         camera, vector, *_ = env.step(c, d)
+    featurize = jax.jit(network.camera_features)
+    chunk = max(1, CHUNK // env.num_agents)  # steps per call: one call a step is slower
+    feats = [np.asarray(featurize(params, np.concatenate(cams[i:i + chunk])))
+             for i in range(0, len(cams), chunk)]
+    del cams
     cat = lambda xs: np.concatenate(xs, axis=0)
     return cat(feats), cat(vecs), cat(conts), cat(discs)
+
+
+CHUNK = 16384  # cameras featurized per call in `collect`
 
 
 def yes_weights(disc):

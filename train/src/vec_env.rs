@@ -246,13 +246,18 @@ impl VecEnv {
         self.cfg.seeds[k % self.cfg.seeds.len()]
     }
 
+    /// Starts world `w`'s next episode on its next seed.
+    fn restart_slot(&mut self, w: usize) -> Result<(), ConfigError> {
+        let episode = self.slots[w].episodes;
+        let (seed, next) = (self.seed_for(w, episode), self.seed_for(w, episode + 1));
+        self.slots[w].restart(seed, next, self.cfg.difficulty)
+    }
+
     /// Restarts every world on its next seed and writes the first observations.
     pub fn reset(&mut self, camera: &mut [f32], vector: &mut [f32]) -> Result<(), ConfigError> {
         self.check_obs(camera, vector);
         for w in 0..self.slots.len() {
-            let episode = self.slots[w].episodes;
-            let (seed, next) = (self.seed_for(w, episode), self.seed_for(w, episode + 1));
-            self.slots[w].restart(seed, next, self.cfg.difficulty)?;
+            self.restart_slot(w)?;
             for i in 0..self.cfg.drones {
                 let k = w * self.cfg.drones + i;
                 let o =
@@ -326,9 +331,7 @@ impl VecEnv {
                 }
             }
             if episode_done {
-                let episode = self.slots[w].episodes;
-                let (seed, next) = (self.seed_for(w, episode), self.seed_for(w, episode + 1));
-                self.slots[w].restart(seed, next, self.cfg.difficulty)?;
+                self.restart_slot(w)?;
                 for i in 0..d {
                     let o = self.slots[w].observe(
                         i,

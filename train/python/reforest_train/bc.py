@@ -51,20 +51,20 @@ def yes_weights(disc):
 def imitation_loss(mu, logits, cont, disc, w_yes):
     """Squared error of mu to the teacher's continuous action (in ML-Agents' pre-clip units,
     3 x action) plus the yes-weighted cross-entropy of each discrete branch."""
-    mse, ce = imitation_terms(mu, logits, cont, disc, w_yes)
-    return mse + ce
+    sq, ce = imitation_terms(mu, logits, cont, disc, w_yes)
+    return sq.mean() + ce
 
 
-def imitation_terms(mu, logits, cont, disc, w_yes, mean=True):
-    """`imitation_loss`'s two parts: (continuous squared error, discrete cross-entropy); with
-    mean=False the squared error is per sample [B] (averaged over the three actions)."""
+def imitation_terms(mu, logits, cont, disc, w_yes):
+    """`imitation_loss`'s two parts: the continuous squared error per sample [B] (averaged over
+    the three actions) and the discrete cross-entropy."""
     sq = ((mu - 3.0 * cont) ** 2).mean(axis=1)
     ce = 0.0
     for i, (lo, hi) in enumerate(((0, 2), (2, 4))):
         lp = jax.nn.log_softmax(logits[:, lo:hi])
         w = jnp.where(disc[:, i] == 1, w_yes[i], 1.0)
         ce = ce - (w * jnp.take_along_axis(lp, disc[:, i:i + 1], 1)[:, 0]).sum() / w.sum()
-    return (sq.mean() if mean else sq), ce
+    return sq, ce
 
 
 def fit(params, data, epochs=4, minibatch=1024, lr=1e-3, seed=0, pos_weight=None, log=print):

@@ -87,7 +87,7 @@ def kickstart_loss(mu, logits, b, kick_coef, w_yes):
     board, the discrete actions, the continuous actions of drones without one)."""
     from .bc import imitation_terms
     from .vec_env import HAS_SEED
-    sq, ce = imitation_terms(mu, logits, b["teacher_u"], b["teacher_d"], w_yes, mean=False)
+    sq, ce = imitation_terms(mu, logits, b["teacher_u"], b["teacher_d"], w_yes)
     w_c = jnp.where(b["vector"][:, HAS_SEED] > 0.5, kick_coef[0], kick_coef[2])
     return (w_c * sq).mean() + kick_coef[1] * ce
 
@@ -223,10 +223,10 @@ def train(cfg: Config, log=print):
         flat["adv"], flat["ret"] = adv.reshape(-1), ret.reshape(-1)
         t_upd = time.time()
         fade = max(0.0, 1.0 - steps / max(cfg.kickstart_until * cfg.total_steps, 1.0))
-        kick_coef = cfg.kickstart * max(fade, cfg.kickstart_floor)
-        floor_home = (cfg.kickstart_floor if cfg.kickstart_floor_homing is None
-                      else cfg.kickstart_floor_homing)
-        kick_home = cfg.kickstart * max(fade, floor_home)
+        weight = lambda floor: cfg.kickstart * max(fade, floor)
+        kick_coef = weight(cfg.kickstart_floor)
+        kick_home = weight(cfg.kickstart_floor if cfg.kickstart_floor_homing is None
+                           else cfg.kickstart_floor_homing)
         kick = jnp.asarray([kick_coef, kick_coef, kick_home], jnp.float32)
         for _ in range(cfg.epochs):
             idx = rng.permutation(T * n)

@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """Draws a learning curve (train.py's CSV) as a PNG: the raw per-update values, a rolling
-mean, where the kickstart weight stopped fading, and the scripted teacher's level in the
+mean, where the kickstart weights stopped fading, and the scripted teacher's level in the
 same env.
 
     python train/plot_curve.py models/mac_0-99.curve.csv   # writes models/mac_0-99.curve.png
@@ -36,16 +36,28 @@ def teacher_level(seeds, communication, episode_steps=5000, steps=5000, worlds=1
     return total / n, 1000.0 * drops / n
 
 
+def fade_end(x, weight):
+    """The first step at which a fading weight reaches its final value; None if it never faded
+    (or the column is missing)."""
+    if not weight or max(weight) <= weight[-1]:
+        return None
+    return next(xi for xi, k in zip(x, weight) if k == weight[-1] and xi > x[0])
+
+
 def plot(rows, png, title, teacher=None, window=25):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import numpy as np
     x = np.array([float(r["agent_steps"]) for r in rows])
-    # Where the kickstart weight stops fading: the first update at its final value.
-    kick = [float(r.get("kickstart", 0) or 0) for r in rows]
-    kick_end = next((xi for xi, k in zip(x, kick) if k == kick[-1] and xi > x[0]), None) \
-        if max(kick) > kick[-1] else None
+    # Where each kickstart weight stops fading (the way home has its own floor): one marker
+    # per distinct point, or one for both where they end together.
+    ends = {}
+    for key, what in (("kickstart", "kickstart fade ends"),
+                      ("kickstart_homing", "homing kickstart fade ends")):
+        end = fade_end(x, [float(r.get(key, 0) or 0) for r in rows])
+        if end is not None and end not in ends:
+            ends[end] = what
     fig, ax = plt.subplots(1, 2, figsize=(11, 3.8))
     for a, key, label, ref in ((ax[0], "reward_per_step", "mean reward per agent-step", 0),
                                (ax[1], "drops_per_1000", "seed drops per 1000 agent-steps", 1)):
@@ -56,8 +68,8 @@ def plot(rows, png, title, teacher=None, window=25):
             a.plot(x[window - 1:], smooth, color="tab:blue", lw=2, label=f"mean of {window} updates")
         if teacher is not None:
             a.axhline(teacher[ref], color="tab:green", ls="--", lw=1.5, label="scripted teacher")
-        if kick_end is not None:
-            a.axvline(kick_end, color="tab:gray", ls=":", lw=1.5, label="kickstart fade ends")
+        for end, what, ls in zip(ends, ends.values(), (":", "-.")):
+            a.axvline(end, color="tab:gray", ls=ls, lw=1.5, label=what)
         a.set_title(label)
         a.set_xlabel("agent-steps")
         a.grid(alpha=0.3)

@@ -78,6 +78,9 @@ def main():
     ap.add_argument("--pixel-ramps", action=argparse.BooleanOptionalAction, default=True,
                     help="the fixed per-pixel camera layer before pooling (--no-pixel-ramps pools "
                          "the raw greys, as the first bundled models did)")
+    ap.add_argument("--checkpoint-every", type=int, default=0, metavar="STEPS",
+                    help="also export the policy every this many agent-steps, as "
+                         "OUT-STEM.STEPS.onnx beside OUT (0 = only the final one)")
     args = ap.parse_args()
 
     cfg = ppo.Config(total_steps=args.steps, seed=args.seed, worlds=args.worlds, rollout=args.rollout,
@@ -96,12 +99,18 @@ def main():
     if git("status", "--porcelain", "--untracked-files=no", "--", ":/train", ":/sim", ":/agent",
            ":/bridge", ":/Cargo.lock", ":(exclude,glob)**/*.md"):
         commit += "-dirty"
-    t0 = time.time()
-    params, rows = ppo.train(cfg)
-    wall = time.time() - t0
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    export.to_onnx(params, args.out)
     stem = args.out.with_suffix("")
+
+    def checkpoint(params, steps):
+        path = f"{stem}.{steps}.onnx"
+        export.to_onnx(params, path)
+        print(f"checkpoint {path}")
+
+    t0 = time.time()
+    params, rows = ppo.train(cfg, checkpoint=checkpoint, checkpoint_every=args.checkpoint_every)
+    wall = time.time() - t0
+    export.to_onnx(params, args.out)
     with open(f"{stem}.curve.csv", "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=list(rows[0]))
         w.writeheader()

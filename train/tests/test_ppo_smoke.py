@@ -1,5 +1,5 @@
-"""Two PPO iterations with curiosity and kickstarting, on a tiny swarm, then export: the trainer
-runs end to end. And the kickstart term's weighting."""
+"""Two PPO iterations with curiosity, kickstarting and a checkpoint, on a tiny swarm, then
+export: the trainer runs end to end. And the kickstart term's weighting."""
 
 import json
 import subprocess
@@ -18,9 +18,14 @@ def test_two_iterations_train_and_export(tmp_path):
                      rollout=64, minibatch=64, total_steps=2 * 64 * 2, curiosity=0.1,
                      kickstart=1.0, kickstart_until=0.25, kickstart_floor=0.6,
                      kickstart_floor_homing=0.0, bc_steps=40, bc_epochs=1)
-    lines = []
-    params, rows = ppo.train(cfg, log=lines.append)
+    lines, saved = [], []
+    params, rows = ppo.train(cfg, log=lines.append, checkpoint_every=128,
+                             checkpoint=lambda p, steps: saved.append((steps, p["log_std"])))
     assert len(rows) == 2
+    # A checkpoint after the first update's 128 agent-steps, none at the end (the caller has
+    # the final params), and it holds that update's params, not the final ones.
+    assert [s for s, _ in saved] == [128]
+    assert not np.array_equal(np.asarray(saved[0][1]), np.asarray(params["log_std"]))
     assert sum(line.startswith("behaviour cloning") for line in lines) == 4, lines  # 80 samples
     assert rows[-1]["agent_steps"] == 256
     assert all(r["intrinsic"] > 0 for r in rows), rows

@@ -131,9 +131,11 @@ def gae(rewards, values, dones, last_value, gamma, lam):
     return adv, adv + values
 
 
-def train(cfg: Config, log=print):
+def train(cfg: Config, log=print, checkpoint=None, checkpoint_every=0):
     """Trains; returns (params, curve rows). A row per update: agent-steps, mean reward per
-    agent-step, drops per 1000 agent-steps, losses, throughput."""
+    agent-step, drops per 1000 agent-steps, losses, throughput. With checkpoint_every > 0,
+    calls checkpoint(params, steps) each time another checkpoint_every agent-steps are done
+    (not at the end: the caller has the final params)."""
     from .vec_env import VecEnv, seed_drops
 
     if cfg.rollout * cfg.worlds * cfg.drones < cfg.minibatch:
@@ -238,6 +240,9 @@ def train(cfg: Config, log=print):
                 params, opt_state, loss, (pg, v, ent) = update(
                     params, opt_state, mb, 0.0 if warm else 1.0, kick, w_yes)
         steps += T * n
+        if checkpoint is not None and checkpoint_every > 0 and steps < cfg.total_steps \
+                and steps // checkpoint_every > (steps - T * n) // checkpoint_every:
+            checkpoint(params, steps)
         elapsed = time.time() - t0
         row = {
             "agent_steps": steps,

@@ -7,14 +7,16 @@
 //! policy's random draws, so a deterministic policy is run once: its runs repeat bit for
 //! bit (`in_process_runs_are_deterministic`).
 
+use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
-use anyhow::{Result, bail};
+use anyhow::{Context, Result, bail};
 use clap::Args;
 use reforest::inprocess::Swarm;
-use reforest_sim::env::DroneCounters;
+use reforest_sim::env::{DroneCounters, TRACK_EVERY_STEPS};
+use reforest_sim::render;
 use reforest_sim::reward::{VALUE_FAR_M, VALUE_NEAR_M};
 
 /// Arguments of `reforest eval`.
@@ -54,6 +56,10 @@ pub struct EvalArgs {
     /// table. --model is then ignored.
     #[arg(long, num_args = 0.., value_name = "MODEL")]
     compare: Option<Vec<String>>,
+    /// Also draw each policy's flight paths and seed drops in its first episode on each seed
+    /// (the paper's flight-path figure), as DIR/MODEL-seedSEED.png.
+    #[arg(long, value_name = "DIR")]
+    paths: Option<PathBuf>,
 }
 
 /// `--seed`: one seed or an inclusive range.
@@ -210,6 +216,9 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     for j in &jobs {
         j.policy.load(0)?;
     }
+    if let Some(dir) = &args.paths {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
     let results = evaluate_all(args, &jobs)?;
     if args.json {
         let v: Vec<serde_json::Value> = results.iter().map(|e| result_json(args, e)).collect();
@@ -330,6 +339,10 @@ fn one_run(
     cfg.drones.count = args.drones as usize;
     cfg.episode.steps = args.episode_steps;
     let mut swarm = Swarm::new(cfg, policy)?;
+    let draw = args.paths.as_deref().filter(|_| run == 0);
+    if draw.is_some() {
+        swarm.record_tracks(TRACK_EVERY_STEPS);
+    }
     let mut episodes = Vec::new();
     let mut left = args.steps;
     while left > 0 {
@@ -338,8 +351,15 @@ fn one_run(
             swarm.restart();
         }
         swarm.run(steps);
+        let tracks = swarm.take_tracks();
         let env = swarm.env();
         episodes.push(episode_metrics(env.counters(), env.coverage()));
+        if let (Some(dir), Some(tracks)) = (draw, tracks) {
+            let img = render::flight_paths(env.world(), tracks.paths(), env.drops(), 900);
+            let file = dir.join(paths_file_name(&policy_args.model, seed));
+            std::fs::write(&file, img.encode_png())
+                .with_context(|| format!("writing {}", file.display()))?;
+        }
         left -= steps;
     }
     // Each metric's mean over the episodes where it is defined (NaN where it never is).
@@ -348,6 +368,15 @@ fn one_run(
         *o = mean;
     }
     Ok(out)
+}
+
+/// `--paths`' picture of a policy (a bundled name, `scripted`, `random` or a file: its
+/// stem) on a seed.
+fn paths_file_name(model: &str, seed: u64) -> String {
+    let stem = Path::new(model)
+        .file_stem()
+        .map_or_else(|| model.to_string(), |s| s.to_string_lossy().into_owned());
+    format!("{stem}-seed{seed}.png")
 }
 
 /// The metrics of one episode from the env's counters.

@@ -10,7 +10,7 @@ use reforest_bridge::mavlink::MavHeader;
 use reforest_bridge::medium::RadioPayload;
 use reforest_sim::ConfigError;
 use reforest_sim::config::ScenarioConfig;
-use reforest_sim::env::{Control, Drone, DroneStep, Env};
+use reforest_sim::env::{Control, Drone, DroneStep, Env, Tracks};
 use reforest_sim::vehicle::{Outgoing, Vehicle, View};
 
 /// Component id the agents send as (MAV_COMP_ID_ONBOARD_COMPUTER).
@@ -55,6 +55,7 @@ pub struct Swarm {
     policies: Policies,
     seq: Vec<[u8; 2]>,
     outcomes: Vec<DroneStep>,
+    tracks: Option<Tracks>,
 }
 
 impl Swarm {
@@ -93,6 +94,7 @@ impl Swarm {
             policies,
             seq: vec![[0; 2]; n],
             outcomes: Vec::new(),
+            tracks: None,
             env,
         };
         swarm.fresh_stacks();
@@ -119,6 +121,19 @@ impl Swarm {
     pub fn restart(&mut self) {
         self.env.restart();
         self.fresh_stacks();
+    }
+
+    /// Records every drone's track from now on, sampled every `every` steps, until
+    /// [`Swarm::take_tracks`].
+    pub fn record_tracks(&mut self, every: u64) {
+        let mut tracks = Tracks::new(self.env.drones().len(), every);
+        tracks.record(&self.env);
+        self.tracks = Some(tracks);
+    }
+
+    /// The tracks recorded since [`Swarm::record_tracks`]; recording stops.
+    pub fn take_tracks(&mut self) -> Option<Tracks> {
+        self.tracks.take()
     }
 
     /// The env (world, drones, counters, drops).
@@ -268,6 +283,9 @@ impl Swarm {
                 controls.push(self.vehicles[i].control(now, &view, &mut out));
             }
             self.outcomes = self.env.step_controls(&controls).drones.to_vec();
+            if let Some(tracks) = &mut self.tracks {
+                tracks.record(&self.env);
+            }
         }
     }
 }

@@ -134,7 +134,7 @@ pub fn run(args: &SitlArgs) -> Result<()> {
     let tlog = args.out.join("run.tlog");
     cfg.tlog = Some(tlog.clone());
     cfg.max_steps = Some(args.steps);
-    cfg.path_every_steps = Some(10);
+    cfg.path_every_steps = Some(reforest_sim::env::TRACK_EVERY_STEPS);
     cfg.unix_epoch_us = SystemTime::now()
         .duration_since(UNIX_EPOCH)
         .map(|d| d.as_micros() as u64)

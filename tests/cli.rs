@@ -240,3 +240,50 @@ fn eval_prints_the_paper_metrics_as_json() {
         String::from_utf8_lossy(&unknown.stderr)
     );
 }
+
+#[test]
+fn eval_paths_draws_the_first_episode_of_each_seed() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = reforest()
+        .args([
+            "eval",
+            "--model",
+            "scripted",
+            "--drones",
+            "2",
+            "--steps",
+            "300",
+            "--episode-steps",
+            "150",
+            "--seed",
+            "3-4",
+            "--json",
+            "--paths",
+        ])
+        .arg(dir.path().join("paths"))
+        .output()
+        .expect("runs");
+    assert!(
+        out.status.success(),
+        "stderr: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let mut files: Vec<String> = std::fs::read_dir(dir.path().join("paths"))
+        .expect("the folder was made")
+        .map(|e| e.expect("entry").file_name().to_string_lossy().into_owned())
+        .collect();
+    files.sort();
+    // One picture per seed, though each run has two episodes.
+    assert_eq!(files, ["scripted-seed3.png", "scripted-seed4.png"]);
+    let (w, h, colours) = png_info(&dir.path().join("paths/scripted-seed3.png"));
+    assert_eq!((w, h), (900, 900));
+    assert!(
+        colours > 20,
+        "a map with tracks, not a blank: {colours} colours"
+    );
+    assert_ne!(
+        std::fs::read(dir.path().join("paths/scripted-seed3.png")).expect("png"),
+        std::fs::read(dir.path().join("paths/scripted-seed4.png")).expect("png"),
+        "two worlds, two pictures"
+    );
+}

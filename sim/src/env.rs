@@ -150,6 +150,47 @@ pub struct DropRecord {
     pub reward: DropReward,
 }
 
+/// The flight-path pictures' sampling of a track: every 10 decision steps (a second at the
+/// default `dt`).
+pub const TRACK_EVERY_STEPS: u64 = 10;
+
+/// Every drone's track (ENU m), sampled at the steps that are a multiple of `every`: what
+/// the flight-path picture ([`crate::render::flight_paths`]) draws.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Tracks {
+    every: u64,
+    paths: Vec<Vec<Vector3<f64>>>,
+}
+
+impl Tracks {
+    /// Empty tracks for `drones` drones, sampled every `every` steps (at least 1).
+    pub fn new(drones: usize, every: u64) -> Tracks {
+        Tracks {
+            every: every.max(1),
+            paths: vec![Vec::new(); drones],
+        }
+    }
+
+    /// Takes the drones' positions if the env's step count is on the sampling grid.
+    pub fn record(&mut self, env: &Env) {
+        if env.step_count() % self.every == 0 {
+            for (path, d) in self.paths.iter_mut().zip(env.drones()) {
+                path.push(d.flight.pos_enu_m);
+            }
+        }
+    }
+
+    /// Each drone's track so far.
+    pub fn paths(&self) -> &[Vec<Vector3<f64>>] {
+        &self.paths
+    }
+
+    /// The tracks, kept.
+    pub fn into_paths(self) -> Vec<Vec<Vector3<f64>>> {
+        self.paths
+    }
+}
+
 /// What one step did to one drone.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct DroneStep {

@@ -35,7 +35,7 @@ use tokio::time::Instant;
 
 use crate::World;
 use crate::config::ScenarioConfig;
-use crate::env::{DroneCounters, DropRecord, Env};
+use crate::env::{DroneCounters, DropRecord, Env, Tracks};
 use crate::vehicle::{Outgoing, Vehicle, VehicleStats, View};
 
 /// How simulated time relates to the wall clock.
@@ -250,7 +250,7 @@ pub struct Server {
     stats: LinkStats,
     pending: Vec<Outgoing>,
     buf: Vec<u8>,
-    paths: Vec<Vec<Vector3<f64>>>,
+    tracks: Option<Tracks>,
     /// Each vehicle's first telemetry (bytes, frame ends), repeated in lockstep until its
     /// controller answers: a late agent sees exactly what an early one saw.
     initial: Vec<(Vec<u8>, Vec<usize>)>,
@@ -411,7 +411,7 @@ impl Server {
             stats: LinkStats::default(),
             pending: Vec::new(),
             buf: Vec::with_capacity(512),
-            paths: vec![Vec::new(); n],
+            tracks: cfg.path_every_steps.map(|every| Tracks::new(n, every)),
             initial: Vec::new(),
             cfg,
         })
@@ -534,6 +534,7 @@ impl Server {
         if let Some(t) = self.tlog.as_mut() {
             t.flush()?;
         }
+        let n = self.env.drones().len();
         Ok(RunSummary {
             steps: self.env.step_count(),
             late_ticks,
@@ -544,7 +545,9 @@ impl Server {
             vehicles: self.vehicles.iter().map(|v| v.stats).collect(),
             links: self.stats,
             sim_time: self.env.time(),
-            paths: self.paths,
+            paths: self
+                .tracks
+                .map_or_else(|| vec![Vec::new(); n], Tracks::into_paths),
         })
     }
 
@@ -661,12 +664,8 @@ impl Server {
 
     fn record_progress(&mut self) {
         let step = self.env.step_count();
-        if let Some(every) = self.cfg.path_every_steps {
-            if step % every.max(1) == 0 {
-                for (path, d) in self.paths.iter_mut().zip(self.env.drones()) {
-                    path.push(d.flight.pos_enu_m);
-                }
-            }
+        if let Some(tracks) = &mut self.tracks {
+            tracks.record(&self.env);
         }
         if let Some(tx) = &self.cfg.progress {
             let c = self.env.counters();

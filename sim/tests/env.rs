@@ -3,7 +3,7 @@
 
 use nalgebra::Vector3;
 use reforest_sim::config::{RadioConfig, ScenarioConfig, WorldConfig};
-use reforest_sim::env::{Action, BATTERY_FULL_UNITS, Env, Terminal, steer_towards};
+use reforest_sim::env::{Action, BATTERY_FULL_UNITS, Env, Terminal, Tracks, steer_towards};
 use reforest_sim::reward::{RETURN_REWARD_TOTAL, drop_reward};
 use reforest_sim::world::{STATION_SERVICE_RADIUS_M, World};
 
@@ -361,4 +361,24 @@ fn reset_regenerates_the_world_and_restarts_reproducibly() {
         world_11,
         "a refused reset changes nothing"
     );
+}
+
+#[test]
+fn tracks_sample_every_drone_on_the_step_grid() {
+    let mut env = Env::new(cfg(5, 2)).expect("env");
+    let mut tracks = Tracks::new(2, 3);
+    tracks.record(&env); // step 0: on the grid
+    let mut at_grid = vec![env.drones()[1].flight.pos_enu_m];
+    for step in 1..=7 {
+        env.step(&[pattern(step, 0), pattern(step, 1)]);
+        tracks.record(&env);
+        if step % 3 == 0 {
+            at_grid.push(env.drones()[1].flight.pos_enu_m);
+        }
+    }
+    // Steps 0, 3 and 6, for each drone; the flying drone's samples are where it was then.
+    assert_eq!(tracks.paths().len(), 2);
+    assert!(tracks.paths().iter().all(|p| p.len() == 3));
+    assert_eq!(tracks.paths()[1], at_grid);
+    assert!(at_grid[0] != at_grid[2], "the drone moved: {at_grid:?}");
 }

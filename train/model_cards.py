@@ -36,10 +36,12 @@ This file is written by `python3 train/model_cards.py` from the `NAME.card.json`
 The scores under each card come from `eval_seed111.json` (`reforest eval --compare --json`:
 10 runs x 1e6 agent-steps on the unseen seed 111, the paper's protocol) and
 `eval_seeds100-109.json` (`reforest eval --compare --seed 100-109 --steps 5000 --json`: one
-episode on each of ten more unseen worlds; a deterministic policy repeats its episodes
-exactly, so more steps give the same numbers). Per drone and 5000-step episode; the metrics
-are defined in the README. Each card's learning curve shows the scripted teacher's level in
-the same training env (dashed) and where the kickstart weight stopped fading (dotted).
+episode on each of ten more unseen worlds, the validation seeds the recipe was chosen on; a
+deterministic policy repeats its episodes exactly, so more steps give the same numbers) and
+`eval_seeds112-141.json` (the same on thirty worlds no choice looked at). Per drone and
+5000-step episode; the metrics are defined in the README. Each card's learning curve shows the
+scripted teacher's level in the same training env (dashed) and where the kickstart weights
+stopped fading (dotted; dash-dotted for the way home).
 
 Check a file with `cargo run --release -- model inspect models/FILE.onnx`.
 `cargo run --release -- model reference --out out/reference.onnx` writes a random-weight
@@ -49,7 +51,8 @@ model of the heavier reference architecture that `reforest bench policy` times.
 
 # `reforest eval --compare --json` results kept beside the models (see the README).
 EVALS = [("eval_seed111.json", "unseen seed 111 (the paper's test)"),
-         ("eval_seeds100-109.json", "unseen seeds 100-109")]
+         ("eval_seeds100-109.json", "unseen seeds 100-109 (validation)"),
+         ("eval_seeds112-141.json", "unseen seeds 112-141")]
 
 
 def eval_rows(name: str) -> list[str]:

@@ -444,10 +444,11 @@ impl Env {
             self.drones[i].flight = self.flight_states[i];
             self.settle(i);
         }
+        let sample_coverage = self.step % COVERAGE_EVERY_STEPS == 0;
         for (i, d) in self.drones.iter().enumerate() {
             self.positions[i] = d.flight.pos_enu_m;
             self.memories[i] = d.memory_enu_m;
-            if !d.wrecked {
+            if sample_coverage && !d.wrecked {
                 self.coverage
                     .mark(&d.flight.pos_enu_m, d.flight.yaw_rad, d.agl_m);
             }

@@ -382,3 +382,36 @@ fn tracks_sample_every_drone_on_the_step_grid() {
     assert_eq!(tracks.paths()[1], at_grid);
     assert!(at_grid[0] != at_grid[2], "the drone moved: {at_grid:?}");
 }
+
+#[test]
+fn explored_area_is_sampled_every_fifth_step() {
+    use reforest_sim::env::COVERAGE_EVERY_STEPS;
+    let mut env = Env::new(cfg(5, 1)).expect("env");
+    let climb = 12 * COVERAGE_EVERY_STEPS as usize; // up from the pad first, the camera wide
+    for step in 0..climb {
+        env.step(&[pattern(step, 0)]);
+    }
+    let mut seen = vec![env.coverage().area_m2()];
+    for step in climb..climb + 4 * COVERAGE_EVERY_STEPS as usize {
+        env.step(&[pattern(step, 0)]);
+        seen.push(env.coverage().area_m2());
+    }
+    // seen[k] is the area after step climb + k - 1: it can grow only at a step on the
+    // sampling grid, that is at k = 1, 6, 11, ...
+    for (k, w) in seen.windows(2).enumerate() {
+        let on_grid = k as u64 % COVERAGE_EVERY_STEPS == 0;
+        if !on_grid {
+            assert_eq!(
+                w[0],
+                w[1],
+                "grew off the grid at step {}: {seen:?}",
+                climb + k
+            );
+        }
+    }
+    assert!(seen[0] > 0.0);
+    assert!(
+        seen.last() > seen.first(),
+        "a flying drone sees new ground: {seen:?}"
+    );
+}

@@ -58,9 +58,19 @@ pub fn run(args: &AgentArgs) -> Result<()> {
         AutopilotArg::Px4 => Autopilot::Px4,
     };
     core.takeoff_alt_m = args.takeoff_alt;
+    // An MA policy was trained with an empty inbox: it flies without the radio.
+    let radio = match (&args.radio, args.policy.communicates()?) {
+        (Some(url), false) => {
+            tracing::warn!(
+                "--comms off (the policy was trained without communication): not using the radio {url:?}"
+            );
+            None
+        }
+        (radio, _) => *radio,
+    };
     let cfg = RuntimeConfig {
         link: args.connect,
-        radio: args.radio,
+        radio,
         core,
     };
     let rt = tokio::runtime::Builder::new_current_thread()

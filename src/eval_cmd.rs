@@ -162,13 +162,69 @@ const METRICS: [Metric; 12] = [
     },
 ];
 
-/// One policy's results: per metric (mean, std) over runs.
+/// One row of metrics, in `METRICS` order.
+type Row = [f64; METRICS.len()];
+
+/// One policy's results.
 struct Evaluated {
     model: String,
+    /// Whether its radio inbox was fed (`--comms`, resolved).
+    communication: bool,
     runs: u32,
+    /// Per metric (mean, std) over runs (and seeds).
     stats: Vec<(f64, f64)>,
+    /// Per seed, in `--seed` order: each metric's mean over that seed's runs.
+    per_seed: Vec<(u64, Row)>,
     wall_s: f64,
     agent_steps: u64,
+}
+
+/// A policy against the scripted baseline, paired over seeds: the per-seed difference of
+/// the cumulative reward.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Paired {
+    /// Mean of the differences.
+    mean: f64,
+    /// Its standard error (sample standard deviation / sqrt(seeds)); NaN for one seed.
+    se: f64,
+    /// Seeds where the policy scored more than the baseline.
+    better: usize,
+    seeds: usize,
+}
+
+/// `policy - baseline` per seed (the seeds in the same order), paired.
+fn paired(policy: &[(u64, Row)], baseline: &[(u64, Row)], metric: usize) -> Paired {
+    let d: Vec<f64> = policy
+        .iter()
+        .zip(baseline)
+        .map(|((_, p), (_, b))| p[metric] - b[metric])
+        .filter(|x| x.is_finite())
+        .collect();
+    let n = d.len() as f64;
+    let mean = d.iter().sum::<f64>() / n;
+    let se = if d.len() > 1 {
+        (d.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0) / n).sqrt()
+    } else {
+        f64::NAN
+    };
+    Paired {
+        mean,
+        se,
+        better: d.iter().filter(|&&x| x > 0.0).count(),
+        seeds: d.len(),
+    }
+}
+
+/// The paper's three metrics (distance reward, tree drop count, cumulative reward): the ones
+/// `--compare` pairs against the baseline over seeds.
+const PAPER_METRICS: [usize; 3] = [0, 1, 2];
+
+/// Each paper metric of `e` against `baseline`, paired over seeds.
+fn vs_baseline(e: &Evaluated, baseline: &Evaluated) -> Vec<(usize, Paired)> {
+    PAPER_METRICS
+        .iter()
+        .map(|&k| (k, paired(&e.per_seed, &baseline.per_seed, k)))
+        .collect()
 }
 
 /// One evaluation to do: a policy and how many runs it needs.
@@ -220,8 +276,13 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
     let results = evaluate_all(args, &jobs)?;
+    // With --compare the scripted baseline is the first column, the yardstick of the rest.
+    let baseline = args.compare.is_some().then(|| &results[0]);
     if args.json {
-        let v: Vec<serde_json::Value> = results.iter().map(|e| result_json(args, e)).collect();
+        let v: Vec<serde_json::Value> = results
+            .iter()
+            .map(|e| result_json(args, e, baseline))
+            .collect();
         let out = if args.compare.is_some() {
             serde_json::json!({ "policies": v })
         } else {
@@ -230,7 +291,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         say!("{}", serde_json::to_string_pretty(&out)?);
         return Ok(());
     }
-    table(args, &results);
+    table(args, &results, baseline);
     Ok(())
 }
 
@@ -263,7 +324,7 @@ fn evaluate_all(args: &EvalArgs, jobs: &[Job]) -> Result<Vec<Evaluated>> {
     );
     let next = AtomicUsize::new(0);
     let done = AtomicUsize::new(0);
-    let rows: Mutex<Vec<Option<Result<[f64; METRICS.len()]>>>> =
+    let rows: Mutex<Vec<Option<Result<Row>>>> =
         Mutex::new((0..tasks.len()).map(|_| None).collect());
     let walls: Mutex<Vec<f64>> = Mutex::new(vec![0.0; jobs.len()]);
     let t0 = Instant::now();
@@ -300,29 +361,48 @@ fn evaluate_all(args: &EvalArgs, jobs: &[Job]) -> Result<Vec<Evaluated>> {
     let rows = rows.into_inner().unwrap_or_default();
     let walls = walls.into_inner().unwrap_or_default();
     eprintln!("reforest eval: done in {:.1} s", t0.elapsed().as_secs_f64());
-    let mut per_job: Vec<Vec<[f64; METRICS.len()]>> = vec![Vec::new(); jobs.len()];
-    for (row, &(k, _, _)) in rows.into_iter().zip(&tasks) {
+    let mut per_job: Vec<Vec<(u64, Row)>> = vec![Vec::new(); jobs.len()];
+    for (row, &(k, _, seed)) in rows.into_iter().zip(&tasks) {
         match row {
-            Some(Ok(r)) => per_job[k].push(r),
+            Some(Ok(r)) => per_job[k].push((seed, r)),
             Some(Err(e)) => return Err(e),
             None => bail!("an evaluation thread stopped before its run finished"),
         }
     }
-    Ok(jobs
-        .iter()
+    jobs.iter()
         .zip(per_job)
         .zip(walls)
-        .map(|((j, rows), wall_s)| Evaluated {
-            model: j.policy.model.clone(),
-            runs: j.runs,
-            stats: mean_std(&rows),
-            wall_s,
-            agent_steps: args.steps
-                * u64::from(args.drones)
-                * u64::from(j.runs)
-                * seeds.len() as u64,
+        .map(|((j, rows), wall_s)| {
+            let all: Vec<Row> = rows.iter().map(|(_, r)| *r).collect();
+            let per_seed = seeds
+                .iter()
+                .map(|&s| {
+                    let runs: Vec<Row> = rows
+                        .iter()
+                        .filter(|(t, _)| *t == s)
+                        .map(|(_, r)| *r)
+                        .collect();
+                    let mut mean = [f64::NAN; METRICS.len()];
+                    for (m, (v, _)) in mean.iter_mut().zip(mean_std(&runs)) {
+                        *m = v;
+                    }
+                    (s, mean)
+                })
+                .collect();
+            Ok(Evaluated {
+                model: j.policy.model.clone(),
+                communication: j.policy.communicates()?,
+                runs: j.runs,
+                stats: mean_std(&all),
+                per_seed,
+                wall_s,
+                agent_steps: args.steps
+                    * u64::from(args.drones)
+                    * u64::from(j.runs)
+                    * seeds.len() as u64,
+            })
         })
-        .collect())
+        .collect()
 }
 
 /// One run: its episodes, each metric averaged over them.
@@ -331,13 +411,15 @@ fn one_run(
     policy_args: &crate::model_cmd::PolicyArgs,
     run: u32,
     seed: u64,
-) -> Result<[f64; METRICS.len()]> {
+) -> Result<Row> {
     let policy = policy_args.load(u64::from(run))?;
     let mut cfg = reforest_sim::ScenarioConfig::default();
     cfg.world.seed = seed;
     cfg.world.difficulty = args.difficulty;
     cfg.drones.count = args.drones as usize;
     cfg.episode.steps = args.episode_steps;
+    // An MA policy flies with the radio off, as it was trained (`--comms`).
+    cfg.radio.enabled = policy_args.communicates()?;
     let mut swarm = Swarm::new(cfg, policy)?;
     let draw = args.paths.as_deref().filter(|_| run == 0);
     if draw.is_some() {
@@ -380,10 +462,7 @@ fn paths_file_name(model: &str, seed: u64) -> String {
 }
 
 /// The metrics of one episode from the env's counters.
-fn episode_metrics(
-    c: &[DroneCounters],
-    coverage: &reforest_sim::coverage::Coverage,
-) -> [f64; METRICS.len()] {
+fn episode_metrics(c: &[DroneCounters], coverage: &reforest_sim::coverage::Coverage) -> Row {
     let n = c.len() as f64;
     let per_drone = |f: &dyn Fn(&DroneCounters) -> f64| c.iter().map(f).sum::<f64>() / n;
     let dists: Vec<f64> = c
@@ -424,7 +503,7 @@ fn episode_metrics(
 }
 
 /// Per metric, the mean and (population) standard deviation over runs.
-fn mean_std(rows: &[[f64; METRICS.len()]]) -> Vec<(f64, f64)> {
+fn mean_std(rows: &[Row]) -> Vec<(f64, f64)> {
     (0..METRICS.len())
         .map(|k| {
             let v: Vec<f64> = rows
@@ -442,7 +521,7 @@ fn mean_std(rows: &[[f64; METRICS.len()]]) -> Vec<(f64, f64)> {
         .collect()
 }
 
-fn result_json(args: &EvalArgs, e: &Evaluated) -> serde_json::Value {
+fn result_json(args: &EvalArgs, e: &Evaluated, baseline: Option<&Evaluated>) -> serde_json::Value {
     let metrics: serde_json::Map<String, serde_json::Value> = METRICS
         .iter()
         .zip(&e.stats)
@@ -456,23 +535,57 @@ fn result_json(args: &EvalArgs, e: &Evaluated) -> serde_json::Value {
             )
         })
         .collect();
-    serde_json::json!({
-        "model": e.model, "seeds": args.seed.list(), "difficulty": args.difficulty, "drones": args.drones,
+    let per_seed: Vec<serde_json::Value> = e
+        .per_seed
+        .iter()
+        .map(|(seed, row)| {
+            let mut m = serde_json::Map::new();
+            m.insert("seed".into(), serde_json::json!(seed));
+            for (metric, v) in METRICS.iter().zip(row) {
+                m.insert(metric.name.into(), finite_or_null(*v));
+            }
+            serde_json::Value::Object(m)
+        })
+        .collect();
+    let mut out = serde_json::json!({
+        "model": e.model, "communication": e.communication, "seeds": args.seed.list(),
+        "difficulty": args.difficulty, "drones": args.drones,
         "steps": args.steps, "episode_steps": args.episode_steps, "runs": e.runs,
-        "runs_requested": args.runs, "per_episode": metrics, "wall_s": e.wall_s,
-        "agent_steps_per_s": e.agent_steps as f64 / e.wall_s.max(1e-9),
-    })
+        "runs_requested": args.runs, "per_episode": metrics, "per_seed": per_seed,
+        "wall_s": e.wall_s, "agent_steps_per_s": e.agent_steps as f64 / e.wall_s.max(1e-9),
+    });
+    if let Some(b) = baseline.filter(|b| !std::ptr::eq(*b, e)) {
+        let vs: serde_json::Map<String, serde_json::Value> = vs_baseline(e, b)
+            .into_iter()
+            .map(|(k, p)| {
+                (
+                    METRICS[k].name.to_string(),
+                    serde_json::json!({
+                        "mean": finite_or_null(p.mean), "se": finite_or_null(p.se),
+                        "seeds_better": p.better, "seeds": p.seeds,
+                    }),
+                )
+            })
+            .collect();
+        out["vs_baseline"] = serde_json::json!({ "baseline": b.model, "paired_over_seeds": vs });
+    }
+    out
 }
 
 /// The side-by-side table (one column per policy).
-fn table(args: &EvalArgs, results: &[Evaluated]) {
+fn table(args: &EvalArgs, results: &[Evaluated], baseline: Option<&Evaluated>) {
     say!(
-        "reforest eval: seed {}, difficulty {}, {} drones, {} steps per run in episodes of {}; per episode, mean +- std over runs (and seeds)",
+        "reforest eval: seed {}, difficulty {}, {} drones, {} steps per run in episodes of {}; per episode, mean +- std over runs (and seeds){}",
         args.seed,
         args.difficulty,
         args.drones,
         args.steps,
-        args.episode_steps
+        args.episode_steps,
+        if baseline.is_some_and(|b| b.per_seed.len() > 1) {
+            "; \"vs baseline\": the difference from the scripted baseline, paired over seeds, mean +- standard error (seeds where higher / seeds)"
+        } else {
+            ""
+        }
     );
     let name = |m: &str| {
         std::path::Path::new(m)
@@ -481,7 +594,7 @@ fn table(args: &EvalArgs, results: &[Evaluated]) {
     };
     let mut header = format!("{:<40}", "metric");
     for e in results {
-        header.push_str(&format!(" {:>20}", name(&e.model)));
+        header.push_str(&format!(" {:>24}", name(&e.model)));
     }
     say!("{header}");
     for (k, m) in METRICS.iter().enumerate() {
@@ -493,19 +606,42 @@ fn table(args: &EvalArgs, results: &[Evaluated]) {
         let mut line = format!("{label:<40}");
         for e in results {
             let (mean, std) = e.stats[k];
-            line.push_str(&format!(" {:>20}", format!("{mean:.3} +- {std:.3}")));
+            line.push_str(&format!(" {:>24}", format!("{mean:.3} +- {std:.3}")));
         }
         say!("{line}");
     }
+    if let Some(b) = baseline.filter(|b| b.per_seed.len() > 1) {
+        for k in PAPER_METRICS {
+            let mut line = format!("{:<40}", format!("{}, vs baseline", METRICS[k].name));
+            for e in results {
+                let cell = if std::ptr::eq(e, b) {
+                    "-".to_string()
+                } else {
+                    let p = paired(&e.per_seed, &b.per_seed, k);
+                    format!("{:+.2} +- {:.2} ({}/{})", p.mean, p.se, p.better, p.seeds)
+                };
+                line.push_str(&format!(" {cell:>24}"));
+            }
+            say!("{line}");
+        }
+    }
+    let mut radio = format!("{:<40}", "radio inbox (--comms)");
+    for e in results {
+        radio.push_str(&format!(
+            " {:>24}",
+            if e.communication { "on" } else { "off" }
+        ));
+    }
+    say!("{radio}");
     let mut runs = format!("{:<40}", "runs (a deterministic policy runs once)");
     for e in results {
-        runs.push_str(&format!(" {:>20}", e.runs));
+        runs.push_str(&format!(" {:>24}", e.runs));
     }
     say!("{runs}");
     let mut speed = format!("{:<40}", "agent-steps/s (one thread)");
     for e in results {
         speed.push_str(&format!(
-            " {:>20.0}",
+            " {:>24.0}",
             e.agent_steps as f64 / e.wall_s.max(1e-9)
         ));
     }

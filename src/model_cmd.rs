@@ -44,6 +44,54 @@ pub struct PolicyArgs {
     /// not the scenario seed, so sampled runs do not repeat.
     #[arg(long)]
     pub stochastic: bool,
+    /// Whether the policy's radio inbox is fed: `auto` follows the model (off for an MA
+    /// policy, trained without communication: the bundled `ma_*`, or a file whose card
+    /// `STEM.card.json` beside it says `"communication": false`; on otherwise), `on`, `off`.
+    /// Off is the paper's MA setup: every inbox stays empty.
+    #[arg(long, value_enum, default_value_t = Comms::Auto)]
+    pub comms: Comms,
+}
+
+/// `--comms`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Comms {
+    /// As the model was trained (its card), on when unknown.
+    Auto,
+    /// Neighbours' memories reach the policy (MAC).
+    On,
+    /// The inbox stays empty (MA).
+    Off,
+}
+
+impl std::fmt::Display for Comms {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Comms::Auto => "auto",
+            Comms::On => "on",
+            Comms::Off => "off",
+        })
+    }
+}
+
+/// What a model's card (`STEM.card.json` beside `STEM.onnx`, as `train/train.py` writes
+/// it) says of communication; `None` without a card or without the field.
+pub fn card_communication(model_file: &std::path::Path) -> Result<Option<bool>> {
+    let card = model_file.with_extension("card.json");
+    let text = match std::fs::read_to_string(&card) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(e) => return Err(e).with_context(|| format!("reading {}", card.display())),
+    };
+    let v: serde_json::Value = serde_json::from_str(&text)
+        .with_context(|| format!("{}: not a JSON model card", card.display()))?;
+    match v.get("communication") {
+        None => Ok(None),
+        Some(serde_json::Value::Bool(b)) => Ok(Some(*b)),
+        Some(other) => anyhow::bail!(
+            "{}: \"communication\" is {other}, expected true or false",
+            card.display()
+        ),
+    }
 }
 
 impl PolicyArgs {
@@ -73,6 +121,19 @@ impl PolicyArgs {
             .map_err(|e| anyhow::anyhow!("--model: {e}"))
     }
 
+    /// Whether the policy hears its neighbours (`--comms`, resolved): the scripted and random
+    /// policies ignore the inbox, so they keep the radio on.
+    pub fn communicates(&self) -> Result<bool> {
+        Ok(match self.comms {
+            Comms::On => true,
+            Comms::Off => false,
+            Comms::Auto if matches!(self.model.as_str(), "scripted" | "random") => true,
+            Comms::Auto => {
+                card_communication(std::path::Path::new(&self.resolved_model()))?.unwrap_or(true)
+            }
+        })
+    }
+
     /// Whether every run of this policy is the same (no random draws).
     pub fn deterministic(&self) -> bool {
         self.model != "random" && !self.stochastic
@@ -83,6 +144,7 @@ impl PolicyArgs {
         let mut out = vec![
             format!("--model={}", self.resolved_model()),
             format!("--backend={}", self.backend),
+            format!("--comms={}", self.comms),
         ];
         if self.stochastic {
             out.push("--stochastic".into());
@@ -234,4 +296,71 @@ fn inspect(a: &InspectArgs) -> Result<()> {
         );
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn policy(model: &str, comms: Comms) -> PolicyArgs {
+        PolicyArgs {
+            model: model.into(),
+            backend: Backend::Tract,
+            stochastic: false,
+            comms,
+        }
+    }
+
+    #[test]
+    fn the_bundled_ma_policies_fly_without_the_radio() {
+        for m in BUNDLED_MODELS {
+            let hears = policy(m, Comms::Auto)
+                .communicates()
+                .expect("the card reads");
+            assert_eq!(hears, m.starts_with("mac_"), "{m}");
+        }
+        for m in ["scripted", "random"] {
+            assert!(
+                policy(m, Comms::Auto)
+                    .communicates()
+                    .expect("no card needed")
+            );
+        }
+        assert!(policy("ma_0", Comms::On).communicates().expect("explicit"));
+        assert!(
+            !policy("mac_0", Comms::Off)
+                .communicates()
+                .expect("explicit")
+        );
+    }
+
+    #[test]
+    fn a_files_card_decides_and_a_bad_card_is_an_error() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let file = dir.path().join("mine.onnx");
+        let file_s = file.to_string_lossy().into_owned();
+        let card = dir.path().join("mine.card.json");
+        assert_eq!(card_communication(&file).expect("no card is fine"), None);
+        assert!(
+            policy(&file_s, Comms::Auto)
+                .communicates()
+                .expect("no card")
+        );
+        std::fs::write(&card, r#"{"experiment": "ma_x", "communication": false}"#).expect("w");
+        assert_eq!(card_communication(&file).expect("reads"), Some(false));
+        assert!(!policy(&file_s, Comms::Auto).communicates().expect("card"));
+        assert!(
+            policy(&file_s, Comms::On)
+                .communicates()
+                .expect("flag wins")
+        );
+        std::fs::write(&card, r#"{"experiment": "x"}"#).expect("w");
+        assert_eq!(card_communication(&file).expect("reads"), None);
+        std::fs::write(&card, r#"{"communication": "no"}"#).expect("w");
+        let e = card_communication(&file).expect_err("a string is not a bool");
+        assert!(e.to_string().contains("expected true or false"), "{e}");
+        std::fs::write(&card, "not json").expect("w");
+        let e = card_communication(&file).expect_err("not json");
+        assert!(e.to_string().contains("not a JSON model card"), "{e}");
+    }
 }

@@ -101,6 +101,9 @@ pub fn run(args: &SitlArgs) -> Result<()> {
     scenario.world.seed = args.seed;
     scenario.world.difficulty = args.difficulty;
     scenario.drones.count = args.drones as usize;
+    // An MA policy flies as it was trained (`--comms`): no radio, the medium silent.
+    let comms = args.policy.communicates()?;
+    scenario.radio.enabled = comms;
     scenario.validate()?;
     let n = args.drones as usize;
     let clock = if args.lockstep {
@@ -157,7 +160,7 @@ pub fn run(args: &SitlArgs) -> Result<()> {
                 .arg(format!("--connect=udpin:{}", cfg.agent_out[i]))
                 .arg(format!("--sysid={}", i + 1))
                 .args(args.policy.to_args())
-                .arg(format!("--radio=sim:127.0.0.1:{}", args.radio_port))
+                .args(comms.then(|| format!("--radio=sim:127.0.0.1:{}", args.radio_port)))
                 .env("RUST_LOG", std::env::var("RUST_LOG").unwrap_or_else(|_| "info".into()))
                 .stdin(Stdio::null())
                 .stdout(log.try_clone()?)
@@ -207,7 +210,7 @@ pub fn run(args: &SitlArgs) -> Result<()> {
     })?;
     let (summary, world, speed, rss) = summary;
 
-    let mut metrics = metrics_json(args, &summary);
+    let mut metrics = metrics_json(args, &summary, comms);
     metrics["swarm_steps_per_s"] = serde_json::json!(speed);
     metrics["agent_peak_rss_mb"] = serde_json::json!(rss);
     let json = serde_json::to_string_pretty(&metrics)?;
@@ -216,7 +219,7 @@ pub fn run(args: &SitlArgs) -> Result<()> {
         &args.out.join("metrics.csv"),
         metrics_csv(&summary.counters).as_bytes(),
     )?;
-    let summary_text = summary_txt(args, &summary);
+    let summary_text = summary_txt(args, &summary, comms);
     write(&args.out.join("summary.txt"), summary_text.as_bytes())?;
     let img = render::flight_paths(&world, &summary.paths, &summary.drops, 900);
     write(&args.out.join("flight_paths.png"), &img.encode_png())?;
@@ -280,7 +283,7 @@ fn totals(counters: &[DroneCounters]) -> DroneCounters {
     t
 }
 
-fn metrics_json(args: &SitlArgs, s: &RunSummary) -> serde_json::Value {
+fn metrics_json(args: &SitlArgs, s: &RunSummary, comms: bool) -> serde_json::Value {
     let row = |c: &DroneCounters| {
         let (mean, inside) = precision(c);
         let mut v = serde_json::to_value(c).unwrap_or_default();
@@ -293,6 +296,7 @@ fn metrics_json(args: &SitlArgs, s: &RunSummary) -> serde_json::Value {
     };
     serde_json::json!({
         "model": args.policy.model,
+        "communication": comms,
         "seed": args.seed,
         "difficulty": args.difficulty,
         "drones": args.drones,
@@ -342,15 +346,16 @@ fn metrics_csv(counters: &[DroneCounters]) -> String {
     out
 }
 
-fn summary_txt(args: &SitlArgs, s: &RunSummary) -> String {
+fn summary_txt(args: &SitlArgs, s: &RunSummary, comms: bool) -> String {
     let t = totals(&s.counters);
     let (mean, inside) = precision(&t);
     let mut out = String::new();
     let _ = writeln!(
         out,
-        "reforest sitl: {} drones flying {:?}, seed {}, difficulty {}, {} steps ({:.0} s simulated)",
+        "reforest sitl: {} drones flying {:?} (radio {}), seed {}, difficulty {}, {} steps ({:.0} s simulated)",
         args.drones,
         args.policy.model,
+        if comms { "on" } else { "off" },
         args.seed,
         args.difficulty,
         s.steps,

@@ -242,6 +242,94 @@ fn eval_prints_the_paper_metrics_as_json() {
 }
 
 #[test]
+fn eval_compare_pairs_each_policy_with_the_baseline_over_seeds_and_flies_ma_without_radio() {
+    let args = |extra: &[&str]| {
+        let mut a = vec![
+            "eval",
+            "--drones",
+            "2",
+            "--steps",
+            "400",
+            "--seed",
+            "3-5",
+            "--json",
+            "--compare",
+            "ma_0",
+            "mac_0",
+        ];
+        a.extend_from_slice(extra);
+        let out = reforest().args(&a).output().expect("runs");
+        assert!(
+            out.status.success(),
+            "stderr: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
+        v["policies"].as_array().expect("policies").clone()
+    };
+    let p = args(&[]);
+    let names: Vec<&str> = p
+        .iter()
+        .map(|e| e["model"].as_str().unwrap_or(""))
+        .collect();
+    assert_eq!(names, ["scripted", "random", "ma_0", "mac_0"]);
+    let comms: Vec<bool> = p.iter().map(|e| e["communication"] == true).collect();
+    assert_eq!(
+        comms,
+        [true, true, false, true],
+        "ma_0's card says it was trained without communication"
+    );
+    let cum = |e: &serde_json::Value| -> Vec<f64> {
+        e["per_seed"]
+            .as_array()
+            .expect("per_seed")
+            .iter()
+            .map(|r| r["cumulative reward"].as_f64().expect("a number"))
+            .collect()
+    };
+    let seeds: Vec<u64> = p[2]["per_seed"]
+        .as_array()
+        .expect("per_seed")
+        .iter()
+        .map(|r| r["seed"].as_u64().expect("seed"))
+        .collect();
+    assert_eq!(seeds, [3, 4, 5]);
+    let base = cum(&p[0]);
+    assert!(
+        p[0].get("vs_baseline").is_none(),
+        "the baseline is not paired with itself"
+    );
+    for e in &p[1..] {
+        let d: Vec<f64> = cum(e).iter().zip(&base).map(|(a, b)| a - b).collect();
+        let mean = d.iter().sum::<f64>() / 3.0;
+        let sd = (d.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / 2.0).sqrt();
+        let v = &e["vs_baseline"]["paired_over_seeds"]["cumulative reward"];
+        assert!(
+            (v["mean"].as_f64().expect("mean") - mean).abs() < 1e-9,
+            "{v}"
+        );
+        assert!(
+            (v["se"].as_f64().expect("se") - sd / 3f64.sqrt()).abs() < 1e-9,
+            "{v}"
+        );
+        assert_eq!(
+            v["seeds_better"].as_u64(),
+            Some(d.iter().filter(|&&x| x > 0.0).count() as u64)
+        );
+        assert_eq!(e["vs_baseline"]["baseline"], "scripted");
+        let all = e["per_episode"]["cumulative reward"]["mean"]
+            .as_f64()
+            .expect("mean");
+        assert!((all - cum(e).iter().sum::<f64>() / 3.0).abs() < 1e-9);
+    }
+    let on = args(&["--comms", "on"]);
+    assert_eq!(
+        on[2]["communication"], true,
+        "--comms on overrides the card"
+    );
+}
+
+#[test]
 fn eval_paths_draws_the_first_episode_of_each_seed() {
     let dir = tempfile::tempdir().expect("tempdir");
     let out = reforest()

@@ -66,6 +66,10 @@ def main():
     ap.add_argument("--kickstart-floor-homing", type=float, default=0.0,
                     help="the same share for the continuous actions (forward, yaw, climb) of "
                          "drones that carry no seed: the flight home and the landing")
+    ap.add_argument("--kickstart-floor-inbox", type=float, default=None,
+                    help="the same share for the continuous actions of drones that carry a seed "
+                         "and hear a neighbour's memory: the teacher ignores the inbox (default: "
+                         "--kickstart-floor)")
     ap.add_argument("--critic-warmup", type=int, default=10,
                     help="updates that train only the value head first (use with --bc-steps)")
     ap.add_argument("--lr", type=float, default=1e-4, help="Adam step size (the paper's: 3e-4)")
@@ -88,6 +92,7 @@ def main():
                      bc_epochs=args.bc_epochs, kickstart=args.kickstart,
                      kickstart_until=args.kickstart_until, kickstart_floor=args.kickstart_floor,
                      kickstart_floor_homing=args.kickstart_floor_homing,
+                     kickstart_floor_inbox=args.kickstart_floor_inbox,
                      critic_warmup=args.critic_warmup, lr=args.lr, gamma=args.gamma,
                      pixel_ramps=args.pixel_ramps,
                      **EXPERIMENTS[args.experiment])

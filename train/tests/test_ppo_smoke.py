@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from reforest_train import export, ppo
-from reforest_train.vec_env import HAS_SEED
+from reforest_train.vec_env import HAS_SEED, INBOX
 
 from test_export import reforest_binary
 
@@ -32,6 +32,7 @@ def test_two_iterations_train_and_export(tmp_path):
     # Full imitation first; after a quarter of the run, the floor, and none for the way home.
     assert (rows[0]["kickstart"], rows[0]["kickstart_homing"]) == (1.0, 1.0)
     assert rows[1]["kickstart"] == 0.6 and rows[1]["kickstart_homing"] == 0.0
+    assert rows[1]["kickstart_inbox"] == 0.6, "the inbox floor defaults to --kickstart-floor"
     path = export.to_onnx(params, tmp_path / "smoke.onnx")
     out = subprocess.run([str(reforest_binary()), "model", "inspect", "--json", str(path)],
                          capture_output=True, text=True, check=True)
@@ -46,10 +47,28 @@ def test_kickstart_weighs_the_way_home_apart():
     b = {"vector": jnp.asarray(vector),
          "teacher_u": jnp.full((4, 3), 0.5), "teacher_d": jnp.zeros((4, 2), jnp.int32)}
     mu, logits, w_yes = jnp.zeros((4, 3)), jnp.zeros((4, 4)), jnp.ones(2)
-    loss = lambda *k: float(ppo.kickstart_loss(mu, logits, b, jnp.asarray(k), w_yes))
+    loss = lambda *k: float(ppo.kickstart_loss(mu, logits, b, jnp.asarray([*k, k[0]]), w_yes))
     sq = 1.5 ** 2  # mu 0 against the teacher's 0.5, in pre-clip units (x 3)
     assert np.isclose(loss(1.0, 0.0, 0.0), sq / 2)
     assert np.isclose(loss(0.0, 0.0, 1.0), sq / 2)
     assert np.isclose(loss(1.0, 0.0, 1.0), sq)
     assert np.isclose(loss(0.0, 1.0, 0.0), 2 * np.log(2.0))  # two even branches
     assert loss(0.0, 0.0, 0.0) == 0.0
+
+
+def test_kickstart_weighs_the_inbox_apart():
+    """A drone with a seed that hears a neighbour's memory takes the fourth weight for its
+    continuous actions (the teacher ignores the inbox); one without a seed keeps the third."""
+    vector = np.zeros((4, 30), np.float32)
+    vector[:2, HAS_SEED] = 1.0
+    vector[0, INBOX] = [0.1, -0.2, 0.0]  # drone 0 carries a seed and hears someone
+    vector[2, INBOX] = [0.3, 0.0, 0.0]   # drone 2 hears someone on its way home
+    b = {"vector": jnp.asarray(vector),
+         "teacher_u": jnp.full((4, 3), 0.5), "teacher_d": jnp.zeros((4, 2), jnp.int32)}
+    mu, logits, w_yes = jnp.zeros((4, 3)), jnp.zeros((4, 4)), jnp.ones(2)
+    loss = lambda *k: float(ppo.kickstart_loss(mu, logits, b, jnp.asarray(k), w_yes))
+    sq = 1.5 ** 2
+    assert np.isclose(loss(1.0, 0.0, 0.0, 0.0), sq / 4)  # drone 1 only
+    assert np.isclose(loss(0.0, 0.0, 0.0, 1.0), sq / 4)  # drone 0 only
+    assert np.isclose(loss(0.0, 0.0, 1.0, 0.0), sq / 2)  # drones 2 and 3
+    assert np.isclose(loss(1.0, 0.0, 1.0, 1.0), sq)

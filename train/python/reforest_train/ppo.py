@@ -47,6 +47,9 @@ class Config:
     kickstart_floor: float = 0.0       # ... to this share of it, kept to the end ...
     kickstart_floor_homing: float | None = None  # ... or this share for the continuous actions
                                        # of drones without a seed (home, landing); None: the same
+    kickstart_floor_inbox: float | None = None  # ... or this share for the continuous actions of
+                                       # drones with a seed and a neighbour's memory in the inbox
+                                       # (the teacher ignores the inbox); None: the same
     extrinsic: float = 0.9             # the paper's extrinsic strength
 
 
@@ -84,11 +87,14 @@ def act(params, key, camera, vector):
 def kickstart_loss(mu, logits, b, kick_coef, w_yes):
     """Kickstarting (Schmitt et al., 2018): imitation of the scripted teacher on the states this
     policy visits. kick_coef: the weights of (the continuous actions of drones with a seed on
-    board, the discrete actions, the continuous actions of drones without one)."""
+    board, the discrete actions, the continuous actions of drones without one, the continuous
+    actions of drones with a seed and a non-empty inbox)."""
     from .bc import imitation_terms
-    from .vec_env import HAS_SEED
+    from .vec_env import HAS_SEED, INBOX
     sq, ce = imitation_terms(mu, logits, b["teacher_u"], b["teacher_d"], w_yes)
-    w_c = jnp.where(b["vector"][:, HAS_SEED] > 0.5, kick_coef[0], kick_coef[2])
+    heard = jnp.any(b["vector"][:, INBOX] != 0.0, axis=1)
+    with_seed = jnp.where(heard, kick_coef[3], kick_coef[0])
+    w_c = jnp.where(b["vector"][:, HAS_SEED] > 0.5, with_seed, kick_coef[2])
     return (w_c * sq).mean() + kick_coef[1] * ce
 
 
@@ -108,7 +114,7 @@ def make_update(cfg: Config, tx):
         return loss, (pg, v, ent)
 
     @jax.jit
-    def update(params, opt_state, b, pg_coef=1.0, kick_coef=jnp.zeros(3), w_yes=jnp.ones(2)):
+    def update(params, opt_state, b, pg_coef=1.0, kick_coef=jnp.zeros(4), w_yes=jnp.ones(2)):
         (loss, aux), grads = jax.value_and_grad(loss_fn, has_aux=True)(params, b, pg_coef,
                                                                        kick_coef, w_yes)
         updates, opt_state = tx.update(grads, opt_state, params)
@@ -229,7 +235,9 @@ def train(cfg: Config, log=print, checkpoint=None, checkpoint_every=0):
         kick_coef = weight(cfg.kickstart_floor)
         kick_home = weight(cfg.kickstart_floor if cfg.kickstart_floor_homing is None
                            else cfg.kickstart_floor_homing)
-        kick = jnp.asarray([kick_coef, kick_coef, kick_home], jnp.float32)
+        kick_inbox = weight(cfg.kickstart_floor if cfg.kickstart_floor_inbox is None
+                            else cfg.kickstart_floor_inbox)
+        kick = jnp.asarray([kick_coef, kick_coef, kick_home, kick_inbox], jnp.float32)
         for _ in range(cfg.epochs):
             idx = rng.permutation(T * n)
             for s in range(0, T * n - cfg.minibatch + 1, cfg.minibatch):
@@ -250,6 +258,7 @@ def train(cfg: Config, log=print, checkpoint=None, checkpoint_every=0):
             "drops_per_1000": 1000.0 * drops / (T * n),
             "policy_loss": float(pg), "value_loss": float(v), "entropy": float(ent),
             "intrinsic": intrinsic, "kickstart": kick_coef, "kickstart_homing": kick_home,
+            "kickstart_inbox": kick_inbox,
             "rollout_s": t_upd - t_roll, "update_s": time.time() - t_upd,
             "agent_steps_per_s": steps / elapsed,
         }

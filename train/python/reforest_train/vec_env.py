@@ -11,6 +11,7 @@ VECTOR_LEN = 30
 
 
 HAS_SEED = 25  # index of "holding a seed" in the vector (the current frame's)
+INBOX = slice(27, 30)  # the inbox's mean neighbour memory (the current frame's; zeros when empty)
 
 
 def seed_drops(discrete, vector_before, vector_after):

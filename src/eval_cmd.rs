@@ -24,8 +24,9 @@ use reforest_sim::reward::{VALUE_FAR_M, VALUE_NEAR_M};
 pub struct EvalArgs {
     #[command(flatten)]
     policy: crate::model_cmd::PolicyArgs,
-    /// Scenario seed (the paper tests on the unseen seed 111), or a range `FIRST-LAST`:
-    /// every seed is run, and the spread is then over seeds and runs.
+    /// Scenario seed (the paper tests on the unseen seed 111), a range `FIRST-LAST`, or a
+    /// comma-separated list of both (`100-109,112-171`): every seed is run, and the spread is
+    /// then over seeds and runs.
     #[arg(long, default_value = "111", value_parser = parse_seeds)]
     seed: Seeds,
     /// Terrain difficulty, 1 to 10.
@@ -62,45 +63,59 @@ pub struct EvalArgs {
     paths: Option<PathBuf>,
 }
 
-/// `--seed`: one seed or an inclusive range.
-#[derive(Debug, Clone, Copy)]
+/// `--seed`: seeds and inclusive ranges, comma-separated, as written.
+#[derive(Debug, Clone)]
 struct Seeds {
-    first: u64,
-    last: u64,
+    list: Vec<u64>,
+    text: String,
 }
 
 impl Seeds {
-    fn list(self) -> Vec<u64> {
-        (self.first..=self.last).collect()
+    fn list(&self) -> Vec<u64> {
+        self.list.clone()
     }
 }
 
 impl std::fmt::Display for Seeds {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        if self.first == self.last {
-            write!(f, "{}", self.first)
-        } else {
-            write!(f, "{}-{}", self.first, self.last)
-        }
+        f.write_str(&self.text)
     }
 }
 
+/// The most seeds one `--seed` may name.
+const MAX_SEEDS: usize = 10_000;
+
 fn parse_seeds(s: &str) -> Result<Seeds, String> {
     let num = |t: &str| {
-        t.trim()
-            .parse::<u64>()
-            .map_err(|_| format!("`{s}`: expected a seed like 111 or a range like 100-109"))
+        t.trim().parse::<u64>().map_err(|_| {
+            format!(
+                "`{s}`: expected a seed like 111, a range like 100-109, or a list like 100-109,112"
+            )
+        })
     };
-    let (first, last) = match s.split_once('-') {
-        Some((a, b)) => (num(a)?, num(b)?),
-        None => (num(s)?, num(s)?),
-    };
-    if last < first || last - first >= 10_000 {
-        return Err(format!(
-            "`{s}`: a range goes from low to high, at most 10000 seeds"
-        ));
+    let mut list: Vec<u64> = Vec::new();
+    for part in s.split(',') {
+        let (first, last) = match part.split_once('-') {
+            Some((a, b)) => (num(a)?, num(b)?),
+            None => (num(part)?, num(part)?),
+        };
+        if last < first {
+            return Err(format!("`{s}`: a range goes from low to high"));
+        }
+        if last - first >= MAX_SEEDS as u64 || list.len() + (last - first) as usize >= MAX_SEEDS {
+            return Err(format!("`{s}`: at most {MAX_SEEDS} seeds"));
+        }
+        for seed in first..=last {
+            if list.contains(&seed) {
+                return Err(format!("`{s}`: seed {seed} is named twice"));
+            }
+            list.push(seed);
+        }
     }
-    Ok(Seeds { first, last })
+    Ok(Seeds {
+        list,
+        text: s.trim().to_string(),
+    })
 }
 
 /// How one metric is shown.

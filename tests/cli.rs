@@ -227,6 +227,25 @@ fn eval_prints_the_paper_metrics_as_json() {
     assert!(
         String::from_utf8_lossy(&backwards.stderr).contains("`9-3`: a range goes from low to high")
     );
+    let twice = reforest()
+        .args(["eval", "--seed", "3,1-4"])
+        .output()
+        .expect("runs");
+    assert!(!twice.status.success());
+    assert!(String::from_utf8_lossy(&twice.stderr).contains("`3,1-4`: seed 3 is named twice"));
+    let listed = reforest()
+        .args([
+            "eval", "--model", "scripted", "--drones", "1", "--steps", "50", "--seed", "7,3-4",
+            "--json",
+        ])
+        .output()
+        .expect("runs");
+    let l: serde_json::Value = serde_json::from_slice(&listed.stdout).expect("json");
+    assert_eq!(
+        l["seeds"],
+        serde_json::json!([7, 3, 4]),
+        "in the order written"
+    );
     let unknown = reforest()
         .args(["eval", "--model", "mac_7"])
         .output()

@@ -94,6 +94,7 @@ fn parse_seeds(s: &str) -> Result<Seeds, String> {
         })
     };
     let mut list: Vec<u64> = Vec::new();
+    let mut seen = std::collections::BTreeSet::new();
     for part in s.split(',') {
         let (first, last) = match part.split_once('-') {
             Some((a, b)) => (num(a)?, num(b)?),
@@ -106,7 +107,7 @@ fn parse_seeds(s: &str) -> Result<Seeds, String> {
             return Err(format!("`{s}`: at most {MAX_SEEDS} seeds"));
         }
         for seed in first..=last {
-            if list.contains(&seed) {
+            if !seen.insert(seed) {
                 return Err(format!("`{s}`: seed {seed} is named twice"));
             }
             list.push(seed);
@@ -194,8 +195,8 @@ struct Evaluated {
     agent_steps: u64,
 }
 
-/// A policy against the scripted baseline, paired over seeds: the per-seed difference of
-/// the cumulative reward.
+/// A policy against the scripted baseline on one metric, paired over seeds: the statistics
+/// of the per-seed differences.
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct Paired {
     /// Mean of the differences.

@@ -22,6 +22,17 @@ WHAT = {
     "mac_0-99": "communication, seeds 0..99 in sequence; the default policy of every command",
 }
 
+# How each bundled run was picked among the runs of its experiment (train/runs/README.md).
+CHOSEN = {
+    "ma_0": "not chosen: the command of `ma_0-99` with the experiment changed",
+    "ma_0-99": "the best of eight MA 0-99 runs (training seeds 1-3 on 16 worlds, 1-5 on 32) by "
+               "cumulative reward on the 70 validation worlds 100-109 and 112-171",
+    "mac_0": "not chosen: the command of `mac_0-99` with the experiment changed",
+    "mac_0-99": "the best of eight MAC 0-99 runs (training seeds 1-3 of this command, 1-3 with "
+                "`--kickstart-floor-inbox 0`, 1-2 with that and 32 worlds) by cumulative reward "
+                "on the 70 validation worlds 100-109 and 112-171",
+}
+
 HEAD = """# Bundled policies
 
 The paper's four experiments at difficulty 5, trained by `train/` on the Rust world and
@@ -37,8 +48,10 @@ The scores under each card come from `eval_seed111.json` (`reforest eval --compa
 10 runs x 1e6 agent-steps on the unseen seed 111, the paper's protocol) and
 `eval_seeds100-109.json` (`reforest eval --compare --seed 100-109 --steps 5000 --json`: one
 episode on each of ten more unseen worlds, the validation seeds the recipe was chosen on; a
-deterministic policy repeats its episodes exactly, so more steps give the same numbers) and
-`eval_seeds112-141.json` (the same on thirty worlds no choice looked at). Per drone and
+deterministic policy repeats its episodes exactly, so more steps give the same numbers),
+`eval_seeds112-141.json` (the same on thirty worlds, also among the 70 validation worlds the
+runs were picked on) and `eval_seeds172-241.json` (the test: seventy worlds first flown after
+the choice; `--runs 1`, so the random policy flies once a world). Per drone and
 5000-step episode; the metrics are defined in the README. Each card's learning curve shows the
 scripted teacher's level in the same training env (dashed) and where the kickstart weights
 stopped fading (dotted; dash-dotted for the way home).
@@ -52,7 +65,8 @@ model of the heavier reference architecture that `reforest bench policy` times.
 # `reforest eval --compare --json` results kept beside the models (see the README).
 EVALS = [("eval_seed111.json", "unseen seed 111 (the paper's test)"),
          ("eval_seeds100-109.json", "unseen seeds 100-109 (validation)"),
-         ("eval_seeds112-141.json", "unseen seeds 112-141")]
+         ("eval_seeds112-141.json", "unseen seeds 112-141"),
+         ("eval_seeds172-241.json", "unseen seeds 172-241 (test, after the choice)")]
 
 
 def eval_rows(name: str) -> list[str]:
@@ -88,6 +102,7 @@ def card_md(name: str, card: dict) -> str:
         f"| wall time | {wall:.0f} s ({wall / 60:.1f} min), {card['agent_steps_per_s']:,} agent-steps/s, 2-core CPU |",
         f"| seeds | {card['seeds']} (difficulty {cfg.get('difficulty', 5)}) |",
         f"| communication | {'on' if card['communication'] else 'off'} |",
+        f"| training seed | {cfg.get('seed')}; {CHOSEN.get(name, 'not chosen')} |",
         f"| commit | `{card['commit']}` |",
         f"| recipe | behaviour cloning of the scripted baseline ({cfg.get('bc_steps', 0)} env steps, "
         f"{cfg.get('bc_epochs', 0)} epochs), {cfg.get('critic_warmup', 0)} critic-only updates, then PPO "

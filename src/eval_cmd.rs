@@ -71,8 +71,8 @@ struct Seeds {
 }
 
 impl Seeds {
-    fn list(&self) -> Vec<u64> {
-        self.list.clone()
+    fn list(&self) -> &[u64] {
+        &self.list
     }
 }
 
@@ -243,11 +243,13 @@ fn vs_baseline(e: &Evaluated, baseline: &Evaluated) -> Vec<(usize, Paired)> {
         .collect()
 }
 
-/// One evaluation to do: a policy and how many runs it needs.
+/// One evaluation to do: a policy, how many runs it needs, and whether its radio is on.
 #[derive(Clone)]
 struct Job {
     policy: crate::model_cmd::PolicyArgs,
     runs: u32,
+    /// `--comms`, resolved once (it may read the model's card).
+    communication: bool,
 }
 
 /// Runs `reforest eval`.
@@ -281,9 +283,14 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         .into_iter()
         .map(|policy| {
             let runs = if policy.deterministic() { 1 } else { args.runs };
-            Job { policy, runs }
+            let communication = policy.communicates()?;
+            Ok(Job {
+                policy,
+                runs,
+                communication,
+            })
         })
-        .collect();
+        .collect::<Result<_>>()?;
     // Every file is checked before any run starts.
     for j in &jobs {
         j.policy.load(0)?;
@@ -353,7 +360,7 @@ fn evaluate_all(args: &EvalArgs, jobs: &[Job]) -> Result<Vec<Evaluated>> {
                         break;
                     };
                     let started = Instant::now();
-                    let row = one_run(args, &jobs[k].policy, r, seed);
+                    let row = one_run(args, &jobs[k], r, seed);
                     let secs = started.elapsed().as_secs_f64();
                     let n = done.fetch_add(1, Ordering::Relaxed) + 1;
                     eprintln!(
@@ -407,7 +414,7 @@ fn evaluate_all(args: &EvalArgs, jobs: &[Job]) -> Result<Vec<Evaluated>> {
                 .collect();
             Ok(Evaluated {
                 model: j.policy.model.clone(),
-                communication: j.policy.communicates()?,
+                communication: j.communication,
                 runs: j.runs,
                 stats: mean_std(&all),
                 per_seed,
@@ -422,12 +429,8 @@ fn evaluate_all(args: &EvalArgs, jobs: &[Job]) -> Result<Vec<Evaluated>> {
 }
 
 /// One run: its episodes, each metric averaged over them.
-fn one_run(
-    args: &EvalArgs,
-    policy_args: &crate::model_cmd::PolicyArgs,
-    run: u32,
-    seed: u64,
-) -> Result<Row> {
+fn one_run(args: &EvalArgs, job: &Job, run: u32, seed: u64) -> Result<Row> {
+    let policy_args = &job.policy;
     let policy = policy_args.load(u64::from(run))?;
     let mut cfg = reforest_sim::ScenarioConfig::default();
     cfg.world.seed = seed;
@@ -435,7 +438,7 @@ fn one_run(
     cfg.drones.count = args.drones as usize;
     cfg.episode.steps = args.episode_steps;
     // An MA policy flies with the radio off, as it was trained (`--comms`).
-    cfg.radio.enabled = policy_args.communicates()?;
+    cfg.radio.enabled = job.communication;
     let mut swarm = Swarm::new(cfg, policy)?;
     let draw = args.paths.as_deref().filter(|_| run == 0);
     if draw.is_some() {

@@ -23,6 +23,14 @@ fn run_ok(args: &[&str], out: &Path) -> String {
     String::from_utf8_lossy(&output.stdout).into_owned()
 }
 
+/// Runs `reforest ARGS`, asserts it fails, and that its stderr contains `needle`.
+fn fails_saying(args: &[&str], needle: &str) {
+    let out = reforest().args(args).output().expect("runs");
+    assert!(!out.status.success(), "{args:?} succeeded");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains(needle), "{args:?}: {err}");
+}
+
 /// Decodes a PNG file and returns (width, height, distinct colours seen on a coarse grid).
 fn png_info(path: &Path) -> (u32, u32, usize) {
     let file = std::fs::File::open(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
@@ -189,14 +197,9 @@ fn eval_prints_the_paper_metrics_as_json() {
         "the scripted baseline is deterministic: one run stands for the two asked"
     );
     assert_eq!(v["runs_requested"], 2);
-    let bad = reforest()
-        .args(["eval", "--model", "nope.onnx"])
-        .output()
-        .expect("runs");
-    assert!(!bad.status.success());
-    assert!(
-        String::from_utf8_lossy(&bad.stderr)
-            .contains("nope.onnx: no such file (expected `scripted`, `random`, or an .onnx file)")
+    fails_saying(
+        &["eval", "--model", "nope.onnx"],
+        "nope.onnx: no such file (expected `scripted`, `random`, or an .onnx file)",
     );
     let range = reforest()
         .args([
@@ -219,20 +222,14 @@ fn eval_prints_the_paper_metrics_as_json() {
             > 0.0,
         "three worlds explore differently: the spread is over seeds"
     );
-    let backwards = reforest()
-        .args(["eval", "--seed", "9-3"])
-        .output()
-        .expect("runs");
-    assert!(!backwards.status.success());
-    assert!(
-        String::from_utf8_lossy(&backwards.stderr).contains("`9-3`: a range goes from low to high")
+    fails_saying(
+        &["eval", "--seed", "9-3"],
+        "`9-3`: a range goes from low to high",
     );
-    let twice = reforest()
-        .args(["eval", "--seed", "3,1-4"])
-        .output()
-        .expect("runs");
-    assert!(!twice.status.success());
-    assert!(String::from_utf8_lossy(&twice.stderr).contains("`3,1-4`: seed 3 is named twice"));
+    fails_saying(
+        &["eval", "--seed", "3,1-4"],
+        "`3,1-4`: seed 3 is named twice",
+    );
     let listed = reforest()
         .args([
             "eval", "--model", "scripted", "--drones", "1", "--steps", "50", "--seed", "7,3-4",
@@ -246,17 +243,9 @@ fn eval_prints_the_paper_metrics_as_json() {
         serde_json::json!([7, 3, 4]),
         "in the order written"
     );
-    let unknown = reforest()
-        .args(["eval", "--model", "mac_7"])
-        .output()
-        .expect("runs");
-    assert!(!unknown.status.success());
-    assert!(
-        String::from_utf8_lossy(&unknown.stderr).contains(
-            "unknown policy `mac_7`: expected a bundled one (ma_0, ma_0-99, mac_0, mac_0-99)"
-        ),
-        "{}",
-        String::from_utf8_lossy(&unknown.stderr)
+    fails_saying(
+        &["eval", "--model", "mac_7"],
+        "unknown policy `mac_7`: expected a bundled one (ma_0, ma_0-99, mac_0, mac_0-99)",
     );
 }
 

@@ -38,7 +38,8 @@ pub struct AgentArgs {
     /// Take-off height above ground, m.
     #[arg(long, default_value_t = 20.0)]
     takeoff_alt: f32,
-    /// Seed of the random policy.
+    /// Seed of the policy's draws: the random policy's, and an ONNX policy's samples with
+    /// --stochastic (`reforest sitl` passes its scenario seed).
     #[arg(long, default_value_t = 0)]
     seed: u64,
 }
@@ -51,7 +52,7 @@ pub fn run(args: &AgentArgs) -> Result<()> {
             args.takeoff_alt
         );
     }
-    let policy = args.policy.load(args.seed)?;
+    let policy = args.policy.load(args.seed, args.seed)?;
     let mut core = AgentConfig::new(args.sysid);
     core.autopilot = match args.autopilot {
         AutopilotArg::Ardupilot => Autopilot::ArduPilot,

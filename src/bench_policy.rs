@@ -16,7 +16,7 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 use reforest_agent::mlagents::{ModelSpec, build_model};
 use reforest_agent::observation::Observation;
-use reforest_agent::onnx_policy::{Backend, OnnxPolicy};
+use reforest_agent::onnx_policy::{Actions, Backend, OnnxPolicy};
 use reforest_agent::policy::Policy;
 
 /// Arguments of `reforest bench policy`.
@@ -84,7 +84,7 @@ pub fn run(args: &PolicyBenchArgs) -> Result<()> {
         None => reference_model(tmp.path())?,
     };
     if let Some(backend) = args.latency_only {
-        let mut p = OnnxPolicy::load(&model, backend, false)?;
+        let mut p = OnnxPolicy::load(&model, backend, Actions::Deterministic)?;
         let b1 = latency_us(&mut p, 1, args.seconds)?;
         let b10 = latency_us(&mut p, 10, args.seconds)?;
         say!(

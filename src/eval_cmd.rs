@@ -293,7 +293,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         .collect::<Result<_>>()?;
     // Every file is checked before any run starts.
     for j in &jobs {
-        j.policy.load(0)?;
+        j.policy.load(0, 0)?;
     }
     if let Some(dir) = &args.paths {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
@@ -431,7 +431,9 @@ fn evaluate_all(args: &EvalArgs, jobs: &[Job]) -> Result<Vec<Evaluated>> {
 /// One run: its episodes, each metric averaged over them.
 fn one_run(args: &EvalArgs, job: &Job, run: u32, seed: u64) -> Result<Row> {
     let policy_args = &job.policy;
-    let policy = policy_args.load(u64::from(run))?;
+    // Run r of a sampled policy draws from the scenario seed and r (run 0: the seed itself, as
+    // `reforest sitl --seed` draws).
+    let policy = policy_args.load(u64::from(run), seed.wrapping_add(u64::from(run) << 32))?;
     let mut cfg = reforest_sim::ScenarioConfig::default();
     cfg.world.seed = seed;
     cfg.world.difficulty = args.difficulty;

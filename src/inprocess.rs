@@ -190,7 +190,7 @@ impl Swarm {
                 // A new flight: the policy's memory (if any) starts afresh, as in `runtime`.
                 match &mut self.policies {
                     Policies::Shared(p) => p.reset(i),
-                    Policies::PerDrone(ps) => ps[i].reset(0),
+                    Policies::PerDrone(ps) => ps[i].reset(i),
                 }
             }
             if let Some(Ok(o)) = a.observe() {
@@ -209,7 +209,7 @@ impl Swarm {
             Policies::PerDrone(ps) => {
                 let mut one = Vec::new();
                 for (k, &i) in who.iter().enumerate() {
-                    let ok = match ps[i].act(&batch[k..=k], &mut one) {
+                    let ok = match ps[i].act_for(&[i], &batch[k..=k], &mut one) {
                         Ok(()) => true,
                         Err(e) => {
                             tracing::warn!(drone = i + 1, error = %e, "policy failed: hovering this step");

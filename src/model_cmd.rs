@@ -7,7 +7,8 @@ use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
 use reforest_agent::mlagents::{ModelSpec, build_model};
 use reforest_agent::observation::{LAYOUT, Observation};
-use reforest_agent::onnx_policy::{Backend, OnnxPolicy};
+use reforest_agent::onnx_policy::{Actions, Backend, OnnxPolicy};
+use reforest_agent::onnx_rewrite::{Declared, describe};
 use reforest_agent::policy::{self, Policy};
 
 /// `--backend` for clap.
@@ -40,8 +41,8 @@ pub struct PolicyArgs {
     #[arg(long, default_value = "tract", value_parser = parse_backend)]
     pub backend: Backend,
     /// Take the model's sampled outputs (`continuous_actions`, `discrete_actions`) instead of
-    /// the deterministic ones (ONNX only). The draws come from the backend's own generator,
-    /// not the scenario seed, so sampled runs do not repeat.
+    /// the deterministic ones (ONNX only). Every draw comes from the scenario seed, one stream
+    /// per drone, on either backend: a sampled run repeats bit for bit.
     #[arg(long)]
     pub stochastic: bool,
     /// Whether the policy's radio inbox is fed: `auto` follows the model (off for an MA
@@ -107,8 +108,9 @@ impl PolicyArgs {
         }
     }
 
-    /// Loads the policy; `seed` seeds the random one.
-    pub fn load(&self, seed: u64) -> Result<Box<dyn Policy>> {
+    /// Loads the policy; `seed` seeds the random one, `scenario_seed` an ONNX policy's
+    /// sampling (`--stochastic`).
+    pub fn load(&self, seed: u64, scenario_seed: u64) -> Result<Box<dyn Policy>> {
         let m = self.model.as_str();
         let builtin = matches!(m, "scripted" | "random") || BUNDLED_MODELS.contains(&m);
         if !builtin && !m.contains(['/', '.']) {
@@ -117,7 +119,14 @@ impl PolicyArgs {
                 BUNDLED_MODELS.join(", ")
             );
         }
-        policy::from_spec(&self.resolved_model(), self.backend, self.stochastic, seed)
+        let actions = if self.stochastic {
+            Actions::Sampled {
+                seed: scenario_seed,
+            }
+        } else {
+            Actions::Deterministic
+        };
+        policy::from_spec(&self.resolved_model(), self.backend, actions, seed)
             .map_err(|e| anyhow::anyhow!("--model: {e}"))
     }
 
@@ -164,9 +173,10 @@ pub struct ModelArgs {
 enum ModelCommand {
     /// Print a policy file's interface, the observation layout it fits, and a test inference.
     ///
-    /// Checks every input and output of the ML-Agents interface (names, ranks, shapes,
-    /// dtypes, constants) and exits non-zero with one sentence naming expected and actual
-    /// when the file does not fit.
+    /// Prints the inputs and outputs the file declares (any ONNX model), then checks every
+    /// input and output of the ML-Agents interface (names, ranks, shapes, dtypes, constants):
+    /// exits 1 with one sentence naming expected and actual when the file does not fit
+    /// `paper-v1`.
     Inspect(InspectArgs),
     /// Write a random-weight policy of the reference architecture (two stride-2 3x3 convs on
     /// the camera, two dense layers of 128) in the ML-Agents interface: a file to try the
@@ -238,44 +248,95 @@ pub fn test_observations() -> [Observation; 2] {
 }
 
 fn inspect(a: &InspectArgs) -> Result<()> {
-    let mut policy =
-        OnnxPolicy::load(&a.file, a.backend, false).map_err(|e| anyhow::anyhow!("{e}"))?;
-    let obs = test_observations();
-    let (continuous, discrete) = policy
-        .test_inference(&obs)
-        .map_err(|e| anyhow::anyhow!("test inference failed: {e}"))?;
-    let iface = policy.interface().clone();
+    let bytes = std::fs::read(&a.file).with_context(|| format!("reading {}", a.file.display()))?;
+    let declared = describe(&bytes)
+        .map_err(|e| anyhow::anyhow!("{}: not an ONNX model ({e})", a.file.display()))?;
+    // What the file declares comes first, whatever it is: inspecting is how a user finds out
+    // what they have, and why it does or does not fly.
+    let loaded = OnnxPolicy::load(&a.file, a.backend, Actions::Deterministic).and_then(|mut p| {
+        let (c, d) = p.test_inference(&test_observations())?;
+        Ok((p.interface().clone(), c, d))
+    });
     if a.json {
-        let port = |p: &reforest_agent::onnx_policy::Port| serde_json::json!({ "name": p.name, "shape": p.shape });
-        let v = serde_json::json!({
+        let io = |v: &[Declared]| -> Vec<serde_json::Value> {
+            v.iter()
+                .map(
+                    |d| serde_json::json!({ "name": d.name, "shape": d.shape(), "dtype": d.dtype }),
+                )
+                .collect()
+        };
+        let mut v = serde_json::json!({
             "file": a.file.display().to_string(),
             "backend": a.backend.name(),
-            "layout": LAYOUT,
-            "inputs": {
-                "camera": port(&iface.camera),
-                "vector": port(&iface.vector),
-                "action_masks": iface.action_masks.as_ref().map(port),
-                "recurrent_in": iface.recurrent_in.as_ref().map(port),
-            },
-            "outputs": {
-                "deterministic_continuous": port(&iface.det_continuous),
-                "continuous": iface.continuous.as_ref().map(port),
-                "deterministic_discrete": port(&iface.det_discrete),
-                "discrete": iface.discrete.as_ref().map(port),
-                "extra": iface.extra_outputs,
-            },
-            "version_number": iface.version,
-            "memory_size": iface.memory_size,
-            "test_inference": {
-                "inputs": ["zeros", "grey camera 0.5, vector ramp -0.5..0.5"],
-                "continuous": continuous,
-                "discrete": discrete,
+            "declared": {
+                "producer": declared.producer,
+                "opset": declared.opset,
+                "inputs": io(&declared.inputs),
+                "outputs": io(&declared.outputs),
+                "random_ops": declared.random_ops,
             },
         });
+        match &loaded {
+            Ok((iface, continuous, discrete)) => {
+                let port = |p: &reforest_agent::onnx_policy::Port| serde_json::json!({ "name": p.name, "shape": p.shape });
+                v["layout"] = serde_json::json!(LAYOUT);
+                v["fits"] = serde_json::json!(true);
+                v["inputs"] = serde_json::json!({
+                    "camera": port(&iface.camera),
+                    "vector": port(&iface.vector),
+                    "action_masks": iface.action_masks.as_ref().map(port),
+                    "recurrent_in": iface.recurrent_in.as_ref().map(port),
+                });
+                v["outputs"] = serde_json::json!({
+                    "deterministic_continuous": port(&iface.det_continuous),
+                    "continuous": iface.continuous.as_ref().map(port),
+                    "deterministic_discrete": port(&iface.det_discrete),
+                    "discrete": iface.discrete.as_ref().map(port),
+                    "extra": iface.extra_outputs,
+                });
+                v["version_number"] = serde_json::json!(iface.version);
+                v["memory_size"] = serde_json::json!(iface.memory_size);
+                v["test_inference"] = serde_json::json!({
+                    "inputs": ["zeros", "grey camera 0.5, vector ramp -0.5..0.5"],
+                    "continuous": continuous,
+                    "discrete": discrete,
+                });
+            }
+            Err(e) => {
+                v["fits"] = serde_json::json!(false);
+                v["error"] = serde_json::json!(e.to_string());
+            }
+        }
         say!("{}", serde_json::to_string_pretty(&v)?);
-        return Ok(());
+        return loaded.map(|_| ()).map_err(|e| anyhow::anyhow!("{e}"));
     }
     say!("{} (backend {})", a.file.display(), a.backend);
+    say!(
+        "declared: ONNX opset {}{}",
+        declared.opset,
+        if declared.producer.is_empty() {
+            String::new()
+        } else {
+            format!(", written by {}", declared.producer)
+        }
+    );
+    for (what, list) in [("input", &declared.inputs), ("output", &declared.outputs)] {
+        for d in list {
+            say!("  {what:<7} {:<36} {:<16} {}", d.name, d.shape(), d.dtype);
+        }
+    }
+    if !declared.random_ops.is_empty() {
+        say!(
+            "  random nodes: {} (rewritten before loading: deterministic by default, seeded draws with --stochastic)",
+            declared.random_ops.join(", ")
+        );
+    }
+    let (iface, continuous, discrete) = match loaded {
+        Ok(l) => l,
+        Err(e) => {
+            anyhow::bail!("does not fit observation layout {LAYOUT}: {e}");
+        }
+    };
     say!(
         "fits observation layout {LAYOUT}: camera [B,1,16,16] + vector [B,30] (two stacked frames of 15)"
     );

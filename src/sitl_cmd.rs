@@ -94,7 +94,7 @@ pub fn run(args: &SitlArgs) -> Result<()> {
         bail!("--steps 0: expected at least one decision step");
     }
     // Load the policy once here so a bad model fails before any process starts.
-    drop(args.policy.load(0)?);
+    drop(args.policy.load(0, args.seed)?);
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating run folder {}", args.out.display()))?;
     let mut scenario = reforest_sim::ScenarioConfig::default();
@@ -159,6 +159,7 @@ pub fn run(args: &SitlArgs) -> Result<()> {
                 .arg("agent")
                 .arg(format!("--connect=udpin:{}", cfg.agent_out[i]))
                 .arg(format!("--sysid={}", i + 1))
+                .arg(format!("--seed={}", args.seed))
                 .args(args.policy.to_args())
                 .args(comms.then(|| format!("--radio=sim:127.0.0.1:{}", args.radio_port)))
                 .env("RUST_LOG", std::env::var("RUST_LOG").unwrap_or_else(|_| "info".into()))

@@ -4,7 +4,7 @@
 use std::path::PathBuf;
 
 use reforest::inprocess::Swarm;
-use reforest_agent::onnx_policy::{Backend, OnnxPolicy};
+use reforest_agent::onnx_policy::{Actions, Backend, OnnxPolicy};
 use reforest_agent::policy::Policy;
 use reforest_sim::config::ScenarioConfig;
 
@@ -21,7 +21,7 @@ fn model(name: &str) -> PathBuf {
 fn every_bundled_model_loads_and_fits_the_paper_v1_layout() {
     for name in BUNDLED {
         let path = model(name);
-        let policy = OnnxPolicy::load(&path, Backend::Tract, false)
+        let policy = OnnxPolicy::load(&path, Backend::Tract, Actions::Deterministic)
             .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
         let i = policy.interface();
         assert_eq!(i.camera.shape[1..], [1, 16, 16], "{name}: camera");
@@ -42,7 +42,7 @@ fn every_bundled_model_loads_and_fits_the_paper_v1_layout() {
             "{name}: sampled outputs for --stochastic"
         );
         // Sampling works on the built-in backend too.
-        OnnxPolicy::load(&path, Backend::Tract, true)
+        OnnxPolicy::load(&path, Backend::Tract, Actions::Sampled { seed: 1 })
             .unwrap_or_else(|e| panic!("{name} --stochastic: {e}"));
 
         let card = path.with_extension("card.json");
@@ -68,8 +68,10 @@ fn every_bundled_model_loads_and_fits_the_paper_v1_layout() {
 
 #[test]
 fn the_default_policy_flies_out_and_plants_on_the_unseen_seed() {
-    let policy: Box<dyn Policy> =
-        Box::new(OnnxPolicy::load(&model("mac_0-99"), Backend::Tract, false).expect("loads"));
+    let policy: Box<dyn Policy> = Box::new(
+        OnnxPolicy::load(&model("mac_0-99"), Backend::Tract, Actions::Deterministic)
+            .expect("loads"),
+    );
     let mut cfg = ScenarioConfig::default();
     cfg.world.seed = 111;
     cfg.drones.count = 3;

@@ -462,7 +462,7 @@ fn one_path(policy: &str, steps: u64, drones: usize, per_drone: bool) -> (u64, u
         reforest_agent::policy::from_spec(
             policy,
             reforest_agent::onnx_policy::Backend::Tract,
-            false,
+            reforest_agent::onnx_policy::Actions::Deterministic,
             0,
         )
         .expect("policy loads")

@@ -15,6 +15,8 @@
 //!   and the random policy.
 //! - [`mlagents`] — the ML-Agents ONNX interface, and a builder for models in it.
 //! - [`onnx_policy`] — ONNX policies through `ort` on tract or ONNX Runtime, checked at load.
+//! - [`onnx_rewrite`] — reads a model's declared interface and rewrites its random nodes
+//!   (tract has no `Multinomial`; sampled draws come from the scenario seed).
 //! - [`onnx_writer`] — a small ONNX (protobuf) writer for test and reference models.
 //! - [`radio`] — the mesh-radio transport trait, the simulator's medium, a UDP multicast mesh
 //!   gated at the receiver.
@@ -27,9 +29,12 @@ pub mod mlagents;
 pub mod observation;
 #[cfg(feature = "onnx")]
 pub mod onnx_policy;
+pub mod onnx_rewrite;
 pub mod onnx_writer;
 #[cfg(all(feature = "onnx", feature = "onnxruntime"))]
 mod ort_dylib;
+#[cfg(feature = "onnx")]
+mod ort_patch;
 pub mod policy;
 pub mod radio;
 pub mod runtime;

@@ -49,8 +49,15 @@ pub const CONTINUOUS_SHAPE: &str = "continuous_action_output_shape";
 /// Discrete branch sizes constant.
 pub const DISCRETE_SHAPE: &str = "discrete_action_output_shape";
 
-/// The ML-Agents export version this runtime reads.
+/// The ML-Agents export version this runtime writes.
 pub const INTERFACE_VERSION: f32 = 3.0;
+/// The `version_number`s this runtime reads: 3 (ML-Agents 2.x; the deterministic outputs came
+/// in a later 2.x release, and a file without them flies on its sampled outputs' mean and mode)
+/// and 2 when it already has the 2.x outputs.
+pub const READABLE_VERSIONS: [f32; 2] = [3.0, 2.0];
+/// Outputs of the ML-Agents 1.x export (`version_number` 2), which predates separate
+/// continuous and discrete actions.
+pub const LEGACY_OUTPUTS: [&str; 3] = ["action", "action_probs", "is_continuous_control"];
 /// Continuous actions: forward, yaw, climb.
 pub const CONTINUOUS_ACTIONS: usize = 3;
 /// Discrete branches (drop seed, save location), two choices each.

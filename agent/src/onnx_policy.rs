@@ -6,12 +6,16 @@
 //! optimisation is always level 3: without it tract runs the unoptimised graph, about 20x
 //! slower.
 //!
-//! [`OnnxPolicy::load`] checks every name, rank, shape and dtype of the interface
-//! ([`crate::mlagents`]) and runs one test inference to read the constants; a mismatch is one
-//! sentence that names what was expected and what the file has. At run time the policy is
-//! batched over drones, feeds `action_masks` (all allowed) when the model has them, and
-//! carries the recurrent memory per drone (by agent id, see [`Policy::act_for`]). A NaN or
-//! infinite action is passed on as it is: the agent core, the one place actions become
+//! [`OnnxPolicy::load`] first rewrites the graph's random nodes ([`crate::onnx_rewrite`]:
+//! ML-Agents' `Multinomial` becomes a Gumbel-max sub-graph, which tract can run), then checks
+//! every name, rank, shape and dtype of the interface ([`crate::mlagents`]) and runs one test
+//! inference to read the constants; a mismatch is one sentence that names what was expected
+//! and what the file has. At run time the policy is batched over drones, feeds
+//! `action_masks` (all allowed) when the model has them, and carries the recurrent memory per
+//! drone (by agent id, see [`Policy::act_for`]). Sampled actions ([`Actions::Sampled`]) draw
+//! their noise from one seeded stream per drone, fed to the graph as inputs, so a sampled run
+//! repeats bit for bit and a drone's draws do not depend on which drones share its batch. A
+//! NaN or infinite action is passed on as it is: the agent core, the one place actions become
 //! MAVLink, counts it and sends 0, so a broken model never reaches an autopilot.
 
 use std::borrow::Cow;
@@ -22,9 +26,12 @@ use std::sync::{Mutex, OnceLock};
 use ort::session::builder::GraphOptimizationLevel;
 use ort::session::{Session, SessionInputValue};
 use ort::value::{TensorElementType, TensorRef, ValueType};
+use rand::{RngCore, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 
 use crate::mlagents as ml;
 use crate::observation::{Observation, VECTOR_LEN};
+use crate::onnx_rewrite::{self as rewrite, Draws, Noise};
 use crate::policy::{Policy, PolicyAction, PolicyError};
 use reforest_bridge::image::IMAGE_PX;
 
@@ -78,6 +85,20 @@ impl std::str::FromStr for Backend {
     }
 }
 
+/// Which of a model's outputs a policy acts on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Actions {
+    /// The deterministic outputs (the mean and the arg-max); sampled-only exports give
+    /// their mean and mode.
+    Deterministic,
+    /// The sampled outputs, every draw from a generator seeded by `seed`, one stream per drone
+    /// (agent id).
+    Sampled {
+        /// The scenario seed.
+        seed: u64,
+    },
+}
+
 static ACTIVE: Mutex<Option<Backend>> = Mutex::new(None);
 static ENVIRONMENT: OnceLock<ort::environment::Environment> = OnceLock::new();
 
@@ -96,7 +117,7 @@ pub fn init_backend(backend: Backend) -> Result<(), PolicyError> {
     }
     match backend {
         Backend::Tract => {
-            if !ort::set_api(ort_tract::api()) {
+            if !ort::set_api(crate::ort_patch::patch(ort_tract::api())) {
                 return Err(PolicyError::Backend(
                     "an ort API table was installed outside reforest; cannot switch it to tract"
                         .into(),
@@ -233,9 +254,11 @@ pub struct OnnxPolicy {
     interface: Interface,
     path: PathBuf,
     backend: Backend,
-    stochastic: bool,
+    actions: Actions,
     /// Per-drone recurrent memory (`memory_size` floats each), by agent id, grown on demand.
     memory: Vec<Vec<f32>>,
+    /// The noise a sampled rewrite is fed.
+    noise: NoiseStreams,
     // Reused input buffers.
     camera_buf: Vec<f32>,
     vector_buf: Vec<f32>,
@@ -248,7 +271,7 @@ impl fmt::Debug for OnnxPolicy {
         f.debug_struct("OnnxPolicy")
             .field("path", &self.path)
             .field("backend", &self.backend)
-            .field("stochastic", &self.stochastic)
+            .field("actions", &self.actions)
             .field("memory_size", &self.interface.memory_size)
             .finish_non_exhaustive()
     }
@@ -261,14 +284,16 @@ fn load_error(path: &Path, msg: impl fmt::Display) -> PolicyError {
 
 impl OnnxPolicy {
     /// Loads and checks a model on `backend` (initialising it for this process).
-    /// `stochastic` picks the sampled outputs where the model exports them.
-    pub fn load(path: &Path, backend: Backend, stochastic: bool) -> Result<Self, PolicyError> {
+    /// `actions` picks the sampled outputs where the model exports them.
+    pub fn load(path: &Path, backend: Backend, actions: Actions) -> Result<Self, PolicyError> {
         init_backend(backend)?;
-        let bytes =
+        let original =
             std::fs::read(path).map_err(|e| load_error(path, format!("cannot read: {e}")))?;
         let env = ENVIRONMENT
             .get()
             .ok_or_else(|| PolicyError::Backend("backend not initialised".into()))?;
+        let (bytes, noise) = prepare(env, &original, actions)
+            .map_err(|e| load_error(path, e.for_backend(backend)))?;
         let session = new_session(env, &bytes)
             .map_err(|e| load_error(path, format!("not a loadable ONNX model ({backend}): {e}")))?;
         let interface = find_interface(&session).map_err(|msg| load_error(path, msg))?;
@@ -290,8 +315,9 @@ impl OnnxPolicy {
             interface,
             path: path.to_owned(),
             backend,
-            stochastic,
+            actions,
             memory: Vec::new(),
+            noise,
             camera_buf: Vec::new(),
             vector_buf: Vec::new(),
             mask_buf: Vec::new(),
@@ -341,14 +367,14 @@ impl OnnxPolicy {
         let cont = get(ml::CONTINUOUS_SHAPE)?;
         let disc = get(ml::DISCRETE_SHAPE)?;
         self.interface.version = version.first().copied().unwrap_or(f32::NAN);
-        if self.interface.version != ml::INTERFACE_VERSION {
+        if !ml::READABLE_VERSIONS.contains(&self.interface.version) {
             return Err(load_error(
                 &path,
                 format!(
-                    "`{}` is {}, expected {} (the ML-Agents 2.x export)",
+                    "`{}` is {}, expected {} (ML-Agents 2.0 and later; 3 adds the deterministic outputs)",
                     ml::VERSION_NUMBER,
                     self.interface.version,
-                    ml::INTERFACE_VERSION
+                    ml::READABLE_VERSIONS.map(|v| v.to_string()).join(" or ")
                 ),
             ));
         }
@@ -446,11 +472,21 @@ impl OnnxPolicy {
                     .into(),
             ));
         }
-        let cont_name = match (&self.interface.continuous, self.stochastic) {
+        self.noise.fill(agents);
+        for (input, buf) in self.noise.inputs.iter().zip(&self.noise.bufs) {
+            inputs.push((
+                Cow::from(input.name.as_str()),
+                TensorRef::from_array_view(([b, input.width], &buf[..]))
+                    .map_err(backend_err)?
+                    .into(),
+            ));
+        }
+        let sampled = matches!(self.actions, Actions::Sampled { .. });
+        let cont_name = match (&self.interface.continuous, sampled) {
             (Some(p), true) => p.name.clone(),
             _ => self.interface.det_continuous.name.clone(),
         };
-        let disc_name = match (&self.interface.discrete, self.stochastic) {
+        let disc_name = match (&self.interface.discrete, sampled) {
             (Some(p), true) => p.name.clone(),
             _ => self.interface.det_discrete.name.clone(),
         };
@@ -498,7 +534,11 @@ impl OnnxPolicy {
         };
         let mut extras = Vec::new();
         for name in extra {
-            extras.push(((*name).to_owned(), f32s(name)?));
+            let value = outputs
+                .get(*name)
+                .ok_or_else(|| PolicyError::Backend(format!("output `{name}` missing")))?;
+            let (_, data) = value.try_extract_tensor::<f32>().map_err(backend_err)?;
+            extras.push(((*name).to_owned(), data.to_vec()));
         }
         let want = |what: &str, got: usize, per: usize| {
             if got == b * per {
@@ -521,6 +561,311 @@ impl OnnxPolicy {
             memory,
             extras,
         })
+    }
+}
+
+/// A model run the way [`OnnxPolicy`] runs it (random nodes rewritten, optimisation level 3,
+/// one thread), fed and read by tensor name, whatever its interface: for tests against another
+/// runtime's outputs, and for models that do not fit `paper-v1`.
+pub struct RawModel {
+    session: Session,
+    noise: NoiseStreams,
+}
+
+impl fmt::Debug for RawModel {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("RawModel")
+            .field("noise_inputs", &self.noise.inputs.len())
+            .finish_non_exhaustive()
+    }
+}
+
+/// One output of [`RawModel::run`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct RawOutput {
+    /// Its name.
+    pub name: String,
+    /// Its shape.
+    pub shape: Vec<usize>,
+    /// Its values, row-major, widened to f64 (f32, i64 and i32 outputs).
+    pub values: Vec<f64>,
+}
+
+impl RawModel {
+    /// Loads `path` on `backend` (initialising it for this process).
+    pub fn load(path: &Path, backend: Backend, actions: Actions) -> Result<Self, PolicyError> {
+        init_backend(backend)?;
+        let original =
+            std::fs::read(path).map_err(|e| load_error(path, format!("cannot read: {e}")))?;
+        let env = ENVIRONMENT
+            .get()
+            .ok_or_else(|| PolicyError::Backend("backend not initialised".into()))?;
+        let (bytes, noise) = prepare(env, &original, actions)
+            .map_err(|e| load_error(path, e.for_backend(backend)))?;
+        let session = new_session(env, &bytes)
+            .map_err(|e| load_error(path, format!("not a loadable ONNX model ({backend}): {e}")))?;
+        Ok(RawModel { session, noise })
+    }
+
+    /// Runs once on f32 `inputs` (name, shape, row-major data). Row `r` of every noise input
+    /// is drawn from drone `r`'s stream, the batch being the first input's first dimension.
+    pub fn run(
+        &mut self,
+        inputs: &[(&str, &[usize], &[f32])],
+    ) -> Result<Vec<RawOutput>, PolicyError> {
+        let backend_err = |e: ort::Error| PolicyError::Backend(e.to_string());
+        let rows = inputs
+            .first()
+            .and_then(|(_, shape, _)| shape.first())
+            .copied()
+            .unwrap_or(1);
+        let agents: Vec<usize> = (0..rows).collect();
+        self.noise.fill(&agents);
+        let mut feed: Vec<(Cow<'_, str>, SessionInputValue<'_>)> = Vec::new();
+        for (name, shape, data) in inputs {
+            feed.push((
+                Cow::from(*name),
+                TensorRef::from_array_view((shape.to_vec(), *data))
+                    .map_err(backend_err)?
+                    .into(),
+            ));
+        }
+        for (input, buf) in self.noise.inputs.iter().zip(&self.noise.bufs) {
+            feed.push((
+                Cow::from(input.name.as_str()),
+                TensorRef::from_array_view(([rows, input.width], &buf[..]))
+                    .map_err(backend_err)?
+                    .into(),
+            ));
+        }
+        let outputs = self.session.run(feed).map_err(backend_err)?;
+        let mut out = Vec::new();
+        for (name, value) in outputs.iter() {
+            let (shape, values): (Vec<usize>, Vec<f64>) = match value.dtype() {
+                ValueType::Tensor {
+                    ty: TensorElementType::Float32,
+                    ..
+                } => {
+                    let (s, d) = value.try_extract_tensor::<f32>().map_err(backend_err)?;
+                    (
+                        s.iter().map(|&v| v as usize).collect(),
+                        d.iter().map(|&v| f64::from(v)).collect(),
+                    )
+                }
+                ValueType::Tensor {
+                    ty: TensorElementType::Int64,
+                    ..
+                } => {
+                    let (s, d) = value.try_extract_tensor::<i64>().map_err(backend_err)?;
+                    (
+                        s.iter().map(|&v| v as usize).collect(),
+                        d.iter().map(|&v| v as f64).collect(),
+                    )
+                }
+                ValueType::Tensor {
+                    ty: TensorElementType::Int32,
+                    ..
+                } => {
+                    let (s, d) = value.try_extract_tensor::<i32>().map_err(backend_err)?;
+                    (
+                        s.iter().map(|&v| v as usize).collect(),
+                        d.iter().map(|&v| f64::from(v)).collect(),
+                    )
+                }
+                other => {
+                    return Err(PolicyError::Backend(format!(
+                        "output `{name}` is a {other:?}; only f32, i64 and i32 tensors are read"
+                    )));
+                }
+            };
+            out.push(RawOutput {
+                name: name.to_owned(),
+                shape,
+                values,
+            });
+        }
+        Ok(out)
+    }
+}
+
+/// One noise input of a sampled rewrite.
+#[derive(Debug, Clone, PartialEq)]
+struct NoiseInput {
+    name: String,
+    /// Values per row.
+    width: usize,
+    kind: Noise,
+}
+
+/// The noise inputs of a rewritten model and the streams they are drawn from: one
+/// generator per drone (agent id), seeded by the scenario seed, so what a drone draws does not
+/// depend on the other drones in its batch.
+#[derive(Debug, Clone)]
+struct NoiseStreams {
+    seed: u64,
+    inputs: Vec<NoiseInput>,
+    /// By agent id, grown on demand.
+    streams: Vec<ChaCha8Rng>,
+    /// The last draws, one buffer per input, `[rows, width]`.
+    bufs: Vec<Vec<f32>>,
+}
+
+impl NoiseStreams {
+    fn new(seed: u64, inputs: Vec<NoiseInput>) -> Self {
+        let bufs = vec![Vec::new(); inputs.len()];
+        NoiseStreams {
+            seed,
+            inputs,
+            streams: Vec::new(),
+            bufs,
+        }
+    }
+
+    /// Draws one step's noise for `agents`, row by row, each from its own drone's stream.
+    fn fill(&mut self, agents: &[usize]) {
+        if self.inputs.is_empty() {
+            return;
+        }
+        let most = agents.iter().copied().max().map_or(0, |a| a + 1);
+        while self.streams.len() < most {
+            let mut rng = ChaCha8Rng::seed_from_u64(self.seed);
+            rng.set_stream(self.streams.len() as u64);
+            self.streams.push(rng);
+        }
+        self.bufs.iter_mut().for_each(Vec::clear);
+        for &a in agents {
+            let rng = &mut self.streams[a];
+            for (input, buf) in self.inputs.iter().zip(&mut self.bufs) {
+                buf.extend((0..input.width).map(|_| draw(rng, input.kind)));
+            }
+        }
+    }
+}
+
+/// Why [`prepare`] failed: the rewrite, or the backend on the rewritten graph.
+enum PrepareError {
+    Rewrite(String),
+    Backend(String),
+}
+
+impl PrepareError {
+    fn for_backend(self, backend: Backend) -> String {
+        match self {
+            PrepareError::Rewrite(e) => format!("cannot rewrite its random nodes: {e}"),
+            PrepareError::Backend(e) => format!("not a loadable ONNX model ({backend}): {e}"),
+        }
+    }
+}
+
+/// The graph a backend runs for `original` and `actions`, and the noise it is fed.
+///
+/// Random nodes are rewritten ([`crate::onnx_rewrite`]). For sampled actions the widths of the
+/// noise inputs come from one run of the deterministic rewrite on zeros of the declared input
+/// shapes (free dimensions 1), which outputs every tensor a node samples like.
+fn prepare(
+    env: &ort::environment::Environment,
+    original: &[u8],
+    actions: Actions,
+) -> Result<(Vec<u8>, NoiseStreams), PrepareError> {
+    // A file that is no ONNX protobuf at all is said to be one thing: not loadable.
+    rewrite::describe(original)
+        .map_err(|e| PrepareError::Backend(format!("not an ONNX protobuf ({e})")))?;
+    let random = rewrite::random_nodes(original).map_err(PrepareError::Rewrite)?;
+    let seed = match actions {
+        Actions::Sampled { seed } if !random.is_empty() => seed,
+        _ => {
+            let bytes = if random.is_empty() {
+                original.to_vec()
+            } else {
+                rewrite::rewrite(original, &random, Draws::Deterministic)
+                    .map_err(PrepareError::Rewrite)?
+            };
+            return Ok((bytes, NoiseStreams::new(0, Vec::new())));
+        }
+    };
+    let det =
+        rewrite::rewrite(original, &random, Draws::Deterministic).map_err(PrepareError::Rewrite)?;
+    let backend = |e: ort::Error| PrepareError::Backend(e.to_string());
+    let mut probe = new_session(env, &det).map_err(backend)?;
+    let zeros: Vec<(String, Vec<i64>, TensorElementType)> = probe
+        .inputs()
+        .iter()
+        .map(|i| {
+            let (ty, shape) =
+                tensor_type(i.name(), "input", i.dtype()).map_err(PrepareError::Backend)?;
+            Ok((
+                i.name().to_owned(),
+                shape.iter().map(|&d| d.max(1)).collect(),
+                ty,
+            ))
+        })
+        .collect::<Result<_, PrepareError>>()?;
+    let mut inputs: Vec<(Cow<'_, str>, SessionInputValue<'_>)> = Vec::new();
+    for (name, shape, ty) in &zeros {
+        let n = shape.iter().product::<i64>() as usize;
+        let value: SessionInputValue<'_> = match ty {
+            TensorElementType::Float32 => {
+                ort::value::Tensor::from_array((shape.clone(), vec![0.0f32; n]))
+                    .map_err(backend)?
+                    .into()
+            }
+            TensorElementType::Int64 => {
+                ort::value::Tensor::from_array((shape.clone(), vec![0i64; n]))
+                    .map_err(backend)?
+                    .into()
+            }
+            other => {
+                return Err(PrepareError::Backend(format!(
+                    "input `{name}` is {other:?}; only Float32 and Int64 inputs are supported"
+                )));
+            }
+        };
+        inputs.push((Cow::from(name.clone()), value));
+    }
+    let outputs = probe.run(inputs).map_err(backend)?;
+    let mut noise = Vec::new();
+    for (k, node) in random.iter().enumerate() {
+        let name = format!("{}{k}", rewrite::LIKE_PREFIX);
+        let shape = outputs
+            .get(name.as_str())
+            .ok_or_else(|| PrepareError::Backend(format!("output `{name}` missing")))?
+            .try_extract_tensor::<f32>()
+            .map_err(backend)?
+            .0
+            .to_vec();
+        let width = match shape[..] {
+            [_, w] if w >= 1 => w as usize,
+            _ => {
+                return Err(PrepareError::Rewrite(format!(
+                    "node `{}` ({}) samples like a tensor of shape {shape:?}; only [B,W] is supported",
+                    node.name, node.op
+                )));
+            }
+        };
+        noise.push(NoiseInput {
+            name: format!("{}{k}", rewrite::NOISE_PREFIX),
+            width,
+            kind: node.distribution.noise(),
+        });
+    }
+    drop(outputs);
+    let widths: Vec<usize> = noise.iter().map(|n| n.width).collect();
+    let bytes = rewrite::rewrite(original, &random, Draws::Inputs(&widths))
+        .map_err(PrepareError::Rewrite)?;
+    Ok((bytes, NoiseStreams::new(seed, noise)))
+}
+
+/// One draw: uniform in the open interval (0, 1), or standard normal (Box-Muller, in f64
+/// through `libm`, so every machine draws the same bits).
+fn draw(rng: &mut ChaCha8Rng, kind: Noise) -> f32 {
+    // 24 random bits, centred in their cell: never 0, never 1.
+    let open = |rng: &mut ChaCha8Rng| ((rng.next_u32() >> 8) as f64 + 0.5) / f64::from(1u32 << 24);
+    match kind {
+        Noise::Uniform => open(rng) as f32,
+        Noise::Normal => {
+            let (u1, u2) = (open(rng), open(rng));
+            (libm::sqrt(-2.0 * libm::log(u1)) * libm::cos(std::f64::consts::TAU * u2)) as f32
+        }
     }
 }
 
@@ -634,12 +979,33 @@ fn new_session(env: &ort::environment::Environment, bytes: &[u8]) -> ort::Result
 
 /// Finds and checks the interface's tensors by name and rank.
 fn find_interface(session: &Session) -> Result<Interface, String> {
+    // An ML-Agents 1.x file fails every later check; say what it is instead.
+    let outputs: Vec<&str> = session.outputs().iter().map(|o| o.name()).collect();
+    let legacy: Vec<&str> = ml::LEGACY_OUTPUTS
+        .into_iter()
+        .filter(|l| outputs.contains(l))
+        .collect();
+    if !legacy.is_empty()
+        && ![ml::CONTINUOUS, ml::DISCRETE]
+            .iter()
+            .any(|o| outputs.contains(o))
+    {
+        return Err(format!(
+            "is an ML-Agents 1.x export (outputs `{}`): it has no `{}` / `{}` outputs, which this runtime reads; export the policy again with ML-Agents 2.0 or later",
+            legacy.join("`, `"),
+            ml::CONTINUOUS,
+            ml::DISCRETE
+        ));
+    }
     let mut camera = None;
     let mut vector = None;
     let mut action_masks = None;
     let mut recurrent_in = None;
     for input in session.inputs() {
         let name = input.name();
+        if name.starts_with(rewrite::NOISE_PREFIX) {
+            continue; // fed by the policy itself
+        }
         let (ty, shape) = tensor_type(name, "input", input.dtype())?;
         expect_f32(name, "input", ty)?;
         let port = Port {
@@ -738,6 +1104,7 @@ fn find_interface(session: &Session) -> Result<Interface, String> {
                 expect_f32(name, "output", ty)?;
                 constants_seen += 1;
             }
+            _ if name.starts_with(rewrite::LIKE_PREFIX) => {}
             _ => extra_outputs.push(name.to_owned()),
         }
     }

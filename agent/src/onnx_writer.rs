@@ -84,20 +84,23 @@ impl Tensor {
     }
 }
 
+/// One graph node (`NodeProto`).
 #[derive(Debug, Clone)]
-struct Node {
-    op: String,
-    name: String,
-    inputs: Vec<String>,
-    outputs: Vec<String>,
-    attrs: Vec<(String, Attr)>,
+pub(crate) struct Node {
+    pub(crate) op: String,
+    pub(crate) name: String,
+    pub(crate) inputs: Vec<String>,
+    pub(crate) outputs: Vec<String>,
+    pub(crate) attrs: Vec<(String, Attr)>,
 }
 
+/// A typed graph input or output (`ValueInfoProto`).
 #[derive(Debug, Clone)]
-struct ValueInfo {
-    name: String,
-    dtype: DType,
-    dims: Vec<Dim>,
+pub(crate) struct ValueInfo {
+    pub(crate) name: String,
+    pub(crate) dtype: DType,
+    /// `None`: no shape is declared (a reader infers it).
+    pub(crate) dims: Option<Vec<Dim>>,
 }
 
 /// A graph under construction; [`Graph::to_model_bytes`] serialises it as an ONNX model.
@@ -121,7 +124,7 @@ impl Graph {
         self.inputs.push(ValueInfo {
             name: name.into(),
             dtype,
-            dims: dims.to_vec(),
+            dims: Some(dims.to_vec()),
         });
         name.into()
     }
@@ -131,7 +134,7 @@ impl Graph {
         self.outputs.push(ValueInfo {
             name: name.into(),
             dtype,
-            dims: dims.to_vec(),
+            dims: Some(dims.to_vec()),
         });
     }
 
@@ -219,29 +222,17 @@ impl Graph {
     pub fn to_model_bytes(&self, opset: i64) -> Vec<u8> {
         let mut graph = Vec::new();
         for node in &self.nodes {
-            let mut n = Vec::new();
-            for i in &node.inputs {
-                put_str(&mut n, 1, i);
-            }
-            for o in &node.outputs {
-                put_str(&mut n, 2, o);
-            }
-            put_str(&mut n, 3, &node.name);
-            put_str(&mut n, 4, &node.op);
-            for (name, attr) in &node.attrs {
-                put_msg(&mut n, 5, &encode_attr(name, attr));
-            }
-            put_msg(&mut graph, 1, &n);
+            put_msg(&mut graph, 1, &encode_node(node));
         }
         put_str(&mut graph, 2, "reforest");
         for t in &self.initializers {
             put_msg(&mut graph, 5, &encode_tensor(t));
         }
         for v in &self.inputs {
-            put_msg(&mut graph, 11, &encode_value_info(v));
+            put_msg(&mut graph, 11, &v.encode());
         }
         for v in &self.outputs {
-            put_msg(&mut graph, 12, &encode_value_info(v));
+            put_msg(&mut graph, 12, &v.encode());
         }
 
         let mut model = Vec::new();
@@ -293,13 +284,13 @@ pub fn with_fixed_batch(model: &[u8], batch: i64) -> Result<Vec<u8>, String> {
 
 /// One protobuf field: its number, and its whole encoding (key included) or, for
 /// length-delimited fields, also the payload.
-struct Field<'a> {
-    number: u32,
-    raw: &'a [u8],
-    payload: Option<&'a [u8]>,
+pub(crate) struct Field<'a> {
+    pub(crate) number: u32,
+    pub(crate) raw: &'a [u8],
+    pub(crate) payload: Option<&'a [u8]>,
 }
 
-fn get_varint(buf: &[u8], pos: &mut usize) -> Result<u64, String> {
+pub(crate) fn get_varint(buf: &[u8], pos: &mut usize) -> Result<u64, String> {
     let mut v = 0u64;
     for shift in (0..64).step_by(7) {
         let b = *buf.get(*pos).ok_or("truncated protobuf varint")?;
@@ -312,7 +303,7 @@ fn get_varint(buf: &[u8], pos: &mut usize) -> Result<u64, String> {
     Err("protobuf varint longer than 10 bytes".into())
 }
 
-fn read_fields(msg: &[u8]) -> Result<Vec<Field<'_>>, String> {
+pub(crate) fn read_fields(msg: &[u8]) -> Result<Vec<Field<'_>>, String> {
     let mut out = Vec::new();
     let mut pos = 0;
     while pos < msg.len() {
@@ -345,11 +336,15 @@ fn read_fields(msg: &[u8]) -> Result<Vec<Field<'_>>, String> {
     Ok(out)
 }
 
-type Rewrite<'f> = dyn FnMut(u32, &[u8]) -> Result<Vec<u8>, String> + 'f;
+pub(crate) type Rewrite<'f> = dyn FnMut(u32, &[u8]) -> Result<Vec<u8>, String> + 'f;
 
 /// Copies `msg`, replacing the payload of each length-delimited field numbered in `which`
 /// by what `f` makes of it.
-fn map_fields(msg: &[u8], which: &[u32], f: &mut Rewrite<'_>) -> Result<Vec<u8>, String> {
+pub(crate) fn map_fields(
+    msg: &[u8],
+    which: &[u32],
+    f: &mut Rewrite<'_>,
+) -> Result<Vec<u8>, String> {
     let mut out = Vec::with_capacity(msg.len());
     for field in read_fields(msg)? {
         match field.payload {
@@ -390,7 +385,7 @@ fn encode_attr(name: &str, attr: &Attr) -> Vec<u8> {
     a
 }
 
-fn encode_tensor(t: &Tensor) -> Vec<u8> {
+pub(crate) fn encode_tensor(t: &Tensor) -> Vec<u8> {
     // TensorProto: dims 1, data_type 2, name 8, raw_data 9.
     let mut m = Vec::new();
     for d in &t.dims {
@@ -404,29 +399,50 @@ fn encode_tensor(t: &Tensor) -> Vec<u8> {
     m
 }
 
-fn encode_value_info(v: &ValueInfo) -> Vec<u8> {
-    // ValueInfoProto { name 1, type 2: TypeProto { tensor_type 1: { elem_type 1, shape 2 } } }
-    let mut shape = Vec::new();
-    for d in &v.dims {
-        let mut dim = Vec::new();
-        match d {
-            Dim::Fixed(n) => put_varint_field(&mut dim, 1, *n as u64),
-            Dim::Named(s) => put_str(&mut dim, 2, s),
-        }
-        put_msg(&mut shape, 1, &dim);
+/// A `NodeProto`: input 1, output 2, name 3, op_type 4, attribute 5.
+pub(crate) fn encode_node(node: &Node) -> Vec<u8> {
+    let mut n = Vec::new();
+    for i in &node.inputs {
+        put_str(&mut n, 1, i);
     }
-    let mut tensor_type = Vec::new();
-    put_varint_field(&mut tensor_type, 1, v.dtype as u64);
-    put_msg(&mut tensor_type, 2, &shape);
-    let mut type_proto = Vec::new();
-    put_msg(&mut type_proto, 1, &tensor_type);
-    let mut m = Vec::new();
-    put_str(&mut m, 1, &v.name);
-    put_msg(&mut m, 2, &type_proto);
-    m
+    for o in &node.outputs {
+        put_str(&mut n, 2, o);
+    }
+    put_str(&mut n, 3, &node.name);
+    put_str(&mut n, 4, &node.op);
+    for (name, attr) in &node.attrs {
+        put_msg(&mut n, 5, &encode_attr(name, attr));
+    }
+    n
 }
 
-fn put_varint(buf: &mut Vec<u8>, mut v: u64) {
+impl ValueInfo {
+    /// `ValueInfoProto { name 1, type 2: TypeProto { tensor_type 1: { elem_type 1, shape 2 } } }`.
+    pub(crate) fn encode(&self) -> Vec<u8> {
+        let mut tensor_type = Vec::new();
+        put_varint_field(&mut tensor_type, 1, self.dtype as u64);
+        if let Some(dims) = &self.dims {
+            let mut shape = Vec::new();
+            for d in dims {
+                let mut dim = Vec::new();
+                match d {
+                    Dim::Fixed(n) => put_varint_field(&mut dim, 1, *n as u64),
+                    Dim::Named(s) => put_str(&mut dim, 2, s),
+                }
+                put_msg(&mut shape, 1, &dim);
+            }
+            put_msg(&mut tensor_type, 2, &shape);
+        }
+        let mut type_proto = Vec::new();
+        put_msg(&mut type_proto, 1, &tensor_type);
+        let mut m = Vec::new();
+        put_str(&mut m, 1, &self.name);
+        put_msg(&mut m, 2, &type_proto);
+        m
+    }
+}
+
+pub(crate) fn put_varint(buf: &mut Vec<u8>, mut v: u64) {
     while v >= 0x80 {
         buf.push((v as u8) | 0x80);
         v >>= 7;
@@ -434,26 +450,26 @@ fn put_varint(buf: &mut Vec<u8>, mut v: u64) {
     buf.push(v as u8);
 }
 
-fn put_key(buf: &mut Vec<u8>, field: u32, wire: u8) {
+pub(crate) fn put_key(buf: &mut Vec<u8>, field: u32, wire: u8) {
     put_varint(buf, (u64::from(field) << 3) | u64::from(wire));
 }
 
-fn put_varint_field(buf: &mut Vec<u8>, field: u32, v: u64) {
+pub(crate) fn put_varint_field(buf: &mut Vec<u8>, field: u32, v: u64) {
     put_key(buf, field, 0);
     put_varint(buf, v);
 }
 
-fn put_bytes(buf: &mut Vec<u8>, field: u32, bytes: &[u8]) {
+pub(crate) fn put_bytes(buf: &mut Vec<u8>, field: u32, bytes: &[u8]) {
     put_key(buf, field, 2);
     put_varint(buf, bytes.len() as u64);
     buf.extend_from_slice(bytes);
 }
 
-fn put_str(buf: &mut Vec<u8>, field: u32, s: &str) {
+pub(crate) fn put_str(buf: &mut Vec<u8>, field: u32, s: &str) {
     put_bytes(buf, field, s.as_bytes());
 }
 
-fn put_msg(buf: &mut Vec<u8>, field: u32, msg: &[u8]) {
+pub(crate) fn put_msg(buf: &mut Vec<u8>, field: u32, msg: &[u8]) {
     put_bytes(buf, field, msg);
 }
 

@@ -3,8 +3,9 @@
 //! `ort` is built with its `alternative-backend` feature so that tract can serve as the
 //! default backend; in that mode `ort` takes its API table from [`ort::set_api`] instead of
 //! loading a library itself. This module finds `libonnxruntime.so`, checks its version, and
-//! hands its API table to `ort`. It is the one place in the workspace with `unsafe` code: a
-//! foreign library's entry points cannot be called otherwise.
+//! hands its API table to `ort` (through [`crate::ort_patch`], which mends a leak in `ort`).
+//! With `ort_patch` it is the one place in the workspace with `unsafe` code: a foreign
+//! library's entry points cannot be called otherwise.
 #![allow(unsafe_code)]
 
 use std::ffi::CStr;
@@ -89,7 +90,8 @@ pub fn install(path: &Path) -> Result<(), String> {
     let table = unsafe { (*api).clone() };
     // The table's function pointers point into the library: keep it loaded for the process.
     std::mem::forget(lib);
-    ort::set_api(table);
+    // GetTypeInfo patched: ort rc.14 leaks the type info of every output tensor otherwise.
+    ort::set_api(crate::ort_patch::patch(table));
     tracing::debug!(library = %shown, %version, "ONNX Runtime loaded");
     Ok(())
 }

@@ -69,20 +69,21 @@ pub trait Policy: std::fmt::Debug + Send {
 
 #[cfg(feature = "onnx")]
 /// A policy from its command-line spelling: `scripted`, `random`, or a path to an `.onnx` file
-/// run on `backend` (`stochastic` samples its actions). `seed` seeds the random policy.
+/// run on `backend`, acting on its deterministic or (seeded) sampled outputs as `actions`
+/// says. `seed` seeds the random policy.
 pub fn from_spec(
     spec: &str,
     backend: crate::onnx_policy::Backend,
-    stochastic: bool,
+    actions: crate::onnx_policy::Actions,
     seed: u64,
 ) -> Result<Box<dyn Policy>, PolicyError> {
     let builtin = |what: &str| -> Result<(), PolicyError> {
-        if stochastic {
+        if actions == crate::onnx_policy::Actions::Deterministic {
+            Ok(())
+        } else {
             Err(PolicyError::Model(format!(
                 "{what}: sampling (--stochastic) applies to ONNX policies only"
             )))
-        } else {
-            Ok(())
         }
     };
     match spec {
@@ -103,7 +104,7 @@ pub fn from_spec(
                 )));
             }
             Ok(Box::new(crate::onnx_policy::OnnxPolicy::load(
-                path, backend, stochastic,
+                path, backend, actions,
             )?))
         }
     }

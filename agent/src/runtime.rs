@@ -85,6 +85,9 @@ pub async fn run(
 ) -> std::io::Result<AgentStats> {
     tokio::pin!(shutdown);
     let sysid = cfg.core.sysid;
+    // The policy knows this drone by its index in the swarm (sysid 1 is drone 0), as the
+    // in-process swarm does: per-drone state and sampling streams are keyed by it.
+    let drone = usize::from(sysid.saturating_sub(1));
     let sock = match cfg.link {
         Link::UdpIn(a) => UdpSocket::bind(a).await?,
         Link::UdpOut(a) => {
@@ -172,13 +175,15 @@ pub async fn run(
             core.set_inbox(&heard);
         }
         let action = match core.observe() {
-            Some(Ok(obs)) => match policy.act(std::slice::from_ref(&obs), &mut actions) {
-                Ok(()) => actions.first().copied(),
-                Err(e) => {
-                    warn!(drone = sysid, error = %e, "policy failed: hovering this step");
-                    Some(PolicyAction::default())
+            Some(Ok(obs)) => {
+                match policy.act_for(&[drone], std::slice::from_ref(&obs), &mut actions) {
+                    Ok(()) => actions.first().copied(),
+                    Err(e) => {
+                        warn!(drone = sysid, error = %e, "policy failed: hovering this step");
+                        Some(PolicyAction::default())
+                    }
                 }
-            },
+            }
             Some(Err(missing)) => {
                 debug!(drone = sysid, %missing, "observation not ready");
                 None
@@ -187,7 +192,7 @@ pub async fn run(
         };
         if core.phase() != Phase::Flying {
             // A new flight: the policy's memory (if any) starts afresh.
-            policy.reset(0);
+            policy.reset(drone);
         }
         out.clear();
         radio_out.clear();

@@ -7,7 +7,7 @@ use std::path::PathBuf;
 
 use reforest_agent::mlagents::{self as ml, ModelSpec, build_graph, build_model};
 use reforest_agent::observation::Observation;
-use reforest_agent::onnx_policy::{Backend, OnnxPolicy};
+use reforest_agent::onnx_policy::{Actions, Backend, OnnxPolicy};
 use reforest_agent::onnx_writer::DType;
 use reforest_agent::policy::{Policy, PolicyAction, PolicyError};
 
@@ -18,12 +18,16 @@ fn write(dir: &tempfile::TempDir, name: &str, bytes: &[u8]) -> PathBuf {
 }
 
 fn load(dir: &tempfile::TempDir, name: &str, spec: &ModelSpec) -> Result<OnnxPolicy, PolicyError> {
-    OnnxPolicy::load(&write(dir, name, &build_model(spec)), Backend::Tract, false)
+    OnnxPolicy::load(
+        &write(dir, name, &build_model(spec)),
+        Backend::Tract,
+        Actions::Deterministic,
+    )
 }
 
 fn load_err(dir: &tempfile::TempDir, name: &str, bytes: &[u8]) -> String {
     let p = write(dir, name, bytes);
-    match OnnxPolicy::load(&p, Backend::Tract, false) {
+    match OnnxPolicy::load(&p, Backend::Tract, Actions::Deterministic) {
         Ok(_) => panic!("{name} loaded but should not"),
         Err(e) => e.to_string(),
     }
@@ -101,14 +105,28 @@ fn a_batch_gives_what_each_drone_gets_alone() {
 }
 
 #[test]
-fn sampling_is_available_on_request() {
+fn sampling_repeats_from_the_seed_and_each_drone_has_its_own_stream() {
     let dir = tempfile::tempdir().expect("tmp");
     let path = write(&dir, "ref.onnx", &build_model(&ModelSpec::default()));
-    let mut p = OnnxPolicy::load(&path, Backend::Tract, true).expect("load stochastic");
+    let sampled = |seed| {
+        OnnxPolicy::load(&path, Backend::Tract, Actions::Sampled { seed }).expect("load sampled")
+    };
     let obs = observations(4);
+    let (mut p, mut q) = (sampled(7), sampled(7));
     let a = act(&mut p, &obs);
     let b = act(&mut p, &obs);
     assert_ne!(a, b, "sampled actions differ from call to call");
+    assert_eq!(
+        (act(&mut q, &obs), act(&mut q, &obs)),
+        (a.clone(), b),
+        "the same seed, the same draws"
+    );
+    assert_ne!(act(&mut sampled(8), &obs), a, "another seed, other draws");
+    // Drone 2 alone draws what it drew in the batch of four: streams are per drone, not per row.
+    let mut alone = sampled(7);
+    let mut out = Vec::new();
+    alone.act_for(&[2], &obs[2..3], &mut out).expect("acts");
+    assert_eq!(out[0], a[2]);
 }
 
 #[test]
@@ -210,10 +228,18 @@ fn a_model_with_batch_one_runs_row_by_row_and_other_fixed_batches_are_refused() 
     let dir = tempfile::tempdir().expect("tmp");
     let free = build_model(&ModelSpec::default());
     let one = reforest_agent::onnx_writer::with_fixed_batch(&free, 1).expect("rewrite");
-    let mut p1 = OnnxPolicy::load(&write(&dir, "one.onnx", &one), Backend::Tract, false)
-        .expect("batch-1 model loads");
-    let mut pf =
-        OnnxPolicy::load(&write(&dir, "free.onnx", &free), Backend::Tract, false).expect("load");
+    let mut p1 = OnnxPolicy::load(
+        &write(&dir, "one.onnx", &one),
+        Backend::Tract,
+        Actions::Deterministic,
+    )
+    .expect("batch-1 model loads");
+    let mut pf = OnnxPolicy::load(
+        &write(&dir, "free.onnx", &free),
+        Backend::Tract,
+        Actions::Deterministic,
+    )
+    .expect("load");
     let obs = observations(3);
     let (a, b) = (act(&mut p1, &obs), act(&mut pf, &obs));
     for (x, y) in a.iter().zip(&b) {
@@ -288,7 +314,8 @@ fn wrong_shapes_names_and_dtypes_are_refused_with_one_sentence() {
     for (name, bytes, expected) in cases {
         if expected.is_empty() {
             let p = write(&dir, name, &bytes);
-            let policy = OnnxPolicy::load(&p, Backend::Tract, false).expect("renamed inputs load");
+            let policy = OnnxPolicy::load(&p, Backend::Tract, Actions::Deterministic)
+                .expect("renamed inputs load");
             assert_eq!(policy.interface().camera.name, "camera");
             continue;
         }

@@ -49,8 +49,9 @@ enum BenchWhat {
         round_trips: u32,
     },
     /// ONNX policy: (a) inference latency per backend, batch 1 and 10, for the reference
-    /// model; (b) lockstep SITL with agent processes flying it: swarm-steps/s and each agent's
-    /// peak memory.
+    /// model (or `--model FILE`), and the resident memory after 100,000 more decisions; (b)
+    /// lockstep SITL with agent processes flying it: swarm-steps/s and each agent's peak
+    /// memory.
     Policy(crate::bench_policy::PolicyBenchArgs),
 }
 

@@ -3,8 +3,10 @@
 //! (a) Inference latency per backend for the reference model (convolutional, heavier than
 //! the trainer's pooled network, so an upper bound for trained policies): batch 1
 //! (one agent process) and batch 10 (the in-process evaluator), the median of many calls,
-//! through the same `OnnxPolicy::act` an agent runs. `ort` binds one backend per process, so
-//! each backend is timed in a child process (`--latency-only`).
+//! through the same `OnnxPolicy::act` an agent runs; then the process's resident memory after
+//! `--decisions` more decisions at batch 1 (an agent's day, compressed: it must stay flat).
+//! `ort` binds one backend per process, so each backend is timed in a child process
+//! (`--latency-only`).
 //! (b) Lockstep SITL with N agent processes flying that model: swarm-steps/s after the first
 //! step, and each agent process's peak resident memory.
 
@@ -34,6 +36,9 @@ pub struct PolicyBenchArgs {
     /// Decision steps of the lockstep SITL case (0 skips it).
     #[arg(long, default_value_t = 2000)]
     steps: u64,
+    /// Decisions at batch 1 after timing, for the resident-memory figure (0 skips it).
+    #[arg(long, default_value_t = 100_000)]
+    decisions: u64,
     /// Time only this backend, in this process, and print JSON (used by the parent run).
     #[arg(long, hide = true, value_parser = crate::model_cmd::parse_backend)]
     latency_only: Option<Backend>,
@@ -69,6 +74,21 @@ fn latency_us(policy: &mut OnnxPolicy, batch: usize, seconds: f64) -> Result<f64
     Ok(samples[samples.len() / 2])
 }
 
+/// Resident memory before and after `decisions` decisions at batch 1 (None without /proc).
+fn rss_after(policy: &mut OnnxPolicy, decisions: u64) -> Result<Option<(f64, f64)>> {
+    let mut obs = Observation::default();
+    let mut out = Vec::new();
+    let resident_mb = || crate::sitl_cmd::proc_status_mb("self", "VmRSS:");
+    let Some(start) = resident_mb() else {
+        return Ok(None);
+    };
+    for i in 0..decisions {
+        obs.vector[0] = (i % 100) as f32 / 100.0;
+        policy.act(std::slice::from_ref(&obs), &mut out)?;
+    }
+    Ok(resident_mb().map(|end| (start, end)))
+}
+
 fn reference_model(dir: &Path) -> Result<PathBuf> {
     let p = dir.join("reference.onnx");
     std::fs::write(&p, build_model(&ModelSpec::default()))
@@ -87,9 +107,19 @@ pub fn run(args: &PolicyBenchArgs) -> Result<()> {
         let mut p = OnnxPolicy::load(&model, backend, Actions::Deterministic)?;
         let b1 = latency_us(&mut p, 1, args.seconds)?;
         let b10 = latency_us(&mut p, 10, args.seconds)?;
+        let rss = (args.decisions > 0)
+            .then(|| rss_after(&mut p, args.decisions))
+            .transpose()?
+            .flatten();
         say!(
             "{}",
-            serde_json::json!({ "batch1_us": b1, "batch10_us": b10 })
+            serde_json::json!({
+                "batch1_us": b1,
+                "batch10_us": b10,
+                "decisions": args.decisions,
+                "rss_start_mb": rss.map(|r| r.0),
+                "rss_end_mb": rss.map(|r| r.1),
+            })
         );
         return Ok(());
     }
@@ -115,6 +145,7 @@ pub fn run(args: &PolicyBenchArgs) -> Result<()> {
         let out = Command::new(&exe)
             .args(["bench", "policy", "--latency-only", backend.name()])
             .arg(format!("--seconds={}", args.seconds))
+            .arg(format!("--decisions={}", args.decisions))
             .arg("--model")
             .arg(&model)
             .output()
@@ -129,6 +160,16 @@ pub fn run(args: &PolicyBenchArgs) -> Result<()> {
                     backend.name(),
                     b10 / 10.0
                 );
+                if let (Some(start), Some(end)) =
+                    (v["rss_start_mb"].as_f64(), v["rss_end_mb"].as_f64())
+                {
+                    say!(
+                        "  {:<12} resident memory {start:.1} MB, after {} more decisions {end:.1} MB ({:+.2} MB)",
+                        "",
+                        args.decisions,
+                        end - start
+                    );
+                }
             }
             _ => {
                 let err = String::from_utf8_lossy(&out.stderr);

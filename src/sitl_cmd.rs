@@ -54,12 +54,16 @@ pub struct SitlArgs {
     gcs: String,
 }
 
-/// Agent processes, killed when dropped so that no exit path leaves one running.
-struct Agents(Vec<Child>);
+/// Agent processes, killed when dropped so that no exit path leaves one running, and the
+/// peak resident memory each was last seen with.
+struct Agents {
+    children: Vec<Child>,
+    peak_mb: Vec<Option<f64>>,
+}
 
 impl Drop for Agents {
     fn drop(&mut self) {
-        for c in &mut self.0 {
+        for c in &mut self.children {
             let _ = c.kill();
             let _ = c.wait();
         }
@@ -67,17 +71,36 @@ impl Drop for Agents {
 }
 
 impl Agents {
-    /// Each agent's peak resident memory so far, MB (Linux `/proc`; None elsewhere or once
-    /// a process is gone).
-    fn peak_rss_mb(&self) -> Vec<Option<f64>> {
-        self.0.iter().map(|c| peak_rss_mb(c.id())).collect()
+    /// How often the agents' memory is read while the swarm flies.
+    const SAMPLE_EVERY: std::time::Duration = std::time::Duration::from_millis(250);
+
+    fn push(&mut self, child: Child) {
+        self.children.push(child);
+        self.peak_mb.push(None);
+        self.sample();
+    }
+
+    /// Reads each agent's peak resident memory (VmHWM). An agent that has exited reads as
+    /// nothing, so the peak it was last seen with stays: an agent that ran is never `None`
+    /// (on Linux; elsewhere there is no `/proc` and every agent is `None`).
+    fn sample(&mut self) {
+        for (c, peak) in self.children.iter().zip(&mut self.peak_mb) {
+            if let Some(now) = peak_rss_mb(c.id()) {
+                *peak = Some(peak.map_or(now, |p| p.max(now)));
+            }
+        }
     }
 }
 
 /// Peak resident set (VmHWM) of process `pid`, MB, from `/proc/PID/status`.
-pub(crate) fn peak_rss_mb(pid: u32) -> Option<f64> {
-    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
-    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+fn peak_rss_mb(pid: u32) -> Option<f64> {
+    proc_status_mb(&pid.to_string(), "VmHWM:")
+}
+
+/// A memory line (`VmRSS:`, `VmHWM:`) of `/proc/PROC/status` (`PROC` a pid or `self`), MB.
+pub(crate) fn proc_status_mb(proc: &str, field: &str) -> Option<f64> {
+    let status = std::fs::read_to_string(format!("/proc/{proc}/status")).ok()?;
+    let line = status.lines().find(|l| l.starts_with(field))?;
     let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
     Some(kb / 1024.0)
 }
@@ -152,7 +175,10 @@ pub fn run(args: &SitlArgs) -> Result<()> {
     let summary = rt.block_on(async {
         let server = Server::bind(cfg.clone()).await.context("binding the simulator's sockets (is another sim running? try --agent-port / --radio-port)")?;
         let world = server.env().world().clone();
-        let mut agents = Agents(Vec::new());
+        let mut agents = Agents {
+            children: Vec::new(),
+            peak_mb: Vec::new(),
+        };
         for i in 0..n {
             let log = std::fs::File::create(args.out.join(format!("agent_{}.log", i + 1)))?;
             let child = Command::new(&exe)
@@ -168,15 +194,20 @@ pub fn run(args: &SitlArgs) -> Result<()> {
                 .stderr(log)
                 .spawn()
                 .with_context(|| format!("starting agent {}", i + 1))?;
-            agents.0.push(child);
+            agents.push(child);
         }
         let bar = if args.json { ProgressBar::hidden() } else { ProgressBar::new(args.steps) };
         bar.set_style(
             ProgressStyle::with_template("{bar:30} {pos}/{len} steps  {msg}  [{elapsed_precise}]").unwrap_or_else(|_| ProgressStyle::default_bar()),
         );
         let first_step = std::cell::Cell::new(None::<(Instant, u64)>);
+        let mut sampled = Instant::now();
         let progress = async {
             while rx.changed().await.is_ok() {
+                if sampled.elapsed() >= Agents::SAMPLE_EVERY {
+                    agents.sample();
+                    sampled = Instant::now();
+                }
                 let p = *rx.borrow();
                 if p.step >= 1 && first_step.get().is_none() {
                     first_step.set(Some((Instant::now(), p.step)));
@@ -205,7 +236,8 @@ pub fn run(args: &SitlArgs) -> Result<()> {
             let s = t.elapsed().as_secs_f64();
             summary.steps.saturating_sub(first) as f64 / s.max(1e-9)
         });
-        let rss = agents.peak_rss_mb();
+        agents.sample();
+        let rss = agents.peak_mb.clone();
         drop(agents);
         Ok::<_, anyhow::Error>((summary, world, speed, rss))
     })?;

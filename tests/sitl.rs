@@ -388,6 +388,16 @@ fn sitl_writes_a_complete_run_folder_and_the_scripted_swarm_plants() {
     }
     assert_eq!(m["steps"], 500);
     assert_eq!(m["per_drone"].as_array().map(Vec::len), Some(3));
+    // Every agent that ran has its peak memory: a number, within the agent's budget.
+    let rss = m["agent_peak_rss_mb"]
+        .as_array()
+        .expect("agent_peak_rss_mb");
+    assert_eq!(rss.len(), 3);
+    assert!(
+        rss.iter()
+            .all(|r| r.as_f64().is_some_and(|mb| mb > 1.0 && mb < 60.0)),
+        "agent_peak_rss_mb: {rss:?}"
+    );
     let per_drone_drops: u64 = m["per_drone"]
         .as_array()
         .expect("array")
@@ -439,22 +449,23 @@ fn sitl_metrics(dir: &Path, args: &[&str]) -> serde_json::Value {
 }
 
 /// Flies `policy` on seed 7 in-process and as lockstep SITL and asserts identical per-drone
-/// metrics and radio deliveries; returns (drops, radio messages delivered).
-fn one_path(policy: &str, steps: u64, drones: usize, per_drone: bool) -> (u64, u64) {
+/// metrics and radio deliveries; returns (drops, radio messages delivered). `sampled` flies
+/// the model's sampled actions (`--stochastic`), drawn from the seed.
+fn one_path(policy: &str, steps: u64, drones: usize, per_drone: bool, sampled: bool) -> (u64, u64) {
     let dir = tempfile::tempdir().expect("tempdir");
-    let m = sitl_metrics(
-        dir.path(),
-        &[
-            "--drones",
-            &drones.to_string(),
-            "--steps",
-            &steps.to_string(),
-            "--seed",
-            "7",
-            "--model",
-            policy,
-        ],
-    );
+    let (drones_s, steps_s) = (drones.to_string(), steps.to_string());
+    let mut args = vec![
+        "--drones", &drones_s, "--steps", &steps_s, "--seed", "7", "--model", policy,
+    ];
+    if sampled {
+        args.push("--stochastic");
+    }
+    let m = sitl_metrics(dir.path(), &args);
+    let actions = if sampled {
+        reforest_agent::onnx_policy::Actions::Sampled { seed: 7 }
+    } else {
+        reforest_agent::onnx_policy::Actions::Deterministic
+    };
     let mut cfg = reforest_sim::ScenarioConfig::default();
     cfg.world.seed = 7;
     cfg.drones.count = drones;
@@ -462,8 +473,8 @@ fn one_path(policy: &str, steps: u64, drones: usize, per_drone: bool) -> (u64, u
         reforest_agent::policy::from_spec(
             policy,
             reforest_agent::onnx_policy::Backend::Tract,
-            reforest_agent::onnx_policy::Actions::Deterministic,
-            0,
+            actions,
+            7,
         )
         .expect("policy loads")
     };
@@ -505,7 +516,7 @@ fn one_path(policy: &str, steps: u64, drones: usize, per_drone: bool) -> (u64, u
 /// batched over the drones in-process.
 #[test]
 fn in_process_and_lockstep_sitl_agree_bit_for_bit() {
-    let (drops, delivered) = one_path("scripted", 2000, 4, false);
+    let (drops, delivered) = one_path("scripted", 2000, 4, false, false);
     // The comparison is only worth something if the swarm did things.
     assert!(drops >= 4, "the swarm planted {drops} seeds");
     assert!(
@@ -525,6 +536,17 @@ fn an_onnx_policy_flies_the_same_in_process_and_in_sitl() {
         reforest_agent::mlagents::build_model(&reforest_agent::mlagents::ModelSpec::default()),
     )
     .expect("write model");
-    let (drops, _) = one_path(model.to_str().expect("utf-8 path"), 600, 3, true);
+    let (drops, _) = one_path(model.to_str().expect("utf-8 path"), 600, 3, true, false);
+    assert!(drops >= 1, "the policy flew and dropped: {drops}");
+}
+
+/// Sampled actions draw from the scenario seed, one stream per drone: an ML-Agents export
+/// (its own exporter's file, Multinomial and all) flown with `--stochastic` as agent
+/// processes draws exactly what one policy per drone draws in-process.
+#[test]
+fn a_sampled_ml_agents_export_draws_the_same_in_process_and_in_sitl() {
+    let model = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("agent/tests/fixtures/mlagents/match3_hybrid.onnx");
+    let (drops, _) = one_path(model.to_str().expect("utf-8 path"), 600, 3, true, true);
     assert!(drops >= 1, "the policy flew and dropped: {drops}");
 }

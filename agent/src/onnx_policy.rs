@@ -286,16 +286,7 @@ impl OnnxPolicy {
     /// Loads and checks a model on `backend` (initialising it for this process).
     /// `actions` picks the sampled outputs where the model exports them.
     pub fn load(path: &Path, backend: Backend, actions: Actions) -> Result<Self, PolicyError> {
-        init_backend(backend)?;
-        let original =
-            std::fs::read(path).map_err(|e| load_error(path, format!("cannot read: {e}")))?;
-        let env = ENVIRONMENT
-            .get()
-            .ok_or_else(|| PolicyError::Backend("backend not initialised".into()))?;
-        let (bytes, noise) = prepare(env, &original, actions)
-            .map_err(|e| load_error(path, e.for_backend(backend)))?;
-        let session = new_session(env, &bytes)
-            .map_err(|e| load_error(path, format!("not a loadable ONNX model ({backend}): {e}")))?;
+        let (session, bytes, noise) = open(path, backend, actions)?;
         let interface = find_interface(&session).map_err(|msg| load_error(path, msg))?;
         let batch = interface.camera.shape[0].max(interface.vector.shape[0]);
         if batch > 1 {
@@ -594,16 +585,7 @@ pub struct RawOutput {
 impl RawModel {
     /// Loads `path` on `backend` (initialising it for this process).
     pub fn load(path: &Path, backend: Backend, actions: Actions) -> Result<Self, PolicyError> {
-        init_backend(backend)?;
-        let original =
-            std::fs::read(path).map_err(|e| load_error(path, format!("cannot read: {e}")))?;
-        let env = ENVIRONMENT
-            .get()
-            .ok_or_else(|| PolicyError::Backend("backend not initialised".into()))?;
-        let (bytes, noise) = prepare(env, &original, actions)
-            .map_err(|e| load_error(path, e.for_backend(backend)))?;
-        let session = new_session(env, &bytes)
-            .map_err(|e| load_error(path, format!("not a loadable ONNX model ({backend}): {e}")))?;
+        let (session, _, noise) = open(path, backend, actions)?;
         Ok(RawModel { session, noise })
     }
 
@@ -686,6 +668,26 @@ impl RawModel {
         }
         Ok(out)
     }
+}
+
+/// Reads `path`, rewrites it for `actions` ([`prepare`]) and opens a session on `backend`
+/// (initialising it for this process): the session, the bytes it runs, and its noise.
+fn open(
+    path: &Path,
+    backend: Backend,
+    actions: Actions,
+) -> Result<(Session, Vec<u8>, NoiseStreams), PolicyError> {
+    init_backend(backend)?;
+    let original =
+        std::fs::read(path).map_err(|e| load_error(path, format!("cannot read: {e}")))?;
+    let env = ENVIRONMENT
+        .get()
+        .ok_or_else(|| PolicyError::Backend("backend not initialised".into()))?;
+    let (bytes, noise) =
+        prepare(env, &original, actions).map_err(|e| load_error(path, e.for_backend(backend)))?;
+    let session = new_session(env, &bytes)
+        .map_err(|e| load_error(path, format!("not a loadable ONNX model ({backend}): {e}")))?;
+    Ok((session, bytes, noise))
 }
 
 /// One noise input of a sampled rewrite.
@@ -783,8 +785,7 @@ fn prepare(
             return Ok((bytes, NoiseStreams::new(0, Vec::new())));
         }
     };
-    let det =
-        rewrite::rewrite(original, &random, Draws::Deterministic).map_err(PrepareError::Rewrite)?;
+    let det = rewrite::rewrite(original, &random, Draws::Probe).map_err(PrepareError::Rewrite)?;
     let backend = |e: ort::Error| PrepareError::Backend(e.to_string());
     let mut probe = new_session(env, &det).map_err(backend)?;
     let zeros: Vec<(String, Vec<i64>, TensorElementType)> = probe

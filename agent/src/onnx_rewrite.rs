@@ -21,8 +21,8 @@
 //!
 //! The noise inputs are `[B, W]`: the width `W` of each is the width of the tensor its node
 //! samples like, which only a backend's shape inference knows; so the deterministic rewrite
-//! also outputs each such tensor (`reforest_like_K`), whose shape is read once at load, and
-//! the sampled rewrite is made from the widths it gives.
+//! can also output each such tensor (`reforest_like_K`, [`Draws::Probe`]), whose shape is
+//! read once at load, and the sampled rewrite is made from the widths it gives.
 //!
 //! [`describe`] lists a model's graph inputs and outputs straight from the protobuf, for
 //! `reforest model inspect` on files that do not fit the interface (or do not load at all).
@@ -99,8 +99,11 @@ pub struct RandomNode {
 /// How [`rewrite`] replaces the random nodes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Draws<'a> {
-    /// No draws: means and modes, plus the `reforest_like_K` outputs.
+    /// No draws: means and modes.
     Deterministic,
+    /// As `Deterministic`, plus the `reforest_like_K` outputs (to learn the noise widths; kept
+    /// out of the graph a policy runs, where extra outputs cost tract its fusions).
+    Probe,
     /// Draws from noise inputs `reforest_noise_K` of `[B, widths[K]]`.
     Inputs(&'a [usize]),
 }
@@ -196,7 +199,8 @@ pub fn rewrite(model: &[u8], nodes: &[RandomNode], draws: Draws<'_>) -> Result<V
             };
             let mut sub = SubGraph::new(k);
             match draws {
-                Draws::Deterministic => {
+                Draws::Deterministic => sub.deterministic(&nodes[k]),
+                Draws::Probe => {
                     sub.deterministic(&nodes[k]);
                     // The tensor itself, not its `Shape`: tract's `Shape` gives symbolic
                     // dimensions, which `ort` cannot hand over.
@@ -642,7 +646,9 @@ mod tests {
         let nodes = random_nodes(&model).expect("parses");
         let det = rewrite(&model, &nodes, Draws::Deterministic).expect("rewrites");
         assert!(random_nodes(&det).expect("parses").is_empty());
-        let d = describe(&det).expect("describes");
+        assert_eq!(describe(&det).expect("describes").outputs.len(), 2);
+        let probe = rewrite(&model, &nodes, Draws::Probe).expect("rewrites");
+        let d = describe(&probe).expect("describes");
         let outs: Vec<&str> = d.outputs.iter().map(|o| o.name.as_str()).collect();
         assert_eq!(outs, ["y", "z", "reforest_like_0", "reforest_like_1"]);
         assert_eq!(d.inputs.len(), 1);

@@ -116,21 +116,37 @@ fn inspect_prints_any_ml_agents_interface_and_says_why_it_does_not_fit() {
     );
 }
 
+/// `reforest eval --stochastic` on an ML-Agents export, the default backend: every run is
+/// flown, and the same command gives the same figures, bit for bit.
 #[test]
-fn eval_flies_a_real_export_on_the_default_backend() {
-    let out = Command::new(env!("CARGO_BIN_EXE_reforest"))
-        .args([
-            "eval", "--drones", "2", "--steps", "200", "--json", "--model",
-        ])
-        .arg(fixture("match3_hybrid.onnx"))
-        .arg("--stochastic")
-        .output()
-        .expect("runs");
+fn a_sampled_eval_of_a_real_export_repeats() {
+    let eval = || {
+        let out = Command::new(env!("CARGO_BIN_EXE_reforest"))
+            .args([
+                "eval", "--drones", "2", "--steps", "300", "--runs", "2", "--json",
+            ])
+            .arg("--model")
+            .arg(fixture("match3_hybrid.onnx"))
+            .arg("--stochastic")
+            .output()
+            .expect("runs");
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        serde_json::from_slice::<serde_json::Value>(&out.stdout).expect("json")
+    };
+    let a = eval();
+    assert_eq!(a["runs"], 2, "a sampled policy flies every run: {a}");
+    let explored = &a["per_episode"]["explored area (km2)"]["mean"];
     assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+        explored.as_f64().is_some_and(|km2| km2 > 0.0),
+        "the drones flew: {a}"
     );
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
-    assert!(v.to_string().contains("match3_hybrid"), "{v}");
+    assert_eq!(
+        a["per_episode"],
+        eval()["per_episode"],
+        "the same draws, the same figures"
+    );
 }

@@ -5,19 +5,13 @@
 
 #[path = "common/memory.rs"]
 mod memory;
+#[path = "common/onnxruntime.rs"]
+mod onnxruntime;
 
 use reforest_agent::onnx_policy::{Actions, Backend};
 
 #[test]
 fn a_hundred_thousand_decisions_keep_memory_flat_on_onnxruntime() {
-    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-    if !root.join("vendor/onnxruntime-1.31.1").is_dir() {
-        let status = std::process::Command::new("bash")
-            .arg(root.join("scripts/vendor-onnxruntime"))
-            .status()
-            .expect("scripts/vendor-onnxruntime runs");
-        assert!(status.success(), "installing ONNX Runtime from PyPI failed");
-    }
-    memory::decisions_keep_memory_flat(Backend::OnnxRuntime, Actions::Deterministic);
+    memory::decisions_keep_memory_flat(onnxruntime::vendored(), Actions::Deterministic);
     memory::decisions_keep_memory_flat(Backend::OnnxRuntime, Actions::Sampled { seed: 1 });
 }

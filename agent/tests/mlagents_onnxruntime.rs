@@ -4,23 +4,10 @@
 
 #[path = "common/exports.rs"]
 mod exports;
+#[path = "common/onnxruntime.rs"]
+mod onnxruntime;
 
-use reforest_agent::onnx_policy::Backend;
-
-fn vendored() -> Backend {
-    static ONCE: std::sync::Once = std::sync::Once::new();
-    ONCE.call_once(|| {
-        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-        if !root.join("vendor/onnxruntime-1.31.1").is_dir() {
-            let status = std::process::Command::new("bash")
-                .arg(root.join("scripts/vendor-onnxruntime"))
-                .status()
-                .expect("scripts/vendor-onnxruntime runs");
-            assert!(status.success(), "installing ONNX Runtime from PyPI failed");
-        }
-    });
-    Backend::OnnxRuntime
-}
+use onnxruntime::vendored;
 
 #[test]
 fn deterministic_outputs_match_onnxruntime_on_the_original_files() {

@@ -17,16 +17,22 @@ pub fn fixtures_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/mlagents")
 }
 
-/// Every fixture: its .onnx path and its golden JSON.
-pub fn fixtures() -> Vec<(PathBuf, Value)> {
-    let mut out: Vec<(PathBuf, Value)> = std::fs::read_dir(fixtures_dir())
+/// Every fixture: its file name, its .onnx path and its golden JSON.
+pub fn fixtures() -> Vec<(String, PathBuf, Value)> {
+    let mut out: Vec<(String, PathBuf, Value)> = std::fs::read_dir(fixtures_dir())
         .expect("tests/fixtures/mlagents exists")
         .map(|e| e.expect("dir entry").path())
         .filter(|p| p.extension().is_some_and(|e| e == "json"))
         .map(|json| {
             let v: Value = serde_json::from_str(&std::fs::read_to_string(&json).expect("reads"))
                 .unwrap_or_else(|e| panic!("{}: {e}", json.display()));
-            (json.with_extension("onnx"), v)
+            let onnx = json.with_extension("onnx");
+            let name = onnx
+                .file_name()
+                .expect("a file")
+                .to_string_lossy()
+                .into_owned();
+            (name, onnx, v)
         })
         .collect();
     out.sort_by(|a, b| a.0.cmp(&b.0));
@@ -81,12 +87,7 @@ fn run(
 /// The rewritten graph's deterministic outputs equal ONNX Runtime's on the original file, and
 /// its sampled outputs, run deterministically, are their mean and mode.
 pub fn deterministic_outputs_match_onnxruntime(backend: Backend) {
-    for (path, golden) in fixtures() {
-        let name = path
-            .file_name()
-            .expect("name")
-            .to_string_lossy()
-            .into_owned();
+    for (name, path, golden) in fixtures() {
         let mut model = RawModel::load(&path, backend, Actions::Deterministic)
             .unwrap_or_else(|e| panic!("{name} on {backend}: {e}"));
         for case in golden["cases"].as_array().expect("cases") {
@@ -147,12 +148,7 @@ const CHI2_1DF_P001: f64 = 10.83;
 /// the model's Gaussian (mean within 5 standard errors, standard deviation within 10 %).
 pub fn sampled_actions_follow_the_model(backend: Backend) {
     let mut checked = 0;
-    for (path, golden) in fixtures() {
-        let name = path
-            .file_name()
-            .expect("name")
-            .to_string_lossy()
-            .into_owned();
+    for (name, path, golden) in fixtures() {
         let case = &golden["cases"][0];
         let feed = inputs(case, DRAWS);
         let mut model = RawModel::load(&path, backend, Actions::Sampled { seed: 11 })
@@ -231,12 +227,7 @@ pub fn observation(case: &Value) -> Option<Observation> {
 /// Runtime does; sampled acting repeats from the seed.
 pub fn drone_exports_act_as_onnxruntime(backend: Backend) {
     let mut flown = 0;
-    for (path, golden) in fixtures() {
-        let name = path
-            .file_name()
-            .expect("name")
-            .to_string_lossy()
-            .into_owned();
+    for (name, path, golden) in fixtures() {
         if golden["actions"] != "hybrid" || golden["camera_px"] != 16 {
             continue;
         }

@@ -429,7 +429,11 @@ fn sitl_writes_a_complete_run_folder_and_the_scripted_swarm_plants() {
 }
 
 /// Runs `reforest sitl` (lockstep, one agent process per drone) and returns metrics.json.
+/// One at a time: the ports are probed free before the run binds them, and another run's
+/// sockets (its simulator binds ephemeral ports) could take them in between.
 fn sitl_metrics(dir: &Path, args: &[&str]) -> serde_json::Value {
+    static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let agents = free_base(10).to_string();
     let radio = free_udp_port().to_string();
     let mut run = Command::new(env!("CARGO_BIN_EXE_reforest"))

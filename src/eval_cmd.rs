@@ -431,9 +431,14 @@ fn evaluate_all(args: &EvalArgs, jobs: &[Job]) -> Result<Vec<Evaluated>> {
 /// One run: its episodes, each metric averaged over them.
 fn one_run(args: &EvalArgs, job: &Job, run: u32, seed: u64) -> Result<Row> {
     let policy_args = &job.policy;
-    // Run r of a sampled policy draws from the scenario seed and r (run 0: the seed itself, as
-    // `reforest sitl --seed` draws).
-    let policy = policy_args.load(u64::from(run), seed.wrapping_add(u64::from(run) << 32))?;
+    // Run r of a sampled policy draws from a sub-seed of the scenario seed and r (run 0: the
+    // seed itself, as `reforest sitl --seed` draws).
+    let draws = if run == 0 {
+        seed
+    } else {
+        reforest_bridge::seed::sub_seed(seed, u64::from(run))
+    };
+    let policy = policy_args.load(u64::from(run), draws)?;
     let mut cfg = reforest_sim::ScenarioConfig::default();
     cfg.world.seed = seed;
     cfg.world.difficulty = args.difficulty;

@@ -9,7 +9,7 @@ use reforest_agent::mlagents::{ModelSpec, build_model};
 use reforest_agent::observation::{LAYOUT, Observation};
 use reforest_agent::onnx_policy::{Actions, Backend, OnnxPolicy};
 use reforest_agent::onnx_rewrite::{Declared, describe};
-use reforest_agent::policy::{self, Policy};
+use reforest_agent::policy::{self, Policy, PolicyError};
 
 /// `--backend` for clap.
 pub(crate) fn parse_backend(s: &str) -> Result<Backend, String> {
@@ -327,15 +327,16 @@ fn inspect(a: &InspectArgs) -> Result<()> {
     }
     if !declared.random_ops.is_empty() {
         say!(
-            "  random nodes: {} (rewritten before loading: deterministic by default, seeded draws with --stochastic)",
+            "  random nodes: {} (rewritten before loading: the mean and the mode, or draws from the scenario seed when a policy flies with --stochastic)",
             declared.random_ops.join(", ")
         );
     }
     let (iface, continuous, discrete) = match loaded {
         Ok(l) => l,
-        Err(e) => {
-            anyhow::bail!("does not fit observation layout {LAYOUT}: {e}");
-        }
+        // A file a backend cannot load is said to be that, not a layout mismatch.
+        Err(e @ PolicyError::Backend(_)) => anyhow::bail!("{e}"),
+        Err(e) if e.to_string().contains("not a loadable ONNX model") => anyhow::bail!("{e}"),
+        Err(e) => anyhow::bail!("does not fit observation layout {LAYOUT}: {e}"),
     };
     say!(
         "fits observation layout {LAYOUT}: camera [B,1,16,16] + vector [B,30] (two stacked frames of 15)"

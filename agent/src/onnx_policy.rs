@@ -34,6 +34,7 @@ use crate::observation::{Observation, VECTOR_LEN};
 use crate::onnx_rewrite::{self as rewrite, Draws, Noise};
 use crate::policy::{Policy, PolicyAction, PolicyError};
 use reforest_bridge::image::IMAGE_PX;
+use reforest_bridge::seed::sub_seed;
 
 /// An inference backend.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -242,9 +243,10 @@ fn shape_str(shape: &[i64]) -> String {
 
 /// A policy loaded from an ONNX file.
 pub struct OnnxPolicy {
-    /// The model as written (free batch dimension): interface checks, and the fallback.
+    /// The model as it runs (random nodes rewritten, free batch dimension): interface checks,
+    /// and the fallback.
     session: Session,
-    /// The model bytes, to make fixed-batch copies from.
+    /// Its bytes, to make fixed-batch copies from.
     bytes: Vec<u8>,
     /// Copies with the batch dimension fixed, by batch size (tract plans them much better);
     /// `None` where making one failed (the free-batch session serves that size).
@@ -344,7 +346,10 @@ impl OnnxPolicy {
             ml::DISCRETE_SHAPE,
         ];
         let obs = [Observation::default()];
+        // This test inference must not use up drone 0's first draws.
+        let streams = self.noise.streams.clone();
         let values = self.run(&[0], &obs, &names)?.extras;
+        self.noise.streams = streams;
         let path = self.path.clone();
         let get = |name: &str| -> Result<Vec<f32>, PolicyError> {
             values
@@ -362,7 +367,7 @@ impl OnnxPolicy {
             return Err(load_error(
                 &path,
                 format!(
-                    "`{}` is {}, expected {} (ML-Agents 2.0 and later; 3 adds the deterministic outputs)",
+                    "`{}` is {}, expected {} (exports with `continuous_actions` / `discrete_actions` outputs: mlagents 0.23 and later)",
                     ml::VERSION_NUMBER,
                     self.interface.version,
                     ml::READABLE_VERSIONS.map(|v| v.to_string()).join(" or ")
@@ -463,15 +468,7 @@ impl OnnxPolicy {
                     .into(),
             ));
         }
-        self.noise.fill(agents);
-        for (input, buf) in self.noise.inputs.iter().zip(&self.noise.bufs) {
-            inputs.push((
-                Cow::from(input.name.as_str()),
-                TensorRef::from_array_view(([b, input.width], &buf[..]))
-                    .map_err(backend_err)?
-                    .into(),
-            ));
-        }
+        inputs.extend(self.noise.feed(agents).map_err(backend_err)?);
         let sampled = matches!(self.actions, Actions::Sampled { .. });
         let cont_name = match (&self.interface.continuous, sampled) {
             (Some(p), true) => p.name.clone(),
@@ -525,11 +522,7 @@ impl OnnxPolicy {
         };
         let mut extras = Vec::new();
         for name in extra {
-            let value = outputs
-                .get(*name)
-                .ok_or_else(|| PolicyError::Backend(format!("output `{name}` missing")))?;
-            let (_, data) = value.try_extract_tensor::<f32>().map_err(backend_err)?;
-            extras.push(((*name).to_owned(), data.to_vec()));
+            extras.push(((*name).to_owned(), f32s(name)?));
         }
         let want = |what: &str, got: usize, per: usize| {
             if got == b * per {
@@ -602,7 +595,6 @@ impl RawModel {
             .copied()
             .unwrap_or(1);
         let agents: Vec<usize> = (0..rows).collect();
-        self.noise.fill(&agents);
         let mut feed: Vec<(Cow<'_, str>, SessionInputValue<'_>)> = Vec::new();
         for (name, shape, data) in inputs {
             feed.push((
@@ -612,54 +604,27 @@ impl RawModel {
                     .into(),
             ));
         }
-        for (input, buf) in self.noise.inputs.iter().zip(&self.noise.bufs) {
-            feed.push((
-                Cow::from(input.name.as_str()),
-                TensorRef::from_array_view(([rows, input.width], &buf[..]))
-                    .map_err(backend_err)?
-                    .into(),
-            ));
-        }
+        feed.extend(self.noise.feed(&agents).map_err(backend_err)?);
         let outputs = self.session.run(feed).map_err(backend_err)?;
         let mut out = Vec::new();
         for (name, value) in outputs.iter() {
-            let (shape, values): (Vec<usize>, Vec<f64>) = match value.dtype() {
-                ValueType::Tensor {
-                    ty: TensorElementType::Float32,
-                    ..
-                } => {
-                    let (s, d) = value.try_extract_tensor::<f32>().map_err(backend_err)?;
-                    (
-                        s.iter().map(|&v| v as usize).collect(),
-                        d.iter().map(|&v| f64::from(v)).collect(),
-                    )
+            let (shape, values) = match value.dtype() {
+                ValueType::Tensor { ty, .. } if *ty == TensorElementType::Float32 => {
+                    widened(value.try_extract_tensor::<f32>(), f64::from)
                 }
-                ValueType::Tensor {
-                    ty: TensorElementType::Int64,
-                    ..
-                } => {
-                    let (s, d) = value.try_extract_tensor::<i64>().map_err(backend_err)?;
-                    (
-                        s.iter().map(|&v| v as usize).collect(),
-                        d.iter().map(|&v| v as f64).collect(),
-                    )
+                ValueType::Tensor { ty, .. } if *ty == TensorElementType::Int64 => {
+                    widened(value.try_extract_tensor::<i64>(), |v| v as f64)
                 }
-                ValueType::Tensor {
-                    ty: TensorElementType::Int32,
-                    ..
-                } => {
-                    let (s, d) = value.try_extract_tensor::<i32>().map_err(backend_err)?;
-                    (
-                        s.iter().map(|&v| v as usize).collect(),
-                        d.iter().map(|&v| f64::from(v)).collect(),
-                    )
+                ValueType::Tensor { ty, .. } if *ty == TensorElementType::Int32 => {
+                    widened(value.try_extract_tensor::<i32>(), f64::from)
                 }
                 other => {
                     return Err(PolicyError::Backend(format!(
                         "output `{name}` is a {other:?}; only f32, i64 and i32 tensors are read"
                     )));
                 }
-            };
+            }
+            .map_err(backend_err)?;
             out.push(RawOutput {
                 name: name.to_owned(),
                 shape,
@@ -690,6 +655,18 @@ fn open(
     Ok((session, bytes, noise))
 }
 
+/// An extracted tensor's shape and values, widened to f64.
+fn widened<T: Copy>(
+    extracted: ort::Result<(&ort::value::Shape, &[T])>,
+    to_f64: fn(T) -> f64,
+) -> ort::Result<(Vec<usize>, Vec<f64>)> {
+    let (shape, data) = extracted?;
+    Ok((
+        shape.iter().map(|&d| d as usize).collect(),
+        data.iter().map(|&v| to_f64(v)).collect(),
+    ))
+}
+
 /// One noise input of a sampled rewrite.
 #[derive(Debug, Clone, PartialEq)]
 struct NoiseInput {
@@ -699,9 +676,12 @@ struct NoiseInput {
     kind: Noise,
 }
 
+/// The sub-seed stream of policy sampling (`reforest_bridge::seed::sub_seed`).
+const STREAM_SAMPLING: u64 = 0x5A4D_504C; // "SMPL"
+
 /// The noise inputs of a rewritten model and the streams they are drawn from: one
-/// generator per drone (agent id), seeded by the scenario seed, so what a drone draws does not
-/// depend on the other drones in its batch.
+/// generator per drone (agent id), seeded by a sub-seed of the scenario seed, so what a drone
+/// draws does not depend on the other drones in its batch.
 #[derive(Debug, Clone)]
 struct NoiseStreams {
     seed: u64,
@@ -730,7 +710,7 @@ impl NoiseStreams {
         }
         let most = agents.iter().copied().max().map_or(0, |a| a + 1);
         while self.streams.len() < most {
-            let mut rng = ChaCha8Rng::seed_from_u64(self.seed);
+            let mut rng = ChaCha8Rng::seed_from_u64(sub_seed(self.seed, STREAM_SAMPLING));
             rng.set_stream(self.streams.len() as u64);
             self.streams.push(rng);
         }
@@ -741,6 +721,25 @@ impl NoiseStreams {
                 buf.extend((0..input.width).map(|_| draw(rng, input.kind)));
             }
         }
+    }
+
+    /// Draws one step's noise for `agents` and gives it as session inputs.
+    fn feed(
+        &mut self,
+        agents: &[usize],
+    ) -> Result<Vec<(Cow<'static, str>, SessionInputValue<'_>)>, ort::Error> {
+        self.fill(agents);
+        let rows = agents.len();
+        self.inputs
+            .iter()
+            .zip(&self.bufs)
+            .map(|(input, buf)| {
+                Ok((
+                    Cow::Owned(input.name.clone()),
+                    TensorRef::from_array_view(([rows, input.width], &buf[..]))?.into(),
+                ))
+            })
+            .collect()
     }
 }
 
@@ -859,15 +858,24 @@ fn prepare(
 /// One draw: uniform in the open interval (0, 1), or standard normal (Box-Muller, in f64
 /// through `libm`, so every machine draws the same bits).
 fn draw(rng: &mut ChaCha8Rng, kind: Noise) -> f32 {
-    // 24 random bits, centred in their cell: never 0, never 1.
-    let open = |rng: &mut ChaCha8Rng| ((rng.next_u32() >> 8) as f64 + 0.5) / f64::from(1u32 << 24);
     match kind {
-        Noise::Uniform => open(rng) as f32,
+        Noise::Uniform => open_unit_f32(rng.next_u32()),
         Noise::Normal => {
-            let (u1, u2) = (open(rng), open(rng));
+            let (u1, u2) = (open_unit_f64(rng.next_u32()), open_unit_f64(rng.next_u32()));
             (libm::sqrt(-2.0 * libm::log(u1)) * libm::cos(std::f64::consts::TAU * u2)) as f32
         }
     }
+}
+
+/// 23 random bits centred in their cell, `(k + 0.5) / 2^23`: exact in f32, so never 0 and
+/// never 1 (with 24 bits the top cell rounds to 1.0, and a Gumbel draw of 1 is infinite).
+fn open_unit_f32(bits: u32) -> f32 {
+    ((bits >> 9) as f32 + 0.5) * (1.0 / (1u32 << 23) as f32)
+}
+
+/// 32 random bits centred in their cell, in f64: never 0, never 1.
+fn open_unit_f64(bits: u32) -> f64 {
+    (f64::from(bits) + 0.5) / 4_294_967_296.0
 }
 
 /// One inference's outputs, flattened row-major.
@@ -1005,7 +1013,7 @@ fn find_interface(session: &Session) -> Result<Interface, String> {
     for input in session.inputs() {
         let name = input.name();
         if name.starts_with(rewrite::NOISE_PREFIX) {
-            continue; // fed by the policy itself
+            continue; // the rewrite's, fed by the policy itself
         }
         let (ty, shape) = tensor_type(name, "input", input.dtype())?;
         expect_f32(name, "input", ty)?;
@@ -1105,7 +1113,6 @@ fn find_interface(session: &Session) -> Result<Interface, String> {
                 expect_f32(name, "output", ty)?;
                 constants_seen += 1;
             }
-            _ if name.starts_with(rewrite::LIKE_PREFIX) => {}
             _ => extra_outputs.push(name.to_owned()),
         }
     }
@@ -1207,6 +1214,55 @@ mod tests {
         assert!(expect_shape("x", &[1, 30], &[-1, 30]).is_ok());
         let err = expect_shape("obs_1", &[-1, 31], &[-1, 30]).expect_err("31 is not 30");
         assert_eq!(err, "`obs_1` has shape [B,31], expected [B,30]");
+    }
+
+    #[test]
+    fn uniform_noise_is_never_0_nor_1() {
+        // With 24 bits the top cell, 1 - 2^-25, rounded to 1.0 in f32: a Gumbel draw of +inf.
+        for bits in [0, 1 << 9, u32::MAX - (1 << 9), u32::MAX] {
+            let u = open_unit_f32(bits);
+            assert!(
+                u > 0.0 && u < 1.0 && (-(-u.ln()).ln()).is_finite(),
+                "{bits}: {u}"
+            );
+            let w = open_unit_f64(bits);
+            assert!(w > 0.0 && w < 1.0, "{bits}: {w}");
+        }
+    }
+
+    #[test]
+    fn each_drone_draws_from_its_own_stream_whatever_the_batch() {
+        let input = |name: &str, width, kind| NoiseInput {
+            name: name.into(),
+            width,
+            kind,
+        };
+        let inputs = vec![input("n", 3, Noise::Normal), input("u", 2, Noise::Uniform)];
+        let mut batched = NoiseStreams::new(5, inputs.clone());
+        batched.fill(&[2, 0]);
+        let mut alone = NoiseStreams::new(5, inputs);
+        alone.fill(&[0]);
+        assert_eq!(
+            batched.bufs[0][3..6],
+            alone.bufs[0][..3],
+            "drone 0's normals"
+        );
+        assert_eq!(
+            batched.bufs[1][2..4],
+            alone.bufs[1][..2],
+            "drone 0's uniforms"
+        );
+        assert_ne!(
+            batched.bufs[0][..3],
+            alone.bufs[0][..3],
+            "drone 2 draws otherwise"
+        );
+        alone.fill(&[0]);
+        assert_ne!(
+            batched.bufs[0][3..6],
+            alone.bufs[0][..3],
+            "the next step draws anew"
+        );
     }
 
     #[test]

@@ -15,9 +15,11 @@
 //!
 //! The Gumbel-max sub-graph samples exactly the categorical distribution `softmax(logits)`
 //! that `Multinomial` samples. Deterministically the sampled outputs become the mean and the
-//! mode, so an export with sampled outputs only (ML-Agents 2.0, `version_number` 2) flies too.
-//! Only opset-1 operators are added (`Mul`, `Add`, `Neg`, `Log`, `ArgMax`, `Cast`, `Identity`),
-//! so the rewrite fits the opset-9 graphs ML-Agents writes.
+//! mode, so an export with sampled outputs only (mlagents 0.23 to 0.30) flies too. The nodes
+//! added (`Constant`, `Mul`, `Add`, `Neg`, `Log`, `ArgMax`, `Cast`, `Identity`) mean the same
+//! from opset 7 on (scalar broadcasting), which covers the opset-9 graphs ML-Agents writes;
+//! an older graph is refused. Random nodes inside sub-graphs (`If`, `Loop` bodies) are not
+//! looked for.
 //!
 //! The noise inputs are `[B, W]`: the width `W` of each is the width of the tensor its node
 //! samples like, which only a backend's shape inference knows; so the deterministic rewrite
@@ -31,6 +33,19 @@ use crate::onnx_writer::{
     Attr, DType, Dim, Field, Node, Tensor, ValueInfo, encode_node, get_varint, map_fields, put_msg,
     read_fields,
 };
+
+/// The random operators of the ONNX standard: the first three are rewritten, the others
+/// refused with a sentence.
+pub const RANDOM_OPS: [&str; 6] = [
+    "RandomNormalLike",
+    "RandomUniformLike",
+    "Multinomial",
+    "RandomNormal",
+    "RandomUniform",
+    "Bernoulli",
+];
+/// The oldest opset the rewrite's nodes mean the same in (`Mul` and `Add` broadcast from 7).
+pub const MIN_OPSET: i64 = 7;
 
 /// Prefix of the noise inputs the sampled rewrite adds (`reforest_noise_0`, …).
 pub const NOISE_PREFIX: &str = "reforest_noise_";
@@ -131,11 +146,16 @@ pub fn random_nodes(model: &[u8]) -> Result<Vec<RandomNode>, String> {
                         node.name
                     ));
                 }
-                Distribution::Categorical {
-                    dtype: node.int("dtype").unwrap_or(DType::I32 as i64),
+                let dtype = node.int("dtype").unwrap_or(DType::I32 as i64);
+                if dtype != DType::I32 as i64 && dtype != DType::I64 as i64 {
+                    return Err(format!(
+                        "node `{}` (Multinomial) gives element type {dtype}; ONNX allows int32 (6) or int64 (7)",
+                        node.name
+                    ));
                 }
+                Distribution::Categorical { dtype }
             }
-            "RandomNormal" | "RandomUniform" | "Bernoulli" => {
+            op if RANDOM_OPS.contains(&op) => {
                 return Err(format!(
                     "node `{}` ({}) is a random operator this runtime does not rewrite; exports sample with RandomNormalLike, RandomUniformLike or Multinomial",
                     node.name, node.op
@@ -172,16 +192,34 @@ pub fn random_nodes(model: &[u8]) -> Result<Vec<RandomNode>, String> {
 /// says; every other byte is copied as it is.
 pub fn rewrite(model: &[u8], nodes: &[RandomNode], draws: Draws<'_>) -> Result<Vec<u8>, String> {
     if let Draws::Inputs(widths) = draws {
-        if widths.len() != nodes.len() {
-            return Err(format!(
-                "{} noise widths for {} random nodes",
-                widths.len(),
-                nodes.len()
-            ));
-        }
+        assert_eq!(widths.len(), nodes.len(), "one noise width per random node");
     }
+    if nodes.is_empty() {
+        return Ok(model.to_vec());
+    }
+    let declared = describe(model)?;
+    if declared.opset < MIN_OPSET {
+        return Err(format!(
+            "its opset is {}; rewriting random nodes needs opset {MIN_OPSET} or later (broadcasting `Mul` / `Add`)",
+            declared.opset
+        ));
+    }
+    let taken: Vec<&str> = declared
+        .inputs
+        .iter()
+        .chain(&declared.outputs)
+        .map(|d| d.name.as_str())
+        .filter(|n| n.starts_with("reforest_"))
+        .collect();
+    if !taken.is_empty() {
+        return Err(format!(
+            "it already uses the names `{}`; the prefix `reforest_` is reserved for the rewrite",
+            taken.join("`, `")
+        ));
+    }
+    let mut replaced = 0;
     // ModelProto.graph (7) -> GraphProto.node (1); new inputs (11) and outputs (12) appended.
-    map_fields(model, &[7], &mut |_, graph| {
+    let out = map_fields(model, &[7], &mut |_, graph| {
         let mut out = Vec::with_capacity(graph.len() + 1024);
         let mut extra_io = Vec::new();
         for field in read_fields(graph)? {
@@ -192,11 +230,12 @@ pub fn rewrite(model: &[u8], nodes: &[RandomNode], draws: Draws<'_>) -> Result<V
             let node = NodeView::parse(payload)?;
             let Some(k) = nodes
                 .iter()
-                .position(|r| node.outputs.first() == Some(&r.output))
+                .position(|r| r.op == node.op && node.outputs.first() == Some(&r.output))
             else {
                 out.extend_from_slice(field.raw);
                 continue;
             };
+            replaced += 1;
             let mut sub = SubGraph::new(k);
             match draws {
                 Draws::Deterministic => sub.deterministic(&nodes[k]),
@@ -236,7 +275,14 @@ pub fn rewrite(model: &[u8], nodes: &[RandomNode], draws: Draws<'_>) -> Result<V
             put_msg(&mut out, number, &v.encode());
         }
         Ok(out)
-    })
+    })?;
+    if replaced != nodes.len() {
+        return Err(format!(
+            "found {replaced} of its {} random nodes in the graph",
+            nodes.len()
+        ));
+    }
+    Ok(out)
 }
 
 /// The nodes that replace one random node, writing its output.
@@ -271,8 +317,7 @@ impl SubGraph {
     /// A scalar f32 constant.
     fn scalar(&mut self, what: &str, v: f32) -> String {
         let name = self.value(what);
-        let mut t = Tensor::f32("", &[], &[v]);
-        t.name.clear();
+        let t = Tensor::f32("", &[], &[v]);
         self.push("Constant", &[], vec![("value", Attr::Tensor(t))], &name);
         name
     }
@@ -407,7 +452,7 @@ pub fn describe(model: &[u8]) -> Result<Description, String> {
         }
     }
     d.producer = format!("{name} {version}").trim().to_owned();
-    let graph = graph.ok_or("has no graph")?;
+    let graph = graph.ok_or("the file has no graph (ModelProto field 7)")?;
     let mut initializers = Vec::new();
     for f in read_fields(graph)? {
         if let (5, Some(p)) = (f.number, f.payload) {
@@ -422,15 +467,7 @@ pub fn describe(model: &[u8]) -> Result<Description, String> {
         match (f.number, f.payload) {
             (1, Some(p)) => {
                 let n = NodeView::parse(p)?;
-                if matches!(
-                    n.op.as_str(),
-                    "RandomNormalLike"
-                        | "RandomUniformLike"
-                        | "Multinomial"
-                        | "RandomNormal"
-                        | "RandomUniform"
-                        | "Bernoulli"
-                ) {
+                if RANDOM_OPS.contains(&n.op.as_str()) {
                     d.random_ops.push(n.op);
                 }
             }
@@ -458,8 +495,11 @@ fn declared(value_info: &[u8]) -> Result<Declared, String> {
             (1, Some(p)) => v.name = String::from_utf8_lossy(p).into_owned(),
             (2, Some(type_proto)) => {
                 for t in read_fields(type_proto)? {
+                    // TypeProto: tensor_type 1; sequence 4, map 5, sparse 8, optional 9.
                     let (1, Some(tensor)) = (t.number, t.payload) else {
-                        v.dtype = "non-tensor".into();
+                        if matches!(t.number, 4 | 5 | 8 | 9) {
+                            v.dtype = "non-tensor".into();
+                        }
                         continue;
                     };
                     for x in read_fields(tensor)? {
@@ -584,7 +624,7 @@ fn graph_nodes(model: &[u8]) -> Result<Vec<Result<NodeView<'_>, String>>, String
         .into_iter()
         .find(|f| f.number == 7)
         .and_then(|f| f.payload)
-        .ok_or("has no graph")?;
+        .ok_or("the file has no graph (ModelProto field 7)")?;
     Ok(read_fields(graph)?
         .into_iter()
         .filter(|f| f.number == 1)
@@ -600,6 +640,10 @@ mod tests {
 
     /// logits [B,3] -> Multinomial -> y; x -> RandomNormalLike(mean 1, scale 2) -> z.
     fn random_model() -> Vec<u8> {
+        random_model_at(9)
+    }
+
+    fn random_model_at(opset: i64) -> Vec<u8> {
         let mut g = Graph::new();
         let l = g.input("logits", DType::F32, &[Dim::Named("batch"), Dim::Fixed(3)]);
         g.node(
@@ -616,7 +660,7 @@ mod tests {
         );
         g.output("y", DType::I64, &[Dim::Named("batch"), Dim::Fixed(1)]);
         g.output("z", DType::F32, &[Dim::Named("batch"), Dim::Fixed(3)]);
-        g.to_model_bytes(9)
+        g.to_model_bytes(opset)
     }
 
     #[test]
@@ -668,7 +712,13 @@ mod tests {
             ]
         );
         assert!(d.random_ops.is_empty());
-        assert!(rewrite(&model, &nodes, Draws::Inputs(&[3])).is_err());
+        let mut missing = nodes.clone();
+        missing[0].output = "nope".into();
+        let e = rewrite(&model, &missing, Draws::Deterministic).expect_err("a node not found");
+        assert!(e.contains("1 of its 2"), "{e}");
+        // Graphs older than opset 7 do not broadcast as the rewrite needs.
+        let e = rewrite(&random_model_at(6), &nodes, Draws::Deterministic).expect_err("opset 6");
+        assert!(e.contains("opset is 6"), "{e}");
     }
 
     #[test]

@@ -336,7 +336,7 @@ pub(crate) fn read_fields(msg: &[u8]) -> Result<Vec<Field<'_>>, String> {
     Ok(out)
 }
 
-pub(crate) type Rewrite<'f> = dyn FnMut(u32, &[u8]) -> Result<Vec<u8>, String> + 'f;
+type Rewrite<'f> = dyn FnMut(u32, &[u8]) -> Result<Vec<u8>, String> + 'f;
 
 /// Copies `msg`, replacing the payload of each length-delimited field numbered in `which`
 /// by what `f` makes of it.
@@ -385,7 +385,7 @@ fn encode_attr(name: &str, attr: &Attr) -> Vec<u8> {
     a
 }
 
-pub(crate) fn encode_tensor(t: &Tensor) -> Vec<u8> {
+fn encode_tensor(t: &Tensor) -> Vec<u8> {
     // TensorProto: dims 1, data_type 2, name 8, raw_data 9.
     let mut m = Vec::new();
     for d in &t.dims {
@@ -442,7 +442,7 @@ impl ValueInfo {
     }
 }
 
-pub(crate) fn put_varint(buf: &mut Vec<u8>, mut v: u64) {
+fn put_varint(buf: &mut Vec<u8>, mut v: u64) {
     while v >= 0x80 {
         buf.push((v as u8) | 0x80);
         v >>= 7;
@@ -450,22 +450,22 @@ pub(crate) fn put_varint(buf: &mut Vec<u8>, mut v: u64) {
     buf.push(v as u8);
 }
 
-pub(crate) fn put_key(buf: &mut Vec<u8>, field: u32, wire: u8) {
+fn put_key(buf: &mut Vec<u8>, field: u32, wire: u8) {
     put_varint(buf, (u64::from(field) << 3) | u64::from(wire));
 }
 
-pub(crate) fn put_varint_field(buf: &mut Vec<u8>, field: u32, v: u64) {
+fn put_varint_field(buf: &mut Vec<u8>, field: u32, v: u64) {
     put_key(buf, field, 0);
     put_varint(buf, v);
 }
 
-pub(crate) fn put_bytes(buf: &mut Vec<u8>, field: u32, bytes: &[u8]) {
+fn put_bytes(buf: &mut Vec<u8>, field: u32, bytes: &[u8]) {
     put_key(buf, field, 2);
     put_varint(buf, bytes.len() as u64);
     buf.extend_from_slice(bytes);
 }
 
-pub(crate) fn put_str(buf: &mut Vec<u8>, field: u32, s: &str) {
+fn put_str(buf: &mut Vec<u8>, field: u32, s: &str) {
     put_bytes(buf, field, s.as_bytes());
 }
 

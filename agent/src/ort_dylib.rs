@@ -4,8 +4,8 @@
 //! default backend; in that mode `ort` takes its API table from [`ort::set_api`] instead of
 //! loading a library itself. This module finds `libonnxruntime.so`, checks its version, and
 //! hands its API table to `ort` (through [`crate::ort_patch`], which mends a leak in `ort`).
-//! With `ort_patch` it is the one place in the workspace with `unsafe` code: a foreign
-//! library's entry points cannot be called otherwise.
+//! This module and `ort_patch` are the two places in the workspace with `unsafe` code: a
+//! foreign library's entry points cannot be called otherwise.
 #![allow(unsafe_code)]
 
 use std::ffi::CStr;

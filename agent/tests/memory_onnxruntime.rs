@@ -1,6 +1,6 @@
 //! The bundled policy on ONNX Runtime: 100,000 decisions, deterministic and sampled, and the
 //! process stays within 2 MB of its size after warm-up (regression: `ort` rc.14 leaked one
-//! `OrtTypeInfo` per output per run, ~1.9 KB a decision; see `ort_patch`). One test, its own
+//! `OrtTypeInfo` per output per run, 2.1 KB a decision; see `ort_patch`). One test, its own
 //! process. The library: `scripts/vendor-onnxruntime`, run here when it is missing.
 
 #[path = "common/memory.rs"]

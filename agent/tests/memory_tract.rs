@@ -1,6 +1,6 @@
 //! The bundled policy on tract: 100,000 decisions, deterministic and sampled, and the process
 //! stays within 2 MB of its size after warm-up (regression: `ort` rc.14 leaked one type info
-//! per output per run, ~0.7 KB a decision; see `ort_patch`). One test, its own process.
+//! per output per run, 0.65 KB a decision; see `ort_patch`). One test, its own process.
 
 #[path = "common/memory.rs"]
 mod memory;

@@ -7,7 +7,7 @@ use std::path::PathBuf;
 
 use reforest_agent::mlagents::{self as ml, ModelSpec, build_graph, build_model};
 use reforest_agent::observation::Observation;
-use reforest_agent::onnx_policy::{Actions, Backend, OnnxPolicy};
+use reforest_agent::onnx_policy::{Actions, Backend, OnnxPolicy, RawModel};
 use reforest_agent::onnx_writer::DType;
 use reforest_agent::policy::{Policy, PolicyAction, PolicyError};
 
@@ -332,4 +332,98 @@ fn a_second_backend_in_one_process_is_refused_clearly() {
     let err = reforest_agent::onnx_policy::init_backend(Backend::OnnxRuntime)
         .expect_err("one backend per process");
     assert!(err.to_string().contains("cannot be mixed"), "{err}");
+}
+
+#[test]
+fn the_first_sampled_decision_of_drone_0_is_its_first_draw() {
+    // Regression: the test inference at load drew drone 0's noise, so drone 0 ran one draw
+    // behind every other drone and behind a `RawModel` of the same seed.
+    let dir = tempfile::tempdir().expect("tmp");
+    let path = write(&dir, "ref.onnx", &build_model(&ModelSpec::default()));
+    let obs = observations(1);
+    let mut p =
+        OnnxPolicy::load(&path, Backend::Tract, Actions::Sampled { seed: 9 }).expect("load");
+    let first = act(&mut p, &obs)[0];
+    let mut raw =
+        RawModel::load(&path, Backend::Tract, Actions::Sampled { seed: 9 }).expect("load");
+    let outs = raw
+        .run(&[
+            (ml::CAMERA_INPUT, &[1, 1, 16, 16], &obs[0].camera[..]),
+            (ml::VECTOR_INPUT, &[1, 30], &obs[0].vector[..]),
+        ])
+        .expect("runs");
+    let sampled = outs
+        .iter()
+        .find(|o| o.name == ml::CONTINUOUS)
+        .expect("sampled output");
+    for (p, r) in first.continuous.iter().zip(&sampled.values) {
+        assert!(
+            (f64::from(*p) - r).abs() < 1e-5,
+            "{:?} against {:?}",
+            first.continuous,
+            sampled.values
+        );
+    }
+}
+
+#[test]
+fn gumbel_max_over_uniform_noise_samples_the_softmax() {
+    // The trainer's exports sample discrete actions as argmax(logits - log(-log U)) with
+    // U from RandomUniformLike; rewritten, U is the policy's seeded noise.
+    use reforest_agent::onnx_writer::{Attr, Dim, Graph};
+    let mut g = Graph::new();
+    let l = g.input("logits", DType::F32, &[Dim::Named("batch"), Dim::Fixed(3)]);
+    let u = g.node(
+        "RandomUniformLike",
+        &[&l],
+        vec![("low", Attr::Float(1e-6)), ("high", Attr::Float(0.999_999))],
+        None,
+    );
+    let a = g.node("Log", &[&u], vec![], None);
+    let b = g.node("Neg", &[&a], vec![], None);
+    let c = g.node("Log", &[&b], vec![], None);
+    let gumbel = g.node("Neg", &[&c], vec![], None);
+    let z = g.node("Add", &[&l, &gumbel], vec![], None);
+    g.node(
+        "ArgMax",
+        &[&z],
+        vec![("axis", Attr::Int(1)), ("keepdims", Attr::Int(1))],
+        Some("y"),
+    );
+    g.output("y", DType::I64, &[Dim::Named("batch"), Dim::Fixed(1)]);
+    let dir = tempfile::tempdir().expect("tmp");
+    let path = write(&dir, "gumbel.onnx", &g.to_model_bytes(13));
+    let probs = [0.2f64, 0.3, 0.5];
+    let rows = 6000;
+    let logits: Vec<f32> = (0..rows)
+        .flat_map(|_| probs.map(|p| p.ln() as f32))
+        .collect();
+    let mut raw =
+        RawModel::load(&path, Backend::Tract, Actions::Sampled { seed: 3 }).expect("load");
+    let outs = raw
+        .run(&[("logits", &[rows, 3], &logits[..])])
+        .expect("runs");
+    let mut counts = [0u64; 3];
+    for &v in &outs[0].values {
+        counts[v as usize] += 1;
+    }
+    let chi2: f64 = counts
+        .iter()
+        .zip(probs)
+        .map(|(&c, p)| (c as f64 - p * rows as f64).powi(2) / (p * rows as f64))
+        .sum();
+    // Two degrees of freedom, p = 0.001.
+    assert!(
+        chi2 < 13.82,
+        "drew {counts:?} against {probs:?}: chi-square {chi2:.1}"
+    );
+    // Deterministically the same graph gives the mode.
+    let mut det = RawModel::load(&path, Backend::Tract, Actions::Deterministic).expect("load");
+    let outs = det
+        .run(&[("logits", &[rows, 3], &logits[..])])
+        .expect("runs");
+    assert!(
+        outs[0].values.iter().all(|&v| v == 2.0),
+        "the arg-max is class 2"
+    );
 }

@@ -34,11 +34,13 @@
 //! - [`image`] — the camera over the image transmission protocol.
 //! - [`medium`] — the radio medium's messages.
 //! - [`geo`] — ENU / NED / WGS84 conversions.
+//! - [`seed`] — sub-seeds of the scenario seed, one per random stream.
 
 pub mod frame;
 pub mod geo;
 pub mod image;
 pub mod medium;
+pub mod seed;
 pub mod telemetry;
 pub mod time;
 pub mod vocab;

@@ -28,10 +28,81 @@ pub const FRAME_FEATURES: usize = 15;
 pub const STACK: usize = 2;
 /// Length of the vector observation (`obs_1`).
 pub const VECTOR_LEN: usize = FRAME_FEATURES * STACK;
+/// Where the current (newest) frame starts in the stacked vector: frames are oldest first, so
+/// feature `i` of now is `vector[CURRENT_FRAME + i]` and of the step before `vector[i]`.
+pub const CURRENT_FRAME: usize = VECTOR_LEN - FRAME_FEATURES;
+const _: () = assert!(STACK == 2, "the builder keeps one previous frame");
 /// Height normalisation, m.
 pub const HEIGHT_SCALE_M: f32 = 100.0;
 /// Position normalisation, m: half the map.
 pub const POSITION_SCALE_M: f32 = 600.0;
+
+/// Index of each feature within one frame (the table above). Everything that reads or writes
+/// a frame goes through these names, the Python trainer included (it gets [`feature::ALL`]
+/// from the binding), so the layout is typed once.
+pub mod feature {
+    use super::FRAME_FEATURES;
+
+    /// Height above ground, / [`super::HEIGHT_SCALE_M`].
+    pub const AGL: usize = 0;
+    /// Position east, / [`super::POSITION_SCALE_M`].
+    pub const POSITION_EAST: usize = 1;
+    /// Position north, / [`super::POSITION_SCALE_M`].
+    pub const POSITION_NORTH: usize = 2;
+    /// Position up, / [`super::POSITION_SCALE_M`].
+    pub const POSITION_UP: usize = 3;
+    /// Heading unit vector, east component (sin yaw).
+    pub const HEADING_EAST: usize = 4;
+    /// Heading unit vector, north component (cos yaw).
+    pub const HEADING_NORTH: usize = 5;
+    /// Heading unit vector, up component (always 0: the heading is level).
+    pub const HEADING_UP: usize = 6;
+    /// Vector drone -> station, east, / [`super::POSITION_SCALE_M`].
+    pub const STATION_EAST: usize = 7;
+    /// Vector drone -> station, north, / [`super::POSITION_SCALE_M`].
+    pub const STATION_NORTH: usize = 8;
+    /// Vector drone -> station, up, / [`super::POSITION_SCALE_M`].
+    pub const STATION_UP: usize = 9;
+    /// Holding a seed: 0 or 1.
+    pub const HAS_SEED: usize = 10;
+    /// Battery, 0..1.
+    pub const BATTERY: usize = 11;
+    /// Mean of the neighbours' memory locations, east, / [`super::POSITION_SCALE_M`].
+    pub const INBOX_EAST: usize = 12;
+    /// Mean of the neighbours' memory locations, north, / [`super::POSITION_SCALE_M`].
+    pub const INBOX_NORTH: usize = 13;
+    /// Mean of the neighbours' memory locations, up, / [`super::POSITION_SCALE_M`].
+    pub const INBOX_UP: usize = 14;
+
+    /// The three-vectors, east, north, up.
+    pub const POSITION: [usize; 3] = [POSITION_EAST, POSITION_NORTH, POSITION_UP];
+    /// See [`POSITION`].
+    pub const HEADING: [usize; 3] = [HEADING_EAST, HEADING_NORTH, HEADING_UP];
+    /// See [`POSITION`].
+    pub const STATION: [usize; 3] = [STATION_EAST, STATION_NORTH, STATION_UP];
+    /// See [`POSITION`].
+    pub const INBOX: [usize; 3] = [INBOX_EAST, INBOX_NORTH, INBOX_UP];
+
+    /// Every feature by name, in index order: what the Python binding exports as
+    /// `OBSERVATION_FEATURES`.
+    pub const ALL: [(&str, usize); FRAME_FEATURES] = [
+        ("agl", AGL),
+        ("position_east", POSITION_EAST),
+        ("position_north", POSITION_NORTH),
+        ("position_up", POSITION_UP),
+        ("heading_east", HEADING_EAST),
+        ("heading_north", HEADING_NORTH),
+        ("heading_up", HEADING_UP),
+        ("station_east", STATION_EAST),
+        ("station_north", STATION_NORTH),
+        ("station_up", STATION_UP),
+        ("has_seed", HAS_SEED),
+        ("battery", BATTERY),
+        ("inbox_east", INBOX_EAST),
+        ("inbox_north", INBOX_NORTH),
+        ("inbox_up", INBOX_UP),
+    ];
+}
 
 /// One observation: the stacked vector and the camera.
 #[derive(Debug, Clone, PartialEq)]
@@ -96,24 +167,24 @@ pub fn frame_features(
     let (s, c) = libm::sincosf(yaw);
     let p = POSITION_SCALE_M;
     let mut f = [0.0f32; FRAME_FEATURES];
-    f[0] = agl / HEIGHT_SCALE_M;
+    f[feature::AGL] = agl / HEIGHT_SCALE_M;
     for k in 0..3 {
-        f[1 + k] = pos[k] as f32 / p;
-        f[7 + k] = (home[k] - pos[k]) as f32 / p;
+        f[feature::POSITION[k]] = pos[k] as f32 / p;
+        f[feature::STATION[k]] = (home[k] - pos[k]) as f32 / p;
     }
-    f[4] = s;
-    f[5] = c;
-    f[6] = 0.0;
-    f[10] = if t.has_seed.unwrap_or(seed_fallback) {
+    f[feature::HEADING_EAST] = s;
+    f[feature::HEADING_NORTH] = c;
+    f[feature::HEADING_UP] = 0.0;
+    f[feature::HAS_SEED] = if t.has_seed.unwrap_or(seed_fallback) {
         1.0
     } else {
         0.0
     };
-    f[11] = battery;
+    f[feature::BATTERY] = battery;
     if !inbox_enu_m.is_empty() {
         let n = inbox_enu_m.len() as f32;
         for k in 0..3 {
-            f[12 + k] = inbox_enu_m.iter().map(|m| m[k]).sum::<f32>() / n / p;
+            f[feature::INBOX[k]] = inbox_enu_m.iter().map(|m| m[k]).sum::<f32>() / n / p;
         }
     }
     Ok(f)
@@ -149,7 +220,7 @@ impl ObservationBuilder {
         if let Some(prev) = self.previous {
             vector[..FRAME_FEATURES].copy_from_slice(&prev);
         }
-        vector[FRAME_FEATURES..].copy_from_slice(&now);
+        vector[CURRENT_FRAME..].copy_from_slice(&now);
         self.previous = Some(now);
         let mut camera = [0.0f32; IMAGE_BYTES];
         for (c, b) in camera.iter_mut().zip(image.iter()) {
@@ -217,11 +288,14 @@ mod tests {
             o1.vector[..FRAME_FEATURES].iter().all(|&v| v == 0.0),
             "older frame zero-filled"
         );
-        assert_eq!(o1.vector[FRAME_FEATURES], 0.25);
+        assert_eq!(o1.vector[CURRENT_FRAME + feature::AGL], 0.25);
         t.agl_m = Some(50.0);
         let o2 = b.build(&t, &[], false).expect("ready");
         assert_eq!(
-            (o2.vector[0], o2.vector[FRAME_FEATURES]),
+            (
+                o2.vector[feature::AGL],
+                o2.vector[CURRENT_FRAME + feature::AGL]
+            ),
             (0.25, 0.5),
             "[t-1 | t]"
         );
@@ -231,9 +305,28 @@ mod tests {
         assert_eq!(o3.camera[0], 1.0);
         assert_eq!(o3.camera[255], 0.2, "row 0 first, bytes over 255");
         assert!(
-            o3.vector[12..15].iter().all(|&v| v == 0.0),
+            feature::INBOX
+                .iter()
+                .all(|&i| o3.vector[CURRENT_FRAME + i] == 0.0),
             "empty inbox: zeros"
         );
+    }
+
+    #[test]
+    fn feature_names_cover_the_frame_once_in_order() {
+        for (i, (name, index)) in feature::ALL.iter().enumerate() {
+            assert_eq!(*index, i, "{name}");
+            assert_eq!(
+                feature::ALL.iter().filter(|(n, _)| n == name).count(),
+                1,
+                "{name} named twice"
+            );
+        }
+        assert_eq!(CURRENT_FRAME + FRAME_FEATURES, VECTOR_LEN);
+        let f = frame_features(&telemetry(), &[], false).expect("ready");
+        assert_eq!(f[feature::AGL], 0.25);
+        assert_eq!((f[feature::HAS_SEED], f[feature::BATTERY]), (1.0, 0.75));
+        assert_eq!(f[feature::HEADING_EAST], 1.0, "facing east");
     }
 
     #[test]
@@ -250,7 +343,7 @@ mod tests {
         t = telemetry();
         t.has_seed = None;
         assert_eq!(
-            frame_features(&t, &[], true).expect("ready")[10],
+            frame_features(&t, &[], true).expect("ready")[feature::HAS_SEED],
             1.0,
             "falls back to the agent's own belief"
         );

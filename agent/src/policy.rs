@@ -12,7 +12,7 @@ use reforest_bridge::image::IMAGE_PX;
 use reforest_bridge::vocab::CommandScale;
 use thiserror::Error;
 
-use crate::observation::{FRAME_FEATURES, Observation, POSITION_SCALE_M};
+use crate::observation::{CURRENT_FRAME, HEIGHT_SCALE_M, Observation, POSITION_SCALE_M, feature};
 
 /// One drone's decision: the paper's three continuous actions (-1..1) and two discrete ones.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -234,12 +234,19 @@ fn wrap_pi(a: f32) -> f32 {
 impl ScriptedPolicy {
     /// The action for one observation.
     pub fn decide(&self, o: &Observation) -> PolicyAction {
-        let f = &o.vector[FRAME_FEATURES..];
-        let agl = f[0] * 100.0;
-        let (px, py) = (f[1] * POSITION_SCALE_M, f[2] * POSITION_SCALE_M);
-        let heading = libm::atan2f(f[4], f[5]);
-        let (to_e, to_n) = (f[7] * POSITION_SCALE_M, f[8] * POSITION_SCALE_M);
-        let (has_seed, battery) = (f[10] > 0.5, f[11]);
+        use feature::*;
+        let f = &o.vector[CURRENT_FRAME..];
+        let agl = f[AGL] * HEIGHT_SCALE_M;
+        let (px, py) = (
+            f[POSITION_EAST] * POSITION_SCALE_M,
+            f[POSITION_NORTH] * POSITION_SCALE_M,
+        );
+        let heading = libm::atan2f(f[HEADING_EAST], f[HEADING_NORTH]);
+        let (to_e, to_n) = (
+            f[STATION_EAST] * POSITION_SCALE_M,
+            f[STATION_NORTH] * POSITION_SCALE_M,
+        );
+        let (has_seed, battery) = (f[HAS_SEED] > 0.5, f[BATTERY]);
         let dist = to_e.hypot(to_n);
         let steer = |bearing: f32| (wrap_pi(bearing - heading) / 0.6).clamp(-1.0, 1.0);
         let hold_height = |target: f32| ((target - agl) / 5.0).clamp(-1.0, 1.0);
@@ -319,16 +326,17 @@ mod tests {
         battery: f32,
         camera: [f32; 256],
     ) -> Observation {
+        use feature::*;
         let mut vector = [0.0f32; VECTOR_LEN];
-        let f = &mut vector[FRAME_FEATURES..];
-        f[0] = agl_m / 100.0;
+        let f = &mut vector[CURRENT_FRAME..];
+        f[AGL] = agl_m / HEIGHT_SCALE_M;
         let h = heading_deg.to_radians();
-        f[4] = h.sin();
-        f[5] = h.cos();
-        f[7] = to_station_en.0 / POSITION_SCALE_M;
-        f[8] = to_station_en.1 / POSITION_SCALE_M;
-        f[10] = if seed { 1.0 } else { 0.0 };
-        f[11] = battery;
+        f[HEADING_EAST] = h.sin();
+        f[HEADING_NORTH] = h.cos();
+        f[STATION_EAST] = to_station_en.0 / POSITION_SCALE_M;
+        f[STATION_NORTH] = to_station_en.1 / POSITION_SCALE_M;
+        f[HAS_SEED] = if seed { 1.0 } else { 0.0 };
+        f[BATTERY] = battery;
         Observation { vector, camera }
     }
 

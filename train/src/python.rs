@@ -108,7 +108,8 @@ impl PyVecEnv {
         Ok(self.inner.seed_of(w))
     }
 
-    /// Restarts every world on its next seed; writes camera (N*256 f32) and vector (N*30 f32).
+    /// Restarts every world on its next seed; writes camera (N*CAMERA_PIXELS f32) and vector
+    /// (N*VECTOR_LEN f32).
     fn reset(
         &mut self,
         py: Python<'_>,
@@ -219,9 +220,34 @@ impl PyVecEnv {
     }
 }
 
+/// The observation layout's numbers, from the constants the builder writes with, so the
+/// trainer never re-types an index: `OBSERVATION_FEATURES` maps each feature's name to its
+/// index within a frame (`vector[CURRENT_FRAME + i]` is feature `i` now, `vector[i]` the step
+/// before).
+fn add_layout(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    use reforest_agent::observation::{
+        CURRENT_FRAME, FRAME_FEATURES, HEIGHT_SCALE_M, POSITION_SCALE_M, STACK, feature,
+    };
+    use reforest_bridge::image::IMAGE_PX;
+    m.add("OBSERVATION_LAYOUT", reforest_agent::OBSERVATION_LAYOUT)?;
+    let features = pyo3::types::PyDict::new(m.py());
+    for (name, index) in feature::ALL {
+        features.set_item(name, index)?;
+    }
+    m.add("OBSERVATION_FEATURES", features)?;
+    m.add("FRAME_FEATURES", FRAME_FEATURES)?;
+    m.add("FRAME_STACK", STACK)?;
+    m.add("VECTOR_LEN", VECTOR_LEN)?;
+    m.add("CURRENT_FRAME", CURRENT_FRAME)?;
+    m.add("CAMERA_SHAPE", (1usize, IMAGE_PX, IMAGE_PX))?;
+    m.add("CAMERA_PIXELS", IMAGE_BYTES)?;
+    m.add("HEIGHT_SCALE_M", HEIGHT_SCALE_M)?;
+    m.add("POSITION_SCALE_M", POSITION_SCALE_M)?;
+    Ok(())
+}
+
 #[pymodule]
 fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyVecEnv>()?;
-    m.add("OBSERVATION_LAYOUT", reforest_agent::OBSERVATION_LAYOUT)?;
-    Ok(())
+    add_layout(m)
 }

@@ -5,6 +5,7 @@ from pettingzoo.test import parallel_api_test
 
 import reforest_train
 from reforest_train import VecEnv, parallel_env
+from reforest_train.observation import CAMERA_SHAPE, VECTOR_LEN
 
 
 def test_layout_is_paper_v1():
@@ -20,7 +21,7 @@ def test_batched_steps_are_deterministic_and_shaped():
     def rollout():
         env = VecEnv(seeds=[3, 4], worlds=2, drones=3, difficulty=3, episode_steps=50)
         camera, vector = env.reset()
-        assert camera.shape == (6, 1, 16, 16) and vector.shape == (6, 30)
+        assert camera.shape == (6, *CAMERA_SHAPE) and vector.shape == (6, VECTOR_LEN)
         rng = np.random.default_rng(0)
         total = 0.0
         for _ in range(60):

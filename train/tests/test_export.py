@@ -11,6 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from reforest_train import export, network
+from reforest_train.observation import CAMERA_SHAPE, VECTOR_LEN
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -26,10 +27,10 @@ def reforest_binary():
 
 def inspect_inputs():
     """The two observations `reforest model inspect` feeds (src/model_cmd.rs)."""
-    camera = np.zeros((2, 1, 16, 16), np.float32)
+    camera = np.zeros((2, *CAMERA_SHAPE), np.float32)
     camera[1] = 0.5
-    vector = np.zeros((2, 30), np.float32)
-    vector[1] = np.arange(30, dtype=np.float32) / 29.0 - 0.5
+    vector = np.zeros((2, VECTOR_LEN), np.float32)
+    vector[1] = np.arange(VECTOR_LEN, dtype=np.float32) / 29.0 - 0.5  # model_cmd.rs's ramp
     return camera, vector
 
 
@@ -57,8 +58,8 @@ def test_exported_graph_matches_jax_on_textured_cameras(tmp_path):
     from onnx.reference import ReferenceEvaluator
 
     rng = np.random.default_rng(3)
-    camera = rng.uniform(0.0, 1.0, (5, 1, 16, 16)).astype(np.float32)
-    vector = rng.uniform(-1.0, 1.0, (5, 30)).astype(np.float32)
+    camera = rng.uniform(0.0, 1.0, (5, *CAMERA_SHAPE)).astype(np.float32)
+    vector = rng.uniform(-1.0, 1.0, (5, VECTOR_LEN)).astype(np.float32)
     for ramps in (True, False):
         params = network.init(jax.random.PRNGKey(11), hidden=64, pixel_ramps=ramps)
         params["mu"]["w"] = jax.random.normal(jax.random.PRNGKey(12), params["mu"]["w"].shape)
@@ -74,8 +75,8 @@ def test_pixel_ramps_are_fixed():
     """The per-pixel ramps are part of the exported graph but never trained: no gradient
     reaches them, while the layer above them learns."""
     params = network.init(jax.random.PRNGKey(5))
-    camera = jnp.asarray(np.random.default_rng(5).uniform(0, 1, (4, 1, 16, 16)).astype(np.float32))
-    grads = jax.grad(lambda p: network.forward(p, camera, jnp.zeros((4, 30)))[0].sum())(params)
+    camera = jnp.asarray(np.random.default_rng(5).uniform(0, 1, (4, *CAMERA_SHAPE)).astype(np.float32))
+    grads = jax.grad(lambda p: network.forward(p, camera, jnp.zeros((4, VECTOR_LEN)))[0].sum())(params)
     assert float(jnp.abs(grads["pix"]["w"]).max()) == 0.0
     assert float(jnp.abs(grads["pix"]["b"]).max()) == 0.0
     assert float(jnp.abs(grads["cam"]["w"]).max()) > 0.0

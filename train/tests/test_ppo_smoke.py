@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from reforest_train import export, ppo
-from reforest_train.vec_env import HAS_SEED, INBOX
+from reforest_train.observation import HAS_SEED, INBOX, VECTOR_LEN
 
 from test_export import reforest_binary
 
@@ -42,7 +42,7 @@ def test_two_iterations_train_and_export(tmp_path):
 def test_kickstart_weighs_the_way_home_apart():
     """The continuous imitation of a drone with a seed takes the first weight, of one without a
     seed the third; the discrete imitation takes the second."""
-    vector = np.zeros((4, 30), np.float32)
+    vector = np.zeros((4, VECTOR_LEN), np.float32)
     vector[:2, HAS_SEED] = 1.0  # two drones carry a seed, two fly home
     b = {"vector": jnp.asarray(vector),
          "teacher_u": jnp.full((4, 3), 0.5), "teacher_d": jnp.zeros((4, 2), jnp.int32)}
@@ -59,7 +59,7 @@ def test_kickstart_weighs_the_way_home_apart():
 def test_kickstart_weighs_the_inbox_apart():
     """A drone with a seed that hears a neighbour's memory takes the fourth weight for its
     continuous actions (the teacher ignores the inbox); one without a seed keeps the third."""
-    vector = np.zeros((4, 30), np.float32)
+    vector = np.zeros((4, VECTOR_LEN), np.float32)
     vector[:2, HAS_SEED] = 1.0
     vector[0, INBOX] = [0.1, -0.2, 0.0]  # drone 0 carries a seed and hears someone
     vector[2, INBOX] = [0.3, 0.0, 0.0]   # drone 2 hears someone on its way home

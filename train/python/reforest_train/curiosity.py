@@ -16,8 +16,9 @@ import numpy as np
 import optax
 
 from . import network
+from .observation import VECTOR_LEN
 
-FEATURES = network.CAMERA_PIXELS // 4 + 30
+FEATURES = network.CAMERA_PIXELS // 4 + VECTOR_LEN
 
 
 def _mlp(key, sizes):

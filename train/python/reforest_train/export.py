@@ -16,6 +16,7 @@ import onnx
 from onnx import TensorProto, helper, numpy_helper
 
 from . import network
+from .observation import CAMERA_SHAPE, VECTOR_LEN
 
 OPSET = 13
 
@@ -93,8 +94,8 @@ def to_onnx(params, path, producer="reforest-train"):
 
     B = "batch"
     inputs = [
-        helper.make_tensor_value_info("obs_0", TensorProto.FLOAT, [B, 1, 16, 16]),
-        helper.make_tensor_value_info("obs_1", TensorProto.FLOAT, [B, 30]),
+        helper.make_tensor_value_info("obs_0", TensorProto.FLOAT, [B, *CAMERA_SHAPE]),
+        helper.make_tensor_value_info("obs_1", TensorProto.FLOAT, [B, VECTOR_LEN]),
     ]
     outputs = [
         helper.make_tensor_value_info("deterministic_continuous_actions", TensorProto.FLOAT, [B, 3]),

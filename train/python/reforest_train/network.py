@@ -18,7 +18,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-CAMERA_PIXELS = 256  # 16 x 16
+from .observation import CAMERA_PIXELS, CAMERA_SHAPE, VECTOR_LEN
+
+CAMERA_SIDE = CAMERA_SHAPE[1]  # the camera is square, row-major
 
 
 def _dense(key, fan_in, fan_out, scale=1.0):
@@ -69,7 +71,7 @@ def init(key, hidden=128, camera_pool=2, pixel_ramps=True):
     per_pixel = len(RAMP_KNOTS) if pixel_ramps else 1
     params = {
         "cam": _dense(ks[0], per_pixel * CAMERA_PIXELS // camera_pool ** 2, 64, jnp.sqrt(2.0)),
-        "h1": _dense(ks[1], 64 + 30, hidden, jnp.sqrt(2.0)),
+        "h1": _dense(ks[1], 64 + VECTOR_LEN, hidden, jnp.sqrt(2.0)),
         "h2": _dense(ks[2], hidden, hidden, jnp.sqrt(2.0)),
         "mu": _dense(ks[3], hidden, 3, 0.01),
         "logits": _rare_actions(_dense(ks[4], hidden, 4, 0.01)),
@@ -106,11 +108,11 @@ def pixels(params, camera):
 def _pool_matrix(k):
     """[256, 256/k^2]: k x k average pooling of a row-major 16 x 16 image as one product (much
     faster on CPU than a reshaped mean)."""
-    side = 16 // k
+    side = CAMERA_SIDE // k
     m = np.zeros((CAMERA_PIXELS, side * side), np.float32)
-    for r in range(16):
-        for c in range(16):
-            m[r * 16 + c, (r // k) * side + c // k] = 1.0 / (k * k)
+    for r in range(CAMERA_SIDE):
+        for c in range(CAMERA_SIDE):
+            m[r * CAMERA_SIDE + c, (r // k) * side + c // k] = 1.0 / (k * k)
     return m
 
 

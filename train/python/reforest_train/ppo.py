@@ -90,7 +90,7 @@ def kickstart_loss(mu, logits, b, kick_coef, w_yes):
     board, the discrete actions, the continuous actions of drones without one, the continuous
     actions of drones with a seed and a non-empty inbox)."""
     from .bc import imitation_terms
-    from .vec_env import HAS_SEED, INBOX
+    from .observation import HAS_SEED, INBOX
     sq, ce = imitation_terms(mu, logits, b["teacher_u"], b["teacher_d"], w_yes)
     heard = jnp.any(b["vector"][:, INBOX] != 0.0, axis=1)
     with_seed = jnp.where(heard, kick_coef[3], kick_coef[0])
@@ -142,6 +142,7 @@ def train(cfg: Config, log=print, checkpoint=None, checkpoint_every=0):
     agent-step, drops per 1000 agent-steps, losses, throughput. With checkpoint_every > 0,
     calls checkpoint(params, steps) each time another checkpoint_every agent-steps are done
     (not at the end: the caller has the final params)."""
+    from .observation import CAMERA_SHAPE, VECTOR_LEN
     from .vec_env import VecEnv, seed_drops
 
     if cfg.rollout * cfg.worlds * cfg.drones < cfg.minibatch:
@@ -177,7 +178,7 @@ def train(cfg: Config, log=print, checkpoint=None, checkpoint_every=0):
     T = cfg.rollout
     buf = {
         "feat": np.zeros((T, n, network.feature_size(params)), np.float32),
-        "vector": np.zeros((T, n, 30), np.float32),
+        "vector": np.zeros((T, n, VECTOR_LEN), np.float32),
         "u": np.zeros((T, n, 3), np.float32),
         "d": np.zeros((T, n, 2), np.int32),
         "teacher_u": np.zeros((T, n, 3), np.float32),
@@ -186,8 +187,8 @@ def train(cfg: Config, log=print, checkpoint=None, checkpoint_every=0):
         "value": np.zeros((T, n), np.float32),
         "reward": np.zeros((T, n), np.float32),
         "done": np.zeros((T, n), np.float32),
-        "next_camera": np.zeros((T, n, 1, 16, 16), np.float32),
-        "next_vector": np.zeros((T, n, 30), np.float32),
+        "next_camera": np.zeros((T, n, *CAMERA_SHAPE), np.float32),
+        "next_vector": np.zeros((T, n, VECTOR_LEN), np.float32),
     }
     rows, steps, t0 = [], 0, time.time()
     rng = np.random.default_rng(cfg.seed)
@@ -215,8 +216,8 @@ def train(cfg: Config, log=print, checkpoint=None, checkpoint_every=0):
         rewards = buf["reward"]
         intrinsic = 0.0
         if cur is not None:
-            nc = buf["next_camera"].reshape(T * n, 1, 16, 16)
-            nv = buf["next_vector"].reshape(T * n, 30)
+            nc = buf["next_camera"].reshape(T * n, *CAMERA_SHAPE)
+            nv = buf["next_vector"].reshape(T * n, VECTOR_LEN)
             # The running statistics take this rollout before its rewards are computed.
             cur.observe_stats(np.asarray(curiosity_features(jnp.asarray(nc), jnp.asarray(nv))))
             r_int = cur.normalise(cur.reward(nc, nv)).reshape(T, n)

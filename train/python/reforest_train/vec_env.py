@@ -5,13 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from . import _native
-
-CAMERA_SHAPE = (1, 16, 16)
-VECTOR_LEN = 30
-
-
-HAS_SEED = 25  # index of "holding a seed" in the vector (the current frame's)
-INBOX = slice(27, 30)  # the inbox's mean neighbour memory (the current frame's; zeros when empty)
+# The layout's sizes and indices, from the Rust builder (re-exported: ppo and the tests use them).
+from .observation import CAMERA_SHAPE, HAS_SEED, INBOX, VECTOR_LEN  # noqa: F401
 
 
 def seed_drops(discrete, vector_before, vector_after):

@@ -5,8 +5,8 @@ use std::time::{Duration, Instant};
 use anyhow::Result;
 use clap::{Args, Subcommand};
 use nalgebra::Vector3;
-use reforest_sim::config::ScenarioConfig;
-use reforest_sim::env::{Action, Env, steer_towards};
+use reforest_sim::world::config::ScenarioConfig;
+use reforest_sim::world::env::{Action, Env, steer_towards};
 use reforest_sim::{World, render};
 
 /// Arguments of `reforest bench`.

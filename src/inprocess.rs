@@ -9,9 +9,10 @@ use reforest_bridge::frame;
 use reforest_bridge::mavlink::MavHeader;
 use reforest_bridge::medium::RadioPayload;
 use reforest_sim::ConfigError;
-use reforest_sim::config::ScenarioConfig;
-use reforest_sim::env::{Control, Drone, DroneStep, Env, Tracks};
-use reforest_sim::vehicle::{Outgoing, Vehicle, View};
+use reforest_sim::world::config::ScenarioConfig;
+use reforest_sim::fleet::Fleet;
+use reforest_sim::vehicle::Outgoing;
+use reforest_sim::world::env::{Env, Tracks};
 
 /// Component id the agents send as (MAV_COMP_ID_ONBOARD_COMPUTER).
 const AGENT_COMPONENT: u8 = 191;
@@ -49,13 +50,10 @@ enum Policies {
 /// A swarm of vehicles and agents over one env.
 #[derive(Debug)]
 pub struct Swarm {
-    env: Env,
-    vehicles: Vec<Vehicle>,
+    fleet: Fleet,
     agents: Vec<AgentCore>,
     policies: Policies,
     seq: Vec<[u8; 2]>,
-    outcomes: Vec<DroneStep>,
-    tracks: Option<Tracks>,
 }
 
 impl Swarm {
@@ -89,13 +87,10 @@ impl Swarm {
         let env = Env::new(cfg)?;
         let n = env.drones().len();
         let mut swarm = Swarm {
-            vehicles: Vec::new(),
+            fleet: Fleet::powered_up(env, Default::default(), 0),
             agents: Vec::new(),
             policies,
             seq: vec![[0; 2]; n],
-            outcomes: Vec::new(),
-            tracks: None,
-            env,
         };
         swarm.fresh_stacks();
         Ok(swarm)
@@ -103,15 +98,16 @@ impl Swarm {
 
     /// Powered-up vehicles and agents for every drone, as at the start of a SITL run.
     fn fresh_stacks(&mut self) {
-        let n = self.env.drones().len();
-        self.vehicles = (0..n)
-            .map(|i| Vehicle::new(i, Default::default(), 0))
-            .collect();
+        let n = self.fleet.env().drones().len();
+        self.fleet.replace_vehicles(
+            (0..n)
+                .map(|i| reforest_sim::vehicle::Vehicle::new(i, Default::default(), 0))
+                .collect(),
+        );
         self.agents = (0..n)
             .map(|i| AgentCore::new(AgentConfig::new(u8::try_from(i + 1).unwrap_or(u8::MAX))))
             .collect();
         self.seq = vec![[0; 2]; n];
-        self.outcomes.clear();
     }
 
     /// Starts a new episode on the same world, as a fresh SITL run would: the env restarts
@@ -119,26 +115,24 @@ impl Swarm {
     /// drawing from where it was); each forgets a drone's memory when that drone's agent is
     /// not flying, as on every step, so the fresh agents start with none.
     pub fn restart(&mut self) {
-        self.env.restart();
+        self.fleet.env_mut().restart();
         self.fresh_stacks();
     }
 
     /// Records every drone's track from now on, sampled every `every` steps, until
     /// [`Swarm::take_tracks`].
     pub fn record_tracks(&mut self, every: u64) {
-        let mut tracks = Tracks::new(self.env.drones().len(), every);
-        tracks.record(&self.env);
-        self.tracks = Some(tracks);
+        self.fleet.record_tracks(every);
     }
 
     /// The tracks recorded since [`Swarm::record_tracks`]; recording stops.
     pub fn take_tracks(&mut self) -> Option<Tracks> {
-        self.tracks.take()
+        self.fleet.take_tracks()
     }
 
     /// The env (world, drones, counters, drops).
     pub fn env(&self) -> &Env {
-        &self.env
+        self.fleet.env()
     }
 
     /// The agents.
@@ -146,32 +140,20 @@ impl Swarm {
         &self.agents
     }
 
-    fn view(env: &Env, i: usize) -> (Drone, [f32; 256]) {
-        (env.drones()[i].clone(), env.frames()[i])
-    }
-
     /// Telemetry to the agents, one batched decision, answers to the vehicles.
     fn exchange(&mut self) {
-        let n = self.vehicles.len();
-        let now = self.env.time();
+        let n = self.agents.len();
         for i in 0..n {
-            let (d, frame_px) = Self::view(&self.env, i);
-            let view = View {
-                drone: &d,
-                world: self.env.world(),
-                limits: self.env.limits(),
-            };
             let mut out: Vec<Outgoing> = Vec::new();
-            let outcome = self.outcomes.get(i).copied().unwrap_or_default();
-            self.vehicles[i].report(now, &view, &outcome, &frame_px, &mut out);
+            self.fleet.report(i, &mut out);
+            let sys = self.fleet.vehicles()[i].sysid();
             let agent = &mut self.agents[i];
-            let sys = self.vehicles[i].sysid();
             for o in out {
                 wire(sys, o.component, &mut self.seq[i][0], [o.msg], |h, m| {
                     agent.on_message(h, m);
                 });
             }
-            let inbox: Vec<RadioPayload> = self.env.inboxes()[i]
+            let inbox: Vec<RadioPayload> = self.fleet.env().inboxes()[i]
                 .iter()
                 .map(|m| {
                     RadioPayload::Neighbour([
@@ -229,20 +211,11 @@ impl Swarm {
             self.agents[i].step(action.as_ref(), &mut out, &mut radio);
             for p in radio {
                 if let RadioPayload::Memory(v) = p {
-                    self.env.drone_mut(i).memory_enu_m = Some(nalgebra::Vector3::new(
-                        f64::from(v[0]),
-                        f64::from(v[1]),
-                        f64::from(v[2]),
-                    ));
+                    let loc = nalgebra::Vector3::new(f64::from(v[0]), f64::from(v[1]), f64::from(v[2]));
+                    self.fleet.set_memory(i, loc);
                 }
             }
-            let (d, _) = Self::view(&self.env, i);
-            let view = View {
-                drone: &d,
-                world: self.env.world(),
-                limits: self.env.limits(),
-            };
-            let vehicle = &mut self.vehicles[i];
+            let fleet = &mut self.fleet;
             let mut replies = Vec::new();
             wire(
                 u8::try_from(i + 1).unwrap_or(u8::MAX),
@@ -250,14 +223,12 @@ impl Swarm {
                 &mut self.seq[i][1],
                 out,
                 |h, m| {
-                    if vehicle.accepts(m) {
-                        vehicle.handle(now, h, m, &view, &mut replies);
-                    }
+                    fleet.handle(i, h, m, &mut replies);
                 },
             );
             // Replies (ACKs) reach the agent before the next step, as on a fast link.
             let agent = &mut self.agents[i];
-            let sys = vehicle.sysid();
+            let sys = fleet.vehicles()[i].sysid();
             for o in replies {
                 wire(sys, o.component, &mut self.seq[i][0], [o.msg], |h, m| {
                     agent.on_message(h, m);
@@ -268,24 +239,20 @@ impl Swarm {
 
     /// Runs `steps` decision steps.
     pub fn run(&mut self, steps: u64) {
+        let mut out = Vec::new();
         for _ in 0..steps {
             self.exchange();
-            let now = self.env.time();
-            let mut controls: Vec<Control> = Vec::with_capacity(self.vehicles.len());
-            for i in 0..self.vehicles.len() {
-                let (d, _) = Self::view(&self.env, i);
-                let view = View {
-                    drone: &d,
-                    world: self.env.world(),
-                    limits: self.env.limits(),
-                };
-                let mut out = Vec::new();
-                controls.push(self.vehicles[i].control(now, &view, &mut out));
-            }
-            self.outcomes = self.env.step_controls(&controls).drones.to_vec();
-            if let Some(tracks) = &mut self.tracks {
-                tracks.record(&self.env);
-            }
+            // The vehicles' events of the step (failsafe texts) reach their agents, as over
+            // a link.
+            let (agents, seq) = (&mut self.agents, &mut self.seq);
+            let sysids: Vec<u8> = self.fleet.vehicles().iter().map(|v| v.sysid()).collect();
+            self.fleet.step(&mut out, |i, _, msgs| {
+                for o in msgs.drain(..) {
+                    wire(sysids[i], o.component, &mut seq[i][0], [o.msg], |h, m| {
+                        agents[i].on_message(h, m);
+                    });
+                }
+            });
         }
     }
 }

@@ -9,9 +9,9 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
-use reforest_sim::env::DroneCounters;
+use reforest_sim::world::env::DroneCounters;
 use reforest_sim::render;
-use reforest_sim::reward::{VALUE_FAR_M, VALUE_NEAR_M};
+use reforest_sim::world::reward::{VALUE_FAR_M, VALUE_NEAR_M};
 use reforest_sim::server::{Clock, Progress, RunSummary, Server, ServerConfig};
 
 /// Arguments of `reforest sitl`.
@@ -160,7 +160,7 @@ pub fn run(args: &SitlArgs) -> Result<()> {
     let tlog = args.out.join("run.tlog");
     cfg.tlog = Some(tlog.clone());
     cfg.max_steps = Some(args.steps);
-    cfg.path_every_steps = Some(reforest_sim::env::TRACK_EVERY_STEPS);
+    cfg.path_every_steps = Some(reforest_sim::world::env::TRACK_EVERY_STEPS);
     cfg.unix_epoch_us = SystemTime::now()
         .duration_since(UNIX_EPOCH)
         .map(|d| d.as_micros() as u64)

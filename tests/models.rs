@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use reforest::inprocess::Swarm;
 use reforest_agent::onnx_policy::{Actions, Backend, OnnxPolicy};
 use reforest_agent::policy::Policy;
-use reforest_sim::config::ScenarioConfig;
+use reforest_sim::world::config::ScenarioConfig;
 
 /// The paper's four experiments, as bundled.
 const BUNDLED: [&str; 4] = ["ma_0", "ma_0-99", "mac_0", "mac_0-99"];

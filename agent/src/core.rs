@@ -17,6 +17,11 @@ use mavlink::MavHeader;
 use reforest_bridge::dialect::{MavCmd, MavLandedState, MavMessage, MavResult};
 use reforest_bridge::geo::ned_to_enu;
 use reforest_bridge::medium::RadioPayload;
+use reforest_bridge::dialect::{
+    ATTITUDE_DATA, BATTERY_STATUS_DATA, EXTENDED_SYS_STATE_DATA, HOME_POSITION_DATA,
+    LOCAL_POSITION_NED_DATA, NAMED_VALUE_INT_DATA, TERRAIN_REPORT_DATA,
+};
+use reforest_bridge::mavlink::MessageData;
 use reforest_bridge::vocab::{self, CommandScale, DropSeed, Setpoint};
 use reforest_bridge::{Autopilot, Telemetry};
 
@@ -25,15 +30,15 @@ use crate::policy::PolicyAction;
 
 /// Messages the agent needs at the decision rate, by id.
 pub const DECISION_STREAMS: &[u32] = &[
-    30,  // ATTITUDE
-    32,  // LOCAL_POSITION_NED: the frame clock
-    136, // TERRAIN_REPORT: height above ground
-    147, // BATTERY_STATUS
-    245, // EXTENDED_SYS_STATE: landed state
-    252, // NAMED_VALUE_INT SEED
+    ATTITUDE_DATA::ID,
+    LOCAL_POSITION_NED_DATA::ID, // the frame clock
+    TERRAIN_REPORT_DATA::ID,     // height above ground
+    BATTERY_STATUS_DATA::ID,
+    EXTENDED_SYS_STATE_DATA::ID, // landed state
+    NAMED_VALUE_INT_DATA::ID,    // SEED
 ];
 /// HOME_POSITION (the station) is requested once a second.
-pub const MSG_HOME_POSITION: u32 = 242;
+pub const MSG_HOME_POSITION: u32 = HOME_POSITION_DATA::ID;
 /// How often HOME_POSITION is asked for, us.
 pub const HOME_INTERVAL_US: u32 = 1_000_000;
 /// The agent's own heartbeat goes out every this many frames.

@@ -37,6 +37,7 @@ mod ort_dylib;
 mod ort_patch;
 pub mod policy;
 pub mod radio;
+#[cfg(feature = "runtime")]
 pub mod runtime;
 
 /// The observation layout this runtime builds, as named in the design and model cards.

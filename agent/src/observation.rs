@@ -164,7 +164,7 @@ pub fn frame_features(
         f64::from(home_ned[1]),
         f64::from(home_ned[2]),
     ]);
-    let (s, c) = libm::sincosf(yaw);
+    let (s, c) = reforest_bridge::geo::heading_enu(yaw);
     let p = POSITION_SCALE_M;
     let mut f = [0.0f32; FRAME_FEATURES];
     f[feature::AGL] = agl / HEIGHT_SCALE_M;

@@ -8,6 +8,7 @@
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use reforest_bridge::Setpoint;
+use reforest_bridge::geo::{wrap_pi, yaw_of_enu};
 use reforest_bridge::image::IMAGE_PX;
 use reforest_bridge::vocab::CommandScale;
 use thiserror::Error;
@@ -225,12 +226,6 @@ impl Default for ScriptedPolicy {
     }
 }
 
-fn wrap_pi(a: f32) -> f32 {
-    use std::f32::consts::{PI, TAU};
-    let a = a.rem_euclid(TAU);
-    if a > PI { a - TAU } else { a }
-}
-
 impl ScriptedPolicy {
     /// The action for one observation.
     pub fn decide(&self, o: &Observation) -> PolicyAction {
@@ -241,7 +236,7 @@ impl ScriptedPolicy {
             f[POSITION_EAST] * POSITION_SCALE_M,
             f[POSITION_NORTH] * POSITION_SCALE_M,
         );
-        let heading = libm::atan2f(f[HEADING_EAST], f[HEADING_NORTH]);
+        let heading = yaw_of_enu(f[HEADING_EAST], f[HEADING_NORTH]);
         let (to_e, to_n) = (
             f[STATION_EAST] * POSITION_SCALE_M,
             f[STATION_NORTH] * POSITION_SCALE_M,
@@ -253,7 +248,7 @@ impl ScriptedPolicy {
 
         if !has_seed {
             // Home: fly the station vector at cruise height, then let down onto the pad.
-            let bearing = libm::atan2f(to_e, to_n);
+            let bearing = yaw_of_enu(to_e, to_n);
             let yaw = steer(bearing);
             if dist > 6.0 {
                 let forward = (dist / 40.0).clamp(0.15, 1.0)
@@ -287,7 +282,7 @@ impl ScriptedPolicy {
         }
         // Search: keep inside the map, turn toward forest the camera sees, else a wide spiral.
         let yaw = if px.abs() > 500.0 || py.abs() > 500.0 {
-            steer(libm::atan2f(-px, -py))
+            steer(yaw_of_enu(-px, -py))
         } else if cam.canopy > 0 {
             cam.canopy_side.clamp(-1.0, 1.0) * 0.8
         } else {

@@ -24,10 +24,10 @@ use mavlink::MavHeader;
 use reforest_bridge::frame::{self, DecodeStats};
 use reforest_bridge::medium::{self, RADIO_COMPONENT_ID, RadioPayload};
 
-/// The paper's radio range, m.
-pub const RANGE_M: f32 = 200.0;
-/// The paper's neighbour count.
-pub const NEIGHBOURS: usize = 3;
+/// The paper's radio range, m ([`medium::RANGE_M`]).
+pub const RANGE_M: f32 = medium::RANGE_M as f32;
+/// The paper's neighbour count ([`medium::NEIGHBOURS`]).
+pub use reforest_bridge::medium::NEIGHBOURS;
 
 /// A way to talk to the neighbours.
 pub trait RadioTransport: std::fmt::Debug + Send {
@@ -63,23 +63,15 @@ pub fn gate(own: [f32; 3], heard: &[Heard], range_m: f32, k: usize) -> Vec<[f32;
     for h in heard {
         latest.insert(h.from, *h);
     }
-    let dist2 = |p: [f32; 3]| {
-        let d = [p[0] - own[0], p[1] - own[1], p[2] - own[2]];
-        d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
-    };
-    let mut near: Vec<(f32, u8, Option<[f32; 3]>)> = latest
-        .values()
-        .filter(|h| {
-            h.position
-                .iter()
-                .chain(h.memory.iter().flatten())
-                .all(|v| v.is_finite())
-        })
-        .map(|h| (dist2(h.position), h.from, h.memory))
-        .filter(|(d2, _, _)| *d2 <= range_m * range_m)
-        .collect();
-    near.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-    near.into_iter().take(k).filter_map(|(_, _, m)| m).collect()
+    let finite = latest.values().filter(|h| {
+        h.position
+            .iter()
+            .chain(h.memory.iter().flatten())
+            .all(|v| v.is_finite())
+    });
+    let mut near = Vec::new();
+    medium::nearest(own, finite.map(|h| (h.from, h.position)), range_m, k, &mut near);
+    near.iter().filter_map(|from| latest[from].memory).collect()
 }
 
 fn encode_into(buf: &mut Vec<u8>, sysid: u8, seq: &mut u8, payload: RadioPayload, time_us: u64) {

@@ -262,21 +262,22 @@ impl CommandScale {
         max_climb_m_s: 5.0,
     };
 
-    /// The setpoint of actions `[forward, yaw, climb]`, each clamped to -1..1, NaN as 0.
+    /// The setpoint of actions `[forward, yaw, climb]`, made safe by [`normalised`].
     pub fn setpoint(&self, action: [f32; 3]) -> Setpoint {
-        let n = |v: f32| {
-            if v.is_finite() {
-                v.clamp(-1.0, 1.0)
-            } else {
-                0.0
-            }
-        };
+        let [forward, yaw, climb] = normalised(action);
         Setpoint {
-            forward_m_s: n(action[0]) * self.max_forward_m_s,
-            yaw_rate_rad_s: n(action[1]) * self.max_yaw_rate_rad_s,
-            climb_m_s: n(action[2]) * self.max_climb_m_s,
+            forward_m_s: forward * self.max_forward_m_s,
+            yaw_rate_rad_s: yaw * self.max_yaw_rate_rad_s,
+            climb_m_s: climb * self.max_climb_m_s,
         }
     }
+}
+
+/// The one place a policy's normalised continuous action is made safe, wherever it is flown
+/// (an agent's setpoints, the world's direct commands, the training binding): each value
+/// clamped to -1..1, NaN and infinities as 0.
+pub fn normalised<const N: usize>(action: [f32; N]) -> [f32; N] {
+    action.map(|v| if v.is_finite() { v.clamp(-1.0, 1.0) } else { 0.0 })
 }
 
 /// What a SET_POSITION_TARGET_LOCAL_NED asks for, as the vehicle understands it.
@@ -403,6 +404,14 @@ pub fn companion_heartbeat() -> MavMessage {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn normalised_clamps_and_zeroes_what_is_not_a_number() {
+        assert_eq!(
+            normalised([0.5, -3.0, f32::NAN, f32::INFINITY, f32::NEG_INFINITY, 1.0]),
+            [0.5, -1.0, 0.0, 0.0, 0.0, 1.0]
+        );
+    }
 
     fn target(frame: MavFrame, mask: u16, v: [f32; 3]) -> SET_POSITION_TARGET_LOCAL_NED_DATA {
         SET_POSITION_TARGET_LOCAL_NED_DATA {

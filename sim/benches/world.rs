@@ -6,9 +6,9 @@ use std::sync::Arc;
 use criterion::{Criterion, criterion_group, criterion_main};
 use nalgebra::Vector3;
 use reforest_sim::World;
-use reforest_sim::camera::{CAMERA_PX, Frame};
-use reforest_sim::config::{ScenarioConfig, WorldConfig};
-use reforest_sim::env::{Action, Env};
+use reforest_sim::world::camera::{CAMERA_PX, Frame};
+use reforest_sim::world::config::{ScenarioConfig, WorldConfig};
+use reforest_sim::world::env::{Action, Env};
 
 fn world_generation(c: &mut Criterion) {
     let mut g = c.benchmark_group("world");

@@ -1,48 +1,40 @@
-//! `reforest-sim`: the paper's reforestation world for N drones, as a pure, deterministic
-//! core that the MAVLink flight stack, the agent's evaluator and the Python trainer all drive.
+//! `reforest-sim`: the paper's reforestation world for N drones and the ArduCopter-like
+//! vehicles that fly in it, as pure, deterministic cores, plus the thin tokio server that puts
+//! them on the network.
 //!
-//! Apart from [`server`], the thin tokio layer that puts the vehicles on the network, nothing
-//! here reads the wall clock, touches a socket or a file: every function takes values (and
-//! `dt`) in and gives values out, and every random draw comes from the scenario seed, so
-//! the same `(seed, difficulty)` gives the same bits on every machine (transcendental
-//! functions come from `libm`, not the platform's maths library, for that reason).
+//! Nothing outside [`server`] reads the wall clock, touches a socket or a file: every function
+//! takes values (and `dt`) in and gives values out, and every random draw comes from the
+//! scenario seed, so the same `(seed, difficulty)` gives the same bits on every machine
+//! (transcendental functions come from `libm`, not the platform's maths library, for that
+//! reason).
 //!
 //! Frame: x east, y north, z up (ENU), metres, origin at the map centre; yaw is NED
-//! (0 = north, clockwise positive) so it maps straight onto MAVLink's `ATTITUDE.yaw`.
+//! (0 = north, clockwise positive) so it maps straight onto MAVLink's `ATTITUDE.yaw`. The
+//! rotations between the body frame and ENU are [`reforest_bridge::geo`]'s.
 //!
-//! Layout:
-//! - [`config`] — [`ScenarioConfig`]: TOML with defaults, validated with errors naming field,
-//!   value and range.
-//! - [`terrain`] — fractal-noise height field, difficulty relief and valley, bilinear queries.
-//! - [`forest`] — fertility mask, tree placement, nearest-tree spatial index.
-//! - [`world`] — one generated [`World`]: terrain, ground cover, trees, station, camera texture.
-//! - [`reward`] — the reward terms as pure functions.
-//! - [`flight`] — multirotor point mass under a cascaded PID layer, ground and fence contact.
-//! - [`camera`] — the 16 x 16 downward camera over a precomputed mip pyramid.
-//! - [`radio`] — k-nearest neighbour network and the radio medium (loss, latency).
-//! - [`env`](mod@env) — [`Env`]: reset and step N drones, counters, terminal events.
-//! - [`render`] — the paper's pictures as RGB images and PNG bytes.
-//! - [`hash`] — fixed FNV-1a fingerprints and seed streams.
-//! - [`vehicle`] — one ArduCopter-compatible MAVLink vehicle per drone, a pure core.
-//! - [`params`] — the vehicle's parameter table.
-//! - [`server`] — the thin tokio layer: sockets, clocks, routing, tlog (the only I/O here).
+//! Rooms, by concern:
+//! - [`world`] — the pure world core: config, terrain, forest, reward, flight model, camera,
+//!   coverage, radio medium, the [`Env`] that steps N drones. No tokio; the Python module
+//!   links only this, [`vehicle`] and [`fleet`].
+//! - [`vehicle`] — one ArduCopter-compatible MAVLink vehicle per drone, a pure core: protocol
+//!   services, modes and failsafes, navigation, telemetry, parameters.
+//! - [`fleet`] — the one fleet stepper: the world plus one vehicle per drone, with `handle`,
+//!   `tick` and the lockstep rule as plain functions, time injected. The server, the
+//!   in-process evaluator, the training binding and the tests all drive it.
+//! - [`server`] (feature `server`) — the tokio layer: sockets, clocks, tlog, radio relay.
+//! - [`render`] — the paper's pictures: drawing primitives apart from the figures.
 
-pub mod camera;
-pub mod config;
-pub mod coverage;
-pub mod env;
-pub mod flight;
-pub mod forest;
-pub mod hash;
-pub mod params;
-pub mod radio;
+pub mod fleet;
 pub mod render;
-pub mod reward;
+#[cfg(feature = "server")]
 pub mod server;
-pub mod terrain;
 pub mod vehicle;
 pub mod world;
 
-pub use config::{ConfigError, ScenarioConfig};
-pub use env::{Action, Env, StepResult};
+// The world's modules by their short names inside this crate (the pictures use them).
+#[allow(unused_imports)]
+use world::{camera, config, coverage, env, flight, forest, hash, radio, reward, terrain};
+
 pub use world::World;
+pub use world::config::{ConfigError, ScenarioConfig};
+pub use world::env::{Action, Env, StepResult};

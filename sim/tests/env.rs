@@ -2,9 +2,9 @@
 //! station service, terminal handling, the radio network, and determinism.
 
 use nalgebra::Vector3;
-use reforest_sim::config::{RadioConfig, ScenarioConfig, WorldConfig};
-use reforest_sim::env::{Action, BATTERY_FULL_UNITS, Env, Terminal, Tracks, steer_towards};
-use reforest_sim::reward::{RETURN_REWARD_TOTAL, drop_reward};
+use reforest_sim::world::config::{RadioConfig, ScenarioConfig, WorldConfig};
+use reforest_sim::world::env::{Action, BATTERY_FULL_UNITS, Env, Terminal, Tracks, steer_towards};
+use reforest_sim::world::reward::{RETURN_REWARD_TOTAL, drop_reward};
 use reforest_sim::world::{STATION_SERVICE_RADIUS_M, World};
 
 fn cfg(seed: u64, drones: usize) -> ScenarioConfig {
@@ -264,7 +264,7 @@ fn pattern(step: usize, i: usize) -> Action {
 fn rollout_hash(seed: u64, steps: usize) -> (u64, u64) {
     let mut env = Env::new(cfg(seed, 10)).expect("env");
     let world_hash = env.world().hash();
-    let mut acc = reforest_sim::hash::Fnv1a::default();
+    let mut acc = reforest_sim::world::hash::Fnv1a::default();
     for step in 0..steps {
         let actions: Vec<Action> = (0..10).map(|i| pattern(step, i)).collect();
         env.step(&actions);
@@ -385,7 +385,7 @@ fn tracks_sample_every_drone_on_the_step_grid() {
 
 #[test]
 fn explored_area_is_sampled_every_fifth_step() {
-    use reforest_sim::env::COVERAGE_EVERY_STEPS;
+    use reforest_sim::world::env::COVERAGE_EVERY_STEPS;
     let mut env = Env::new(cfg(5, 1)).expect("env");
     let climb = 12 * COVERAGE_EVERY_STEPS as usize; // up from the pad first, the camera wide
     for step in 0..climb {

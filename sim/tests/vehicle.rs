@@ -7,14 +7,14 @@ use reforest_bridge::dialect::{
 };
 use reforest_bridge::vocab::{self, DropSeed, Setpoint};
 use reforest_bridge::{CopterMode, SimTime};
-use reforest_sim::config::{ScenarioConfig, WorldConfig};
-use reforest_sim::env::{Control, Env};
-use reforest_sim::vehicle::{Outgoing, Vehicle, View};
+use reforest_sim::world::config::{ScenarioConfig, WorldConfig};
+use reforest_sim::fleet::Fleet;
+use reforest_sim::vehicle::{Outgoing, Vehicle};
+use reforest_sim::world::env::Env;
 
-/// One vehicle over a one-drone env, stepped like the server does.
+/// One vehicle over a one-drone env, on the fleet stepper the server drives.
 struct Rig {
-    env: Env,
-    vehicle: Vehicle,
+    fleet: Fleet,
     out: Vec<Outgoing>,
 }
 
@@ -38,24 +38,25 @@ impl Rig {
         cfg.episode.respawn = false;
         let env = Env::new(cfg).expect("env");
         Rig {
-            env,
-            vehicle: Vehicle::new(0, Default::default(), 0),
+            fleet: Fleet::powered_up(env, Default::default(), 0),
             out: Vec::new(),
         }
     }
 
+    fn env(&self) -> &Env {
+        self.fleet.env()
+    }
+
+    fn vehicle(&self) -> &Vehicle {
+        &self.fleet.vehicles()[0]
+    }
+
     fn now(&self) -> SimTime {
-        self.env.time()
+        self.fleet.now()
     }
 
     fn send(&mut self, msg: MavMessage) {
-        let (now, d) = (self.now(), self.env.drones()[0].clone());
-        let view = View {
-            drone: &d,
-            world: self.env.world(),
-            limits: self.env.limits(),
-        };
-        self.vehicle.handle(now, &GCS, &msg, &view, &mut self.out);
+        self.fleet.handle(0, &GCS, &msg, &mut self.out);
     }
 
     /// Sends a command and returns its ACK result.
@@ -72,28 +73,10 @@ impl Rig {
     }
 
     fn step(&mut self) {
-        let (now, d) = (self.now(), self.env.drones()[0].clone());
-        let view = View {
-            drone: &d,
-            world: self.env.world(),
-            limits: self.env.limits(),
-        };
-        let c: Control = self.vehicle.control(now, &view, &mut self.out);
-        let outcome = *self
-            .env
-            .step_controls(&[c])
-            .drones
-            .first()
-            .expect("one drone");
-        let (now, d) = (self.now(), self.env.drones()[0].clone());
-        let frame = self.env.frames()[0];
-        let view = View {
-            drone: &d,
-            world: self.env.world(),
-            limits: self.env.limits(),
-        };
-        self.vehicle
-            .report(now, &view, &outcome, &frame, &mut self.out);
+        let mut events = Vec::new();
+        let out = &mut self.out;
+        self.fleet.step(&mut events, |_, _, e| out.append(e));
+        self.fleet.report(0, &mut self.out);
     }
 
     fn steps(&mut self, n: usize) {
@@ -103,7 +86,7 @@ impl Rig {
     }
 
     fn agl(&self) -> f64 {
-        self.env.drones()[0].agl_m
+        self.env().drones()[0].agl_m
     }
 
     fn heartbeat(&mut self) {
@@ -147,7 +130,7 @@ impl Rig {
             self.heartbeat();
             self.step();
             if (self.agl() - f64::from(alt)).abs() < 0.25
-                && self.env.drones()[0].flight.vel_enu_m_s.norm() < 0.2
+                && self.env().drones()[0].flight.vel_enu_m_s.norm() < 0.2
             {
                 return;
             }
@@ -206,8 +189,8 @@ fn takeoff_is_refused_unless_armed_landed_and_guided() {
 fn body_velocity_setpoint_flies_forward_and_times_out_into_a_hold() {
     let mut r = Rig::new();
     r.airborne(15.0);
-    let start = r.env.drones()[0].flight.pos_enu_m;
-    let heading = r.env.drones()[0].flight.heading_enu();
+    let start = r.env().drones()[0].flight.pos_enu_m;
+    let heading = r.env().drones()[0].flight.heading_enu();
     for _ in 0..30 {
         r.heartbeat();
         let ms = r.now().as_boot_millis();
@@ -221,7 +204,7 @@ fn body_velocity_setpoint_flies_forward_and_times_out_into_a_hold() {
         );
         r.step();
     }
-    let moved = r.env.drones()[0].flight.pos_enu_m - start;
+    let moved = r.env().drones()[0].flight.pos_enu_m - start;
     let along = moved.dot(&heading);
     assert!(
         along > 8.0 && along < 15.0,
@@ -236,18 +219,18 @@ fn body_velocity_setpoint_flies_forward_and_times_out_into_a_hold() {
         r.heartbeat();
         r.step();
     }
-    let p1 = r.env.drones()[0].flight.pos_enu_m;
+    let p1 = r.env().drones()[0].flight.pos_enu_m;
     for _ in 0..30 {
         r.heartbeat();
         r.step();
     }
-    let p2 = r.env.drones()[0].flight.pos_enu_m;
+    let p2 = r.env().drones()[0].flight.pos_enu_m;
     assert!(
         (p2 - p1).norm() < 0.3,
         "holding: moved {}",
         (p2 - p1).norm()
     );
-    assert_eq!(r.vehicle.mode(), CopterMode::Guided);
+    assert_eq!(r.vehicle().mode(), CopterMode::Guided);
 }
 
 #[test]
@@ -265,13 +248,13 @@ fn gripper_drops_once_then_fails() {
     );
     r.out.clear();
     r.step();
-    assert!(!r.env.drones()[0].has_seed);
+    assert!(!r.env().drones()[0].has_seed);
     assert!(
         r.texts().iter().any(|t| t == "Seed released"),
         "{:?}",
         r.texts()
     );
-    assert_eq!(r.env.counters()[0].drops, 1);
+    assert_eq!(r.env().counters()[0].drops, 1);
     assert_eq!(
         r.command(DropSeed.to_message(1)),
         MavResult::MAV_RESULT_FAILED,
@@ -336,8 +319,8 @@ fn rtl_flies_home_lands_and_disarms() {
         );
         r.step();
     }
-    let home = r.env.world().station.pos_enu_m;
-    assert!((r.env.drones()[0].flight.pos_enu_m.xy() - home.xy()).norm() > 30.0);
+    let home = r.env().world().station.pos_enu_m;
+    assert!((r.env().drones()[0].flight.pos_enu_m.xy() - home.xy()).norm() > 30.0);
     assert_eq!(
         r.command(vocab::command(
             1,
@@ -347,14 +330,14 @@ fn rtl_flies_home_lands_and_disarms() {
         MavResult::MAV_RESULT_ACCEPTED
     );
     r.steps(900);
-    let d = &r.env.drones()[0];
+    let d = &r.env().drones()[0];
     assert!(d.flight.landed, "landed");
     assert!(
         (d.flight.pos_enu_m.xy() - home.xy()).norm() < 3.0,
         "at the station"
     );
-    assert!(!r.vehicle.armed(), "disarmed after landing");
-    assert_eq!(r.env.counters()[0].crashes, 0);
+    assert!(!r.vehicle().armed(), "disarmed after landing");
+    assert_eq!(r.env().counters()[0].crashes, 0);
 }
 
 #[test]
@@ -365,7 +348,7 @@ fn lost_controller_heartbeat_triggers_rtl() {
     r.out.clear();
     // FS_GCS_TIMEOUT is 5 s: 60 steps without a heartbeat.
     r.steps(60);
-    assert_eq!(r.vehicle.mode(), CopterMode::Rtl);
+    assert_eq!(r.vehicle().mode(), CopterMode::Rtl);
     assert!(
         r.texts().iter().any(|t| t.contains("GCS Failsafe")),
         "{:?}",
@@ -386,7 +369,7 @@ fn parameters_list_set_and_take_effect() {
         .iter()
         .filter(|o| matches!(o.msg, MavMessage::PARAM_VALUE(_)))
         .count();
-    assert_eq!(n, r.vehicle.params().all().len());
+    assert_eq!(n, r.vehicle().params().all().len());
     // GUID_TIMEOUT = 1 s: the hold starts after 1 s, not 3.
     r.send(MavMessage::PARAM_SET(PARAM_SET_DATA {
         param_value: 1.0,
@@ -395,7 +378,7 @@ fn parameters_list_set_and_take_effect() {
         param_id: "GUID_TIMEOUT".into(),
         ..Default::default()
     }));
-    assert_eq!(r.vehicle.params().get("GUID_TIMEOUT"), 1.0);
+    assert_eq!(r.vehicle().params().get("GUID_TIMEOUT"), 1.0);
     r.send(MavMessage::PARAM_SET(PARAM_SET_DATA {
         param_value: 0.0,
         target_system: 1,
@@ -415,12 +398,12 @@ fn parameters_list_set_and_take_effect() {
         param_id: "SYSID_THISMAV".into(),
         ..Default::default()
     }));
-    assert_eq!(r.vehicle.sysid(), 9);
+    assert_eq!(r.vehicle().sysid(), 9);
     assert!(
-        !r.vehicle.accepts(&vocab::arm(1, true)),
+        !r.vehicle().accepts(&vocab::arm(1, true)),
         "no longer system 1"
     );
-    assert!(r.vehicle.accepts(&vocab::arm(9, true)));
+    assert!(r.vehicle().accepts(&vocab::arm(9, true)));
     r.out.clear();
     r.send(MavMessage::MISSION_REQUEST_LIST(
         MISSION_REQUEST_LIST_DATA {
@@ -498,7 +481,7 @@ fn legacy_and_request_messages_are_served() {
         base_mode: MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
     });
     assert_eq!(r.command(set_mode), MavResult::MAV_RESULT_ACCEPTED);
-    assert_eq!(r.vehicle.mode(), CopterMode::Loiter);
+    assert_eq!(r.vehicle().mode(), CopterMode::Loiter);
     // REQUEST_MESSAGE for AUTOPILOT_VERSION: accepted, then sent once.
     let req = vocab::command(
         1,
@@ -571,7 +554,7 @@ fn earth_frame_velocity_and_position_targets_fly_where_they_say() {
     let mut r = Rig::new();
     r.airborne(12.0);
     // LOCAL_NED velocity 4 m/s east, 2 s: whatever the heading, it goes east.
-    let start = r.env.drones()[0].flight.pos_enu_m;
+    let start = r.env().drones()[0].flight.pos_enu_m;
     for _ in 0..20 {
         r.heartbeat();
         r.send(MavMessage::SET_POSITION_TARGET_LOCAL_NED(
@@ -586,13 +569,13 @@ fn earth_frame_velocity_and_position_targets_fly_where_they_say() {
         ));
         r.step();
     }
-    let d = r.env.drones()[0].flight.pos_enu_m - start;
+    let d = r.env().drones()[0].flight.pos_enu_m - start;
     assert!(
         d.x > 4.0 && d.y.abs() < 1.0,
         "east {} north {} ({:?})",
         d.x,
         d.y,
-        r.vehicle.stats
+        r.vehicle().stats
     );
     // Out-of-range velocity is clamped to the flight envelope, never passed through.
     for _ in 0..40 {
@@ -607,11 +590,11 @@ fn earth_frame_velocity_and_position_targets_fly_where_they_say() {
         );
         r.step();
     }
-    let v = r.env.drones()[0].flight.vel_enu_m_s.xy().norm();
+    let v = r.env().drones()[0].flight.vel_enu_m_s.xy().norm();
     assert!(v <= 10.2, "speed {v}");
     // BODY_OFFSET_NED position: 20 m ahead.
-    let here = r.env.drones()[0].flight.pos_enu_m;
-    let ahead = r.env.drones()[0].flight.heading_enu() * 20.0;
+    let here = r.env().drones()[0].flight.pos_enu_m;
+    let ahead = r.env().drones()[0].flight.heading_enu() * 20.0;
     r.send(MavMessage::SET_POSITION_TARGET_LOCAL_NED(
         SET_POSITION_TARGET_LOCAL_NED_DATA {
             x: 20.0,
@@ -627,7 +610,7 @@ fn earth_frame_velocity_and_position_targets_fly_where_they_say() {
         r.heartbeat();
         r.step();
     }
-    let miss = (r.env.drones()[0].flight.pos_enu_m - (here + ahead))
+    let miss = (r.env().drones()[0].flight.pos_enu_m - (here + ahead))
         .xy()
         .norm();
     assert!(
@@ -641,18 +624,18 @@ fn low_battery_rtl_and_depletion_emergency() {
     let mut r = Rig::new();
     r.airborne(10.0);
     // 18 % left: below BATT_LOW_MAH (800 of 4000 mAh): RTL.
-    r.env.drone_mut(0).battery_units = 360;
+    r.fleet.env_mut().drone_mut(0).battery_units = 360;
     r.out.clear();
     r.heartbeat();
     r.step();
-    assert_eq!(r.vehicle.mode(), CopterMode::Rtl);
+    assert_eq!(r.vehicle().mode(), CopterMode::Rtl);
     assert!(
         r.texts().iter().any(|t| t == "Battery low"),
         "{:?}",
         r.texts()
     );
     // Flat: the world forces it down, the vehicle reports an emergency and disarms.
-    r.env.drone_mut(0).battery_units = 1;
+    r.fleet.env_mut().drone_mut(0).battery_units = 1;
     r.out.clear();
     r.heartbeat();
     r.steps(3);
@@ -670,7 +653,7 @@ fn low_battery_rtl_and_depletion_emergency() {
         status,
         Some(reforest_bridge::dialect::MavState::MAV_STATE_EMERGENCY)
     );
-    assert!(!r.vehicle.armed());
+    assert!(!r.vehicle().armed());
     assert_eq!(
         r.command(vocab::arm(1, true)),
         MavResult::MAV_RESULT_FAILED,

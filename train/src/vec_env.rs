@@ -20,10 +20,12 @@ use reforest_agent::observation::{Observation, ObservationBuilder, VECTOR_LEN};
 use reforest_bridge::Telemetry;
 use reforest_bridge::image::IMAGE_BYTES;
 use reforest_bridge::mavlink::MavHeader;
+use reforest_bridge::vocab::normalised;
 use reforest_sim::ConfigError;
-use reforest_sim::config::{ScenarioConfig, WorldConfig};
-use reforest_sim::env::{Action, DroneStep, Env};
-use reforest_sim::vehicle::{Outgoing, Vehicle, View};
+use reforest_sim::world::config::{ScenarioConfig, WorldConfig};
+use reforest_sim::fleet::Fleet;
+use reforest_sim::vehicle::{Outgoing, Vehicle};
+use reforest_sim::world::env::{Action, Env};
 use reforest_sim::world::World;
 
 /// What to train on.
@@ -59,8 +61,8 @@ impl Default for VecEnvConfig {
 /// One world and, per drone, the vehicle that reports it and the agent's view of it.
 #[derive(Debug)]
 struct Slot {
-    env: Env,
-    vehicles: Vec<Vehicle>,
+    /// The world and its vehicles (actions go straight to the world; the vehicles report).
+    fleet: Fleet,
     telemetry: Vec<Telemetry>,
     builders: Vec<ObservationBuilder>,
     episodes: u64,
@@ -113,12 +115,11 @@ impl Slot {
         let n = cfg.drones;
         let decision_ms = (env.config().drones.decision_dt_s * 1000.0).round() as u64;
         Ok(Slot {
-            vehicles: vehicles(n, decision_ms),
+            fleet: Fleet::new(env, vehicles(n, decision_ms)),
             telemetry: (0..n)
                 .map(|i| Telemetry::new(u8::try_from(i + 1).unwrap_or(u8::MAX)))
                 .collect(),
             builders: vec![ObservationBuilder::new(); n],
-            env,
             episodes: 0,
             next: None,
         })
@@ -130,21 +131,21 @@ impl Slot {
         match self.next.take() {
             Some(p) if (p.cfg.seed, p.cfg.difficulty) == (seed, difficulty) => {
                 let world = p.world.join().expect("world generation panicked");
-                self.env.reset_with(p.cfg, Arc::new(world));
+                self.fleet.env_mut().reset_with(p.cfg, Arc::new(world));
             }
-            _ => self.env.reset(seed, difficulty)?,
+            _ => self.fleet.env_mut().reset(seed, difficulty)?,
         }
         if next_seed != seed {
-            let cfg = self.env.world_config_for(next_seed, difficulty)?;
+            let cfg = self.fleet.env().world_config_for(next_seed, difficulty)?;
             let of = cfg.clone();
             self.next = Some(Prefetch {
                 cfg,
                 world: std::thread::spawn(move || World::generate(&of)),
             });
         }
-        let n = self.vehicles.len();
-        let decision_ms = (self.env.config().drones.decision_dt_s * 1000.0).round() as u64;
-        self.vehicles = vehicles(n, decision_ms);
+        let n = self.fleet.vehicles().len();
+        let decision_ms = (self.fleet.env().config().drones.decision_dt_s * 1000.0).round() as u64;
+        self.fleet.replace_vehicles(vehicles(n, decision_ms));
         for (i, t) in self.telemetry.iter_mut().enumerate() {
             *t = Telemetry::new(u8::try_from(i + 1).unwrap_or(u8::MAX));
         }
@@ -153,24 +154,12 @@ impl Slot {
         Ok(())
     }
 
-    /// Drone `i`'s vehicle reports the step; the agent's telemetry takes the messages; the
-    /// agent's builder makes the observation.
-    fn observe(
-        &mut self,
-        i: usize,
-        outcome: &DroneStep,
-        out: &mut Vec<Outgoing>,
-        inbox: &mut Vec<[f32; 3]>,
-    ) -> Observation {
-        let now = self.env.time();
-        let view = View {
-            drone: &self.env.drones()[i],
-            world: self.env.world(),
-            limits: self.env.limits(),
-        };
+    /// Drone `i`'s vehicle reports the last step; the agent's telemetry takes the messages;
+    /// the agent's builder makes the observation.
+    fn observe(&mut self, i: usize, out: &mut Vec<Outgoing>, inbox: &mut Vec<[f32; 3]>) -> Observation {
         out.clear();
-        self.vehicles[i].report(now, &view, outcome, &self.env.frames()[i], out);
-        let sysid = u32::from(self.vehicles[i].sysid());
+        self.fleet.report(i, out);
+        let sysid = u32::from(self.fleet.vehicles()[i].sysid());
         for o in out.drain(..) {
             let header = MavHeader {
                 system_id: sysid,
@@ -180,7 +169,7 @@ impl Slot {
             self.telemetry[i].apply(&header, &o.msg);
         }
         inbox.clear();
-        inbox.extend(self.env.inboxes()[i].iter().map(|m| {
+        inbox.extend(self.fleet.env().inboxes()[i].iter().map(|m| {
             let l = m.location_enu_m;
             [l.x as f32, l.y as f32, l.z as f32]
         }));
@@ -231,12 +220,12 @@ impl VecEnv {
 
     /// The seed world `w` currently flies.
     pub fn seed_of(&self, w: usize) -> u64 {
-        self.slots[w].env.world().seed
+        self.slots[w].fleet.env().world().seed
     }
 
     /// Every world's counters (the paper's metrics), world by world.
-    pub fn counters(&self) -> Vec<&[reforest_sim::env::DroneCounters]> {
-        self.slots.iter().map(|s| s.env.counters()).collect()
+    pub fn counters(&self) -> Vec<&[reforest_sim::world::env::DroneCounters]> {
+        self.slots.iter().map(|s| s.fleet.env().counters()).collect()
     }
 
     fn seed_for(&self, w: usize, episode: u64) -> u64 {
@@ -260,8 +249,7 @@ impl VecEnv {
             self.restart_slot(w)?;
             for i in 0..self.cfg.drones {
                 let k = w * self.cfg.drones + i;
-                let o =
-                    self.slots[w].observe(i, &DroneStep::default(), &mut self.out, &mut self.inbox);
+                let o = self.slots[w].observe(i, &mut self.out, &mut self.inbox);
                 write_obs(&o, k, camera, vector);
             }
         }
@@ -299,27 +287,22 @@ impl VecEnv {
         for w in 0..self.slots.len() {
             for i in 0..d {
                 let k = w * d + i;
-                let c = |j: usize| {
-                    let v = continuous[3 * k + j];
-                    if v.is_finite() {
-                        v.clamp(-1.0, 1.0)
-                    } else {
-                        0.0
-                    }
-                };
+                let [forward, yaw, climb] = normalised([
+                    continuous[3 * k],
+                    continuous[3 * k + 1],
+                    continuous[3 * k + 2],
+                ]);
                 self.actions[i] = Action {
-                    forward: c(0),
-                    yaw: c(1),
-                    climb: c(2),
+                    forward,
+                    yaw,
+                    climb,
                     drop_seed: discrete[2 * k] == 1,
                     save_location: discrete[2 * k + 1] == 1,
                 };
             }
             let slot = &mut self.slots[w];
-            let (outcomes, episode_done) = {
-                let r = slot.env.step(&self.actions);
-                (r.drones.to_vec(), r.episode_done)
-            };
+            let outcomes = slot.fleet.step_direct(&self.actions).to_vec();
+            let episode_done = slot.fleet.env().episode_done();
             for (i, outcome) in outcomes.iter().enumerate() {
                 let k = w * d + i;
                 reward[k] = outcome.reward as f32;
@@ -333,17 +316,12 @@ impl VecEnv {
             if episode_done {
                 self.restart_slot(w)?;
                 for i in 0..d {
-                    let o = self.slots[w].observe(
-                        i,
-                        &DroneStep::default(),
-                        &mut self.out,
-                        &mut self.inbox,
-                    );
+                    let o = self.slots[w].observe(i, &mut self.out, &mut self.inbox);
                     write_obs(&o, w * d + i, camera, vector);
                 }
             } else {
-                for (i, outcome) in outcomes.iter().enumerate() {
-                    let o = self.slots[w].observe(i, outcome, &mut self.out, &mut self.inbox);
+                for i in 0..d {
+                    let o = self.slots[w].observe(i, &mut self.out, &mut self.inbox);
                     write_obs(&o, w * d + i, camera, vector);
                 }
             }

@@ -15,8 +15,8 @@ use noise::{Fbm, MultiFractal, NoiseFn, Perlin};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::hash::sub_seed;
-use crate::terrain::{HALF_MAP_M, Terrain};
+use crate::world::hash::sub_seed;
+use crate::world::terrain::{HALF_MAP_M, Terrain};
 
 /// Steeper ground than this is bare rock, degrees.
 pub const FERTILE_MAX_SLOPE_DEG: f64 = 22.0;

@@ -6,7 +6,7 @@
 
 use noise::{Fbm, MultiFractal, NoiseFn, Perlin};
 
-use crate::hash::sub_seed;
+use crate::world::hash::sub_seed;
 
 /// Side of the square map, metres.
 pub const MAP_SIZE_M: f64 = 1200.0;

@@ -1,13 +1,41 @@
-//! The static world of one scenario: terrain, ground cover, forest, drone station, and the
-//! camera's precomputed texture. Generated once per `(seed, difficulty)`, then shared.
+//! The pure world core: everything the paper's world is, with no I/O, no clock and no async
+//! runtime (this is what the Python training module links).
+//!
+//! - [`config`] — [`ScenarioConfig`](config::ScenarioConfig): TOML with defaults, validated
+//!   with errors naming field, value and range.
+//! - [`terrain`] — fractal-noise height field, difficulty relief and valley, bilinear queries.
+//! - [`forest`] — fertility mask, tree placement, nearest-tree spatial index.
+//! - this module — one generated [`World`]: terrain, ground cover, trees, station, camera
+//!   texture.
+//! - [`reward`] — the reward terms as pure functions.
+//! - [`flight`] — multirotor point mass under a cascaded PID layer, ground and fence contact.
+//! - [`camera`] — the 16 x 16 downward camera over a precomputed mip pyramid.
+//! - [`coverage`] — which ground the cameras have seen.
+//! - [`radio`] — the radio medium (k-nearest neighbours, loss, latency).
+//! - [`env`](mod@env) — [`Env`](env::Env): reset and step N drones, counters, terminal events.
+//! - [`hash`] — fixed FNV-1a fingerprints and seed streams.
+//!
+//! The static world of one scenario (terrain, ground cover, forest, drone station, and the
+//! camera's precomputed texture) is generated once per `(seed, difficulty)`, then shared.
+
+pub mod camera;
+pub mod config;
+pub mod coverage;
+pub mod env;
+pub mod flight;
+pub mod forest;
+pub mod hash;
+pub mod radio;
+pub mod reward;
+pub mod terrain;
 
 use nalgebra::Vector3;
 
-use crate::camera::GroundTexture;
-use crate::config::WorldConfig;
-use crate::forest::{self, Ground, TreeIndex};
-use crate::hash::Fnv1a;
-use crate::terrain::Terrain;
+use crate::world::camera::GroundTexture;
+use crate::world::config::WorldConfig;
+use crate::world::forest::{Ground, TreeIndex};
+use crate::world::hash::Fnv1a;
+use crate::world::terrain::Terrain;
 
 /// Horizontal radius of the station pad within which a drone is serviced, metres.
 pub const STATION_SERVICE_RADIUS_M: f64 = 10.0;
@@ -72,11 +100,11 @@ impl World {
     pub fn ground_at(&self, x_m: f64, y_m: f64) -> Ground {
         let t = &self.terrain;
         let n = t.samples_per_side();
-        let ix = (((x_m + crate::terrain::HALF_MAP_M) / t.cell_m())
+        let ix = (((x_m + crate::world::terrain::HALF_MAP_M) / t.cell_m())
             .round()
             .max(0.0) as usize)
             .min(n - 1);
-        let iy = (((y_m + crate::terrain::HALF_MAP_M) / t.cell_m())
+        let iy = (((y_m + crate::world::terrain::HALF_MAP_M) / t.cell_m())
             .round()
             .max(0.0) as usize)
             .min(n - 1);
@@ -85,10 +113,10 @@ impl World {
 
     /// Reforestation value of dropping a seed at `(x, y)`: `f(d)` of the nearest tree.
     pub fn reforestation_value_at(&self, x_m: f64, y_m: f64) -> f64 {
-        crate::reward::reforestation_value(self.trees.nearest_within_m(
+        crate::world::reward::reforestation_value(self.trees.nearest_within_m(
             x_m,
             y_m,
-            crate::reward::VALUE_FAR_M,
+            crate::world::reward::VALUE_FAR_M,
         ))
     }
 
@@ -120,8 +148,8 @@ fn paint_canopy(terrain: &Terrain, ground: &mut [Ground], trees: &[[f64; 2]]) {
     let r = forest::CANOPY_RADIUS_M;
     let reach = (r / cell).ceil() as i64;
     for p in trees {
-        let cx = ((p[0] + crate::terrain::HALF_MAP_M) / cell).round() as i64;
-        let cy = ((p[1] + crate::terrain::HALF_MAP_M) / cell).round() as i64;
+        let cx = ((p[0] + crate::world::terrain::HALF_MAP_M) / cell).round() as i64;
+        let cy = ((p[1] + crate::world::terrain::HALF_MAP_M) / cell).round() as i64;
         for iy in (cy - reach).max(0)..=(cy + reach).min(n - 1) {
             for ix in (cx - reach).max(0)..=(cx + reach).min(n - 1) {
                 let (x, y) = terrain.vertex_pos_m(ix as usize, iy as usize);

@@ -3,13 +3,13 @@
 //! The map is cut into square cells of [`COVERAGE_CELL_M`]. A cell counts as explored once
 //! its centre has lain inside some drone's camera footprint (the square of ground the
 //! downward camera sees, turned with the drone's yaw). The env samples the footprints every
-//! [`crate::env::COVERAGE_EVERY_STEPS`] decision steps. Off-map ground is never counted.
+//! [`crate::world::env::COVERAGE_EVERY_STEPS`] decision steps. Off-map ground is never counted.
 //! The count only grows within an episode.
 
 use nalgebra::Vector3;
 
-use crate::camera::footprint_half_width_m;
-use crate::terrain::{HALF_MAP_M, MAP_SIZE_M};
+use crate::world::camera::footprint_half_width_m;
+use crate::world::terrain::{HALF_MAP_M, MAP_SIZE_M};
 
 /// Side of one coverage cell, m.
 pub const COVERAGE_CELL_M: f64 = 10.0;

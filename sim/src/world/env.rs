@@ -9,16 +9,17 @@
 use std::sync::Arc;
 
 use nalgebra::Vector3;
+use reforest_bridge::geo::wrap_pi;
 use reforest_bridge::SimTime;
 use reforest_bridge::time::SimDuration;
 
-use crate::camera::{CAMERA_PX, Frame};
-use crate::config::{ConfigError, ScenarioConfig, WorldConfig};
-use crate::coverage::Coverage;
-use crate::flight::{self, Command, FlightLimits, FlightOutcome, FlightState};
-use crate::hash::{Fnv1a, sub_seed};
-use crate::radio::{Message, RadioMedium};
-use crate::reward::{DropReward, ReturnTracker, drop_reward};
+use crate::world::camera::{CAMERA_PX, Frame};
+use crate::world::config::{ConfigError, ScenarioConfig, WorldConfig};
+use crate::world::coverage::Coverage;
+use crate::world::flight::{self, Command, FlightLimits, FlightOutcome, FlightState};
+use crate::world::hash::{Fnv1a, sub_seed};
+use crate::world::radio::{Message, RadioMedium};
+use crate::world::reward::{DropReward, ReturnTracker, drop_reward};
 use crate::world::{STATION_SERVICE_MAX_AGL_M, STATION_SERVICE_RADIUS_M, World};
 
 /// Battery charge in integer units so that lifetimes are exact: full = 2000 units, a step
@@ -372,7 +373,7 @@ impl Env {
     /// Drone `i` as it spawns: landed on the pad ring, facing outward.
     fn spawn(&self, i: usize) -> Drone {
         let n = self.cfg.drones.count.max(1);
-        let angle = flight::wrap_pi(std::f64::consts::TAU * i as f64 / n as f64);
+        let angle = wrap_pi(std::f64::consts::TAU * i as f64 / n as f64);
         let (s, c) = libm::sincos(angle);
         let st = self.world.station.pos_enu_m;
         let (x, y) = (st.x + SPAWN_RING_M * s, st.y + SPAWN_RING_M * c);
@@ -465,7 +466,7 @@ impl Env {
         self.time += self.dt;
         StepResult {
             step: self.step,
-            episode_done: self.step >= self.cfg.episode.steps,
+            episode_done: self.episode_done(),
             drones: &self.outputs,
             frames: &self.frames,
             inboxes: &self.inboxes,
@@ -665,6 +666,11 @@ impl Env {
         &self.drops
     }
 
+    /// Whether the episode has run its length (the step just taken was its last).
+    pub fn episode_done(&self) -> bool {
+        self.step >= self.cfg.episode.steps
+    }
+
     /// Decision steps taken since the last reset.
     pub fn step_count(&self) -> u64 {
         self.step
@@ -729,7 +735,7 @@ pub fn steer_towards(drone: &Drone, target_enu_m: Vector3<f64>, cruise_agl_m: f6
     let dist = to.norm();
     // NED yaw of the bearing to the target: atan2(east, north).
     let bearing = libm::atan2(to.x, to.y);
-    let err = flight::wrap_pi(bearing - f.yaw_rad);
+    let err = wrap_pi(bearing - f.yaw_rad);
     let yaw = (err / 0.3).clamp(-1.0, 1.0);
     let facing = libm::cos(err).max(0.0);
     let forward = if drone.agl_m > 0.5 * cruise_agl_m {

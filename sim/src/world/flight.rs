@@ -21,8 +21,10 @@
 //! overshoots by less than 2%; climb steps overshoot by less than 2%.
 
 use nalgebra::Vector3;
+use reforest_bridge::geo::{body_to_enu, heading_enu, wrap_pi};
+use reforest_bridge::vocab::normalised;
 
-use crate::terrain::{HALF_MAP_M, Terrain};
+use crate::world::terrain::{HALF_MAP_M, Terrain};
 
 /// Standard gravity, m/s^2.
 pub const GRAVITY_M_S2: f64 = 9.80665;
@@ -77,7 +79,7 @@ pub struct FlightLimits {
 
 impl FlightLimits {
     /// From the scenario's drone config.
-    pub fn from_config(d: &crate::config::DroneConfig) -> Self {
+    pub fn from_config(d: &crate::world::config::DroneConfig) -> Self {
         FlightLimits {
             max_forward_m_s: d.max_forward_m_s,
             max_yaw_rate_rad_s: d.max_yaw_rate_deg_s.to_radians(),
@@ -87,33 +89,82 @@ impl FlightLimits {
         }
     }
 
-    /// Physical setpoint of a normalised command (each axis clamped to -1..1, NaN = 0).
+    /// Physical setpoint of a normalised command (each axis clamped to -1..1, NaN = 0, by
+    /// [`reforest_bridge::vocab::normalised`]).
     pub fn command(&self, forward: f32, yaw: f32, climb: f32) -> Command {
-        let norm = |v: f32| {
-            if v.is_finite() {
-                f64::from(v).clamp(-1.0, 1.0)
-            } else {
-                0.0
-            }
-        };
+        let [forward, yaw, climb] = normalised([forward, yaw, climb]).map(f64::from);
         Command {
-            right_m_s: 0.0,
-            forward_m_s: norm(forward) * self.max_forward_m_s,
-            yaw_rate_rad_s: norm(yaw) * self.max_yaw_rate_rad_s,
-            climb_m_s: norm(climb) * self.max_climb_m_s,
+            horizontal: Horizontal::Body {
+                forward_m_s: forward * self.max_forward_m_s,
+                right_m_s: 0.0,
+            },
+            yaw_rate_rad_s: yaw * self.max_yaw_rate_rad_s,
+            climb_m_s: climb * self.max_climb_m_s,
         }
     }
 }
 
-/// The paper's command in physical units: body-forward speed, yaw rate (clockwise seen from
-/// above, i.e. NED), climb rate.
+/// The horizontal velocity setpoint, in the frame it was given in: the paper's command and a
+/// GUIDED body-frame velocity are body-frame (rotated into the earth frame by the yaw at the
+/// start of the step, as ArduPilot does on receipt); the autopilot's own modes (holds,
+/// take-off, RTL, LAND) and earth-frame setpoints are earth-frame, with no round trip.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Horizontal {
+    /// Body frame, m/s.
+    Body {
+        /// Forward (negative = backward).
+        forward_m_s: f64,
+        /// Rightward: never part of the paper's command (always 0 there).
+        right_m_s: f64,
+    },
+    /// Earth frame, m/s.
+    Earth {
+        /// East.
+        east_m_s: f64,
+        /// North.
+        north_m_s: f64,
+    },
+}
+
+impl Default for Horizontal {
+    fn default() -> Self {
+        Horizontal::Body {
+            forward_m_s: 0.0,
+            right_m_s: 0.0,
+        }
+    }
+}
+
+impl Horizontal {
+    /// A body-frame forward speed, m/s.
+    pub fn forward(forward_m_s: f64) -> Horizontal {
+        Horizontal::Body {
+            forward_m_s,
+            right_m_s: 0.0,
+        }
+    }
+
+    /// In the earth frame, ENU (east, north), for a drone with NED yaw `yaw_rad`.
+    pub fn to_enu(self, yaw_rad: f64) -> (f64, f64) {
+        match self {
+            Horizontal::Body {
+                forward_m_s,
+                right_m_s,
+            } => body_to_enu(yaw_rad, forward_m_s, right_m_s),
+            Horizontal::Earth {
+                east_m_s,
+                north_m_s,
+            } => (east_m_s, north_m_s),
+        }
+    }
+}
+
+/// A command in physical units: horizontal velocity, yaw rate (clockwise seen from above,
+/// i.e. NED), climb rate.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Command {
-    /// Body-frame forward speed, m/s (negative = backward).
-    pub forward_m_s: f64,
-    /// Body-frame rightward speed, m/s: never part of the paper's command (always 0 there),
-    /// used by the autopilot's own position-holding modes and earth-frame setpoints.
-    pub right_m_s: f64,
+    /// Horizontal velocity, body or earth frame.
+    pub horizontal: Horizontal,
     /// Yaw rate, rad/s, positive turns right.
     pub yaw_rate_rad_s: f64,
     /// Climb rate, m/s, positive up.
@@ -155,8 +206,8 @@ impl FlightState {
 
     /// Forward unit vector, ENU, horizontal.
     pub fn heading_enu(&self) -> Vector3<f64> {
-        let (s, c) = libm::sincos(self.yaw_rad);
-        Vector3::new(s, c, 0.0)
+        let (e, n) = heading_enu(self.yaw_rad);
+        Vector3::new(e, n, 0.0)
     }
 }
 
@@ -178,19 +229,6 @@ pub struct FlightOutcome {
 #[inline]
 fn lag(dt: f64, tau: f64) -> f64 {
     dt / (tau + dt)
-}
-
-/// Wraps an angle to (-pi, pi].
-#[inline]
-pub fn wrap_pi(a: f64) -> f64 {
-    use std::f64::consts::{PI, TAU};
-    if a > PI {
-        a - TAU
-    } else if a <= -PI {
-        a + TAU
-    } else {
-        a
-    }
 }
 
 /// Flies one decision step: `substeps` physics steps of `dt_s` each under `cmd`.
@@ -285,8 +323,9 @@ impl FlightStep {
         substeps: u32,
         dt_s: f64,
     ) -> Self {
-        // Body-forward rotated into the earth frame once, as ArduPilot does on receipt.
-        let (sin_y, cos_y) = libm::sincos(state.yaw_rad);
+        // A body-frame setpoint is rotated into the earth frame once, as ArduPilot does on
+        // receipt.
+        let (sp_east, sp_north) = cmd.horizontal.to_enu(state.yaw_rad);
         let ground_m = terrain.height_at(state.pos_enu_m.x, state.pos_enu_m.y);
         // Ground contact is impossible this step if the drone cannot close the gap: it moves
         // at most (|v| + a_max t) t, and the ground rises at most sqrt(2) max_gradient per
@@ -299,12 +338,7 @@ impl FlightStep {
         let contact_possible = state.landed
             || state.pos_enu_m.z - ground_m <= 1.0 + reach_m * (1.0 + 1.5 * terrain.max_gradient());
         FlightStep {
-            // Forward is (sin, cos) in ENU for a NED yaw, right is (cos, -sin).
-            sp: Vector3::new(
-                sin_y * cmd.forward_m_s + cos_y * cmd.right_m_s,
-                cos_y * cmd.forward_m_s - sin_y * cmd.right_m_s,
-                cmd.climb_m_s,
-            ),
+            sp: Vector3::new(sp_east, sp_north, cmd.climb_m_s),
             yaw_rate_sp: cmd.yaw_rate_rad_s,
             climb_sp: cmd.climb_m_s,
             dt_s,
@@ -450,7 +484,7 @@ impl FlightStep {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::DroneConfig;
+    use crate::world::config::DroneConfig;
 
     fn flat() -> Terrain {
         // Difficulty 1 at a coarse grid: 10 m of gentle relief; tests fly high above it.
@@ -496,7 +530,7 @@ mod tests {
         let t = flat();
         let mut s = airborne(&t, 50.0);
         let cmd = Command {
-            forward_m_s: 10.0,
+            horizontal: Horizontal::forward(10.0),
             ..Default::default()
         };
         let v = run(&mut s, &t, cmd, 100, |s| s.vel_enu_m_s.y);
@@ -714,8 +748,7 @@ mod tests {
         assert_eq!(
             c,
             Command {
-                forward_m_s: 0.0,
-                right_m_s: 0.0,
+                horizontal: Horizontal::forward(0.0),
                 yaw_rate_rad_s: 0.0,
                 climb_m_s: -5.0
             }

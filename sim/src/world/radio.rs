@@ -13,7 +13,7 @@ use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::config::RadioConfig;
+use crate::world::config::RadioConfig;
 
 /// One delivered message.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -28,11 +28,11 @@ pub struct Message {
     pub location_enu_m: Vector3<f64>,
 }
 
-/// Most neighbours one drone can hear in a step (the paper: 3).
-pub const MAX_NEIGHBOURS: usize = 16;
+pub use reforest_bridge::medium::MAX_NEIGHBOURS;
 
 /// The up-to-`k` nearest drones to drone `me` within `range_m`, nearest first, written to
-/// `out` (cleared first); `k` is capped at [`MAX_NEIGHBOURS`]. Pure: positions in, indices out.
+/// `out` (cleared first): [`reforest_bridge::medium::nearest`], the one network rule the
+/// agents' mesh applies too, with drone indices as keys.
 pub fn nearest_neighbours(
     positions: &[Vector3<f64>],
     me: usize,
@@ -40,36 +40,13 @@ pub fn nearest_neighbours(
     k: usize,
     out: &mut Vec<usize>,
 ) {
-    out.clear();
-    let k = k.min(MAX_NEIGHBOURS);
-    if k == 0 {
-        return;
-    }
     let p = positions[me];
-    let range2 = range_m * range_m;
-    // Insertion into a short sorted list on the stack: k is tiny, N may be large.
-    let mut best = [(0.0f64, 0usize); MAX_NEIGHBOURS];
-    let mut len = 0;
-    for (j, q) in positions.iter().enumerate() {
-        if j == me {
-            continue;
-        }
-        let d2 = (q - p).norm_squared();
-        if d2 > range2 || (len == k && d2 >= best[k - 1].0) {
-            continue;
-        }
-        // Ties keep the lower index first: a newcomer goes after equal distances.
-        let mut at = len.min(k - 1);
-        while at > 0 && best[at - 1].0 > d2 {
-            if at < k {
-                best[at] = best[at - 1];
-            }
-            at -= 1;
-        }
-        best[at] = (d2, j);
-        len = (len + 1).min(k);
-    }
-    out.extend(best[..len].iter().map(|&(_, j)| j));
+    let others = positions
+        .iter()
+        .enumerate()
+        .filter(|&(j, _)| j != me)
+        .map(|(j, q)| (j, [q.x, q.y, q.z]));
+    reforest_bridge::medium::nearest([p.x, p.y, p.z], others, range_m, k, out);
 }
 
 /// The medium: neighbour selection, loss and latency, with a seeded random stream.

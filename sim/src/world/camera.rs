@@ -13,8 +13,8 @@
 
 use nalgebra::Vector3;
 
-use crate::forest::Ground;
-use crate::terrain::{HALF_MAP_M, Terrain};
+use crate::world::forest::Ground;
+use crate::world::terrain::{HALF_MAP_M, Terrain};
 use crate::world::Station;
 
 /// `tan(CAMERA_FOV_DEG / 2)` = tan(60 degrees) = sqrt(3).
@@ -195,7 +195,7 @@ fn sample_level(texels: &[f32], side: usize, inv_cell: f64, x_m: f64, y_m: f64) 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::WorldConfig;
+    use crate::world::config::WorldConfig;
     use crate::world::World;
 
     fn frame(world: &World, x: f64, y: f64, agl: f64, yaw: f64) -> Frame {

@@ -125,8 +125,8 @@ impl Default for RadioConfig {
     fn default() -> Self {
         RadioConfig {
             enabled: true,
-            range_m: 200.0,
-            neighbours: 3,
+            range_m: reforest_bridge::medium::RANGE_M,
+            neighbours: reforest_bridge::medium::NEIGHBOURS,
             loss_prob: 0.0,
             latency_steps: 0,
         }
@@ -263,7 +263,7 @@ impl ScenarioConfig {
             "radio.neighbours",
             r.neighbours,
             0,
-            crate::radio::MAX_NEIGHBOURS,
+            crate::world::radio::MAX_NEIGHBOURS,
             "from 0 to 16",
         )?;
         check(

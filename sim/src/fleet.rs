@@ -1,0 +1,381 @@
+//! The one fleet stepper: the world plus one vehicle core per drone, stepped the same way by
+//! every driver — the SITL server, the in-process evaluator, the training binding and the
+//! tests. Pure: messages and actions in, messages and outcomes out; simulated time is the
+//! world's own, and the lockstep rule ([`Lockstep`]) takes the wall time as a value.
+//!
+//! One decision step, as a driver calls it:
+//! 1. [`Fleet::handle`] for every message a vehicle received (from its controller, a ground
+//!    station);
+//! 2. [`Fleet::step`]: every vehicle's control of the step (its mode, targets, failsafes),
+//!    then the world step; the vehicles' events go to the driver's sink;
+//! 3. [`Fleet::report`] per vehicle: the telemetry of the step's outcome.
+//!
+//! The training binding still applies its actions straight to the world
+//! ([`Fleet::step_direct`]); the vehicles only report. Through `Fleet::step` a policy would
+//! meet the autopilot in training too, which is the learned-swarm issue's change.
+
+use std::time::Duration;
+
+use mavlink::MavHeader;
+use nalgebra::Vector3;
+use reforest_bridge::SimTime;
+use reforest_bridge::dialect::MavMessage;
+use reforest_bridge::geo::GeoOrigin;
+
+use crate::vehicle::{Outgoing, Vehicle, View};
+use crate::world::env::{Action, Control, DroneStep, Env, Tracks};
+
+/// The world and its vehicles.
+#[derive(Debug)]
+pub struct Fleet {
+    env: Env,
+    vehicles: Vec<Vehicle>,
+    /// Each drone's outcome of the last step (none before the first).
+    outcomes: Vec<DroneStep>,
+    controls: Vec<Control>,
+    tracks: Option<Tracks>,
+}
+
+impl Fleet {
+    /// `env` flown by `vehicles`, one per drone, in drone order.
+    ///
+    /// # Panics
+    /// If there is not exactly one vehicle per drone.
+    pub fn new(env: Env, vehicles: Vec<Vehicle>) -> Fleet {
+        assert_eq!(
+            vehicles.len(),
+            env.drones().len(),
+            "Fleet::new needs one vehicle per drone"
+        );
+        Fleet {
+            outcomes: vec![DroneStep::default(); vehicles.len()],
+            controls: Vec::with_capacity(vehicles.len()),
+            env,
+            vehicles,
+            tracks: None,
+        }
+    }
+
+    /// `env` with freshly powered-up vehicles (drone `i` is sysid `i + 1`), WGS84 positions
+    /// from `geo`, SYSTEM_TIME counted from `unix_epoch_us`.
+    pub fn powered_up(env: Env, geo: GeoOrigin, unix_epoch_us: u64) -> Fleet {
+        let vehicles = (0..env.drones().len())
+            .map(|i| Vehicle::new(i, geo, unix_epoch_us))
+            .collect();
+        Fleet::new(env, vehicles)
+    }
+
+    /// Replaces every vehicle (a new flight: a fresh SITL run, a new training episode); the
+    /// last step's outcomes are forgotten.
+    ///
+    /// # Panics
+    /// If there is not exactly one vehicle per drone.
+    pub fn replace_vehicles(&mut self, vehicles: Vec<Vehicle>) {
+        assert_eq!(vehicles.len(), self.env.drones().len());
+        self.vehicles = vehicles;
+        self.outcomes.iter_mut().for_each(|o| *o = DroneStep::default());
+    }
+
+    /// The world.
+    pub fn env(&self) -> &Env {
+        &self.env
+    }
+
+    /// The world, to reset or restart it (the vehicles are the caller's to replace).
+    pub fn env_mut(&mut self) -> &mut Env {
+        &mut self.env
+    }
+
+    /// The vehicles, in drone order.
+    pub fn vehicles(&self) -> &[Vehicle] {
+        &self.vehicles
+    }
+
+    /// Simulated now.
+    pub fn now(&self) -> SimTime {
+        self.env.time()
+    }
+
+    /// Drone `i`'s memory slot, as its agent saved it over the radio (ENU, m).
+    pub fn set_memory(&mut self, i: usize, location_enu_m: Vector3<f64>) {
+        self.env.drone_mut(i).memory_enu_m = Some(location_enu_m);
+    }
+
+    /// Whether vehicle `i`'s autopilot takes `msg` (addressed to its sysid or to all).
+    pub fn accepts(&self, i: usize, msg: &MavMessage) -> bool {
+        self.vehicles[i].accepts(msg)
+    }
+
+    /// Vehicle `i` handles `msg` from `from` now, if it is for it (false if not); replies go
+    /// to `out`.
+    pub fn handle(
+        &mut self,
+        i: usize,
+        from: &MavHeader,
+        msg: &MavMessage,
+        out: &mut Vec<Outgoing>,
+    ) -> bool {
+        if !self.vehicles[i].accepts(msg) {
+            return false;
+        }
+        let now = self.env.time();
+        let view = view(&self.env, i);
+        self.vehicles[i].handle(now, from, msg, &view, out);
+        true
+    }
+
+    /// One decision step: every vehicle's control (its events go to `emit(i, now, out)`,
+    /// which takes them out of `out`), then the world step. Returns each drone's outcome.
+    pub fn step(
+        &mut self,
+        out: &mut Vec<Outgoing>,
+        mut emit: impl FnMut(usize, SimTime, &mut Vec<Outgoing>),
+    ) -> &[DroneStep] {
+        let now = self.env.time();
+        self.controls.clear();
+        for i in 0..self.vehicles.len() {
+            let view = view(&self.env, i);
+            self.controls.push(self.vehicles[i].control(now, &view, out));
+            emit(i, now, out);
+            out.clear();
+        }
+        let outcomes = self.env.step_controls(&self.controls).drones;
+        self.outcomes.clone_from_slice(outcomes);
+        self.after_step();
+        &self.outcomes
+    }
+
+    /// One decision step with `actions` applied straight to the world, the vehicles
+    /// bypassed (the training binding's path): they only report.
+    pub fn step_direct(&mut self, actions: &[Action]) -> &[DroneStep] {
+        let outcomes = self.env.step(actions).drones;
+        self.outcomes.clone_from_slice(outcomes);
+        self.after_step();
+        &self.outcomes
+    }
+
+    fn after_step(&mut self) {
+        if let Some(t) = &mut self.tracks {
+            t.record(&self.env);
+        }
+    }
+
+    /// Vehicle `i`'s telemetry and events of the last step's outcome (before the first step:
+    /// the telemetry of the start).
+    pub fn report(&mut self, i: usize, out: &mut Vec<Outgoing>) {
+        let now = self.env.time();
+        let view = view(&self.env, i);
+        let frame = &self.env.frames()[i];
+        self.vehicles[i].report(now, &view, &self.outcomes[i], frame, out);
+    }
+
+    /// Vehicle `i`'s frame clock again (HEARTBEAT and LOCAL_POSITION_NED as of now), for a
+    /// lockstep server that re-sends the current frame.
+    pub fn frame_messages(&self, i: usize, out: &mut Vec<Outgoing>) {
+        let view = view(&self.env, i);
+        self.vehicles[i].frame_messages(self.env.time(), &view, out);
+    }
+
+    /// Each vehicle's `time_boot_ms` of the last setpoint it received: its controller's
+    /// lockstep answer.
+    pub fn answers(&self) -> impl Iterator<Item = Option<u32>> + '_ {
+        self.vehicles.iter().map(Vehicle::last_answer_ms)
+    }
+
+    /// Records every drone's track from now on, sampled every `every` steps.
+    pub fn record_tracks(&mut self, every: u64) {
+        let mut tracks = Tracks::new(self.env.drones().len(), every);
+        tracks.record(&self.env);
+        self.tracks = Some(tracks);
+    }
+
+    /// The tracks recorded since [`Fleet::record_tracks`]; recording stops.
+    pub fn take_tracks(&mut self) -> Option<Tracks> {
+        self.tracks.take()
+    }
+}
+
+/// What vehicle `i` reads of the world: a borrow, no copy.
+fn view(env: &Env, i: usize) -> View<'_> {
+    View {
+        drone: &env.drones()[i],
+        world: env.world(),
+        limits: env.limits(),
+    }
+}
+
+/// The lockstep rule of [`reforest_bridge`]'s contract, as a plain state machine over
+/// injected wall time: a driver polls it with each vehicle's latest answer and the time, and
+/// it says whether to step now or how long to wait.
+///
+/// The world steps once every live controller has answered the latest step, or at the
+/// step's deadline (`timeout` after the step began); a controller silent at a deadline is
+/// no longer live, so later steps do not wait for it, until it answers again. Before the
+/// first step every vehicle's controller is waited for, up to `startup`, and while nobody
+/// has answered the frame is to be re-sent every `resend_every`.
+#[derive(Debug, Clone)]
+pub struct Lockstep {
+    timeout: Duration,
+    startup: Duration,
+    resend_every: Duration,
+    live: Vec<bool>,
+    /// The step being waited on: its frame (`time_boot_ms`) and its deadline.
+    current: Option<(u32, Duration)>,
+}
+
+/// What a lockstep driver does next.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Verdict {
+    /// Step the world now.
+    Step,
+    /// Wait for input until `until` (wall time, as given to [`Lockstep::poll`]); if nothing
+    /// arrives by then and `resend` is set, send the current frame again.
+    Wait {
+        /// Wake-up time.
+        until: Duration,
+        /// Whether to re-send the frame on waking.
+        resend: bool,
+    },
+}
+
+impl Lockstep {
+    /// The rule for `vehicles` controllers, none of them live yet.
+    pub fn new(vehicles: usize, timeout: Duration, startup: Duration, resend_every: Duration) -> Self {
+        Lockstep {
+            timeout,
+            startup,
+            resend_every,
+            live: vec![false; vehicles],
+            current: None,
+        }
+    }
+
+    /// Which controllers are live (waited for).
+    pub fn live(&self) -> &[bool] {
+        &self.live
+    }
+
+    /// One look at step `frame_ms` at wall time `now`: `answers[i]` is vehicle `i`'s latest
+    /// answer, `first` whether no step has been taken yet.
+    pub fn poll(&mut self, frame_ms: u32, answers: &[Option<u32>], first: bool, now: Duration) -> Verdict {
+        let deadline = match self.current {
+            Some((f, d)) if f == frame_ms => d,
+            _ => {
+                let d = now + if first { self.startup } else { self.timeout };
+                self.current = Some((frame_ms, d));
+                d
+            }
+        };
+        let answered = |i: usize| answers[i] == Some(frame_ms);
+        for i in 0..self.live.len() {
+            if answered(i) {
+                self.live[i] = true;
+            }
+        }
+        let waiting = (0..self.live.len()).any(|i| (self.live[i] || first) && !answered(i));
+        let any_live = self.live.iter().any(|&l| l);
+        if any_live && !waiting {
+            self.current = None;
+            return Verdict::Step;
+        }
+        if now >= deadline {
+            for i in 0..self.live.len() {
+                if !answered(i) {
+                    self.live[i] = false;
+                }
+            }
+            self.current = None;
+            return Verdict::Step;
+        }
+        // Controllers still starting, or none answering: repeat the frame every so often so
+        // a late listener can answer this step.
+        let resend = first || !any_live;
+        let until = if resend {
+            deadline.min(now + self.resend_every)
+        } else {
+            deadline
+        };
+        Verdict::Wait { until, resend }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const MS: Duration = Duration::from_millis(1);
+
+    fn rule(n: usize) -> Lockstep {
+        Lockstep::new(n, 300 * MS, 1000 * MS, 100 * MS)
+    }
+
+    #[test]
+    fn the_first_step_waits_for_every_controller_resending_the_frame() {
+        let mut l = rule(2);
+        // Nobody yet: wait, re-sending every 100 ms, up to the startup deadline.
+        assert_eq!(
+            l.poll(0, &[None, None], true, 0 * MS),
+            Verdict::Wait { until: 100 * MS, resend: true }
+        );
+        // One answered: still waiting for the other, still re-sending (it may be starting).
+        assert_eq!(
+            l.poll(0, &[Some(0), None], true, 150 * MS),
+            Verdict::Wait { until: 250 * MS, resend: true }
+        );
+        assert_eq!(l.poll(0, &[Some(0), Some(0)], true, 400 * MS), Verdict::Step);
+        assert_eq!(l.live(), [true, true]);
+    }
+
+    #[test]
+    fn the_first_step_gives_up_on_a_controller_at_the_startup_deadline() {
+        let mut l = rule(2);
+        assert!(matches!(l.poll(0, &[Some(0), None], true, 0 * MS), Verdict::Wait { .. }));
+        assert!(matches!(l.poll(0, &[Some(0), None], true, 999 * MS), Verdict::Wait { .. }));
+        assert_eq!(l.poll(0, &[Some(0), None], true, 1000 * MS), Verdict::Step);
+        assert_eq!(l.live(), [true, false], "the silent one is not waited for");
+        // The next step goes as soon as the live one answers.
+        assert_eq!(l.poll(100, &[Some(0), None], false, 1001 * MS), Verdict::Wait { until: 1301 * MS, resend: false });
+        assert_eq!(l.poll(100, &[Some(100), None], false, 1002 * MS), Verdict::Step);
+    }
+
+    #[test]
+    fn without_controllers_the_world_steps_once_per_timeout_resending() {
+        let mut l = rule(1);
+        let first = l.poll(0, &[None], false, 0 * MS);
+        assert_eq!(first, Verdict::Wait { until: 100 * MS, resend: true });
+        assert_eq!(l.poll(0, &[None], false, 200 * MS), Verdict::Wait { until: 300 * MS, resend: true });
+        assert_eq!(l.poll(0, &[None], false, 300 * MS), Verdict::Step);
+        // The next step's deadline counts from when it is first polled.
+        assert_eq!(l.poll(100, &[None], false, 310 * MS), Verdict::Wait { until: 410 * MS, resend: true });
+        assert_eq!(l.poll(100, &[None], false, 610 * MS), Verdict::Step);
+    }
+
+    #[test]
+    fn a_silent_controller_costs_one_timeout_then_rejoins_when_it_answers() {
+        let mut l = rule(2);
+        assert_eq!(l.poll(0, &[Some(0), Some(0)], true, 0 * MS), Verdict::Step);
+        // Step 100: both answer at once, no wait at all.
+        assert_eq!(l.poll(100, &[Some(100), Some(100)], false, 1 * MS), Verdict::Step);
+        // Step 200: vehicle 1 is silent; the live one answered; wait for the deadline only.
+        assert_eq!(
+            l.poll(200, &[Some(200), Some(100)], false, 2 * MS),
+            Verdict::Wait { until: 302 * MS, resend: false }
+        );
+        assert_eq!(l.poll(200, &[Some(200), Some(100)], false, 302 * MS), Verdict::Step);
+        assert_eq!(l.live(), [true, false]);
+        // Step 300: no longer waited for.
+        assert_eq!(l.poll(300, &[Some(300), Some(100)], false, 303 * MS), Verdict::Step);
+        // Step 400: it answers again and is live again.
+        assert_eq!(l.poll(400, &[Some(400), Some(400)], false, 304 * MS), Verdict::Step);
+        assert_eq!(l.live(), [true, true]);
+        // So step 500 waits for it.
+        assert!(matches!(l.poll(500, &[Some(500), Some(400)], false, 305 * MS), Verdict::Wait { .. }));
+    }
+
+    #[test]
+    fn a_stale_answer_is_not_an_answer() {
+        let mut l = rule(1);
+        assert_eq!(l.poll(0, &[Some(0)], true, 0 * MS), Verdict::Step);
+        assert!(matches!(l.poll(100, &[Some(0)], false, 0 * MS), Verdict::Wait { resend: false, .. }));
+    }
+}

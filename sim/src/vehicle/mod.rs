@@ -1,0 +1,305 @@
+//! One ArduCopter-compatible MAVLink vehicle over one drone of the env — a pure core.
+//!
+//! Messages and the simulated time come in, messages and the drone's [`Control`] go out; the
+//! sockets, the clock and the routing live in [`crate::server`]. Per decision step the server
+//! calls, in order: [`Vehicle::handle`] for every message received, [`Vehicle::control`] for
+//! the physical command of the step, the env step, then [`Vehicle::report`] for the telemetry
+//! and events of its outcome.
+//!
+//! | behaviour | as in ArduCopter |
+//! |---|---|
+//! | HEARTBEAT 1 Hz | QUADROTOR, ARDUPILOTMEGA, base_mode CUSTOM_MODE_ENABLED (+ SAFETY_ARMED), custom_mode = mode, status STANDBY / ACTIVE / CRITICAL (failsafe) / EMERGENCY (depleted, crashed) |
+//! | modes | GUIDED 4, LOITER 5, RTL 6, LAND 9, BRAKE 17 via SET_MODE or MAV_CMD_DO_SET_MODE; others FAILED; boots in STABILIZE 0 |
+//! | arm / disarm | MAV_CMD_COMPONENT_ARM_DISARM; arming only on the ground in GUIDED, LOITER or BRAKE; disarm in the air only with the force code 21196; auto-disarm after DISARM_DELAY on the ground, and on landing in LAND / RTL |
+//! | take-off | MAV_CMD_NAV_TAKEOFF p7 = altitude above ground: FAILED unless armed, landed and GUIDED; climbs at WPNAV_SPEED_UP |
+//! | setpoints | SET_POSITION_TARGET_LOCAL_NED in LOCAL_NED, LOCAL_OFFSET_NED, BODY_NED, BODY_OFFSET_NED; velocity (+ yaw rate) or position (+ yaw); ignored unless GUIDED and airborne; after GUID_TIMEOUT without one: brake and hold |
+//! | seed | MAV_CMD_DO_GRIPPER p2 = 0 (release) drops the seed: ACCEPTED, or FAILED without one |
+//! | streams | defaults below; MAV_CMD_SET_MESSAGE_INTERVAL, MAV_CMD_REQUEST_MESSAGE, REQUEST_DATA_STREAM |
+//! | failsafes | controller heartbeats lost for FS_GCS_TIMEOUT: RTL; BATT_LOW_MAH left: BATT_FS_LOW_ACT (RTL by default); depleted: forced landing (the world's) |
+//! | parameters, mission, time | PARAM_REQUEST_LIST / READ / SET over [`crate::vehicle::params`]; an empty mission; TIMESYNC |
+//! | camera | component 100 sends each decision step's frame ([`reforest_bridge::image`]) |
+//!
+//! Rooms:
+//! - this module — the [`Vehicle`] and what it reads ([`View`]) and emits ([`Outgoing`]);
+//! - [`services`](self::services) — the protocol: commands, parameters, mission, streams,
+//!   setpoints;
+//! - [`modes`](self::modes) — the flight modes and failsafes, a state machine stepped by
+//!   [`Vehicle::control`];
+//! - [`nav`](self::nav) — the position controller the modes fly with;
+//! - [`telemetry`](self::telemetry) — HEARTBEAT and the streamed messages of a step;
+//! - [`params`] — the parameter table.
+//!
+//! The autopilot's personality is the ArduCopter one: its mode numbers and rules
+//! ([`modes`](self::modes)), its command set ([`services`](self::services)) and its
+//! HEARTBEAT ([`telemetry`](self::telemetry)). Another autopilot (PX4) plugs in at those three
+//! rooms; navigation, streams and the world view are shared.
+
+// ArduPilot still serves SET_MODE, REQUEST_DATA_STREAM, MISSION_REQUEST and
+// REQUEST_AUTOPILOT_CAPABILITIES, and MAVProxy and older GCSs still send them.
+#![allow(deprecated)]
+
+
+use mavlink::{MavHeader, MessageData};
+use nalgebra::Vector3;
+use reforest_bridge::dialect::{
+    ATTITUDE_DATA, AUTOPILOT_VERSION_DATA, BATTERY_STATUS_DATA, COMMAND_ACK_DATA,
+    DISTANCE_SENSOR_DATA, EXTENDED_SYS_STATE_DATA, GLOBAL_POSITION_INT_DATA, HEARTBEAT_DATA,
+    HOME_POSITION_DATA, LOCAL_POSITION_NED_DATA, MISSION_ACK_DATA, MISSION_COUNT_DATA,
+    MavAutopilot, MavBatteryFunction, MavBatteryType, MavCmd, MavDataStream, MavDistanceSensor,
+    MavLandedState, MavMessage, MavMissionResult, MavModeFlag, MavParamType, MavProtocolCapability,
+    MavResult, MavSensorOrientation, MavSeverity, MavState, MavSysStatusSensor, MavType,
+    MavVtolState, NAMED_VALUE_INT_DATA, PARAM_VALUE_DATA, STATUSTEXT_DATA, SYS_STATUS_DATA,
+    SYSTEM_TIME_DATA, TERRAIN_REPORT_DATA, TIMESYNC_DATA,
+};
+use reforest_bridge::geo::{GeoOrigin, body_to_enu, enu_to_body, enu_to_ned, wrap_pi, yaw_of_enu};
+use reforest_bridge::image::{CAMERA_COMPONENT_ID, IMAGE_BYTES, encode_image, quantize};
+use reforest_bridge::telemetry::NAME_SEED;
+use reforest_bridge::time::SimDuration;
+use reforest_bridge::vocab::{PositionFrame, Target, parse_target};
+use reforest_bridge::{CopterMode, SimTime};
+
+use crate::world::camera::Frame;
+use crate::world::env::{Control, Drone, DroneStep, Terminal};
+use crate::world::flight::{Command, FlightLimits, FlightState, Horizontal};
+use self::nav::{Guided, Speeds};
+use self::params::Params;
+use self::modes::RtlPhase;
+use crate::world::World;
+
+
+mod modes;
+mod nav;
+pub mod params;
+mod services;
+mod telemetry;
+
+/// MAVLink component id of the autopilot.
+pub const AUTOPILOT_COMPONENT_ID: u8 = 1;
+/// Position-hold gain, 1/s (ArduPilot PSC_POSXY_P is 1).
+const POS_P_PER_S: f64 = 1.0;
+/// Vertical position gain, 1/s (ArduPilot PSC_POSZ_P is 1).
+const POS_Z_P_PER_S: f64 = 1.0;
+/// Yaw-toward-target gain, 1/s.
+const YAW_P_PER_S: f64 = 2.0;
+/// Below this height LAND descends at LAND_SPEED, above it at WPNAV_SPEED_DN, m.
+const LAND_SLOW_BELOW_M: f64 = 10.0;
+/// Take-off is complete within this of the target height, m.
+const TAKEOFF_DONE_M: f64 = 0.3;
+/// RTL turns to its landing phase within this of the station, horizontally, m.
+const RTL_ARRIVED_M: f64 = 1.0;
+/// MAVLink FTP: the NAK opcode, and the "unknown command" error.
+const FTP_OPCODE_NAK: u8 = 129;
+const FTP_ERROR_UNKNOWN_COMMAND: u8 = 4;
+/// ArduPilot's magic number that forces a disarm in flight.
+const FORCE_DISARM: f32 = 21196.0;
+/// ArduCopter 4.5.0, official release: what AUTOPILOT_VERSION reports.
+const FLIGHT_SW_VERSION: u32 = (4 << 24) | (5 << 16) | 255;
+
+/// Messages this vehicle can stream, with their default interval (None = off).
+const STREAMS: &[(u32, Option<u64>)] = &[
+    (SYS_STATUS_DATA::ID, Some(1_000_000)),
+    (SYSTEM_TIME_DATA::ID, Some(1_000_000)),
+    (ATTITUDE_DATA::ID, Some(250_000)),
+    (LOCAL_POSITION_NED_DATA::ID, Some(250_000)),
+    (GLOBAL_POSITION_INT_DATA::ID, Some(250_000)),
+    (DISTANCE_SENSOR_DATA::ID, Some(250_000)),
+    (TERRAIN_REPORT_DATA::ID, Some(1_000_000)),
+    (BATTERY_STATUS_DATA::ID, Some(1_000_000)),
+    (HOME_POSITION_DATA::ID, Some(2_000_000)),
+    (EXTENDED_SYS_STATE_DATA::ID, Some(1_000_000)),
+    (NAMED_VALUE_INT_DATA::ID, Some(1_000_000)), // "SEED"
+];
+/// Message id of AUTOPILOT_VERSION (request only).
+const MSG_AUTOPILOT_VERSION: u32 = AUTOPILOT_VERSION_DATA::ID;
+/// Message id of HEARTBEAT (always 1 Hz).
+const MSG_HEARTBEAT: u32 = HEARTBEAT_DATA::ID;
+
+/// What the vehicle reads of the world each call: its drone, the world, the flight limits.
+#[derive(Debug, Clone, Copy)]
+pub struct View<'a> {
+    /// The drone this vehicle flies.
+    pub drone: &'a Drone,
+    /// The world (station = home).
+    pub world: &'a World,
+    /// What the PID layer can do.
+    pub limits: &'a FlightLimits,
+}
+
+/// One message to send, from the autopilot or the camera component.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Outgoing {
+    /// Sending component id.
+    pub component: u8,
+    /// The message.
+    pub msg: MavMessage,
+}
+
+/// Counters of what a vehicle was sent and what it made of it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct VehicleStats {
+    /// Messages handled.
+    pub messages: u64,
+    /// COMMAND_LONG / COMMAND_INT received.
+    pub commands: u64,
+    /// Commands answered with something other than ACCEPTED.
+    pub commands_refused: u64,
+    /// Setpoints accepted.
+    pub setpoints: u64,
+    /// Setpoints ignored (not GUIDED, on the ground) or refused (bad frame, mask or NaN).
+    pub setpoints_refused: u64,
+    /// Messages of a kind the vehicle does not handle.
+    pub unhandled: u64,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Stream {
+    id: u32,
+    interval_us: Option<u64>,
+    next_due: SimTime,
+}
+
+/// One simulated ArduCopter.
+#[derive(Debug, Clone)]
+pub struct Vehicle {
+    params: Params,
+    mode: CopterMode,
+    armed: bool,
+    takeoff_z: Option<f64>,
+    guided: Option<(Guided, SimTime)>,
+    hold: Option<(Vector3<f64>, f64)>,
+    rtl: RtlPhase,
+    last_controller_heartbeat: Option<SimTime>,
+    gcs_failsafe: bool,
+    battery_low: bool,
+    down: bool,
+    on_ground_since: Option<SimTime>,
+    drop_requested: bool,
+    last_answer_ms: Option<u32>,
+    streams: Vec<Stream>,
+    once: Vec<u32>,
+    next_heartbeat: SimTime,
+    geo: GeoOrigin,
+    unix_epoch_us: u64,
+    /// What it has seen.
+    pub stats: VehicleStats,
+}
+
+fn ack(command: MavCmd, result: MavResult) -> Outgoing {
+    Outgoing {
+        component: AUTOPILOT_COMPONENT_ID,
+        msg: MavMessage::COMMAND_ACK(COMMAND_ACK_DATA { command, result }),
+    }
+}
+
+fn autopilot(msg: MavMessage) -> Outgoing {
+    Outgoing {
+        component: AUTOPILOT_COMPONENT_ID,
+        msg,
+    }
+}
+
+/// A STATUSTEXT from the autopilot.
+pub fn status_text(severity: MavSeverity, text: &str) -> Outgoing {
+    autopilot(MavMessage::STATUSTEXT(STATUSTEXT_DATA {
+        severity,
+        text: text.into(),
+    }))
+}
+
+impl Vehicle {
+    /// The vehicle of drone `index` (sysid `index + 1`), with WGS84 positions from `geo` and
+    /// SYSTEM_TIME counted from `unix_epoch_us`.
+    pub fn new(index: usize, geo: GeoOrigin, unix_epoch_us: u64) -> Vehicle {
+        let sysid = u8::try_from(index + 1).unwrap_or(u8::MAX);
+        Vehicle {
+            params: Params::new(sysid),
+            mode: CopterMode::Stabilize,
+            armed: false,
+            takeoff_z: None,
+            guided: None,
+            hold: None,
+            rtl: RtlPhase::Climb,
+            last_controller_heartbeat: None,
+            gcs_failsafe: false,
+            battery_low: false,
+            down: false,
+            on_ground_since: None,
+            drop_requested: false,
+            last_answer_ms: None,
+            streams: STREAMS
+                .iter()
+                .map(|&(id, interval_us)| Stream {
+                    id,
+                    interval_us,
+                    next_due: SimTime::ZERO,
+                })
+                .collect(),
+            once: Vec::new(),
+            next_heartbeat: SimTime::ZERO,
+            geo,
+            unix_epoch_us,
+            stats: VehicleStats::default(),
+        }
+    }
+
+    /// MAVLink system id (SYSID_THISMAV).
+    pub fn sysid(&self) -> u8 {
+        self.params.get("SYSID_THISMAV") as u8
+    }
+
+    /// Flight mode.
+    pub fn mode(&self) -> CopterMode {
+        self.mode
+    }
+
+    /// Motors armed.
+    pub fn armed(&self) -> bool {
+        self.armed
+    }
+
+    /// The parameters.
+    pub fn params(&self) -> &Params {
+        &self.params
+    }
+
+    /// `time_boot_ms` of the last setpoint received: a lockstep controller's answer.
+    pub fn last_answer_ms(&self) -> Option<u32> {
+        self.last_answer_ms
+    }
+
+    /// Sets the interval of stream `id` (microseconds; `None` stops it), as
+    /// MAV_CMD_SET_MESSAGE_INTERVAL would; false for a message this vehicle does not stream.
+    pub fn set_stream_interval(&mut self, id: u32, interval_us: Option<u64>) -> bool {
+        match self.streams.iter_mut().find(|s| s.id == id) {
+            Some(s) => {
+                s.interval_us = interval_us;
+                true
+            }
+            None => false,
+        }
+    }
+
+    /// The frame clock again (HEARTBEAT and LOCAL_POSITION_NED as of `now`), for a lockstep
+    /// server that re-sends the current frame to controllers that have not heard it yet.
+    pub fn frame_messages(&self, now: SimTime, view: &View<'_>, out: &mut Vec<Outgoing>) {
+        out.push(autopilot(self.heartbeat()));
+        if let Some(m) = self.build(LOCAL_POSITION_NED_DATA::ID, now, view) {
+            out.push(autopilot(m));
+        }
+    }
+
+    /// Whether a message is for this vehicle's autopilot: addressed to its sysid or to all.
+    pub fn accepts(&self, msg: &MavMessage) -> bool {
+        use mavlink::Message;
+        let system_ok = match msg.target_system_id() {
+            None | Some(0) => true,
+            Some(s) => s == self.sysid(),
+        };
+        let component_ok = matches!(
+            msg.target_component_id(),
+            None | Some(0) | Some(AUTOPILOT_COMPONENT_ID)
+        );
+        system_ok && component_ok
+    }
+
+}

@@ -1,0 +1,237 @@
+//! The flight modes and failsafes: what the vehicle does each decision step, from its mode,
+//! its targets and its failsafes (ArduCopter's rules; the numbers are [`CopterMode`]'s).
+
+// The vehicle's vocabulary (messages, modes, the world's types) is imported once, in
+// `vehicle/mod.rs`.
+use super::*;
+use super::nav::{goto, guided_command, land_speed_m_s, stopping_point};
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) enum RtlPhase {
+    Climb,
+    Return,
+    Land,
+}
+
+impl Vehicle {
+    pub(super) fn disarm(&mut self, out: &mut Vec<Outgoing>) {
+        if self.armed {
+            self.armed = false;
+            self.takeoff_z = None;
+            self.guided = None;
+            out.push(status_text(
+                MavSeverity::MAV_SEVERITY_INFO,
+                "Disarming motors",
+            ));
+        }
+    }
+
+    pub(super) fn set_mode(&mut self, number: u32, _now: SimTime, view: &View<'_>) -> MavResult {
+        let Some(mode) = CopterMode::settable(number) else {
+            return MavResult::MAV_RESULT_FAILED;
+        };
+        let f = &view.drone.flight;
+        if mode != self.mode {
+            self.mode = mode;
+            self.guided = None;
+            self.takeoff_z = None;
+            self.rtl = RtlPhase::Climb;
+        }
+        self.hold = Some((stopping_point(f), f.yaw_rad));
+        MavResult::MAV_RESULT_ACCEPTED
+    }
+
+    /// The physical control of the next decision step, from the mode, the targets and the
+    /// failsafes; may emit events.
+    pub fn control(&mut self, now: SimTime, view: &View<'_>, out: &mut Vec<Outgoing>) -> Control {
+        let d = view.drone;
+        let f = &d.flight;
+
+        if d.wrecked || d.depleted {
+            if !self.down {
+                self.down = true;
+                self.armed = false;
+            }
+            return Control::default();
+        }
+
+        // Failsafes.
+        if self.armed && !f.landed {
+            let fs_timeout =
+                SimDuration::from_secs_f64(f64::from(self.params.get("FS_GCS_TIMEOUT")));
+            let lost = self
+                .last_controller_heartbeat
+                .is_some_and(|t| now.saturating_since(t) > fs_timeout);
+            if lost && !self.gcs_failsafe && self.params.get("FS_GCS_ENABLE") != 0.0 {
+                self.gcs_failsafe = true;
+                out.push(status_text(
+                    MavSeverity::MAV_SEVERITY_CRITICAL,
+                    "GCS Failsafe: RTL",
+                ));
+                if !matches!(self.mode, CopterMode::Rtl | CopterMode::Land) {
+                    self.set_mode(CopterMode::Rtl.number(), now, view);
+                }
+            }
+        }
+        let remaining_mah = d.battery_frac() * f64::from(self.params.get("BATT_CAPACITY"));
+        if !self.battery_low && remaining_mah <= f64::from(self.params.get("BATT_LOW_MAH")) {
+            self.battery_low = true;
+            out.push(status_text(
+                MavSeverity::MAV_SEVERITY_CRITICAL,
+                "Battery low",
+            ));
+            if self.armed && !f.landed {
+                match self.params.get("BATT_FS_LOW_ACT") as u8 {
+                    1 if self.mode != CopterMode::Land => {
+                        self.set_mode(CopterMode::Land.number(), now, view);
+                    }
+                    2 if !matches!(self.mode, CopterMode::Rtl | CopterMode::Land) => {
+                        self.set_mode(CopterMode::Rtl.number(), now, view);
+                    }
+                    _ => {}
+                }
+            }
+        } else if self.battery_low && remaining_mah > f64::from(self.params.get("BATT_LOW_MAH")) {
+            self.battery_low = false; // Recharged at the station.
+        }
+
+        // On the ground: auto-disarm, and the end of a landing.
+        if self.armed && f.landed && self.takeoff_z.is_none() {
+            let landing = self.mode == CopterMode::Land
+                || (self.mode == CopterMode::Rtl && self.rtl == RtlPhase::Land);
+            let since = *self.on_ground_since.get_or_insert(now);
+            let delay = f64::from(self.params.get("DISARM_DELAY"));
+            if landing || (delay > 0.0 && now.saturating_since(since).as_secs_f64() >= delay) {
+                self.disarm(out);
+            }
+        } else if !f.landed {
+            self.on_ground_since = None;
+        }
+
+        let drop_seed = std::mem::take(&mut self.drop_requested);
+        let command = if self.armed {
+            self.flight_command(now, view)
+        } else {
+            Command {
+                climb_m_s: -1.0,
+                ..Command::default()
+            }
+        };
+        Control {
+            command,
+            drop_seed,
+            save_location: false,
+        }
+    }
+
+    pub(super) fn flight_command(&mut self, now: SimTime, view: &View<'_>) -> Command {
+        let d = view.drone;
+        let f = &d.flight;
+        let lim = view.limits;
+        let here = (stopping_point(f), f.yaw_rad);
+        let cm = |name: &str| f64::from(self.params.get(name)) / 100.0;
+        let speeds = Speeds {
+            horizontal_m_s: cm("WPNAV_SPEED"),
+            up_m_s: cm("WPNAV_SPEED_UP"),
+            down_m_s: cm("WPNAV_SPEED_DN"),
+        };
+        // Fly to a point at the waypoint speeds (take-off, holds, RTL's return).
+        let fly_to = |p: Vector3<f64>, yaw: Option<f64>| goto(d, p, yaw, speeds, lim);
+        match self.mode {
+            CopterMode::Stabilize => Command {
+                climb_m_s: -1.0,
+                ..Command::default()
+            },
+            CopterMode::Guided => {
+                if let Some(z) = self.takeoff_z {
+                    let (hold, yaw) = *self.hold.get_or_insert(here);
+                    if (z - f.pos_enu_m.z).abs() < TAKEOFF_DONE_M {
+                        self.takeoff_z = None;
+                        self.hold = Some((Vector3::new(hold.x, hold.y, z), yaw));
+                    }
+                    return fly_to(Vector3::new(hold.x, hold.y, z), Some(yaw));
+                }
+                let timeout =
+                    SimDuration::from_secs_f64(f64::from(self.params.get("GUID_TIMEOUT")));
+                match self.guided {
+                    Some((g, at)) if now.saturating_since(at) <= timeout => {
+                        self.hold = None;
+                        guided_command(d, g, speeds, lim)
+                    }
+                    _ => {
+                        // No setpoint, or it timed out: brake and hold where it stopped.
+                        self.guided = None;
+                        let (p, yaw) = *self.hold.get_or_insert(here);
+                        fly_to(p, Some(yaw))
+                    }
+                }
+            }
+            CopterMode::Loiter | CopterMode::Brake => {
+                let (p, yaw) = *self.hold.get_or_insert(here);
+                fly_to(p, Some(yaw))
+            }
+            CopterMode::Land => {
+                let (p, yaw) = *self.hold.get_or_insert(here);
+                let mut c = goto(
+                    d,
+                    Vector3::new(p.x, p.y, f.pos_enu_m.z),
+                    Some(yaw),
+                    speeds.horizontal(),
+                    lim,
+                );
+                c.climb_m_s = -land_speed_m_s(d, cm("LAND_SPEED"), speeds.down_m_s);
+                c
+            }
+            CopterMode::Rtl => {
+                let home = view.world.station.pos_enu_m;
+                let ground = f.pos_enu_m.z - d.agl_m;
+                let rtl_z = (home.z + cm("RTL_ALT"))
+                    .max(f.pos_enu_m.z)
+                    .max(ground + 2.0);
+                let h = (f.pos_enu_m.xy() - home.xy()).norm();
+                match self.rtl {
+                    RtlPhase::Climb => {
+                        if f.pos_enu_m.z >= home.z + cm("RTL_ALT") - TAKEOFF_DONE_M
+                            || h < RTL_ARRIVED_M
+                        {
+                            self.rtl = RtlPhase::Return;
+                            self.hold = Some((Vector3::new(home.x, home.y, rtl_z), f.yaw_rad));
+                        }
+                        goto(
+                            d,
+                            Vector3::new(f.pos_enu_m.x, f.pos_enu_m.y, home.z + cm("RTL_ALT")),
+                            Some(f.yaw_rad),
+                            speeds.up(),
+                            lim,
+                        )
+                    }
+                    RtlPhase::Return => {
+                        let z = self
+                            .hold
+                            .map(|(p, _)| p.z)
+                            .unwrap_or(rtl_z)
+                            .max(ground + 2.0);
+                        if h < RTL_ARRIVED_M {
+                            self.rtl = RtlPhase::Land;
+                            self.hold =
+                                Some((Vector3::new(home.x, home.y, f.pos_enu_m.z), f.yaw_rad));
+                        }
+                        fly_to(Vector3::new(home.x, home.y, z), None)
+                    }
+                    RtlPhase::Land => {
+                        let mut c = goto(
+                            d,
+                            Vector3::new(home.x, home.y, f.pos_enu_m.z),
+                            Some(f.yaw_rad),
+                            speeds.horizontal(),
+                            lim,
+                        );
+                        c.climb_m_s = -land_speed_m_s(d, cm("LAND_SPEED"), speeds.down_m_s);
+                        c
+                    }
+                }
+            }
+        }
+    }
+
+}

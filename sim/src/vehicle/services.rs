@@ -1,0 +1,412 @@
+//! The vehicle's protocol services: commands (COMMAND_LONG / COMMAND_INT), SET_MODE,
+//! parameters, the (empty) mission, TIMESYNC, MAVLink FTP's refusal, stream rates and
+//! setpoints, as ArduCopter answers them.
+
+// The vehicle's vocabulary (messages, modes, the world's types) is imported once, in
+// `vehicle/mod.rs`.
+use super::*;
+
+/// A NED vector (f32, as MAVLink carries it) in ENU.
+fn ned_vec_to_enu(ned: [f32; 3]) -> Vector3<f64> {
+    let [e, n, u] = reforest_bridge::geo::ned_to_enu(ned.map(f64::from));
+    Vector3::new(e, n, u)
+}
+
+impl Vehicle {
+    /// Handles one received message at `now`; replies go to `out`.
+    pub fn handle(
+        &mut self,
+        now: SimTime,
+        from: &MavHeader,
+        msg: &MavMessage,
+        view: &View<'_>,
+        out: &mut Vec<Outgoing>,
+    ) {
+        self.stats.messages += 1;
+        match msg {
+            MavMessage::HEARTBEAT(h) => {
+                let is_vehicle = !matches!(
+                    h.mavtype,
+                    MavType::MAV_TYPE_GCS
+                        | MavType::MAV_TYPE_ONBOARD_CONTROLLER
+                        | MavType::MAV_TYPE_GENERIC
+                );
+                if from.system_id != u32::from(self.sysid()) && !is_vehicle {
+                    self.last_controller_heartbeat = Some(now);
+                    self.gcs_failsafe = false;
+                }
+            }
+            MavMessage::COMMAND_LONG(c) => {
+                let p = [
+                    c.param1, c.param2, c.param3, c.param4, c.param5, c.param6, c.param7,
+                ];
+                let r = self.command(now, c.command, p, view, out);
+                out.push(ack(c.command, r));
+            }
+            MavMessage::COMMAND_INT(c) => {
+                let p = [
+                    c.param1, c.param2, c.param3, c.param4, c.x as f32, c.y as f32, c.z,
+                ];
+                let r = self.command(now, c.command, p, view, out);
+                out.push(ack(c.command, r));
+            }
+            MavMessage::SET_MODE(m) => {
+                let r = self.set_mode(m.custom_mode, now, view);
+                self.count_result(r);
+                out.push(ack(MavCmd::MAV_CMD_DO_SET_MODE, r));
+            }
+            MavMessage::SET_POSITION_TARGET_LOCAL_NED(t) => {
+                // Any stamped setpoint answers the lockstep frame, whatever the mode.
+                self.last_answer_ms = Some(t.time_boot_ms);
+                self.setpoint(now, t, view);
+            }
+            MavMessage::PARAM_REQUEST_LIST(_) => {
+                for i in 0..self.params.all().len() {
+                    out.push(self.param_value(i));
+                }
+            }
+            MavMessage::PARAM_REQUEST_READ(r) => {
+                let name = r.param_id.to_str().unwrap_or("").trim_end_matches('\0');
+                let index = if r.param_index >= 0 {
+                    Some(r.param_index as usize).filter(|&i| i < self.params.all().len())
+                } else {
+                    self.params.find(name).map(|(i, _)| i)
+                };
+                if let Some(i) = index {
+                    out.push(self.param_value(i));
+                }
+            }
+            MavMessage::PARAM_SET(s) => {
+                let name = s
+                    .param_id
+                    .to_str()
+                    .unwrap_or("")
+                    .trim_end_matches('\0')
+                    .to_string();
+                match self.params.set(&name, s.param_value) {
+                    Ok((i, _)) => out.push(self.param_value(i)),
+                    Err(_) => {
+                        // ArduPilot answers a refused set with the unchanged value.
+                        if let Some((i, _)) = self.params.find(&name) {
+                            out.push(self.param_value(i));
+                        }
+                    }
+                }
+            }
+            MavMessage::MISSION_REQUEST_LIST(_) => {
+                out.push(autopilot(MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
+                    count: 0,
+                    target_system: from.system_id as u8,
+                    target_component: from.component_id,
+                })))
+            }
+            MavMessage::MISSION_COUNT(c) => {
+                let result = if c.count == 0 {
+                    MavMissionResult::MAV_MISSION_ACCEPTED
+                } else {
+                    MavMissionResult::MAV_MISSION_UNSUPPORTED
+                };
+                out.push(self.mission_ack(from, result));
+            }
+            MavMessage::MISSION_CLEAR_ALL(_) => {
+                out.push(self.mission_ack(from, MavMissionResult::MAV_MISSION_ACCEPTED))
+            }
+            MavMessage::MISSION_REQUEST_INT(_) | MavMessage::MISSION_REQUEST(_) => {
+                out.push(self.mission_ack(from, MavMissionResult::MAV_MISSION_INVALID_SEQUENCE))
+            }
+            MavMessage::TIMESYNC(t) if t.tc1 == 0 => {
+                let now_ns = now.as_micros() as i64 * 1000;
+                out.push(autopilot(MavMessage::TIMESYNC(TIMESYNC_DATA {
+                    tc1: now_ns,
+                    ts1: t.ts1,
+                })));
+            }
+            MavMessage::REQUEST_DATA_STREAM(r) => {
+                self.request_data_stream(now, r.req_stream_id, r.req_message_rate, r.start_stop)
+            }
+            MavMessage::FILE_TRANSFER_PROTOCOL(f) => {
+                // No MAVLink FTP here: a NAK "unknown command" at once makes MAVProxy and QGC
+                // fall back to the parameter protocol instead of timing out.
+                let mut payload = [0u8; 251];
+                let seq = u16::from_le_bytes([f.payload[0], f.payload[1]]).wrapping_add(1);
+                payload[..2].copy_from_slice(&seq.to_le_bytes());
+                payload[2] = f.payload[2]; // session
+                payload[3] = FTP_OPCODE_NAK;
+                payload[4] = 1; // size of the error data
+                payload[5] = f.payload[3]; // the request's opcode
+                payload[12] = FTP_ERROR_UNKNOWN_COMMAND;
+                out.push(autopilot(MavMessage::FILE_TRANSFER_PROTOCOL(
+                    reforest_bridge::dialect::FILE_TRANSFER_PROTOCOL_DATA {
+                        target_network: 0,
+                        target_system: from.system_id as u8,
+                        target_component: from.component_id,
+                        payload,
+                    },
+                )));
+            }
+            _ => self.stats.unhandled += 1,
+        }
+    }
+
+    pub(super) fn count_result(&mut self, r: MavResult) {
+        if r != MavResult::MAV_RESULT_ACCEPTED {
+            self.stats.commands_refused += 1;
+        }
+    }
+
+    pub(super) fn mission_ack(&self, to: &MavHeader, result: MavMissionResult) -> Outgoing {
+        autopilot(MavMessage::MISSION_ACK(MISSION_ACK_DATA {
+            target_system: to.system_id as u8,
+            target_component: to.component_id,
+            mavtype: result,
+        }))
+    }
+
+    pub(super) fn param_value(&self, i: usize) -> Outgoing {
+        let all = self.params.all();
+        let p = &all[i];
+        autopilot(MavMessage::PARAM_VALUE(PARAM_VALUE_DATA {
+            param_value: p.value,
+            param_count: all.len() as u16,
+            param_index: i as u16,
+            param_id: p.name.into(),
+            param_type: if p.integer {
+                MavParamType::MAV_PARAM_TYPE_INT32
+            } else {
+                MavParamType::MAV_PARAM_TYPE_REAL32
+            },
+        }))
+    }
+
+    pub(super) fn command(
+        &mut self,
+        now: SimTime,
+        cmd: MavCmd,
+        p: [f32; 7],
+        view: &View<'_>,
+        out: &mut Vec<Outgoing>,
+    ) -> MavResult {
+        use MavResult::*;
+        self.stats.commands += 1;
+        let d = view.drone;
+        let landed = d.flight.landed;
+        let r = match cmd {
+            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM if p[0] == 1.0 => {
+                let armable = matches!(
+                    self.mode,
+                    CopterMode::Guided | CopterMode::Loiter | CopterMode::Brake
+                );
+                if self.armed {
+                    MAV_RESULT_ACCEPTED
+                } else if !landed || !armable || self.down || d.battery_units == 0 {
+                    MAV_RESULT_FAILED
+                } else {
+                    self.armed = true;
+                    self.on_ground_since = Some(now);
+                    out.push(status_text(MavSeverity::MAV_SEVERITY_INFO, "Arming motors"));
+                    MAV_RESULT_ACCEPTED
+                }
+            }
+            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM if p[0] == 0.0 => {
+                if landed || p[1] == FORCE_DISARM {
+                    self.disarm(out);
+                    MAV_RESULT_ACCEPTED
+                } else {
+                    MAV_RESULT_FAILED
+                }
+            }
+            MavCmd::MAV_CMD_NAV_TAKEOFF => {
+                let alt = f64::from(p[6]);
+                if self.armed
+                    && landed
+                    && self.mode == CopterMode::Guided
+                    && alt.is_finite()
+                    && alt > 0.0
+                {
+                    let ground = d.flight.pos_enu_m.z - d.agl_m;
+                    self.takeoff_z = Some(ground + alt.min(view.limits.ceiling_agl_m));
+                    self.hold = Some((d.flight.pos_enu_m, d.flight.yaw_rad));
+                    self.guided = None;
+                    MAV_RESULT_ACCEPTED
+                } else {
+                    MAV_RESULT_FAILED
+                }
+            }
+            MavCmd::MAV_CMD_NAV_LAND => self.set_mode(CopterMode::Land.number(), now, view),
+            MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH => {
+                self.set_mode(CopterMode::Rtl.number(), now, view)
+            }
+            MavCmd::MAV_CMD_DO_SET_MODE => {
+                if p[0] as u8 & MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED.bits() != 0
+                    && p[1].is_finite()
+                    && p[1] >= 0.0
+                {
+                    self.set_mode(p[1] as u32, now, view)
+                } else {
+                    MAV_RESULT_FAILED
+                }
+            }
+            MavCmd::MAV_CMD_DO_GRIPPER => {
+                if self.params.get("GRIPPER_ENABLE") == 0.0 {
+                    MAV_RESULT_UNSUPPORTED
+                } else if p[1] == 0.0 {
+                    if d.has_seed && !self.drop_requested && !self.down {
+                        self.drop_requested = true;
+                        MAV_RESULT_ACCEPTED
+                    } else {
+                        MAV_RESULT_FAILED
+                    }
+                } else if d.has_seed {
+                    MAV_RESULT_ACCEPTED // Grab while holding: nothing to do.
+                } else {
+                    MAV_RESULT_FAILED
+                }
+            }
+            MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL => self.set_interval(now, p[0], p[1]),
+            MavCmd::MAV_CMD_REQUEST_MESSAGE => {
+                let id = p[0] as u32;
+                if p[0] >= 0.0
+                    && (id == MSG_AUTOPILOT_VERSION
+                        || id == MSG_HEARTBEAT
+                        || STREAMS.iter().any(|&(s, _)| s == id))
+                {
+                    self.once.push(id);
+                    MAV_RESULT_ACCEPTED
+                } else {
+                    MAV_RESULT_FAILED
+                }
+            }
+            MavCmd::MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES => {
+                self.once.push(MSG_AUTOPILOT_VERSION);
+                MAV_RESULT_ACCEPTED
+            }
+            _ => MAV_RESULT_UNSUPPORTED,
+        };
+        self.count_result(r);
+        r
+    }
+
+    pub(super) fn setpoint(
+        &mut self,
+        now: SimTime,
+        t: &reforest_bridge::dialect::SET_POSITION_TARGET_LOCAL_NED_DATA,
+        view: &View<'_>,
+    ) {
+        let f = &view.drone.flight;
+        if self.mode != CopterMode::Guided || f.landed || self.takeoff_z.is_some() || !self.armed {
+            self.stats.setpoints_refused += 1;
+            return;
+        }
+        let Ok(target) = parse_target(t) else {
+            self.stats.setpoints_refused += 1;
+            return;
+        };
+        let g = match target {
+            Target::VelocityBody {
+                frd_m_s,
+                yaw_rate_rad_s,
+            } => Guided::Velocity {
+                forward_m_s: f64::from(frd_m_s[0]),
+                right_m_s: f64::from(frd_m_s[1]),
+                up_m_s: -f64::from(frd_m_s[2]),
+                yaw_rate_rad_s: f64::from(yaw_rate_rad_s.unwrap_or(0.0)),
+            },
+            Target::VelocityNed {
+                ned_m_s,
+                yaw_rate_rad_s,
+            } => Guided::VelocityEnu {
+                enu_m_s: ned_vec_to_enu(ned_m_s),
+                yaw_rate_rad_s: f64::from(yaw_rate_rad_s.unwrap_or(0.0)),
+            },
+            Target::Position {
+                xyz_m,
+                frame,
+                yaw_rad,
+            } => {
+                let v = ned_vec_to_enu(xyz_m);
+                let enu = match frame {
+                    PositionFrame::LocalNed => v,
+                    PositionFrame::OffsetNed => f.pos_enu_m + v,
+                    PositionFrame::OffsetBody => {
+                        // v is (right, forward, up) after the NED->ENU swap.
+                        let (e, n) = body_to_enu(f.yaw_rad, v.y, v.x);
+                        f.pos_enu_m + Vector3::new(e, n, v.z)
+                    }
+                };
+                Guided::Position {
+                    enu_m: enu,
+                    yaw_rad: yaw_rad.map(f64::from),
+                }
+            }
+        };
+        self.guided = Some((g, now));
+        self.stats.setpoints += 1;
+    }
+
+    pub(super) fn set_interval(&mut self, now: SimTime, id: f32, interval_us: f32) -> MavResult {
+        let Some(stream) = self
+            .streams
+            .iter_mut()
+            .find(|s| id >= 0.0 && s.id == id as u32)
+        else {
+            return if id as u32 == MSG_HEARTBEAT {
+                MavResult::MAV_RESULT_ACCEPTED
+            } else {
+                MavResult::MAV_RESULT_FAILED
+            };
+        };
+        if !interval_us.is_finite() {
+            return MavResult::MAV_RESULT_FAILED;
+        }
+        stream.interval_us = if interval_us < 0.0 {
+            None
+        } else if interval_us == 0.0 {
+            STREAMS
+                .iter()
+                .find(|&&(s, _)| s == stream.id)
+                .and_then(|&(_, d)| d)
+        } else {
+            Some(interval_us as u64)
+        };
+        stream.next_due = now;
+        MavResult::MAV_RESULT_ACCEPTED
+    }
+
+    pub(super) fn request_data_stream(&mut self, now: SimTime, group: MavDataStream, rate_hz: u16, start: u8) {
+        let ids: &[u32] = match group {
+            MavDataStream::MAV_DATA_STREAM_ALL => &[
+                SYS_STATUS_DATA::ID,
+                SYSTEM_TIME_DATA::ID,
+                ATTITUDE_DATA::ID,
+                LOCAL_POSITION_NED_DATA::ID,
+                GLOBAL_POSITION_INT_DATA::ID,
+                DISTANCE_SENSOR_DATA::ID,
+                TERRAIN_REPORT_DATA::ID,
+                BATTERY_STATUS_DATA::ID,
+                HOME_POSITION_DATA::ID,
+                EXTENDED_SYS_STATE_DATA::ID,
+                NAMED_VALUE_INT_DATA::ID,
+            ],
+            MavDataStream::MAV_DATA_STREAM_EXTENDED_STATUS => {
+                &[SYS_STATUS_DATA::ID, EXTENDED_SYS_STATE_DATA::ID]
+            }
+            MavDataStream::MAV_DATA_STREAM_POSITION => {
+                &[LOCAL_POSITION_NED_DATA::ID, GLOBAL_POSITION_INT_DATA::ID]
+            }
+            MavDataStream::MAV_DATA_STREAM_EXTRA1 => &[ATTITUDE_DATA::ID],
+            MavDataStream::MAV_DATA_STREAM_EXTRA3 => &[
+                SYSTEM_TIME_DATA::ID,
+                DISTANCE_SENSOR_DATA::ID,
+                TERRAIN_REPORT_DATA::ID,
+                BATTERY_STATUS_DATA::ID,
+                NAMED_VALUE_INT_DATA::ID,
+            ],
+            _ => &[],
+        };
+        for s in self.streams.iter_mut().filter(|s| ids.contains(&s.id)) {
+            s.interval_us = (start != 0 && rate_hz > 0).then(|| 1_000_000 / u64::from(rate_hz));
+            s.next_due = now;
+        }
+    }
+
+}

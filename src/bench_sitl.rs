@@ -8,8 +8,8 @@ use reforest_bridge::dialect::{ATTITUDE_DATA, LOCAL_POSITION_NED_DATA, MavMessag
 use reforest_bridge::frame::{self, DecodeStats};
 use reforest_bridge::mavlink::{MavHeader, MessageData};
 use reforest_bridge::vocab::{self, Setpoint};
-use reforest_sim::world::config::ScenarioConfig;
 use reforest_sim::server::{Clock, Server, ServerConfig};
+use reforest_sim::world::config::ScenarioConfig;
 use tokio::net::UdpSocket;
 
 const ME: MavHeader = MavHeader {
@@ -158,7 +158,14 @@ pub fn run(
             .collect::<std::io::Result<_>>()?;
         for (i, s) in socks.iter().enumerate() {
             s.send_to(
-                &frame::to_bytes(ME, &vocab::set_message_interval(i as u8 + 1, LOCAL_POSITION_NED_DATA::ID, 100_000.0)),
+                &frame::to_bytes(
+                    ME,
+                    &vocab::set_message_interval(
+                        i as u8 + 1,
+                        LOCAL_POSITION_NED_DATA::ID,
+                        100_000.0,
+                    ),
+                ),
                 server_addrs[i],
             )
             .await?;
@@ -229,7 +236,10 @@ pub fn run(
     );
     let (server_addrs, stop, handle) = serve(cfg)?;
     let to = server_addrs[0];
-    let request = frame::to_bytes(ME, &vocab::set_message_interval(1, ATTITUDE_DATA::ID, 250_000.0));
+    let request = frame::to_bytes(
+        ME,
+        &vocab::set_message_interval(1, ATTITUDE_DATA::ID, 250_000.0),
+    );
     let mut rtts = Vec::with_capacity(round_trips);
     let mut buf = vec![0u8; 65_536];
     for _ in 0..round_trips {

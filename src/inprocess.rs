@@ -9,9 +9,9 @@ use reforest_bridge::frame;
 use reforest_bridge::mavlink::MavHeader;
 use reforest_bridge::medium::RadioPayload;
 use reforest_sim::ConfigError;
-use reforest_sim::world::config::ScenarioConfig;
 use reforest_sim::fleet::Fleet;
 use reforest_sim::vehicle::Outgoing;
+use reforest_sim::world::config::ScenarioConfig;
 use reforest_sim::world::env::{Env, Tracks};
 
 /// Component id the agents send as (MAV_COMP_ID_ONBOARD_COMPUTER).
@@ -211,7 +211,8 @@ impl Swarm {
             self.agents[i].step(action.as_ref(), &mut out, &mut radio);
             for p in radio {
                 if let RadioPayload::Memory(v) = p {
-                    let loc = nalgebra::Vector3::new(f64::from(v[0]), f64::from(v[1]), f64::from(v[2]));
+                    let loc =
+                        nalgebra::Vector3::new(f64::from(v[0]), f64::from(v[1]), f64::from(v[2]));
                     self.fleet.set_memory(i, loc);
                 }
             }

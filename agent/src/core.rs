@@ -14,14 +14,14 @@
 //! until it flies), so a lockstep simulator never waits for this agent.
 
 use mavlink::MavHeader;
-use reforest_bridge::dialect::{MavCmd, MavLandedState, MavMessage, MavResult};
-use reforest_bridge::geo::ned_to_enu;
-use reforest_bridge::medium::RadioPayload;
 use reforest_bridge::dialect::{
     ATTITUDE_DATA, BATTERY_STATUS_DATA, EXTENDED_SYS_STATE_DATA, HOME_POSITION_DATA,
     LOCAL_POSITION_NED_DATA, NAMED_VALUE_INT_DATA, TERRAIN_REPORT_DATA,
 };
+use reforest_bridge::dialect::{MavCmd, MavLandedState, MavMessage, MavResult};
+use reforest_bridge::geo::ned_to_enu;
 use reforest_bridge::mavlink::MessageData;
+use reforest_bridge::medium::RadioPayload;
 use reforest_bridge::vocab::{self, CommandScale, DropSeed, Setpoint};
 use reforest_bridge::{Autopilot, Telemetry};
 

@@ -70,7 +70,13 @@ pub fn gate(own: [f32; 3], heard: &[Heard], range_m: f32, k: usize) -> Vec<[f32;
             .all(|v| v.is_finite())
     });
     let mut near = Vec::new();
-    medium::nearest(own, finite.map(|h| (h.from, h.position)), range_m, k, &mut near);
+    medium::nearest(
+        own,
+        finite.map(|h| (h.from, h.position)),
+        range_m,
+        k,
+        &mut near,
+    );
     near.iter().filter_map(|from| latest[from].memory).collect()
 }
 

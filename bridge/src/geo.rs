@@ -16,7 +16,12 @@ use core::ops::{Add, Mul, Neg, Sub};
 
 /// A float the frame functions work in: `f32` or `f64`.
 pub trait Real:
-    Copy + PartialOrd + Add<Output = Self> + Sub<Output = Self> + Mul<Output = Self> + Neg<Output = Self>
+    Copy
+    + PartialOrd
+    + Add<Output = Self>
+    + Sub<Output = Self>
+    + Mul<Output = Self>
+    + Neg<Output = Self>
 {
     /// pi.
     const PI: Self;
@@ -48,8 +53,20 @@ macro_rules! real {
     };
 }
 
-real!(f64, std::f64::consts::PI, std::f64::consts::TAU, libm::sincos, libm::atan2);
-real!(f32, std::f32::consts::PI, std::f32::consts::TAU, libm::sincosf, libm::atan2f);
+real!(
+    f64,
+    std::f64::consts::PI,
+    std::f64::consts::TAU,
+    libm::sincos,
+    libm::atan2
+);
+real!(
+    f32,
+    std::f32::consts::PI,
+    std::f32::consts::TAU,
+    libm::sincosf,
+    libm::atan2f
+);
 
 /// ENU (east, north, up) to NED (north, east, down).
 pub fn enu_to_ned<T: Real>(enu: [T; 3]) -> [T; 3] {
@@ -177,7 +194,10 @@ mod tests {
     fn wrap_pi_keeps_angles_in_range_to_the_bit() {
         use std::f64::consts::{PI, TAU};
         for a in [0.0, 1.0, -1.0, PI, -PI + 1e-12, 3.0, -3.0] {
-            assert_eq!(wrap_pi(a).to_bits(), if a == -PI { PI } else { a }.to_bits());
+            assert_eq!(
+                wrap_pi(a).to_bits(),
+                if a == -PI { PI } else { a }.to_bits()
+            );
         }
         assert_eq!(wrap_pi(-PI), PI, "(-pi, pi]: -pi wraps to pi");
         assert_eq!(wrap_pi(PI + 0.5), PI + 0.5 - TAU);
@@ -185,7 +205,10 @@ mod tests {
         for a in [10.0, -10.0, 100.0, -1e4, 7.0 * TAU + 0.25] {
             let w = wrap_pi(a);
             assert!(w > -PI && w <= PI, "{a} -> {w}");
-            assert!(((a - w) / TAU - ((a - w) / TAU).round()).abs() < 1e-9, "{a} -> {w}");
+            assert!(
+                ((a - w) / TAU - ((a - w) / TAU).round()).abs() < 1e-9,
+                "{a} -> {w}"
+            );
         }
         let w = wrap_pi(20.0f32);
         assert!(w > -std::f32::consts::PI && w <= std::f32::consts::PI);

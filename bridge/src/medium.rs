@@ -138,13 +138,23 @@ mod tests {
         let mut rev = c;
         rev.reverse();
         nearest(own, rev, RANGE_M, NEIGHBOURS, &mut out);
-        assert_eq!(out, [9, 2, 5], "the order of the candidates does not matter");
+        assert_eq!(
+            out,
+            [9, 2, 5],
+            "the order of the candidates does not matter"
+        );
         nearest(own, c, RANGE_M, 10, &mut out);
         assert_eq!(out, [9, 2, 5, 4]);
         nearest(own, c, RANGE_M, 0, &mut out);
         assert!(out.is_empty());
         let mut out32 = Vec::new();
-        nearest([0.0f32; 3], [(3u8, [1.0f32, 0.0, 0.0]), (2, [-1.0, 0.0, 0.0])], 5.0, 1, &mut out32);
+        nearest(
+            [0.0f32; 3],
+            [(3u8, [1.0f32, 0.0, 0.0]), (2, [-1.0, 0.0, 0.0])],
+            5.0,
+            1,
+            &mut out32,
+        );
         assert_eq!(out32, [2]);
     }
 

@@ -277,7 +277,13 @@ impl CommandScale {
 /// (an agent's setpoints, the world's direct commands, the training binding): each value
 /// clamped to -1..1, NaN and infinities as 0.
 pub fn normalised<const N: usize>(action: [f32; N]) -> [f32; N] {
-    action.map(|v| if v.is_finite() { v.clamp(-1.0, 1.0) } else { 0.0 })
+    action.map(|v| {
+        if v.is_finite() {
+            v.clamp(-1.0, 1.0)
+        } else {
+            0.0
+        }
+    })
 }
 
 /// What a SET_POSITION_TARGET_LOCAL_NED asks for, as the vehicle understands it.

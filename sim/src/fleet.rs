@@ -73,7 +73,9 @@ impl Fleet {
     pub fn replace_vehicles(&mut self, vehicles: Vec<Vehicle>) {
         assert_eq!(vehicles.len(), self.env.drones().len());
         self.vehicles = vehicles;
-        self.outcomes.iter_mut().for_each(|o| *o = DroneStep::default());
+        self.outcomes
+            .iter_mut()
+            .for_each(|o| *o = DroneStep::default());
     }
 
     /// The world.
@@ -135,7 +137,8 @@ impl Fleet {
         self.controls.clear();
         for i in 0..self.vehicles.len() {
             let view = view(&self.env, i);
-            self.controls.push(self.vehicles[i].control(now, &view, out));
+            self.controls
+                .push(self.vehicles[i].control(now, &view, out));
             emit(i, now, out);
             out.clear();
         }
@@ -240,7 +243,12 @@ pub enum Verdict {
 
 impl Lockstep {
     /// The rule for `vehicles` controllers, none of them live yet.
-    pub fn new(vehicles: usize, timeout: Duration, startup: Duration, resend_every: Duration) -> Self {
+    pub fn new(
+        vehicles: usize,
+        timeout: Duration,
+        startup: Duration,
+        resend_every: Duration,
+    ) -> Self {
         Lockstep {
             timeout,
             startup,
@@ -257,7 +265,13 @@ impl Lockstep {
 
     /// One look at step `frame_ms` at wall time `now`: `answers[i]` is vehicle `i`'s latest
     /// answer, `first` whether no step has been taken yet.
-    pub fn poll(&mut self, frame_ms: u32, answers: &[Option<u32>], first: bool, now: Duration) -> Verdict {
+    pub fn poll(
+        &mut self,
+        frame_ms: u32,
+        answers: &[Option<u32>],
+        first: bool,
+        now: Duration,
+    ) -> Verdict {
         let deadline = match self.current {
             Some((f, d)) if f == frame_ms => d,
             _ => {
@@ -315,38 +329,80 @@ mod tests {
         // Nobody yet: wait, re-sending every 100 ms, up to the startup deadline.
         assert_eq!(
             l.poll(0, &[None, None], true, 0 * MS),
-            Verdict::Wait { until: 100 * MS, resend: true }
+            Verdict::Wait {
+                until: 100 * MS,
+                resend: true
+            }
         );
         // One answered: still waiting for the other, still re-sending (it may be starting).
         assert_eq!(
             l.poll(0, &[Some(0), None], true, 150 * MS),
-            Verdict::Wait { until: 250 * MS, resend: true }
+            Verdict::Wait {
+                until: 250 * MS,
+                resend: true
+            }
         );
-        assert_eq!(l.poll(0, &[Some(0), Some(0)], true, 400 * MS), Verdict::Step);
+        assert_eq!(
+            l.poll(0, &[Some(0), Some(0)], true, 400 * MS),
+            Verdict::Step
+        );
         assert_eq!(l.live(), [true, true]);
     }
 
     #[test]
     fn the_first_step_gives_up_on_a_controller_at_the_startup_deadline() {
         let mut l = rule(2);
-        assert!(matches!(l.poll(0, &[Some(0), None], true, 0 * MS), Verdict::Wait { .. }));
-        assert!(matches!(l.poll(0, &[Some(0), None], true, 999 * MS), Verdict::Wait { .. }));
+        assert!(matches!(
+            l.poll(0, &[Some(0), None], true, 0 * MS),
+            Verdict::Wait { .. }
+        ));
+        assert!(matches!(
+            l.poll(0, &[Some(0), None], true, 999 * MS),
+            Verdict::Wait { .. }
+        ));
         assert_eq!(l.poll(0, &[Some(0), None], true, 1000 * MS), Verdict::Step);
         assert_eq!(l.live(), [true, false], "the silent one is not waited for");
         // The next step goes as soon as the live one answers.
-        assert_eq!(l.poll(100, &[Some(0), None], false, 1001 * MS), Verdict::Wait { until: 1301 * MS, resend: false });
-        assert_eq!(l.poll(100, &[Some(100), None], false, 1002 * MS), Verdict::Step);
+        assert_eq!(
+            l.poll(100, &[Some(0), None], false, 1001 * MS),
+            Verdict::Wait {
+                until: 1301 * MS,
+                resend: false
+            }
+        );
+        assert_eq!(
+            l.poll(100, &[Some(100), None], false, 1002 * MS),
+            Verdict::Step
+        );
     }
 
     #[test]
     fn without_controllers_the_world_steps_once_per_timeout_resending() {
         let mut l = rule(1);
         let first = l.poll(0, &[None], false, 0 * MS);
-        assert_eq!(first, Verdict::Wait { until: 100 * MS, resend: true });
-        assert_eq!(l.poll(0, &[None], false, 200 * MS), Verdict::Wait { until: 300 * MS, resend: true });
+        assert_eq!(
+            first,
+            Verdict::Wait {
+                until: 100 * MS,
+                resend: true
+            }
+        );
+        assert_eq!(
+            l.poll(0, &[None], false, 200 * MS),
+            Verdict::Wait {
+                until: 300 * MS,
+                resend: true
+            }
+        );
         assert_eq!(l.poll(0, &[None], false, 300 * MS), Verdict::Step);
         // The next step's deadline counts from when it is first polled.
-        assert_eq!(l.poll(100, &[None], false, 310 * MS), Verdict::Wait { until: 410 * MS, resend: true });
+        assert_eq!(
+            l.poll(100, &[None], false, 310 * MS),
+            Verdict::Wait {
+                until: 410 * MS,
+                resend: true
+            }
+        );
         assert_eq!(l.poll(100, &[None], false, 610 * MS), Verdict::Step);
     }
 
@@ -355,27 +411,48 @@ mod tests {
         let mut l = rule(2);
         assert_eq!(l.poll(0, &[Some(0), Some(0)], true, 0 * MS), Verdict::Step);
         // Step 100: both answer at once, no wait at all.
-        assert_eq!(l.poll(100, &[Some(100), Some(100)], false, 1 * MS), Verdict::Step);
+        assert_eq!(
+            l.poll(100, &[Some(100), Some(100)], false, 1 * MS),
+            Verdict::Step
+        );
         // Step 200: vehicle 1 is silent; the live one answered; wait for the deadline only.
         assert_eq!(
             l.poll(200, &[Some(200), Some(100)], false, 2 * MS),
-            Verdict::Wait { until: 302 * MS, resend: false }
+            Verdict::Wait {
+                until: 302 * MS,
+                resend: false
+            }
         );
-        assert_eq!(l.poll(200, &[Some(200), Some(100)], false, 302 * MS), Verdict::Step);
+        assert_eq!(
+            l.poll(200, &[Some(200), Some(100)], false, 302 * MS),
+            Verdict::Step
+        );
         assert_eq!(l.live(), [true, false]);
         // Step 300: no longer waited for.
-        assert_eq!(l.poll(300, &[Some(300), Some(100)], false, 303 * MS), Verdict::Step);
+        assert_eq!(
+            l.poll(300, &[Some(300), Some(100)], false, 303 * MS),
+            Verdict::Step
+        );
         // Step 400: it answers again and is live again.
-        assert_eq!(l.poll(400, &[Some(400), Some(400)], false, 304 * MS), Verdict::Step);
+        assert_eq!(
+            l.poll(400, &[Some(400), Some(400)], false, 304 * MS),
+            Verdict::Step
+        );
         assert_eq!(l.live(), [true, true]);
         // So step 500 waits for it.
-        assert!(matches!(l.poll(500, &[Some(500), Some(400)], false, 305 * MS), Verdict::Wait { .. }));
+        assert!(matches!(
+            l.poll(500, &[Some(500), Some(400)], false, 305 * MS),
+            Verdict::Wait { .. }
+        ));
     }
 
     #[test]
     fn a_stale_answer_is_not_an_answer() {
         let mut l = rule(1);
         assert_eq!(l.poll(0, &[Some(0)], true, 0 * MS), Verdict::Step);
-        assert!(matches!(l.poll(100, &[Some(0)], false, 0 * MS), Verdict::Wait { resend: false, .. }));
+        assert!(matches!(
+            l.poll(100, &[Some(0)], false, 0 * MS),
+            Verdict::Wait { resend: false, .. }
+        ));
     }
 }

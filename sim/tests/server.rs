@@ -11,8 +11,8 @@ use reforest_bridge::dialect::{
 use reforest_bridge::frame::{self, DecodeStats};
 use reforest_bridge::medium::{self, RADIO_COMPONENT_ID, RadioPayload};
 use reforest_bridge::vocab::{self, Setpoint};
-use reforest_sim::world::config::{ScenarioConfig, WorldConfig};
 use reforest_sim::server::{Clock, RunSummary, Server, ServerConfig};
+use reforest_sim::world::config::{ScenarioConfig, WorldConfig};
 use tokio::net::UdpSocket;
 use tokio::sync::oneshot;
 use tokio::time::timeout;
@@ -276,12 +276,22 @@ async fn lockstep_steps_on_answers_and_without_a_silent_controller() {
     };
     // Without controllers the world still steps, once per timeout.
     let short = Duration::from_millis(100);
-    let h = start(2, Clock::Lockstep { timeout: short, startup: short }, None).await;
+    let h = start(
+        2,
+        Clock::Lockstep {
+            timeout: short,
+            startup: short,
+        },
+        None,
+    )
+    .await;
     position_every_step(&h).await;
-    let first = recv_until(&h.agents[0], Duration::from_secs(3), |_, m| pos_ms(m).is_some())
-        .await
-        .and_then(|(_, m)| pos_ms(&m))
-        .expect("telemetry");
+    let first = recv_until(&h.agents[0], Duration::from_secs(3), |_, m| {
+        pos_ms(m).is_some()
+    })
+    .await
+    .and_then(|(_, m)| pos_ms(&m))
+    .expect("telemetry");
     recv_until(&h.agents[0], Duration::from_secs(3), |_, m| {
         pos_ms(m).is_some_and(|ms| ms >= first + 200)
     })
@@ -291,7 +301,15 @@ async fn lockstep_steps_on_answers_and_without_a_silent_controller() {
 
     // With a timeout far longer than the test, only answers can move the world.
     let long = Duration::from_secs(60);
-    let h = start(2, Clock::Lockstep { timeout: long, startup: long }, None).await;
+    let h = start(
+        2,
+        Clock::Lockstep {
+            timeout: long,
+            startup: long,
+        },
+        None,
+    )
+    .await;
     position_every_step(&h).await;
     let mut last = [0u32; 2];
     // Both answer every frame: 20 steps, each within a bounded wait.
@@ -317,16 +335,26 @@ async fn lockstep_steps_on_answers_and_without_a_silent_controller() {
     assert_eq!(last[0], last[1], "both vehicles see the same frame");
     // One answers, the other does not: with a 60 s timeout the world must wait.
     drain(&h.agents[0]);
-    recv_until(&h.agents[0], Duration::from_secs(2), |_, m| pos_ms(m).is_some_and(|ms| ms > last[0]))
-        .await
-        .expect("the frame both answered");
+    recv_until(&h.agents[0], Duration::from_secs(2), |_, m| {
+        pos_ms(m).is_some_and(|ms| ms > last[0])
+    })
+    .await
+    .expect("the frame both answered");
     let frame = last[0] + 100;
-    send(&h.agents[0], h.server_agent[0], &Setpoint::default().to_message(1, frame)).await;
+    send(
+        &h.agents[0],
+        h.server_agent[0],
+        &Setpoint::default().to_message(1, frame),
+    )
+    .await;
     let moved = recv_until(&h.agents[0], Duration::from_millis(500), |_, m| {
         pos_ms(m).is_some_and(|ms| ms > frame)
     })
     .await;
-    assert!(moved.is_none(), "a live controller that has not answered holds the step");
+    assert!(
+        moved.is_none(),
+        "a live controller that has not answered holds the step"
+    );
     let s = h.finish().await;
     assert_eq!(s.steps, 20, "steps only on answers");
 }

@@ -7,9 +7,9 @@ use reforest_bridge::dialect::{
 };
 use reforest_bridge::vocab::{self, DropSeed, Setpoint};
 use reforest_bridge::{CopterMode, SimTime};
-use reforest_sim::world::config::{ScenarioConfig, WorldConfig};
 use reforest_sim::fleet::Fleet;
 use reforest_sim::vehicle::{Outgoing, Vehicle};
+use reforest_sim::world::config::{ScenarioConfig, WorldConfig};
 use reforest_sim::world::env::Env;
 
 /// One vehicle over a one-drone env, on the fleet stepper the server drives.

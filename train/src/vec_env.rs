@@ -22,11 +22,11 @@ use reforest_bridge::image::IMAGE_BYTES;
 use reforest_bridge::mavlink::MavHeader;
 use reforest_bridge::vocab::normalised;
 use reforest_sim::ConfigError;
-use reforest_sim::world::config::{ScenarioConfig, WorldConfig};
 use reforest_sim::fleet::Fleet;
 use reforest_sim::vehicle::{Outgoing, Vehicle};
-use reforest_sim::world::env::{Action, Env};
 use reforest_sim::world::World;
+use reforest_sim::world::config::{ScenarioConfig, WorldConfig};
+use reforest_sim::world::env::{Action, Env};
 
 /// What to train on.
 #[derive(Debug, Clone, PartialEq)]
@@ -156,7 +156,12 @@ impl Slot {
 
     /// Drone `i`'s vehicle reports the last step; the agent's telemetry takes the messages;
     /// the agent's builder makes the observation.
-    fn observe(&mut self, i: usize, out: &mut Vec<Outgoing>, inbox: &mut Vec<[f32; 3]>) -> Observation {
+    fn observe(
+        &mut self,
+        i: usize,
+        out: &mut Vec<Outgoing>,
+        inbox: &mut Vec<[f32; 3]>,
+    ) -> Observation {
         out.clear();
         self.fleet.report(i, out);
         let sysid = u32::from(self.fleet.vehicles()[i].sysid());
@@ -225,7 +230,10 @@ impl VecEnv {
 
     /// Every world's counters (the paper's metrics), world by world.
     pub fn counters(&self) -> Vec<&[reforest_sim::world::env::DroneCounters]> {
-        self.slots.iter().map(|s| s.fleet.env().counters()).collect()
+        self.slots
+            .iter()
+            .map(|s| s.fleet.env().counters())
+            .collect()
     }
 
     fn seed_for(&self, w: usize, episode: u64) -> u64 {

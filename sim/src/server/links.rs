@@ -86,7 +86,12 @@ pub(super) struct Links {
 }
 
 /// Hands received bytes to the main loop; false once the server has stopped.
-fn forward(tx: &mpsc::UnboundedSender<Inbound>, link: Link, from: SocketAddr, bytes: &[u8]) -> bool {
+fn forward(
+    tx: &mpsc::UnboundedSender<Inbound>,
+    link: Link,
+    from: SocketAddr,
+    bytes: &[u8],
+) -> bool {
     tx.send(Inbound::Bytes {
         link,
         from,
@@ -226,7 +231,8 @@ impl Links {
         match inbound {
             Inbound::TcpOpen { vehicle, conn, tx } => {
                 self.tcp_conns[vehicle].push((conn, tx));
-                self.tcp_decoders.insert((vehicle, conn), FrameDecoder::new());
+                self.tcp_decoders
+                    .insert((vehicle, conn), FrameDecoder::new());
                 None
             }
             Inbound::TcpClosed { vehicle, conn } => {
@@ -400,7 +406,11 @@ impl Outbox {
 
     /// What is queued for every vehicle now (bytes, frame ends).
     pub(super) fn snapshot(&self) -> Vec<(Vec<u8>, Vec<usize>)> {
-        self.bytes.iter().cloned().zip(self.ends.iter().cloned()).collect()
+        self.bytes
+            .iter()
+            .cloned()
+            .zip(self.ends.iter().cloned())
+            .collect()
     }
 
     /// Queues for vehicle `i` exactly what a snapshot held (no new sequence numbers).

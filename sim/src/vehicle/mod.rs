@@ -38,7 +38,6 @@
 // REQUEST_AUTOPILOT_CAPABILITIES, and MAVProxy and older GCSs still send them.
 #![allow(deprecated)]
 
-
 use mavlink::{MavHeader, MessageData};
 use nalgebra::Vector3;
 use reforest_bridge::dialect::{
@@ -58,14 +57,13 @@ use reforest_bridge::time::SimDuration;
 use reforest_bridge::vocab::{PositionFrame, Target, parse_target};
 use reforest_bridge::{CopterMode, SimTime};
 
+use self::modes::RtlPhase;
+use self::nav::{Guided, Speeds};
+use self::params::Params;
+use crate::world::World;
 use crate::world::camera::Frame;
 use crate::world::env::{Control, Drone, DroneStep, Terminal};
 use crate::world::flight::{Command, FlightLimits, FlightState, Horizontal};
-use self::nav::{Guided, Speeds};
-use self::params::Params;
-use self::modes::RtlPhase;
-use crate::world::World;
-
 
 mod modes;
 mod nav;
@@ -301,5 +299,4 @@ impl Vehicle {
         );
         system_ok && component_ok
     }
-
 }

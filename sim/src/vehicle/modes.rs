@@ -3,8 +3,8 @@
 
 // The vehicle's vocabulary (messages, modes, the world's types) is imported once, in
 // `vehicle/mod.rs`.
-use super::*;
 use super::nav::{goto, guided_command, land_speed_m_s, stopping_point};
+use super::*;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(super) enum RtlPhase {
@@ -233,5 +233,4 @@ impl Vehicle {
             }
         }
     }
-
 }

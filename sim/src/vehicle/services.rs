@@ -372,7 +372,13 @@ impl Vehicle {
         MavResult::MAV_RESULT_ACCEPTED
     }
 
-    pub(super) fn request_data_stream(&mut self, now: SimTime, group: MavDataStream, rate_hz: u16, start: u8) {
+    pub(super) fn request_data_stream(
+        &mut self,
+        now: SimTime,
+        group: MavDataStream,
+        rate_hz: u16,
+        start: u8,
+    ) {
         let ids: &[u32] = match group {
             MavDataStream::MAV_DATA_STREAM_ALL => &[
                 SYS_STATUS_DATA::ID,
@@ -408,5 +414,4 @@ impl Vehicle {
             s.next_due = now;
         }
     }
-
 }

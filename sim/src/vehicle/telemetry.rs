@@ -164,15 +164,17 @@ impl Vehicle {
                     ..Default::default()
                 })
             }
-            LOCAL_POSITION_NED_DATA::ID => MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
-                time_boot_ms: ms,
-                x: ned[0] as f32,
-                y: ned[1] as f32,
-                z: ned[2] as f32,
-                vx: v[0] as f32,
-                vy: v[1] as f32,
-                vz: v[2] as f32,
-            }),
+            LOCAL_POSITION_NED_DATA::ID => {
+                MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
+                    time_boot_ms: ms,
+                    x: ned[0] as f32,
+                    y: ned[1] as f32,
+                    z: ned[2] as f32,
+                    vx: v[0] as f32,
+                    vy: v[1] as f32,
+                    vz: v[2] as f32,
+                })
+            }
             GLOBAL_POSITION_INT_DATA::ID => {
                 let (lat, lon, alt) = self.geo.to_global_int([p.x, p.y, p.z]);
                 let hdg = (wrap_pi(f.yaw_rad).to_degrees().rem_euclid(360.0) * 100.0).round()

@@ -13,9 +13,9 @@
 
 use nalgebra::Vector3;
 
+use crate::world::Station;
 use crate::world::forest::Ground;
 use crate::world::terrain::{HALF_MAP_M, Terrain};
-use crate::world::Station;
 
 /// `tan(CAMERA_FOV_DEG / 2)` = tan(60 degrees) = sqrt(3).
 const TAN_HALF_FOV: f64 = 1.732_050_807_568_877_2;
@@ -195,8 +195,8 @@ fn sample_level(texels: &[f32], side: usize, inv_cell: f64, x_m: f64, y_m: f64) 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::world::config::WorldConfig;
     use crate::world::World;
+    use crate::world::config::WorldConfig;
 
     fn frame(world: &World, x: f64, y: f64, agl: f64, yaw: f64) -> Frame {
         let g = world.terrain.height_at(x, y);

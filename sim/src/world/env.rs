@@ -9,8 +9,8 @@
 use std::sync::Arc;
 
 use nalgebra::Vector3;
-use reforest_bridge::geo::wrap_pi;
 use reforest_bridge::SimTime;
+use reforest_bridge::geo::wrap_pi;
 use reforest_bridge::time::SimDuration;
 
 use crate::world::camera::{CAMERA_PX, Frame};

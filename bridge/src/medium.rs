@@ -48,7 +48,8 @@ pub fn nearest<T: Real, K: Ord + Copy + Default>(
         let d = [q[0] - own[0], q[1] - own[1], q[2] - own[2]];
         let d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
         // Out of range (or NaN), or no nearer than the k-th: skip.
-        if !(d2 <= range2) || (len == k && !before((d2, key), best[k - 1])) {
+        let in_range = d2 <= range2;
+        if !in_range || (len == k && !before((d2, key), best[k - 1])) {
             continue;
         }
         let mut at = len.min(k - 1);

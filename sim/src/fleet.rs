@@ -328,7 +328,7 @@ mod tests {
         let mut l = rule(2);
         // Nobody yet: wait, re-sending every 100 ms, up to the startup deadline.
         assert_eq!(
-            l.poll(0, &[None, None], true, 0 * MS),
+            l.poll(0, &[None, None], true, Duration::ZERO),
             Verdict::Wait {
                 until: 100 * MS,
                 resend: true
@@ -353,7 +353,7 @@ mod tests {
     fn the_first_step_gives_up_on_a_controller_at_the_startup_deadline() {
         let mut l = rule(2);
         assert!(matches!(
-            l.poll(0, &[Some(0), None], true, 0 * MS),
+            l.poll(0, &[Some(0), None], true, Duration::ZERO),
             Verdict::Wait { .. }
         ));
         assert!(matches!(
@@ -379,7 +379,7 @@ mod tests {
     #[test]
     fn without_controllers_the_world_steps_once_per_timeout_resending() {
         let mut l = rule(1);
-        let first = l.poll(0, &[None], false, 0 * MS);
+        let first = l.poll(0, &[None], false, Duration::ZERO);
         assert_eq!(
             first,
             Verdict::Wait {
@@ -409,7 +409,7 @@ mod tests {
     #[test]
     fn a_silent_controller_costs_one_timeout_then_rejoins_when_it_answers() {
         let mut l = rule(2);
-        assert_eq!(l.poll(0, &[Some(0), Some(0)], true, 0 * MS), Verdict::Step);
+        assert_eq!(l.poll(0, &[Some(0), Some(0)], true, Duration::ZERO), Verdict::Step);
         // Step 100: both answer at once, no wait at all.
         assert_eq!(
             l.poll(100, &[Some(100), Some(100)], false, 1 * MS),
@@ -449,9 +449,9 @@ mod tests {
     #[test]
     fn a_stale_answer_is_not_an_answer() {
         let mut l = rule(1);
-        assert_eq!(l.poll(0, &[Some(0)], true, 0 * MS), Verdict::Step);
+        assert_eq!(l.poll(0, &[Some(0)], true, Duration::ZERO), Verdict::Step);
         assert!(matches!(
-            l.poll(100, &[Some(0)], false, 0 * MS),
+            l.poll(100, &[Some(0)], false, Duration::ZERO),
             Verdict::Wait { resend: false, .. }
         ));
     }

@@ -9,10 +9,10 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
-use reforest_sim::world::env::DroneCounters;
 use reforest_sim::render;
-use reforest_sim::world::reward::{VALUE_FAR_M, VALUE_NEAR_M};
 use reforest_sim::server::{Clock, Progress, RunSummary, Server, ServerConfig};
+use reforest_sim::world::env::DroneCounters;
+use reforest_sim::world::reward::{VALUE_FAR_M, VALUE_NEAR_M};
 
 /// Arguments of `reforest sitl`.
 #[derive(Debug, Args)]

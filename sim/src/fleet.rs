@@ -409,7 +409,10 @@ mod tests {
     #[test]
     fn a_silent_controller_costs_one_timeout_then_rejoins_when_it_answers() {
         let mut l = rule(2);
-        assert_eq!(l.poll(0, &[Some(0), Some(0)], true, Duration::ZERO), Verdict::Step);
+        assert_eq!(
+            l.poll(0, &[Some(0), Some(0)], true, Duration::ZERO),
+            Verdict::Step
+        );
         // Step 100: both answer at once, no wait at all.
         assert_eq!(
             l.poll(100, &[Some(100), Some(100)], false, 1 * MS),

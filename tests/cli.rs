@@ -1,34 +1,26 @@
 //! End-to-end: the real `reforest` binary as a user runs it.
 
+mod common;
+
 use std::path::Path;
 use std::process::Command;
 
-fn reforest() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_reforest"))
-}
+use common::{fails, fails_saying, json, json_of, output, reforest, stdout_of, succeeds, text};
 
 /// Runs `reforest ARGS --out DIR`, asserts success, returns stdout.
 fn run_ok(args: &[&str], out: &Path) -> String {
-    let output = reforest()
-        .args(args)
-        .arg("--out")
-        .arg(out)
-        .output()
-        .expect("runs");
-    assert!(
-        output.status.success(),
-        "stderr: {}",
-        String::from_utf8_lossy(&output.stderr)
-    );
-    String::from_utf8_lossy(&output.stdout).into_owned()
+    stdout_of(reforest().args(args).arg("--out").arg(out))
 }
 
-/// Runs `reforest ARGS`, asserts it fails, and that its stderr contains `needle`.
-fn fails_saying(args: &[&str], needle: &str) {
-    let out = reforest().args(args).output().expect("runs");
-    assert!(!out.status.success(), "{args:?} succeeded");
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains(needle), "{args:?}: {err}");
+/// `reforest eval --model scripted --drones DRONES --steps STEPS MORE... --seed SEED --json`:
+/// the scripted baseline's figures, arguments in that order.
+fn scripted_eval(drones: &str, steps: &str, more: &[&str], seed: &str) -> Command {
+    let mut cmd = reforest();
+    cmd.args(["eval", "--model", "scripted", "--drones", drones])
+        .args(["--steps", steps])
+        .args(more)
+        .args(["--seed", seed, "--json"]);
+    cmd
 }
 
 /// Decodes a PNG file and returns (width, height, distinct colours seen on a coarse grid).
@@ -101,12 +93,7 @@ fn render_matrix_writes_one_grid() {
 
 #[test]
 fn bad_input_gets_one_clear_sentence() {
-    let out = reforest()
-        .args(["render", "--difficulty", "11"])
-        .output()
-        .expect("runs");
-    assert!(!out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
+    let err = fails(reforest().args(["render", "--difficulty", "11"]));
     assert!(
         err.contains("--difficulty") && err.contains("11") && err.contains("1..=10"),
         "{err}"
@@ -115,15 +102,13 @@ fn bad_input_gets_one_clear_sentence() {
     let dir = tempfile::tempdir().expect("tempdir");
     let cfg = dir.path().join("bad.toml");
     std::fs::write(&cfg, "[drones]\ncount = 0\n").expect("write");
-    let out = reforest()
-        .args(["render", "--out"])
-        .arg(dir.path())
-        .arg("--config")
-        .arg(&cfg)
-        .output()
-        .expect("runs");
-    assert!(!out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
+    let err = fails(
+        reforest()
+            .args(["render", "--out"])
+            .arg(dir.path())
+            .arg("--config")
+            .arg(&cfg),
+    );
     assert!(
         err.contains("drones.count = 0 is out of range: expected from 1 to 1000 drones"),
         "{err}"
@@ -133,8 +118,7 @@ fn bad_input_gets_one_clear_sentence() {
 
 #[test]
 fn help_explains_every_subcommand() {
-    let out = reforest().arg("--help").output().expect("runs");
-    let text = String::from_utf8_lossy(&out.stdout);
+    let text = text(&output(reforest().arg("--help")).stdout);
     for sub in ["render", "bench"] {
         assert!(text.contains(sub), "{text}");
     }
@@ -142,31 +126,12 @@ fn help_explains_every_subcommand() {
 
 #[test]
 fn eval_prints_the_paper_metrics_as_json() {
-    let out = reforest()
-        .args([
-            "eval",
-            "--model",
-            "scripted",
-            "--drones",
-            "2",
-            "--steps",
-            "300",
-            "--episode-steps",
-            "120",
-            "--runs",
-            "2",
-            "--seed",
-            "3",
-            "--json",
-        ])
-        .output()
-        .expect("runs");
-    assert!(
-        out.status.success(),
-        "stderr: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
+    let v = json_of(&mut scripted_eval(
+        "2",
+        "300",
+        &["--episode-steps", "120", "--runs", "2"],
+        "3",
+    ));
     for metric in [
         "distance reward",
         "tree drop count",
@@ -201,19 +166,7 @@ fn eval_prints_the_paper_metrics_as_json() {
         &["eval", "--model", "nope.onnx"],
         "nope.onnx: no such file (expected `scripted`, `random`, or an .onnx file)",
     );
-    let range = reforest()
-        .args([
-            "eval", "--model", "scripted", "--drones", "2", "--steps", "300", "--seed", "3-5",
-            "--json",
-        ])
-        .output()
-        .expect("runs");
-    assert!(
-        range.status.success(),
-        "{}",
-        String::from_utf8_lossy(&range.stderr)
-    );
-    let r: serde_json::Value = serde_json::from_slice(&range.stdout).expect("json");
+    let r = json_of(&mut scripted_eval("2", "300", &[], "3-5"));
     assert_eq!(r["seeds"], serde_json::json!([3, 4, 5]));
     assert!(
         r["per_episode"]["explored area (km2)"]["std"]
@@ -230,14 +183,7 @@ fn eval_prints_the_paper_metrics_as_json() {
         &["eval", "--seed", "3,1-4"],
         "`3,1-4`: seed 3 is named twice",
     );
-    let listed = reforest()
-        .args([
-            "eval", "--model", "scripted", "--drones", "1", "--steps", "50", "--seed", "7,3-4",
-            "--json",
-        ])
-        .output()
-        .expect("runs");
-    let l: serde_json::Value = serde_json::from_slice(&listed.stdout).expect("json");
+    let l = json(&output(&mut scripted_eval("1", "50", &[], "7,3-4")));
     assert_eq!(
         l["seeds"],
         serde_json::json!([7, 3, 4]),
@@ -266,13 +212,7 @@ fn eval_compare_pairs_each_policy_with_the_baseline_over_seeds_and_flies_ma_with
             "mac_0",
         ];
         a.extend_from_slice(extra);
-        let out = reforest().args(&a).output().expect("runs");
-        assert!(
-            out.status.success(),
-            "stderr: {}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-        let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
+        let v = json_of(reforest().args(&a));
         v["policies"].as_array().expect("policies").clone()
     };
     let p = args(&[]);
@@ -340,29 +280,10 @@ fn eval_compare_pairs_each_policy_with_the_baseline_over_seeds_and_flies_ma_with
 #[test]
 fn eval_paths_draws_the_first_episode_of_each_seed() {
     let dir = tempfile::tempdir().expect("tempdir");
-    let out = reforest()
-        .args([
-            "eval",
-            "--model",
-            "scripted",
-            "--drones",
-            "2",
-            "--steps",
-            "300",
-            "--episode-steps",
-            "150",
-            "--seed",
-            "3-4",
-            "--json",
-            "--paths",
-        ])
-        .arg(dir.path().join("paths"))
-        .output()
-        .expect("runs");
-    assert!(
-        out.status.success(),
-        "stderr: {}",
-        String::from_utf8_lossy(&out.stderr)
+    succeeds(
+        scripted_eval("2", "300", &["--episode-steps", "150"], "3-4")
+            .arg("--paths")
+            .arg(dir.path().join("paths")),
     );
     let mut files: Vec<String> = std::fs::read_dir(dir.path().join("paths"))
         .expect("the folder was made")

@@ -4,13 +4,15 @@
 //! not fit. (Batched and per-drone runs draw the same noise, but tract's sums differ in the
 //! last bits between batch sizes, so their flights are not compared bit for bit.)
 
-use std::path::{Path, PathBuf};
-use std::process::Command;
+mod common;
 
+use std::path::{Path, PathBuf};
+
+use common::{json_of, output, reforest, text};
 use reforest::inprocess::Swarm;
 use reforest_agent::onnx_policy::{Actions, Backend, OnnxPolicy};
 use reforest_agent::policy::Policy;
-use reforest_sim::config::ScenarioConfig;
+use reforest_sim::world::config::ScenarioConfig;
 
 fn fixture(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -74,16 +76,8 @@ fn ml_agents_exports_fly_and_sampled_flights_repeat_from_the_seed() {
 }
 
 fn inspect(file: &Path) -> (bool, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_reforest"))
-        .args(["model", "inspect"])
-        .arg(file)
-        .output()
-        .expect("runs");
-    (
-        out.status.success(),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
+    let out = output(reforest().args(["model", "inspect"]).arg(file));
+    (out.status.success(), text(&out.stdout), text(&out.stderr))
 }
 
 #[test]
@@ -121,21 +115,15 @@ fn inspect_prints_any_ml_agents_interface_and_says_why_it_does_not_fit() {
 #[test]
 fn a_sampled_eval_of_a_real_export_repeats() {
     let eval = || {
-        let out = Command::new(env!("CARGO_BIN_EXE_reforest"))
-            .args([
-                "eval", "--drones", "2", "--steps", "300", "--runs", "2", "--json",
-            ])
-            .arg("--model")
-            .arg(fixture("match3_hybrid.onnx"))
-            .arg("--stochastic")
-            .output()
-            .expect("runs");
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-        serde_json::from_slice::<serde_json::Value>(&out.stdout).expect("json")
+        json_of(
+            reforest()
+                .args([
+                    "eval", "--drones", "2", "--steps", "300", "--runs", "2", "--json",
+                ])
+                .arg("--model")
+                .arg(fixture("match3_hybrid.onnx"))
+                .arg("--stochastic"),
+        )
     };
     let a = eval();
     assert_eq!(a["runs"], 2, "a sampled policy flies every run: {a}");

@@ -5,7 +5,7 @@
 use reforest::inprocess::Swarm;
 use reforest_agent::core::Phase;
 use reforest_agent::policy::ScriptedPolicy;
-use reforest_sim::config::{ScenarioConfig, WorldConfig};
+use reforest_sim::world::config::{ScenarioConfig, WorldConfig};
 
 /// A scenario of `drones` on the world `(seed, difficulty)` with a `cell_m` terrain grid.
 fn scenario(seed: u64, difficulty: u8, cell_m: f64, drones: usize) -> ScenarioConfig {

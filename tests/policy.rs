@@ -4,15 +4,14 @@
 //! `vendor/` by `scripts/vendor-onnxruntime` (which `.ci/run` runs first; this test runs it
 //! too when the library is missing).
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::OnceLock;
 
+use common::{fails, json_of, reforest, stdout_of};
 use reforest_agent::mlagents::{ModelSpec, build_model};
-
-fn reforest() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_reforest"))
-}
 
 /// The vendored ONNX Runtime, installed on first use.
 fn onnxruntime() -> &'static Path {
@@ -48,18 +47,12 @@ fn wrong_vector_model(dir: &Path, name: &str, len: usize) -> PathBuf {
 }
 
 fn inspect_json(model: &Path, backend: &str) -> serde_json::Value {
-    let out = reforest()
-        .args(["model", "inspect", "--json", "--backend", backend])
-        .arg(model)
-        .env("ORT_DYLIB_PATH", onnxruntime())
-        .output()
-        .expect("runs");
-    assert!(
-        out.status.success(),
-        "{backend}: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_slice(&out.stdout).expect("json")
+    json_of(
+        reforest()
+            .args(["model", "inspect", "--json", "--backend", backend])
+            .arg(model)
+            .env("ORT_DYLIB_PATH", onnxruntime()),
+    )
 }
 
 #[test]
@@ -125,13 +118,7 @@ fn tract_and_onnxruntime_agree_within_1e_5() {
 fn model_inspect_prints_the_interface_and_refuses_bad_files() {
     let dir = tempfile::tempdir().expect("tmp");
     let good = write_model(dir.path(), "good.onnx", &ModelSpec::default());
-    let out = reforest()
-        .args(["model", "inspect"])
-        .arg(&good)
-        .output()
-        .expect("runs");
-    assert!(out.status.success());
-    let text = String::from_utf8_lossy(&out.stdout);
+    let text = stdout_of(reforest().args(["model", "inspect"]).arg(&good));
     for want in [
         "fits observation layout paper-v1",
         "obs_0",
@@ -146,13 +133,7 @@ fn model_inspect_prints_the_interface_and_refuses_bad_files() {
     }
 
     let bad = wrong_vector_model(dir.path(), "bad.onnx", 29);
-    let out = reforest()
-        .args(["model", "inspect"])
-        .arg(&bad)
-        .output()
-        .expect("runs");
-    assert!(!out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
+    let err = fails(reforest().args(["model", "inspect"]).arg(&bad));
     assert!(
         err.contains("bad.onnx: `obs_1` has shape [B,29], expected [B,30]"),
         "{err}"
@@ -160,18 +141,16 @@ fn model_inspect_prints_the_interface_and_refuses_bad_files() {
     assert_eq!(err.trim().lines().count(), 1, "one sentence: {err}");
 
     // A missing library is a clear error that says how to install it.
-    let out = reforest()
-        .args(["model", "inspect", "--backend", "onnxruntime"])
-        .arg(&good)
-        .env(
-            "ORT_DYLIB_PATH",
-            dir.path().join("nowhere/libonnxruntime.so"),
-        )
-        .current_dir(dir.path())
-        .output()
-        .expect("runs");
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(!out.status.success());
+    let err = fails(
+        reforest()
+            .args(["model", "inspect", "--backend", "onnxruntime"])
+            .arg(&good)
+            .env(
+                "ORT_DYLIB_PATH",
+                dir.path().join("nowhere/libonnxruntime.so"),
+            )
+            .current_dir(dir.path()),
+    );
     assert!(
         err.contains("ONNX Runtime library not found")
             && err.contains("scripts/vendor-onnxruntime"),
@@ -183,23 +162,21 @@ fn model_inspect_prints_the_interface_and_refuses_bad_files() {
 fn agents_refuse_a_model_that_does_not_fit_before_flying() {
     let dir = tempfile::tempdir().expect("tmp");
     let bad = wrong_vector_model(dir.path(), "wrong.onnx", 31);
-    let out = reforest()
-        .args([
-            "sitl",
-            "--drones",
-            "2",
-            "--steps",
-            "10",
-            "--lockstep",
-            "--out",
-        ])
-        .arg(dir.path().join("run"))
-        .arg("--model")
-        .arg(&bad)
-        .output()
-        .expect("runs");
-    assert!(!out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
+    let err = fails(
+        reforest()
+            .args([
+                "sitl",
+                "--drones",
+                "2",
+                "--steps",
+                "10",
+                "--lockstep",
+                "--out",
+            ])
+            .arg(dir.path().join("run"))
+            .arg("--model")
+            .arg(&bad),
+    );
     assert!(
         err.contains("`obs_1` has shape [B,31], expected [B,30]"),
         "{err}"
@@ -214,27 +191,21 @@ fn agents_refuse_a_model_that_does_not_fit_before_flying() {
 fn eval_compare_puts_models_beside_the_baselines() {
     let dir = tempfile::tempdir().expect("tmp");
     let model = write_model(dir.path(), "candidate.onnx", &ModelSpec::default());
-    let out = reforest()
-        .args([
-            "eval",
-            "--steps",
-            "60",
-            "--runs",
-            "2",
-            "--drones",
-            "3",
-            "--json",
-            "--compare",
-        ])
-        .arg(&model)
-        .output()
-        .expect("runs");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let v = json_of(
+        reforest()
+            .args([
+                "eval",
+                "--steps",
+                "60",
+                "--runs",
+                "2",
+                "--drones",
+                "3",
+                "--json",
+                "--compare",
+            ])
+            .arg(&model),
     );
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
     let policies = v["policies"].as_array().expect("policies");
     let names: Vec<&str> = policies
         .iter()

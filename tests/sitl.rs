@@ -2,12 +2,16 @@
 //! (pymavlink, MAVProxy), each installed into `target/tmp/pyenv` from PyPI by the first test
 //! that needs it. Everything runs on loopback with bounded waits.
 
+mod common;
+
 use std::io::Write;
 use std::net::UdpSocket;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::sync::OnceLock;
 use std::time::{Duration, Instant};
+
+use common::{succeeds, text};
 
 /// The test virtualenv's python, created on first use.
 fn python() -> &'static Path {
@@ -25,39 +29,23 @@ fn python() -> &'static Path {
         if std::fs::read_to_string(&marker).ok().as_deref() == Some(want.as_str()) && py.exists() {
             return py;
         }
-        let run = |cmd: &mut Command| {
-            let out = cmd.output().expect("runs");
-            assert!(
-                out.status.success(),
-                "{cmd:?} failed:\n{}\n{}",
-                String::from_utf8_lossy(&out.stdout),
-                String::from_utf8_lossy(&out.stderr)
-            );
+        succeeds(
+            Command::new("python3")
+                .args(["-m", "venv", "--clear"])
+                .arg(&venv),
+        );
+        // `python -m pip install -q --disable-pip-version-check FLAGS... -r FILE`.
+        let pip_install = |flags: &[&str], file: &str| {
+            succeeds(
+                Command::new(&py)
+                    .args(["-m", "pip", "install", "-q", "--disable-pip-version-check"])
+                    .args(flags)
+                    .arg("-r")
+                    .arg(root.join(file)),
+            )
         };
-        run(Command::new("python3")
-            .args(["-m", "venv", "--clear"])
-            .arg(&venv));
-        run(Command::new(&py)
-            .args([
-                "-m",
-                "pip",
-                "install",
-                "-q",
-                "--disable-pip-version-check",
-                "-r",
-            ])
-            .arg(root.join("tests/python/requirements.txt")));
-        run(Command::new(&py)
-            .args([
-                "-m",
-                "pip",
-                "install",
-                "-q",
-                "--disable-pip-version-check",
-                "--no-deps",
-                "-r",
-            ])
-            .arg(root.join("tests/python/requirements-nodeps.txt")));
+        pip_install(&[], "tests/python/requirements.txt");
+        pip_install(&["--no-deps"], "tests/python/requirements-nodeps.txt");
         std::fs::write(&marker, want).expect("marker");
         py
     })
@@ -98,13 +86,31 @@ fn sim(args: &[&str]) -> Sim {
     if !args.contains(&"--radio-port") {
         cmd.args(["--radio-port", "0"]);
     }
-    let child = cmd
-        .args(args)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("reforest sim starts");
+    let child = cmd.args(args).spawn_piped("reforest sim starts");
     Sim(child)
+}
+
+/// Starting a command with its stdout and stderr captured, for [`wait`].
+trait SpawnPiped {
+    /// Spawns with stdout and stderr piped; panics with `what` if it cannot start.
+    fn spawn_piped(&mut self, what: &str) -> Child;
+}
+
+impl SpawnPiped for Command {
+    fn spawn_piped(&mut self, what: &str) -> Child {
+        self.stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap_or_else(|e| panic!("{what}: {e}"))
+    }
+}
+
+/// Waits up to `limit` for `child` and asserts it succeeded (else the failure names `what`
+/// and shows what it printed); returns what it printed.
+fn succeeds_within(child: &mut Child, limit: Duration, what: &str) -> String {
+    let (ok, out) = wait(child, limit);
+    assert!(ok, "{what} failed:\n{out}");
+    out
 }
 
 /// Waits for `child` with a deadline; kills it past the deadline.
@@ -130,21 +136,56 @@ fn wait(child: &mut Child, limit: Duration) -> (bool, String) {
 
 /// Runs `tests/python/read_tlog.py` on `tlog`: per-type message counts and the systems seen.
 fn read_tlog(py: &Path, tlog: &Path) -> serde_json::Value {
-    let read = Command::new(py)
-        .arg(concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/tests/python/read_tlog.py"
-        ))
-        .arg(tlog)
-        .output()
-        .expect("runs");
-    let text = String::from_utf8_lossy(&read.stdout);
-    assert!(
-        read.status.success(),
-        "{text}{}",
-        String::from_utf8_lossy(&read.stderr)
+    let read = succeeds(
+        Command::new(py)
+            .arg(concat!(
+                env!("CARGO_MANIFEST_DIR"),
+                "/tests/python/read_tlog.py"
+            ))
+            .arg(tlog),
     );
-    serde_json::from_str(text.trim()).expect("json")
+    serde_json::from_str(text(&read.stdout).trim()).expect("json")
+}
+
+/// `reforest sim --drones DRONES --speedup SPEEDUP --steps STEPS`, its GCS endpoint a free
+/// loopback port and its tlog `dir/NAME`: the running sim, the GCS address, the tlog path.
+fn recorded_sim(
+    dir: &Path,
+    name: &str,
+    drones: u16,
+    speedup: &str,
+    steps: &str,
+) -> (Sim, String, PathBuf) {
+    let tlog = dir.join(name);
+    let gcs = format!("127.0.0.1:{}", free_udp_port());
+    let agents = free_base(drones).to_string();
+    let drones = drones.to_string();
+    let s = sim(&[
+        "--drones",
+        &drones,
+        "--speedup",
+        speedup,
+        "--steps",
+        steps,
+        "--gcs",
+        &gcs,
+        "--agent-port",
+        &agents,
+        "--tlog",
+        tlog.to_str().expect("utf-8"),
+    ]);
+    (s, gcs, tlog)
+}
+
+/// Waits up to `limit` for the sim `s` to stop by itself after `steps` steps; returns what it
+/// printed.
+fn stops_after(s: &mut Sim, steps: u64, limit: Duration) -> String {
+    let out = succeeds_within(&mut s.0, limit, "sim");
+    assert!(
+        out.contains(&format!("stopped after {steps} steps")),
+        "{out}"
+    );
+    out
 }
 
 #[test]
@@ -176,12 +217,8 @@ fn pymavlink_flies_a_vehicle_end_to_end() {
             "--timeout",
             "90",
         ])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("python runs");
-    let (ok, out) = wait(&mut client, Duration::from_secs(120));
-    assert!(ok, "pymavlink client failed:\n{out}");
+        .spawn_piped("python runs");
+    let out = succeeds_within(&mut client, Duration::from_secs(120), "pymavlink client");
     for check in [
         "heartbeats from systems [1, 2, 3]",
         "seed drop ACCEPTED",
@@ -197,26 +234,8 @@ fn pymavlink_flies_a_vehicle_end_to_end() {
 fn tlog_round_trips_through_pymavlink() {
     let py = python();
     let dir = tempfile::tempdir().expect("tempdir");
-    let tlog = dir.path().join("run.tlog");
-    let gcs = format!("127.0.0.1:{}", free_udp_port());
-    let agents = free_base(2).to_string();
-    let mut s = sim(&[
-        "--drones",
-        "2",
-        "--speedup",
-        "20",
-        "--steps",
-        "100",
-        "--gcs",
-        &gcs,
-        "--agent-port",
-        &agents,
-        "--tlog",
-        tlog.to_str().expect("utf-8"),
-    ]);
-    let (ok, out) = wait(&mut s.0, Duration::from_secs(30));
-    assert!(ok, "sim failed: {out}");
-    assert!(out.contains("stopped after 100 steps"), "{out}");
+    let (mut s, _gcs, tlog) = recorded_sim(dir.path(), "run.tlog", 2, "20", "100");
+    stops_after(&mut s, 100, Duration::from_secs(30));
     let v = read_tlog(py, &tlog);
     let text = v.to_string();
     let count = |t: &str| v["counts"][t].as_u64().unwrap_or(0);
@@ -232,23 +251,7 @@ fn tlog_round_trips_through_pymavlink() {
 fn mavproxy_connects_and_takes_off() {
     let py = python();
     let dir = tempfile::tempdir().expect("tempdir");
-    let tlog = dir.path().join("sim.tlog");
-    let gcs = format!("127.0.0.1:{}", free_udp_port());
-    let agents = free_base(1).to_string();
-    let mut s = sim(&[
-        "--drones",
-        "1",
-        "--speedup",
-        "2",
-        "--steps",
-        "460",
-        "--gcs",
-        &gcs,
-        "--agent-port",
-        &agents,
-        "--tlog",
-        tlog.to_str().expect("utf-8"),
-    ]);
+    let (mut s, gcs, tlog) = recorded_sim(dir.path(), "sim.tlog", 1, "2", "460");
     let mavproxy = py.parent().expect("bin").join("mavproxy.py");
     let mut mp = Command::new(py)
         .arg(&mavproxy)
@@ -256,10 +259,7 @@ fn mavproxy_connects_and_takes_off() {
         .arg("--state-basedir")
         .arg(dir.path())
         .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("mavproxy starts");
+        .spawn_piped("mavproxy starts");
     let mut stdin = mp.stdin.take().expect("stdin");
     // MAVProxy reads console commands from stdin. A slow start (a loaded CI machine) may
     // miss the first round before it has seen the vehicle, so the sequence goes three times;
@@ -342,16 +342,11 @@ fn lockstep_sim_with_agent_processes_plants_seeds() {
                 ])
                 .arg(format!("--connect=udpin:127.0.0.1:{}", agents + i))
                 .arg(format!("--radio=127.0.0.1:{radio}"))
-                .stdout(Stdio::piped())
-                .stderr(Stdio::piped())
-                .spawn()
-                .expect("agent starts");
+                .spawn_piped("agent starts");
             Sim(child)
         })
         .collect();
-    let (ok, out) = wait(&mut s.0, Duration::from_secs(90));
-    assert!(ok, "sim failed: {out}");
-    assert!(out.contains("stopped after 1500 steps"), "{out}");
+    let out = stops_after(&mut s, 1500, Duration::from_secs(90));
     let dropped: u64 = out
         .split("seeds dropped")
         .next()
@@ -442,12 +437,8 @@ fn sitl_metrics(dir: &Path, args: &[&str]) -> serde_json::Value {
         .args(args)
         .arg("--out")
         .arg(dir)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("sitl starts");
-    let (ok, out) = wait(&mut run, Duration::from_secs(180));
-    assert!(ok, "sitl failed: {out}");
+        .spawn_piped("sitl starts");
+    succeeds_within(&mut run, Duration::from_secs(180), "sitl");
     serde_json::from_str(&std::fs::read_to_string(dir.join("metrics.json")).expect("read"))
         .expect("json")
 }

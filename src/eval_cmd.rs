@@ -15,9 +15,9 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use reforest::inprocess::Swarm;
-use reforest_sim::env::{DroneCounters, TRACK_EVERY_STEPS};
 use reforest_sim::render;
-use reforest_sim::reward::{VALUE_FAR_M, VALUE_NEAR_M};
+use reforest_sim::world::env::{DroneCounters, TRACK_EVERY_STEPS};
+use reforest_sim::world::reward::{VALUE_FAR_M, VALUE_NEAR_M};
 
 /// Arguments of `reforest eval`.
 #[derive(Debug, Args)]
@@ -488,7 +488,7 @@ fn paths_file_name(model: &str, seed: u64) -> String {
 }
 
 /// The metrics of one episode from the env's counters.
-fn episode_metrics(c: &[DroneCounters], coverage: &reforest_sim::coverage::Coverage) -> Row {
+fn episode_metrics(c: &[DroneCounters], coverage: &reforest_sim::world::coverage::Coverage) -> Row {
     let n = c.len() as f64;
     let per_drone = |f: &dyn Fn(&DroneCounters) -> f64| c.iter().map(f).sum::<f64>() / n;
     let dists: Vec<f64> = c

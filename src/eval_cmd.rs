@@ -119,67 +119,103 @@ fn parse_seeds(s: &str) -> Result<Seeds, String> {
     })
 }
 
-/// How one metric is shown.
-struct Metric {
-    name: &'static str,
-    /// Per drone (a mean over the swarm) or of the whole swarm.
-    per_drone: bool,
+/// The metrics, in the table's order (the JSON names them). Per episode; see the README for
+/// each definition.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Metric {
+    DistanceReward,
+    TreeDropCount,
+    CumulativeReward,
+    TreeDropReward,
+    PayingDrops,
+    OutOfEnergy,
+    Recharges,
+    Crashes,
+    MeanDropDistance,
+    DropsInBand,
+    ExploredAreaKm2,
+    ExploredShare,
 }
 
-/// The metrics, in table order. Per episode; see the README for each definition.
-const METRICS: [Metric; 12] = [
-    Metric {
-        name: "distance reward",
-        per_drone: true,
-    },
-    Metric {
-        name: "tree drop count",
-        per_drone: true,
-    },
-    Metric {
-        name: "cumulative reward",
-        per_drone: true,
-    },
-    Metric {
-        name: "tree drop reward",
-        per_drone: true,
-    },
-    Metric {
-        name: "paying drops",
-        per_drone: true,
-    },
-    Metric {
-        name: "out of energy",
-        per_drone: true,
-    },
-    Metric {
-        name: "recharges",
-        per_drone: true,
-    },
-    Metric {
-        name: "crashes",
-        per_drone: true,
-    },
-    Metric {
-        name: "mean drop distance to tree (m)",
-        per_drone: false,
-    },
-    Metric {
-        name: "drops inside 2.5-75 m (share)",
-        per_drone: false,
-    },
-    Metric {
-        name: "explored area (km2)",
-        per_drone: false,
-    },
-    Metric {
-        name: "explored area (share of map)",
-        per_drone: false,
-    },
-];
+impl Metric {
+    /// Every metric, in table order: `ALL[m.index()] == m`.
+    const ALL: [Metric; 12] = [
+        Metric::DistanceReward,
+        Metric::TreeDropCount,
+        Metric::CumulativeReward,
+        Metric::TreeDropReward,
+        Metric::PayingDrops,
+        Metric::OutOfEnergy,
+        Metric::Recharges,
+        Metric::Crashes,
+        Metric::MeanDropDistance,
+        Metric::DropsInBand,
+        Metric::ExploredAreaKm2,
+        Metric::ExploredShare,
+    ];
+    /// How many metrics there are.
+    const COUNT: usize = Metric::ALL.len();
 
-/// One row of metrics, in `METRICS` order.
-type Row = [f64; METRICS.len()];
+    /// Its place in table order.
+    const fn index(self) -> usize {
+        self as usize
+    }
+
+    /// Its name in the table and in the JSON.
+    const fn name(self) -> &'static str {
+        match self {
+            Metric::DistanceReward => "distance reward",
+            Metric::TreeDropCount => "tree drop count",
+            Metric::CumulativeReward => "cumulative reward",
+            Metric::TreeDropReward => "tree drop reward",
+            Metric::PayingDrops => "paying drops",
+            Metric::OutOfEnergy => "out of energy",
+            Metric::Recharges => "recharges",
+            Metric::Crashes => "crashes",
+            Metric::MeanDropDistance => "mean drop distance to tree (m)",
+            Metric::DropsInBand => "drops inside 2.5-75 m (share)",
+            Metric::ExploredAreaKm2 => "explored area (km2)",
+            Metric::ExploredShare => "explored area (share of map)",
+        }
+    }
+
+    /// Per drone (a mean over the swarm) or of the whole swarm.
+    const fn per_drone(self) -> bool {
+        !matches!(
+            self,
+            Metric::MeanDropDistance
+                | Metric::DropsInBand
+                | Metric::ExploredAreaKm2
+                | Metric::ExploredShare
+        )
+    }
+}
+
+/// One value per metric, indexed by [`Metric`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct PerMetric<T>([T; Metric::COUNT]);
+
+impl<T: Copy> PerMetric<T> {
+    /// Each metric's value from `f`, called in table order.
+    fn from_fn(f: impl FnMut(Metric) -> T) -> Self {
+        PerMetric(Metric::ALL.map(f))
+    }
+
+    /// Each metric with its value, in table order.
+    fn iter(&self) -> impl Iterator<Item = (Metric, T)> + '_ {
+        Metric::ALL.iter().map(move |&m| (m, self[m]))
+    }
+}
+
+impl<T> std::ops::Index<Metric> for PerMetric<T> {
+    type Output = T;
+    fn index(&self, m: Metric) -> &T {
+        &self.0[m.index()]
+    }
+}
+
+/// One row of metrics.
+type Row = PerMetric<f64>;
 
 /// One policy's results.
 struct Evaluated {
@@ -188,7 +224,7 @@ struct Evaluated {
     communication: bool,
     runs: u32,
     /// Per metric (mean, std) over runs (and seeds).
-    stats: Vec<(f64, f64)>,
+    stats: PerMetric<(f64, f64)>,
     /// Per seed, in `--seed` order: each metric's mean over that seed's runs.
     per_seed: Vec<(u64, Row)>,
     wall_s: f64,
@@ -208,14 +244,36 @@ struct Paired {
     seeds: usize,
 }
 
-/// `policy - baseline` per seed (the seeds in the same order), paired.
-fn paired(policy: &[(u64, Row)], baseline: &[(u64, Row)], metric: usize) -> Paired {
-    let d: Vec<f64> = policy
-        .iter()
-        .zip(baseline)
-        .map(|((_, p), (_, b))| p[metric] - b[metric])
-        .filter(|x| x.is_finite())
-        .collect();
+/// `policy - baseline` per seed, paired by seed (in any order): the differences in the
+/// policy's seed order, the non-finite ones (a metric undefined on a seed) left out.
+///
+/// Both lists must hold the same seeds, once each. They always do here: every policy's
+/// `per_seed` is built from the one `--seed` list, which holds no seed twice
+/// (`parse_seeds`). A seed in one list only is therefore a bug upstream, and it is an error
+/// rather than left out: dropping it would quietly shrink the `seeds` count the table and
+/// JSON print, and compare the policy on other worlds than the baseline.
+fn paired(policy: &[(u64, Row)], baseline: &[(u64, Row)], metric: Metric) -> Result<Paired> {
+    let mut by_seed = std::collections::BTreeMap::new();
+    for (seed, row) in baseline {
+        if by_seed.insert(*seed, row).is_some() {
+            bail!("seed {seed} appears twice in the baseline's results");
+        }
+    }
+    let mut d = Vec::with_capacity(policy.len());
+    let mut seen = std::collections::BTreeSet::new();
+    for (seed, p) in policy {
+        if !seen.insert(*seed) {
+            bail!("seed {seed} appears twice in the policy's results");
+        }
+        let Some(b) = by_seed.get(seed) else {
+            bail!("seed {seed} has a result for the policy but none for the baseline");
+        };
+        d.push(p[metric] - b[metric]);
+    }
+    if let Some(seed) = by_seed.keys().find(|s| !seen.contains(*s)) {
+        bail!("seed {seed} has a result for the baseline but none for the policy");
+    }
+    d.retain(|x| x.is_finite());
     let n = d.len() as f64;
     let mean = d.iter().sum::<f64>() / n;
     let se = if d.len() > 1 {
@@ -223,23 +281,26 @@ fn paired(policy: &[(u64, Row)], baseline: &[(u64, Row)], metric: usize) -> Pair
     } else {
         f64::NAN
     };
-    Paired {
+    Ok(Paired {
         mean,
         se,
         better: d.iter().filter(|&&x| x > 0.0).count(),
         seeds: d.len(),
-    }
+    })
 }
 
-/// The paper's three metrics (distance reward, tree drop count, cumulative reward): the ones
-/// `--compare` pairs against the baseline over seeds.
-const PAPER_METRICS: [usize; 3] = [0, 1, 2];
+/// The paper's three metrics: the ones `--compare` pairs against the baseline over seeds.
+const PAPER_METRICS: [Metric; 3] = [
+    Metric::DistanceReward,
+    Metric::TreeDropCount,
+    Metric::CumulativeReward,
+];
 
 /// Each paper metric of `e` against `baseline`, paired over seeds.
-fn vs_baseline(e: &Evaluated, baseline: &Evaluated) -> Vec<(usize, Paired)> {
+fn vs_baseline(e: &Evaluated, baseline: &Evaluated) -> Result<Vec<(Metric, Paired)>> {
     PAPER_METRICS
         .iter()
-        .map(|&k| (k, paired(&e.per_seed, &baseline.per_seed, k)))
+        .map(|&m| Ok((m, paired(&e.per_seed, &baseline.per_seed, m)?)))
         .collect()
 }
 
@@ -305,7 +366,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         let v: Vec<serde_json::Value> = results
             .iter()
             .map(|e| result_json(args, e, baseline))
-            .collect();
+            .collect::<Result<_>>()?;
         let out = if args.compare.is_some() {
             serde_json::json!({ "policies": v })
         } else {
@@ -314,8 +375,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         say!("{}", serde_json::to_string_pretty(&out)?);
         return Ok(());
     }
-    table(args, &results, baseline);
-    Ok(())
+    table(args, &results, baseline)
 }
 
 /// Every run of every job, `--jobs` at a time; results in job order.
@@ -405,11 +465,8 @@ fn evaluate_all(args: &EvalArgs, jobs: &[Job]) -> Result<Vec<Evaluated>> {
                         .filter(|(t, _)| *t == s)
                         .map(|(_, r)| *r)
                         .collect();
-                    let mut mean = [f64::NAN; METRICS.len()];
-                    for (m, (v, _)) in mean.iter_mut().zip(mean_std(&runs)) {
-                        *m = v;
-                    }
-                    (s, mean)
+                    let stats = mean_std(&runs);
+                    (s, Row::from_fn(|m| stats[m].0))
                 })
                 .collect();
             Ok(Evaluated {
@@ -471,11 +528,8 @@ fn one_run(args: &EvalArgs, job: &Job, run: u32, seed: u64) -> Result<Row> {
         left -= steps;
     }
     // Each metric's mean over the episodes where it is defined (NaN where it never is).
-    let mut out = [f64::NAN; METRICS.len()];
-    for (o, (mean, _)) in out.iter_mut().zip(mean_std(&episodes)) {
-        *o = mean;
-    }
-    Ok(out)
+    let stats = mean_std(&episodes);
+    Ok(Row::from_fn(|m| stats[m].0))
 }
 
 /// `--paths`' picture of a policy (a bundled name, `scripted`, `random` or a file: its
@@ -507,56 +561,58 @@ fn episode_metrics(c: &[DroneCounters], coverage: &reforest_sim::world::coverage
     } else {
         dists.iter().filter(|d| in_band(d)).count() as f64 / dists.len() as f64
     };
-    [
-        per_drone(&|c| c.distance_bonus_reward),
-        per_drone(&|c| c.drops as f64),
-        per_drone(&|c| c.cumulative_reward),
-        per_drone(&|c| c.drop_proximity_reward + c.distance_bonus_reward),
-        per_drone(&|c| {
+    Row::from_fn(|m| match m {
+        Metric::DistanceReward => per_drone(&|c| c.distance_bonus_reward),
+        Metric::TreeDropCount => per_drone(&|c| c.drops as f64),
+        Metric::CumulativeReward => per_drone(&|c| c.cumulative_reward),
+        Metric::TreeDropReward => per_drone(&|c| c.drop_proximity_reward + c.distance_bonus_reward),
+        Metric::PayingDrops => per_drone(&|c| {
             c.drop_tree_distances_m
                 .iter()
                 .filter(|d| in_band(d))
                 .count() as f64
         }),
-        per_drone(&|c| c.out_of_energy as f64),
-        per_drone(&|c| c.recharges as f64),
-        per_drone(&|c| c.crashes as f64),
-        mean_d,
-        share,
-        coverage.area_m2() / 1e6,
-        coverage.fraction(),
-    ]
+        Metric::OutOfEnergy => per_drone(&|c| c.out_of_energy as f64),
+        Metric::Recharges => per_drone(&|c| c.recharges as f64),
+        Metric::Crashes => per_drone(&|c| c.crashes as f64),
+        Metric::MeanDropDistance => mean_d,
+        Metric::DropsInBand => share,
+        Metric::ExploredAreaKm2 => coverage.area_m2() / 1e6,
+        Metric::ExploredShare => coverage.fraction(),
+    })
 }
 
 /// Per metric, the mean and (population) standard deviation over runs.
-fn mean_std(rows: &[Row]) -> Vec<(f64, f64)> {
-    (0..METRICS.len())
-        .map(|k| {
-            let v: Vec<f64> = rows
-                .iter()
-                .map(|r| r[k])
-                .filter(|x| x.is_finite())
-                .collect();
-            if v.is_empty() {
-                return (f64::NAN, f64::NAN);
-            }
-            let mean = v.iter().sum::<f64>() / v.len() as f64;
-            let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / v.len() as f64;
-            (mean, var.sqrt())
-        })
-        .collect()
+fn mean_std(rows: &[Row]) -> PerMetric<(f64, f64)> {
+    PerMetric::from_fn(|m| {
+        let v: Vec<f64> = rows
+            .iter()
+            .map(|r| r[m])
+            .filter(|x| x.is_finite())
+            .collect();
+        if v.is_empty() {
+            return (f64::NAN, f64::NAN);
+        }
+        let mean = v.iter().sum::<f64>() / v.len() as f64;
+        let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / v.len() as f64;
+        (mean, var.sqrt())
+    })
 }
 
-fn result_json(args: &EvalArgs, e: &Evaluated, baseline: Option<&Evaluated>) -> serde_json::Value {
-    let metrics: serde_json::Map<String, serde_json::Value> = METRICS
+fn result_json(
+    args: &EvalArgs,
+    e: &Evaluated,
+    baseline: Option<&Evaluated>,
+) -> Result<serde_json::Value> {
+    let metrics: serde_json::Map<String, serde_json::Value> = e
+        .stats
         .iter()
-        .zip(&e.stats)
         .map(|(m, (mean, std))| {
             (
-                m.name.to_string(),
+                m.name().to_string(),
                 serde_json::json!({
-                    "mean": finite_or_null(*mean), "std": finite_or_null(*std),
-                    "per_drone": m.per_drone,
+                    "mean": finite_or_null(mean), "std": finite_or_null(std),
+                    "per_drone": m.per_drone(),
                 }),
             )
         })
@@ -567,8 +623,8 @@ fn result_json(args: &EvalArgs, e: &Evaluated, baseline: Option<&Evaluated>) -> 
         .map(|(seed, row)| {
             let mut m = serde_json::Map::new();
             m.insert("seed".into(), serde_json::json!(seed));
-            for (metric, v) in METRICS.iter().zip(row) {
-                m.insert(metric.name.into(), finite_or_null(*v));
+            for (metric, v) in row.iter() {
+                m.insert(metric.name().into(), finite_or_null(v));
             }
             serde_json::Value::Object(m)
         })
@@ -581,11 +637,11 @@ fn result_json(args: &EvalArgs, e: &Evaluated, baseline: Option<&Evaluated>) -> 
         "wall_s": e.wall_s, "agent_steps_per_s": e.agent_steps as f64 / e.wall_s.max(1e-9),
     });
     if let Some(b) = baseline.filter(|b| !std::ptr::eq(*b, e)) {
-        let vs: serde_json::Map<String, serde_json::Value> = vs_baseline(e, b)
+        let vs: serde_json::Map<String, serde_json::Value> = vs_baseline(e, b)?
             .into_iter()
-            .map(|(k, p)| {
+            .map(|(m, p)| {
                 (
-                    METRICS[k].name.to_string(),
+                    m.name().to_string(),
                     serde_json::json!({
                         "mean": finite_or_null(p.mean), "se": finite_or_null(p.se),
                         "seeds_better": p.better, "seeds": p.seeds,
@@ -595,11 +651,28 @@ fn result_json(args: &EvalArgs, e: &Evaluated, baseline: Option<&Evaluated>) -> 
             .collect();
         out["vs_baseline"] = serde_json::json!({ "baseline": b.model, "paired_over_seeds": vs });
     }
-    out
+    Ok(out)
 }
 
 /// The side-by-side table (one column per policy).
-fn table(args: &EvalArgs, results: &[Evaluated], baseline: Option<&Evaluated>) {
+fn table(args: &EvalArgs, results: &[Evaluated], baseline: Option<&Evaluated>) -> Result<()> {
+    // The pairings first, so that an error stops the table before any line of it.
+    let mut vs_lines = Vec::new();
+    if let Some(b) = baseline.filter(|b| b.per_seed.len() > 1) {
+        for m in PAPER_METRICS {
+            let mut line = format!("{:<40}", format!("{}, vs baseline", m.name()));
+            for e in results {
+                let cell = if std::ptr::eq(e, b) {
+                    "-".to_string()
+                } else {
+                    let p = paired(&e.per_seed, &b.per_seed, m)?;
+                    format!("{:+.2} +- {:.2} ({}/{})", p.mean, p.se, p.better, p.seeds)
+                };
+                line.push_str(&format!(" {cell:>24}"));
+            }
+            vs_lines.push(line);
+        }
+    }
     say!(
         "reforest eval: seed {}, difficulty {}, {} drones, {} steps per run in episodes of {}; per episode, mean +- std over runs (and seeds){}",
         args.seed,
@@ -623,33 +696,21 @@ fn table(args: &EvalArgs, results: &[Evaluated], baseline: Option<&Evaluated>) {
         header.push_str(&format!(" {:>24}", name(&e.model)));
     }
     say!("{header}");
-    for (k, m) in METRICS.iter().enumerate() {
-        let label = if m.per_drone {
-            format!("{}, per drone", m.name)
+    for m in Metric::ALL {
+        let label = if m.per_drone() {
+            format!("{}, per drone", m.name())
         } else {
-            format!("{}, swarm", m.name)
+            format!("{}, swarm", m.name())
         };
         let mut line = format!("{label:<40}");
         for e in results {
-            let (mean, std) = e.stats[k];
+            let (mean, std) = e.stats[m];
             line.push_str(&format!(" {:>24}", format!("{mean:.3} +- {std:.3}")));
         }
         say!("{line}");
     }
-    if let Some(b) = baseline.filter(|b| b.per_seed.len() > 1) {
-        for k in PAPER_METRICS {
-            let mut line = format!("{:<40}", format!("{}, vs baseline", METRICS[k].name));
-            for e in results {
-                let cell = if std::ptr::eq(e, b) {
-                    "-".to_string()
-                } else {
-                    let p = paired(&e.per_seed, &b.per_seed, k);
-                    format!("{:+.2} +- {:.2} ({}/{})", p.mean, p.se, p.better, p.seeds)
-                };
-                line.push_str(&format!(" {cell:>24}"));
-            }
-            say!("{line}");
-        }
+    for line in vs_lines {
+        say!("{line}");
     }
     let mut radio = format!("{:<40}", "radio inbox (--comms)");
     for e in results {
@@ -672,6 +733,7 @@ fn table(args: &EvalArgs, results: &[Evaluated], baseline: Option<&Evaluated>) {
         ));
     }
     say!("{speed}");
+    Ok(())
 }
 
 fn finite_or_null(v: f64) -> serde_json::Value {
@@ -679,5 +741,189 @@ fn finite_or_null(v: f64) -> serde_json::Value {
         serde_json::json!(v)
     } else {
         serde_json::Value::Null
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A row with `v` for `metric` and NaN for every other metric.
+    fn row(metric: Metric, v: f64) -> Row {
+        Row::from_fn(|m| if m == metric { v } else { f64::NAN })
+    }
+
+    /// Per-seed rows of one metric.
+    fn rows(metric: Metric, seeds_values: &[(u64, f64)]) -> Vec<(u64, Row)> {
+        seeds_values
+            .iter()
+            .map(|&(s, v)| (s, row(metric, v)))
+            .collect()
+    }
+
+    const D: Metric = Metric::DistanceReward;
+
+    #[test]
+    fn metrics_are_in_table_order_with_their_names() {
+        for (i, m) in Metric::ALL.iter().enumerate() {
+            assert_eq!(m.index(), i, "{m:?}");
+        }
+        let names: Vec<&str> = Metric::ALL.iter().map(|m| m.name()).collect();
+        assert_eq!(
+            names,
+            [
+                "distance reward",
+                "tree drop count",
+                "cumulative reward",
+                "tree drop reward",
+                "paying drops",
+                "out of energy",
+                "recharges",
+                "crashes",
+                "mean drop distance to tree (m)",
+                "drops inside 2.5-75 m (share)",
+                "explored area (km2)",
+                "explored area (share of map)",
+            ]
+        );
+        let per_drone: Vec<bool> = Metric::ALL.iter().map(|m| m.per_drone()).collect();
+        // The first eight are per drone, the last four of the swarm.
+        assert_eq!(per_drone, (0..12).map(|i| i < 8).collect::<Vec<_>>());
+        assert_eq!(
+            PAPER_METRICS.map(Metric::name),
+            ["distance reward", "tree drop count", "cumulative reward"]
+        );
+    }
+
+    #[test]
+    fn a_row_is_indexed_by_metric() {
+        let r = Row::from_fn(|m| m.index() as f64 * 10.0);
+        assert_eq!(r[Metric::TreeDropCount], 10.0);
+        assert_eq!(r[Metric::ExploredShare], 110.0);
+        let order: Vec<Metric> = r.iter().map(|(m, _)| m).collect();
+        assert_eq!(order, Metric::ALL);
+    }
+
+    /// Five seeds, differences 2, 4, -2, 6, 0: mean 2, sample variance
+    /// (0 + 4 + 16 + 16 + 4) / 4 = 10, se sqrt(10 / 5) = sqrt(2); higher on 3 (a tie is not).
+    #[test]
+    fn paired_statistics_on_a_hand_computed_example() {
+        let policy = rows(D, &[(1, 3.0), (2, 5.0), (3, 2.0), (4, 10.0), (5, 7.0)]);
+        let baseline = rows(D, &[(1, 1.0), (2, 1.0), (3, 4.0), (4, 4.0), (5, 7.0)]);
+        let p = paired(&policy, &baseline, D).expect("same seeds");
+        assert_eq!(p.mean, 2.0);
+        assert!((p.se - 2f64.sqrt()).abs() < 1e-12, "se {}", p.se);
+        assert_eq!((p.better, p.seeds), (3, 5));
+        // The other metrics of these rows are NaN: nothing to pair.
+        let none = paired(&policy, &baseline, Metric::Crashes).expect("same seeds");
+        assert_eq!((none.better, none.seeds), (0, 0));
+        assert!(none.mean.is_nan() && none.se.is_nan());
+    }
+
+    #[test]
+    fn seeds_are_paired_by_key_not_by_position() {
+        let sorted_p = rows(D, &[(1, 3.0), (2, 5.0), (3, 2.0), (4, 10.0)]);
+        let sorted_b = rows(D, &[(1, 1.0), (2, 1.0), (3, 4.0), (4, 4.0)]);
+        let want = paired(&sorted_p, &sorted_b, D).expect("same seeds");
+        assert_eq!((want.mean, want.better, want.seeds), (2.5, 3, 4));
+        // Shuffled differently on each side: by position, seed 4's 10 would meet seed 1's 1.
+        let shuffled_p = rows(D, &[(4, 10.0), (1, 3.0), (3, 2.0), (2, 5.0)]);
+        let shuffled_b = rows(D, &[(2, 1.0), (3, 4.0), (1, 1.0), (4, 4.0)]);
+        assert_eq!(
+            paired(&shuffled_p, &shuffled_b, D).expect("same seeds"),
+            want
+        );
+        assert_eq!(paired(&shuffled_p, &sorted_b, D).expect("same seeds"), want);
+    }
+
+    #[test]
+    fn a_seed_on_one_side_only_is_an_error() {
+        let three = rows(D, &[(1, 1.0), (2, 2.0), (3, 3.0)]);
+        let two = rows(D, &[(1, 1.0), (2, 2.0)]);
+        let other = rows(D, &[(1, 1.0), (2, 2.0), (4, 3.0)]);
+        let msg = |r: Result<Paired>| format!("{:#}", r.expect_err("mismatched seeds"));
+        assert_eq!(
+            msg(paired(&three, &two, D)),
+            "seed 3 has a result for the policy but none for the baseline"
+        );
+        assert_eq!(
+            msg(paired(&two, &three, D)),
+            "seed 3 has a result for the baseline but none for the policy"
+        );
+        assert_eq!(
+            msg(paired(&three, &other, D)),
+            "seed 3 has a result for the policy but none for the baseline"
+        );
+        let twice = rows(D, &[(1, 1.0), (2, 2.0), (1, 3.0)]);
+        assert_eq!(
+            msg(paired(&twice, &three, D)),
+            "seed 1 appears twice in the policy's results"
+        );
+        assert_eq!(
+            msg(paired(&three, &twice, D)),
+            "seed 1 appears twice in the baseline's results"
+        );
+    }
+
+    #[test]
+    fn one_pair_has_no_standard_error() {
+        let p = paired(&rows(D, &[(7, 4.0)]), &rows(D, &[(7, 5.5)]), D).expect("same seed");
+        assert_eq!(p.mean, -1.5);
+        assert!(p.se.is_nan(), "se {}", p.se);
+        assert_eq!((p.better, p.seeds), (0, 1));
+    }
+
+    /// A metric undefined on a seed (NaN, e.g. the mean drop distance of a policy that never
+    /// dropped) or infinite there leaves that seed out of the pairing.
+    #[test]
+    fn non_finite_differences_are_left_out() {
+        let m = Metric::MeanDropDistance;
+        let policy = rows(
+            m,
+            &[
+                (1, 12.0),
+                (2, f64::NAN),
+                (3, 20.0),
+                (4, f64::INFINITY),
+                (5, 8.0),
+            ],
+        );
+        let baseline = rows(
+            m,
+            &[(1, 10.0), (2, 9.0), (3, 16.0), (4, 3.0), (5, f64::NAN)],
+        );
+        // Seeds 1 and 3 remain: differences 2 and 4, mean 3, sample variance 2, se 1.
+        let p = paired(&policy, &baseline, m).expect("same seeds");
+        assert_eq!(p.mean, 3.0);
+        assert!((p.se - 1.0).abs() < 1e-12, "se {}", p.se);
+        assert_eq!((p.better, p.seeds), (2, 2));
+        // Infinity on both sides is no difference either (inf - inf = NaN).
+        let inf = paired(
+            &rows(m, &[(1, f64::INFINITY)]),
+            &rows(m, &[(1, f64::INFINITY)]),
+            m,
+        )
+        .expect("same seed");
+        assert_eq!(inf.seeds, 0);
+    }
+
+    #[test]
+    fn mean_std_is_per_metric_over_the_finite_values() {
+        let a = Row::from_fn(|m| match m {
+            Metric::DistanceReward => 1.0,
+            Metric::Crashes => f64::NAN,
+            _ => 0.0,
+        });
+        let b = Row::from_fn(|m| match m {
+            Metric::DistanceReward => 3.0,
+            Metric::Crashes => 5.0,
+            _ => 0.0,
+        });
+        let s = mean_std(&[a, b]);
+        assert_eq!(s[Metric::DistanceReward], (2.0, 1.0));
+        assert_eq!(s[Metric::Crashes], (5.0, 0.0));
+        assert_eq!(s[Metric::Recharges], (0.0, 0.0));
+        let nothing = mean_std(&[]);
+        assert!(nothing[Metric::DistanceReward].0.is_nan());
     }
 }

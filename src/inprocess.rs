@@ -246,10 +246,9 @@ impl Swarm {
             // The vehicles' events of the step (failsafe texts) reach their agents, as over
             // a link.
             let (agents, seq) = (&mut self.agents, &mut self.seq);
-            let sysids: Vec<u8> = self.fleet.vehicles().iter().map(|v| v.sysid()).collect();
-            self.fleet.step(&mut out, |i, _, msgs| {
+            self.fleet.step(&mut out, |i, sysid, _, msgs| {
                 for o in msgs.drain(..) {
-                    wire(sysids[i], o.component, &mut seq[i][0], [o.msg], |h, m| {
+                    wire(sysid, o.component, &mut seq[i][0], [o.msg], |h, m| {
                         agents[i].on_message(h, m);
                     });
                 }

@@ -31,10 +31,6 @@ pub mod server;
 pub mod vehicle;
 pub mod world;
 
-// The world's modules by their short names inside this crate (the pictures use them).
-#[allow(unused_imports)]
-use world::{camera, config, coverage, env, flight, forest, hash, radio, reward, terrain};
-
 pub use world::World;
 pub use world::config::{ConfigError, ScenarioConfig};
 pub use world::env::{Action, Env, StepResult};

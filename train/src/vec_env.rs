@@ -20,7 +20,6 @@ use reforest_agent::observation::{Observation, ObservationBuilder, VECTOR_LEN};
 use reforest_bridge::Telemetry;
 use reforest_bridge::image::IMAGE_BYTES;
 use reforest_bridge::mavlink::MavHeader;
-use reforest_bridge::vocab::normalised;
 use reforest_sim::ConfigError;
 use reforest_sim::fleet::Fleet;
 use reforest_sim::vehicle::{Outgoing, Vehicle};
@@ -295,15 +294,11 @@ impl VecEnv {
         for w in 0..self.slots.len() {
             for i in 0..d {
                 let k = w * d + i;
-                let [forward, yaw, climb] = normalised([
-                    continuous[3 * k],
-                    continuous[3 * k + 1],
-                    continuous[3 * k + 2],
-                ]);
                 self.actions[i] = Action {
-                    forward,
-                    yaw,
-                    climb,
+                    // Clamped and sanitised once, by the world (`FlightLimits::command`).
+                    forward: continuous[3 * k],
+                    yaw: continuous[3 * k + 1],
+                    climb: continuous[3 * k + 2],
                     drop_seed: discrete[2 * k] == 1,
                     save_location: discrete[2 * k + 1] == 1,
                 };

@@ -3,10 +3,10 @@
 //! two coloured backgrounds the figures draw over (the shaded terrain and the reforestation
 //! heat map).
 
-use crate::forest::{CANOPY_RADIUS_M, Ground};
-use crate::reward::{self, VALUE_FAR_M};
-use crate::terrain::{HALF_MAP_M, MAP_SIZE_M};
 use crate::world::World;
+use crate::world::forest::{CANOPY_RADIUS_M, Ground};
+use crate::world::reward::{self, VALUE_FAR_M};
+use crate::world::terrain::{HALF_MAP_M, MAP_SIZE_M};
 
 use super::palette::{
     CANOPY, GRASS_HIGH, GRASS_LOW, HEAT_TREE, INK, ROCK, SAND, heat_colour, lit, mix,

@@ -2,8 +2,8 @@
 //! with their swatches, the scale bar, the heat map's and height map's colour bars, and the
 //! station and drone markers, each sized for the picture's width.
 
-use crate::reward::{VALUE_FAR_M, VALUE_NEAR_M};
 use crate::world::World;
+use crate::world::reward::{VALUE_FAR_M, VALUE_NEAR_M};
 
 use super::map::{map_to_px, px_per_m};
 use super::palette::{
@@ -301,7 +301,7 @@ pub(super) fn height_legend(img: &mut Image, top_m: f64, scale: usize) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::WorldConfig;
+    use crate::world::config::WorldConfig;
 
     #[test]
     fn title_falls_back_to_a_shorter_candidate_that_fits() {

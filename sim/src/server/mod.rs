@@ -429,9 +429,8 @@ impl Server {
     /// One decision step: controls and the world ([`Fleet::step`]), telemetry, the radio.
     fn tick(&mut self) {
         let (outbox, tlog, epoch) = (&mut self.outbox, &mut self.tlog, self.cfg.unix_epoch_us);
-        let sysids: Vec<u8> = self.fleet.vehicles().iter().map(|v| v.sysid()).collect();
-        self.fleet.step(&mut self.pending, |i, now, out| {
-            outbox.queue(i, sysids[i], epoch + now.as_micros(), out, tlog);
+        self.fleet.step(&mut self.pending, |i, sysid, now, out| {
+            outbox.queue(i, sysid, epoch + now.as_micros(), out, tlog);
         });
         for i in 0..self.fleet.vehicles().len() {
             self.fleet.report(i, &mut self.pending);

@@ -12,20 +12,14 @@ use reforest_sim::server::{Clock, Server, ServerConfig};
 use reforest_sim::world::config::ScenarioConfig;
 use tokio::net::UdpSocket;
 
-const ME: MavHeader = MavHeader {
-    system_id: 255,
-    component_id: 190,
-    sequence: 0,
-};
+const ME: MavHeader = vocab::GROUND_STATION;
 
 fn lo() -> SocketAddr {
     SocketAddr::from(([127, 0, 0, 1], 0))
 }
 
 fn scenario(n: usize) -> ScenarioConfig {
-    let mut s = ScenarioConfig::default();
-    s.drones.count = n;
-    s
+    ScenarioConfig::of(Default::default(), n)
 }
 
 /// A UDP sink drained by its own thread, so the server's sends never back up.

@@ -768,23 +768,14 @@ mod tests {
         for (i, m) in Metric::ALL.iter().enumerate() {
             assert_eq!(m.index(), i, "{m:?}");
         }
+        // The names are the JSON keys, pinned one by one in tests/cli.rs; here: distinct,
+        // and in the table's order (the swarm's area figures last).
         let names: Vec<&str> = Metric::ALL.iter().map(|m| m.name()).collect();
+        let distinct: std::collections::BTreeSet<&str> = names.iter().copied().collect();
+        assert_eq!(distinct.len(), names.len(), "{names:?}");
         assert_eq!(
-            names,
-            [
-                "distance reward",
-                "tree drop count",
-                "cumulative reward",
-                "tree drop reward",
-                "paying drops",
-                "out of energy",
-                "recharges",
-                "crashes",
-                "mean drop distance to tree (m)",
-                "drops inside 2.5-75 m (share)",
-                "explored area (km2)",
-                "explored area (share of map)",
-            ]
+            names[10..],
+            ["explored area (km2)", "explored area (share of map)"]
         );
         let per_drone: Vec<bool> = Metric::ALL.iter().map(|m| m.per_drone()).collect();
         // The first eight are per drone, the last four of the swarm.
@@ -841,28 +832,37 @@ mod tests {
         let three = rows(D, &[(1, 1.0), (2, 2.0), (3, 3.0)]);
         let two = rows(D, &[(1, 1.0), (2, 2.0)]);
         let other = rows(D, &[(1, 1.0), (2, 2.0), (4, 3.0)]);
-        let msg = |r: Result<Paired>| format!("{:#}", r.expect_err("mismatched seeds"));
-        assert_eq!(
-            msg(paired(&three, &two, D)),
-            "seed 3 has a result for the policy but none for the baseline"
-        );
-        assert_eq!(
-            msg(paired(&two, &three, D)),
-            "seed 3 has a result for the baseline but none for the policy"
-        );
-        assert_eq!(
-            msg(paired(&three, &other, D)),
-            "seed 3 has a result for the policy but none for the baseline"
-        );
         let twice = rows(D, &[(1, 1.0), (2, 2.0), (1, 3.0)]);
-        assert_eq!(
-            msg(paired(&twice, &three, D)),
-            "seed 1 appears twice in the policy's results"
-        );
-        assert_eq!(
-            msg(paired(&three, &twice, D)),
-            "seed 1 appears twice in the baseline's results"
-        );
+        for (policy, baseline, want) in [
+            (
+                &three,
+                &two,
+                "seed 3 has a result for the policy but none for the baseline",
+            ),
+            (
+                &two,
+                &three,
+                "seed 3 has a result for the baseline but none for the policy",
+            ),
+            (
+                &three,
+                &other,
+                "seed 3 has a result for the policy but none for the baseline",
+            ),
+            (
+                &twice,
+                &three,
+                "seed 1 appears twice in the policy's results",
+            ),
+            (
+                &three,
+                &twice,
+                "seed 1 appears twice in the baseline's results",
+            ),
+        ] {
+            let err = paired(policy, baseline, D).expect_err("mismatched seeds");
+            assert_eq!(format!("{err:#}"), want);
+        }
     }
 
     #[test]

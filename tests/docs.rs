@@ -243,6 +243,18 @@ fn every_relative_link_points_to_an_existing_file() {
 // Constants in the source
 
 /// Every `.rs` file under `dir` (relative to the root), recursively.
+/// The file under sim/src that declares the table `declaration` and the table's text, from
+/// the declaration to its closing `];`.
+fn source_table(declaration: &str) -> (PathBuf, String) {
+    let (path, text) = sources("sim/src")
+        .into_iter()
+        .find(|(_, t)| t.contains(declaration))
+        .unwrap_or_else(|| panic!("`{declaration}` is somewhere under sim/src"));
+    let table = &text[text.find(declaration).expect("found")..];
+    let table = &table[..table.find("];").expect("the table ends")];
+    (path.clone(), table.to_string())
+}
+
 fn sources(dir: &str) -> Vec<(PathBuf, String)> {
     fn walk(dir: &Path, out: &mut Vec<(PathBuf, String)>) {
         let entries = std::fs::read_dir(dir).unwrap_or_else(|e| panic!("{}: {e}", dir.display()));
@@ -532,12 +544,7 @@ fn world_page_quotes_the_world_constants() {
 
 /// The vehicle's parameter table: (name, default) of every entry of `DEFAULTS`.
 fn vehicle_params() -> Vec<(String, f64)> {
-    let (path, text) = sources("sim/src")
-        .into_iter()
-        .find(|(_, t)| t.contains("pub const DEFAULTS: &[Param]"))
-        .expect("the vehicle's parameter table `DEFAULTS` is somewhere under sim/src");
-    let table = &text[text.find("pub const DEFAULTS").expect("found")..];
-    let table = &table[..table.find("];").expect("the table ends")];
+    let (path, table) = source_table("pub const DEFAULTS: &[Param]");
     let mut out = Vec::new();
     for entry in table.split("p(").skip(1) {
         let entry = entry.trim_start();
@@ -606,12 +613,7 @@ fn flight_stack_page_lists_the_vehicles_parameters_and_streams() {
     }
 
     // Every default stream at the rate the vehicle sends it.
-    let (path, vehicle) = sources("sim/src")
-        .into_iter()
-        .find(|(_, t)| t.contains("const STREAMS:"))
-        .expect("the vehicle's default streams `STREAMS` are somewhere under sim/src");
-    let table = &vehicle[vehicle.find("const STREAMS:").expect("found")..];
-    let table = &table[..table.find("];").expect("the table ends")];
+    let (path, table) = source_table("const STREAMS:");
     let groups: Vec<&str> = flat
         .split_once("Streams (defaults): ")
         .expect("the stream list")

@@ -394,6 +394,15 @@ pub fn parse_target(m: &SET_POSITION_TARGET_LOCAL_NED_DATA) -> Result<Target, Ta
     }
 }
 
+/// The header a ground station sends with: system 255, component 190
+/// (`MAV_COMP_ID_MISSIONPLANNER`), MAVProxy's and Mission Planner's defaults. The tests and
+/// the benchmarks speak to the simulator as one.
+pub const GROUND_STATION: mavlink::MavHeader = mavlink::MavHeader {
+    system_id: 255,
+    component_id: 190,
+    sequence: 0,
+};
+
 /// The heartbeat a companion computer (the agent) sends about once a second, which keeps the
 /// autopilot's GCS failsafe quiet.
 pub fn companion_heartbeat() -> MavMessage {

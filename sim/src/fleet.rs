@@ -126,12 +126,13 @@ impl Fleet {
         true
     }
 
-    /// One decision step: every vehicle's control (its events go to `emit(i, now, out)`,
-    /// which takes them out of `out`), then the world step. Returns each drone's outcome.
+    /// One decision step: every vehicle's control (its events go to
+    /// `emit(i, sysid, now, out)`, which takes them out of `out`), then the world step.
+    /// Returns each drone's outcome.
     pub fn step(
         &mut self,
         out: &mut Vec<Outgoing>,
-        mut emit: impl FnMut(usize, SimTime, &mut Vec<Outgoing>),
+        mut emit: impl FnMut(usize, u8, SimTime, &mut Vec<Outgoing>),
     ) -> &[DroneStep] {
         let now = self.env.time();
         self.controls.clear();
@@ -139,7 +140,7 @@ impl Fleet {
             let view = view(&self.env, i);
             self.controls
                 .push(self.vehicles[i].control(now, &view, out));
-            emit(i, now, out);
+            emit(i, self.vehicles[i].sysid(), now, out);
             out.clear();
         }
         let outcomes = self.env.step_controls(&self.controls).drones;
@@ -319,6 +320,14 @@ mod tests {
 
     const MS: Duration = Duration::from_millis(1);
 
+    /// Waiting until `until_ms`, re-sending the frame or not.
+    fn wait(until_ms: u64, resend: bool) -> Verdict {
+        Verdict::Wait {
+            until: Duration::from_millis(until_ms),
+            resend,
+        }
+    }
+
     fn rule(n: usize) -> Lockstep {
         Lockstep::new(n, 300 * MS, 1000 * MS, 100 * MS)
     }
@@ -329,19 +338,10 @@ mod tests {
         // Nobody yet: wait, re-sending every 100 ms, up to the startup deadline.
         assert_eq!(
             l.poll(0, &[None, None], true, Duration::ZERO),
-            Verdict::Wait {
-                until: 100 * MS,
-                resend: true
-            }
+            wait(100, true)
         );
         // One answered: still waiting for the other, still re-sending (it may be starting).
-        assert_eq!(
-            l.poll(0, &[Some(0), None], true, 150 * MS),
-            Verdict::Wait {
-                until: 250 * MS,
-                resend: true
-            }
-        );
+        assert_eq!(l.poll(0, &[Some(0), None], true, 150 * MS), wait(250, true));
         assert_eq!(
             l.poll(0, &[Some(0), Some(0)], true, 400 * MS),
             Verdict::Step
@@ -365,10 +365,7 @@ mod tests {
         // The next step goes as soon as the live one answers.
         assert_eq!(
             l.poll(100, &[Some(0), None], false, 1001 * MS),
-            Verdict::Wait {
-                until: 1301 * MS,
-                resend: false
-            }
+            wait(1301, false)
         );
         assert_eq!(
             l.poll(100, &[Some(100), None], false, 1002 * MS),
@@ -380,29 +377,11 @@ mod tests {
     fn without_controllers_the_world_steps_once_per_timeout_resending() {
         let mut l = rule(1);
         let first = l.poll(0, &[None], false, Duration::ZERO);
-        assert_eq!(
-            first,
-            Verdict::Wait {
-                until: 100 * MS,
-                resend: true
-            }
-        );
-        assert_eq!(
-            l.poll(0, &[None], false, 200 * MS),
-            Verdict::Wait {
-                until: 300 * MS,
-                resend: true
-            }
-        );
+        assert_eq!(first, wait(100, true));
+        assert_eq!(l.poll(0, &[None], false, 200 * MS), wait(300, true));
         assert_eq!(l.poll(0, &[None], false, 300 * MS), Verdict::Step);
         // The next step's deadline counts from when it is first polled.
-        assert_eq!(
-            l.poll(100, &[None], false, 310 * MS),
-            Verdict::Wait {
-                until: 410 * MS,
-                resend: true
-            }
-        );
+        assert_eq!(l.poll(100, &[None], false, 310 * MS), wait(410, true));
         assert_eq!(l.poll(100, &[None], false, 610 * MS), Verdict::Step);
     }
 
@@ -421,10 +400,7 @@ mod tests {
         // Step 200: vehicle 1 is silent; the live one answered; wait for the deadline only.
         assert_eq!(
             l.poll(200, &[Some(200), Some(100)], false, 2 * MS),
-            Verdict::Wait {
-                until: 302 * MS,
-                resend: false
-            }
+            wait(302, false)
         );
         assert_eq!(
             l.poll(200, &[Some(200), Some(100)], false, 302 * MS),

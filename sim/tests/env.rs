@@ -8,16 +8,7 @@ use reforest_sim::world::reward::{RETURN_REWARD_TOTAL, drop_reward};
 use reforest_sim::world::{STATION_SERVICE_RADIUS_M, World};
 
 fn cfg(seed: u64, drones: usize) -> ScenarioConfig {
-    let mut c = ScenarioConfig {
-        world: WorldConfig {
-            seed,
-            difficulty: 5,
-            cell_m: 2.0,
-        },
-        ..ScenarioConfig::default()
-    };
-    c.drones.count = drones;
-    c
+    ScenarioConfig::of(WorldConfig::new(seed, 5, 2.0), drones)
 }
 
 /// Puts drone `i` hovering-still on the ground at `(x, y)`.

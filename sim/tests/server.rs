@@ -17,11 +17,7 @@ use tokio::net::UdpSocket;
 use tokio::sync::oneshot;
 use tokio::time::timeout;
 
-const ME: MavHeader = MavHeader {
-    system_id: 255,
-    component_id: 190,
-    sequence: 0,
-};
+const ME: MavHeader = vocab::GROUND_STATION;
 
 fn lo() -> SocketAddr {
     SocketAddr::from(([127, 0, 0, 1], 0))
@@ -37,18 +33,17 @@ struct Harness {
     done: tokio::task::JoinHandle<std::io::Result<RunSummary>>,
 }
 
+/// A lockstep clock that waits `d` for the controllers, also at start-up.
+fn lockstep(d: Duration) -> Clock {
+    Clock::Lockstep {
+        timeout: d,
+        startup: d,
+    }
+}
+
 /// A small, quick world (4 m grid) with `drones` drones.
 fn scenario(drones: usize) -> ScenarioConfig {
-    let mut s = ScenarioConfig {
-        world: WorldConfig {
-            seed: 2,
-            difficulty: 3,
-            cell_m: 4.0,
-        },
-        ..Default::default()
-    };
-    s.drones.count = drones;
-    s
+    ScenarioConfig::of(WorldConfig::new(2, 3, 4.0), drones)
 }
 
 async fn start(drones: usize, clock: Clock, tlog: Option<std::path::PathBuf>) -> Harness {
@@ -276,15 +271,7 @@ async fn lockstep_steps_on_answers_and_without_a_silent_controller() {
     };
     // Without controllers the world still steps, once per timeout.
     let short = Duration::from_millis(100);
-    let h = start(
-        2,
-        Clock::Lockstep {
-            timeout: short,
-            startup: short,
-        },
-        None,
-    )
-    .await;
+    let h = start(2, lockstep(short), None).await;
     position_every_step(&h).await;
     let first = recv_until(&h.agents[0], Duration::from_secs(3), |_, m| {
         pos_ms(m).is_some()
@@ -301,15 +288,7 @@ async fn lockstep_steps_on_answers_and_without_a_silent_controller() {
 
     // With a timeout far longer than the test, only answers can move the world.
     let long = Duration::from_secs(60);
-    let h = start(
-        2,
-        Clock::Lockstep {
-            timeout: long,
-            startup: long,
-        },
-        None,
-    )
-    .await;
+    let h = start(2, lockstep(long), None).await;
     position_every_step(&h).await;
     let mut last = [0u32; 2];
     // Both answer every frame: 20 steps, each within a bounded wait.

@@ -18,23 +18,11 @@ struct Rig {
     out: Vec<Outgoing>,
 }
 
-const GCS: MavHeader = MavHeader {
-    system_id: 255,
-    component_id: 190,
-    sequence: 0,
-};
+const GCS: MavHeader = vocab::GROUND_STATION;
 
 impl Rig {
     fn new() -> Rig {
-        let mut cfg = ScenarioConfig {
-            world: WorldConfig {
-                seed: 4,
-                difficulty: 3,
-                cell_m: 2.0,
-            },
-            ..Default::default()
-        };
-        cfg.drones.count = 1;
+        let mut cfg = ScenarioConfig::of(WorldConfig::new(4, 3, 2.0), 1);
         cfg.episode.respawn = false;
         let env = Env::new(cfg).expect("env");
         Rig {
@@ -60,6 +48,17 @@ impl Rig {
     }
 
     /// Sends a command and returns its ACK result.
+    /// PARAM_SET of `name` to `value` on vehicle 1.
+    fn set_param(&mut self, name: &str, value: f32) {
+        self.send(MavMessage::PARAM_SET(PARAM_SET_DATA {
+            param_value: value,
+            target_system: 1,
+            target_component: 1,
+            param_id: name.into(),
+            ..Default::default()
+        }));
+    }
+
     fn command(&mut self, msg: MavMessage) -> MavResult {
         self.out.clear();
         self.send(msg);
@@ -75,7 +74,7 @@ impl Rig {
     fn step(&mut self) {
         let mut events = Vec::new();
         let out = &mut self.out;
-        self.fleet.step(&mut events, |_, _, e| out.append(e));
+        self.fleet.step(&mut events, |_, _, _, e| out.append(e));
         self.fleet.report(0, &mut self.out);
     }
 
@@ -141,47 +140,37 @@ impl Rig {
 
 #[test]
 fn takeoff_is_refused_unless_armed_landed_and_guided() {
+    use MavResult::{MAV_RESULT_ACCEPTED as ACCEPTED, MAV_RESULT_FAILED as FAILED};
     let mut r = Rig::new();
-    assert_eq!(
-        r.command(vocab::takeoff(1, 10.0)),
-        MavResult::MAV_RESULT_FAILED,
-        "disarmed, in STABILIZE"
-    );
-    assert_eq!(
-        r.command(vocab::arm(1, true)),
-        MavResult::MAV_RESULT_FAILED,
-        "STABILIZE cannot arm here"
-    );
-    r.command(vocab::Autopilot::ArduPilot.set_external_control(1));
-    assert_eq!(
-        r.command(vocab::takeoff(1, 10.0)),
-        MavResult::MAV_RESULT_FAILED,
-        "not armed"
-    );
-    assert_eq!(
-        r.command(vocab::arm(1, true)),
-        MavResult::MAV_RESULT_ACCEPTED
-    );
-    assert_eq!(
-        r.command(vocab::takeoff(1, -3.0)),
-        MavResult::MAV_RESULT_FAILED,
-        "negative altitude"
-    );
-    assert_eq!(
-        r.command(vocab::takeoff(1, 10.0)),
-        MavResult::MAV_RESULT_ACCEPTED
+    let expect = |r: &mut Rig, steps: &[(MavMessage, MavResult, &str)]| {
+        for (msg, want, why) in steps {
+            assert_eq!(r.command(msg.clone()), *want, "{why}");
+        }
+    };
+    expect(
+        &mut r,
+        &[
+            (vocab::takeoff(1, 10.0), FAILED, "disarmed, in STABILIZE"),
+            (vocab::arm(1, true), FAILED, "STABILIZE cannot arm here"),
+            (
+                vocab::Autopilot::ArduPilot.set_external_control(1),
+                ACCEPTED,
+                "GUIDED",
+            ),
+            (vocab::takeoff(1, 10.0), FAILED, "not armed"),
+            (vocab::arm(1, true), ACCEPTED, "armed in GUIDED"),
+            (vocab::takeoff(1, -3.0), FAILED, "negative altitude"),
+            (vocab::takeoff(1, 10.0), ACCEPTED, "take-off to 10 m"),
+        ],
     );
     r.steps(150);
     assert!((r.agl() - 10.0).abs() < 0.5, "agl {}", r.agl());
-    assert_eq!(
-        r.command(vocab::takeoff(1, 20.0)),
-        MavResult::MAV_RESULT_FAILED,
-        "already flying"
-    );
-    assert_eq!(
-        r.command(vocab::arm(1, false)),
-        MavResult::MAV_RESULT_FAILED,
-        "no disarm in the air"
+    expect(
+        &mut r,
+        &[
+            (vocab::takeoff(1, 20.0), FAILED, "already flying"),
+            (vocab::arm(1, false), FAILED, "no disarm in the air"),
+        ],
     );
 }
 
@@ -371,33 +360,15 @@ fn parameters_list_set_and_take_effect() {
         .count();
     assert_eq!(n, r.vehicle().params().all().len());
     // GUID_TIMEOUT = 1 s: the hold starts after 1 s, not 3.
-    r.send(MavMessage::PARAM_SET(PARAM_SET_DATA {
-        param_value: 1.0,
-        target_system: 1,
-        target_component: 1,
-        param_id: "GUID_TIMEOUT".into(),
-        ..Default::default()
-    }));
+    r.set_param("GUID_TIMEOUT", 1.0);
     assert_eq!(r.vehicle().params().get("GUID_TIMEOUT"), 1.0);
-    r.send(MavMessage::PARAM_SET(PARAM_SET_DATA {
-        param_value: 0.0,
-        target_system: 1,
-        target_component: 1,
-        param_id: "GRIPPER_ENABLE".into(),
-        ..Default::default()
-    }));
+    r.set_param("GRIPPER_ENABLE", 0.0);
     assert_eq!(
         r.command(DropSeed.to_message(1)),
         MavResult::MAV_RESULT_UNSUPPORTED,
         "gripper disabled"
     );
-    r.send(MavMessage::PARAM_SET(PARAM_SET_DATA {
-        param_value: 9.0,
-        target_system: 1,
-        target_component: 1,
-        param_id: "SYSID_THISMAV".into(),
-        ..Default::default()
-    }));
+    r.set_param("SYSID_THISMAV", 9.0);
     assert_eq!(r.vehicle().sysid(), 9);
     assert!(
         !r.vehicle().accepts(&vocab::arm(1, true)),

@@ -40,20 +40,18 @@ pub fn fixtures() -> Vec<(String, PathBuf, Value)> {
     out
 }
 
+/// The numbers of a JSON array, each converted by `f`.
+fn numbers<T>(v: &Value, f: impl Fn(&Value) -> Option<T>) -> Vec<T> {
+    let items = v.as_array().expect("an array");
+    items.iter().map(|x| f(x).expect("a number")).collect()
+}
+
 fn floats(v: &Value) -> Vec<f32> {
-    v.as_array()
-        .expect("an array")
-        .iter()
-        .map(|x| x.as_f64().expect("a number") as f32)
-        .collect()
+    numbers(v, |x| x.as_f64().map(|f| f as f32))
 }
 
 fn dims(v: &Value) -> Vec<usize> {
-    v.as_array()
-        .expect("a shape")
-        .iter()
-        .map(|x| x.as_u64().expect("a size") as usize)
-        .collect()
+    numbers(v, |x| x.as_u64().map(|u| u as usize))
 }
 
 /// A case's inputs as (name, shape, data), each repeated `times` along the batch.

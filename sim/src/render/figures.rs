@@ -8,19 +8,19 @@ use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::config::WorldConfig;
-use crate::forest::Ground;
-use crate::radio;
-use crate::terrain::HALF_MAP_M;
 use crate::world::World;
+use crate::world::config::WorldConfig;
+use crate::world::forest::Ground;
+use crate::world::radio;
+use crate::world::terrain::HALF_MAP_M;
 
 use super::map::{
     canopy_coverage, map_to_px, pixel_centre_m, px_per_m, reforestation_base, relief, shade_step,
     terrain_base,
 };
 use super::palette::{
-    CANOPY, CONTOUR, GRASS_LOW, HEIGHT_STOPS, INK, LINK, LINK_HALO, PLAIN_BARE, PLAIN_FERTILE,
-    PLAIN_TREE, RANGE, SAND, SHEET, WHITE, lit, ramp,
+    CANOPY, CONTOUR, GRASS_LOW, HEIGHT_STOPS, INK, LINK, LINK_HALO, PATH_COLOURS, PLAIN_BARE,
+    PLAIN_FERTILE, PLAIN_TREE, RANGE, SAND, SHEET, WHITE, lit, ramp,
 };
 use super::raster::Image;
 use super::widgets::{
@@ -46,13 +46,12 @@ pub fn terrain(world: &World, px: usize) -> Image {
     let mut img = terrain_base(world, px);
     draw_station(&mut img, world, px, true);
     legend(&mut img, &cover_legend(SAND, GRASS_LOW, CANOPY), scale);
-    scale_bar(&mut img, px, scale);
-    title_bar(
-        &mut img,
-        &world_titles(world, "TERRAIN", "TERRAIN", ""),
+    finished(
+        img,
+        px,
         scale,
-    );
-    img
+        &world_titles(world, "TERRAIN", "TERRAIN", ""),
+    )
 }
 
 /// Plain cover map: bare ground beige, fertile ground light green, trees dark green; the
@@ -83,14 +82,13 @@ pub fn forest(world: &World, px: usize) -> Image {
         &cover_legend(PLAIN_BARE, PLAIN_FERTILE, PLAIN_TREE),
         scale,
     );
-    scale_bar(&mut img, px, scale);
     let trees = format!("{} TREES", world.trees.len());
-    title_bar(
-        &mut img,
-        &world_titles(world, "FOREST COVER", "FOREST", &trees),
+    finished(
+        img,
+        px,
         scale,
-    );
-    img
+        &world_titles(world, "FOREST COVER", "FOREST", &trees),
+    )
 }
 
 /// Heat map of the reforestation value `f(d)` of dropping a seed at each point: green where
@@ -103,28 +101,13 @@ pub fn reforestation(world: &World, px: usize) -> Image {
     let mut img = reforestation_base(world, px);
     draw_station(&mut img, world, px, true);
     heat_legend(&mut img, scale);
-    scale_bar(&mut img, px, scale);
-    title_bar(
-        &mut img,
-        &world_titles(world, "REFORESTATION VALUE", "REFOREST", ""),
+    finished(
+        img,
+        px,
         scale,
-    );
-    img
+        &world_titles(world, "REFORESTATION VALUE", "REFOREST", ""),
+    )
 }
-
-/// Colours of the drones' paths (cycled past ten drones).
-const PATH_COLOURS: [[u8; 3]; 10] = [
-    [31, 119, 180],
-    [148, 103, 189],
-    [23, 190, 207],
-    [227, 119, 194],
-    [44, 60, 160],
-    [140, 86, 75],
-    [255, 127, 14],
-    [90, 90, 90],
-    [188, 189, 34],
-    [214, 39, 40],
-];
 
 /// Flight paths over the reforestation map: each drone's track (`paths[i]`, ENU m) in its
 /// own colour, every seed released as a white dot ringed dark (bigger for a drop worth
@@ -132,16 +115,14 @@ const PATH_COLOURS: [[u8; 3]; 10] = [
 pub fn flight_paths(
     world: &World,
     paths: &[Vec<Vector3<f64>>],
-    drops: &[crate::env::DropRecord],
+    drops: &[crate::world::env::DropRecord],
     px: usize,
 ) -> Image {
     let px = px.max(1);
     let scale = text_scale(px);
     let mut img = reforestation_base(world, px);
     // Fade the heat map so the tracks stand out.
-    for v in img.rgb.iter_mut() {
-        *v = (f64::from(*v) * 0.55 + 255.0 * 0.45).round() as u8;
-    }
+    img.fade(0.45);
     let lw = link_width(px).max(1.5);
     for (i, path) in paths.iter().enumerate() {
         let colour = PATH_COLOURS[i % PATH_COLOURS.len()];
@@ -174,7 +155,6 @@ pub fn flight_paths(
     rows.push((Swatch::Fill(WHITE), "SEED DROP"));
     rows.push((Swatch::Station, "STATION"));
     legend(&mut img, &rows, scale);
-    scale_bar(&mut img, px, scale);
     let counts = format!("{} DRONES  {} DROPS", paths.len(), drops.len());
     let titles = vec![
         format!(
@@ -184,8 +164,7 @@ pub fn flight_paths(
         format!("FLIGHT PATHS  {counts}"),
         "FLIGHT PATHS".to_string(),
     ];
-    title_bar(&mut img, &titles, scale);
-    img
+    finished(img, px, scale, &titles)
 }
 
 /// Height heat map (blue low to red high, spanning this world's relief), lightly
@@ -246,14 +225,13 @@ pub fn heightmap(world: &World, px: usize) -> Image {
     }
     draw_station(&mut img, world, px, true);
     height_legend(&mut img, top, scale);
-    scale_bar(&mut img, px, scale);
     let contours = format!("CONTOURS {} M", CONTOUR_STEP_M as i64);
-    title_bar(
-        &mut img,
-        &world_titles(world, "HEIGHT MAP", "HEIGHT", &contours),
+    finished(
+        img,
+        px,
         scale,
-    );
-    img
+        &world_titles(world, "HEIGHT MAP", "HEIGHT", &contours),
+    )
 }
 
 /// The communication network over faded terrain: each drone a dot, its radio range
@@ -269,9 +247,7 @@ pub fn network(
     let px = px.max(1);
     let scale = text_scale(px);
     let mut img = terrain_base(world, px);
-    for v in img.rgb.iter_mut() {
-        *v = (f64::from(*v) * 0.45 + 255.0 * 0.55).round() as u8;
-    }
+    img.fade(0.55);
     if range_m.is_finite() && range_m > 0.0 {
         let r = range_m * px_per_m(px);
         for p in positions {
@@ -318,7 +294,6 @@ pub fn network(
         ],
         scale,
     );
-    scale_bar(&mut img, px, scale);
     let swarm = format!("{} DRONES  {} LINKS", positions.len(), links.len());
     let mut titles = vec![format!(
         "NETWORK  {swarm}  SEED {}  DIFFICULTY {}",
@@ -327,7 +302,14 @@ pub fn network(
     titles.push(format!("NETWORK  {swarm}"));
     titles.push(format!("NETWORK  {} DRONES", positions.len()));
     titles.push("NETWORK".to_string());
-    title_bar(&mut img, &titles, scale);
+    finished(img, px, scale, &titles)
+}
+
+/// What every map figure ends with: the 200 m scale bar and the title (the longest of
+/// `titles` that fits).
+fn finished(mut img: Image, px: usize, scale: usize, titles: &[String]) -> Image {
+    scale_bar(&mut img, px, scale);
+    title_bar(&mut img, titles, scale);
     img
 }
 

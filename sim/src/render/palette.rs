@@ -49,6 +49,20 @@ pub(super) const STATION_CORE: [u8; 3] = [226, 38, 46];
 /// Background of the matrix sheet.
 pub(super) const SHEET: [u8; 3] = [244, 243, 238];
 
+/// Colours of the drones' paths (cycled past ten drones).
+pub(super) const PATH_COLOURS: [[u8; 3]; 10] = [
+    [31, 119, 180],
+    [148, 103, 189],
+    [23, 190, 207],
+    [227, 119, 194],
+    [44, 60, 160],
+    [140, 86, 75],
+    [255, 127, 14],
+    [90, 90, 90],
+    [188, 189, 34],
+    [214, 39, 40],
+];
+
 /// Linear mix of two colours, `t` = 0 gives `a`, 1 gives `b`.
 pub(super) fn mix(a: [u8; 3], b: [u8; 3], t: f64) -> [u8; 3] {
     let t = t.clamp(0.0, 1.0);

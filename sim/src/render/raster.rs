@@ -79,6 +79,14 @@ impl Image {
 
     /// Fills the rectangle with top-left corner `(x, y)` and size `w` x `h` pixels, with
     /// opacity `alpha`; clipped to the image.
+    /// Fades the whole picture toward white: `white` (0..1) is white's share of each
+    /// colour afterwards.
+    pub fn fade(&mut self, white: f64) {
+        for v in self.rgb.iter_mut() {
+            *v = (f64::from(*v) * (1.0 - white) + 255.0 * white).round() as u8;
+        }
+    }
+
     pub fn fill_rect(&mut self, x: i64, y: i64, w: i64, h: i64, colour: [u8; 3], alpha: f64) {
         let x0 = x.max(0);
         let y0 = y.max(0);

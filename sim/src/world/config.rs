@@ -48,6 +48,17 @@ pub struct WorldConfig {
     pub cell_m: f64,
 }
 
+impl WorldConfig {
+    /// The world of `seed` at `difficulty` on a `cell_m` grid.
+    pub fn new(seed: u64, difficulty: u8, cell_m: f64) -> Self {
+        WorldConfig {
+            seed,
+            difficulty,
+            cell_m,
+        }
+    }
+}
+
 impl Default for WorldConfig {
     fn default() -> Self {
         WorldConfig {
@@ -173,6 +184,16 @@ fn check<T: PartialOrd + std::fmt::Display>(
 }
 
 impl ScenarioConfig {
+    /// The default scenario over `world` with `drones` drones.
+    pub fn of(world: WorldConfig, drones: usize) -> Self {
+        let mut s = ScenarioConfig {
+            world,
+            ..ScenarioConfig::default()
+        };
+        s.drones.count = drones;
+        s
+    }
+
     /// Parses TOML text; unknown fields are errors, missing ones take their defaults.
     pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
         let cfg: ScenarioConfig =

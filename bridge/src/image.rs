@@ -21,15 +21,21 @@ pub const PACKET_PAYLOAD: usize = 253;
 pub const PACKETS: usize = IMAGE_BYTES.div_ceil(PACKET_PAYLOAD);
 
 /// A grey value 0..1 as the byte that travels (NaN is black).
+#[inline]
 pub fn quantize(v: f32) -> u8 {
     if v.is_nan() {
-        0
-    } else {
-        (v.clamp(0.0, 1.0) * 255.0).round() as u8
+        return 0;
     }
+    // Rounding half away from zero, as `f32::round`, without its libm call (it is on the
+    // camera's path for every pixel of every frame): for 0 <= x <= 255 the fraction
+    // `x - trunc(x)` is exact in f32.
+    let x = v.clamp(0.0, 1.0) * 255.0;
+    let whole = x as u8;
+    whole + u8::from(x - f32::from(whole) >= 0.5)
 }
 
 /// The byte back as a grey value 0..1.
+#[inline]
 pub fn dequantize(b: u8) -> f32 {
     f32::from(b) / 255.0
 }
@@ -143,6 +149,18 @@ mod tests {
         assert_eq!(quantize(0.0), 0);
         assert_eq!(quantize(1.0), 255);
         assert_eq!(quantize(0.5), 128);
+        // The same as `f32::round` on every grey the world renders and many it does not.
+        for i in 0..=1_000_000u32 {
+            let v = i as f32 / 1_000_000.0;
+            let want = (v.clamp(0.0, 1.0) * 255.0).round() as u8;
+            assert_eq!(quantize(v), want, "{v}");
+            let at_half = (f32::from(i as u8) + 0.5) / 255.0;
+            assert_eq!(
+                quantize(at_half),
+                (at_half * 255.0).round() as u8,
+                "{at_half}"
+            );
+        }
         assert_eq!(quantize(-3.0), 0);
         assert_eq!(quantize(f32::NAN), 0);
         for b in 0..=255u8 {

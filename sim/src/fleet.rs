@@ -10,9 +10,8 @@
 //!    then the world step; the vehicles' events go to the driver's sink;
 //! 3. [`Fleet::report`] per vehicle: the telemetry of the step's outcome.
 //!
-//! The training binding still applies its actions straight to the world
-//! ([`Fleet::step_direct`]); the vehicles only report. Through `Fleet::step` a policy would
-//! meet the autopilot in training too, which is the learned-swarm issue's change.
+//! Training flies it too, with an agent core per vehicle (`reforest_train::stacks`): a
+//! policy meets the autopilot in training as it does in SITL.
 
 use std::time::Duration;
 
@@ -23,7 +22,7 @@ use reforest_bridge::dialect::MavMessage;
 use reforest_bridge::geo::GeoOrigin;
 
 use crate::vehicle::{Outgoing, Vehicle, View};
-use crate::world::env::{Action, Control, DroneStep, Env, Tracks};
+use crate::world::env::{Control, DroneStep, Env, Tracks};
 
 /// The world and its vehicles.
 #[derive(Debug)]
@@ -144,15 +143,6 @@ impl Fleet {
             out.clear();
         }
         let outcomes = self.env.step_controls(&self.controls).drones;
-        self.outcomes.clone_from_slice(outcomes);
-        self.after_step();
-        &self.outcomes
-    }
-
-    /// One decision step with `actions` applied straight to the world, the vehicles
-    /// bypassed (the training binding's path): they only report.
-    pub fn step_direct(&mut self, actions: &[Action]) -> &[DroneStep] {
-        let outcomes = self.env.step(actions).drones;
         self.outcomes.clone_from_slice(outcomes);
         self.after_step();
         &self.outcomes

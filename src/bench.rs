@@ -48,6 +48,23 @@ enum BenchWhat {
         #[arg(long, default_value_t = 2000)]
         round_trips: u32,
     },
+    /// Training binding by itself: agent-steps/s of the batched env (world, vehicle core and
+    /// agent core per drone, observations built), its actions the scripted baseline's,
+    /// computed outside the timing.
+    Train {
+        /// Threads the worlds step on (the trainer's default: the cores, at most 2).
+        #[arg(long, value_parser = clap::value_parser!(u32).range(1..=64))]
+        threads: Option<u32>,
+        /// Seconds to measure for.
+        #[arg(long, default_value_t = 5.0)]
+        seconds: f64,
+        /// Worlds stepped side by side (the recipe's 16).
+        #[arg(long, default_value_t = 16, value_parser = clap::value_parser!(u32).range(1..=256))]
+        worlds: u32,
+        /// Drones per world.
+        #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u32).range(1..=100))]
+        drones: u32,
+    },
     /// ONNX policy: (a) inference latency per backend, batch 1 and 10, for the reference
     /// model (or `--model FILE`), and the resident memory after 100,000 more decisions; (b)
     /// lockstep SITL with agent processes flying it: swarm-steps/s and each agent's peak
@@ -74,8 +91,78 @@ pub fn run(args: &BenchArgs) -> Result<()> {
             *lockstep_vehicles as usize,
             *round_trips as usize,
         ),
+        BenchWhat::Train {
+            threads,
+            seconds,
+            worlds,
+            drones,
+        } => train(
+            threads.map(|t| t as usize),
+            *seconds,
+            *worlds as usize,
+            *drones as usize,
+        ),
         BenchWhat::Policy(a) => crate::bench_policy::run(a),
     }
+}
+
+fn train(threads: Option<usize>, seconds: f64, worlds: usize, drones: usize) -> Result<()> {
+    use reforest_agent::observation::{Observation, VECTOR_LEN};
+    use reforest_agent::policy::{Policy, ScriptedPolicy};
+    use reforest_bridge::image::IMAGE_BYTES;
+    use reforest_train::{Buffers, VecEnv, VecEnvConfig};
+
+    // One seed: no world is generated ahead in the background while the timing runs.
+    let cfg = VecEnvConfig {
+        seeds: vec![0],
+        worlds,
+        drones,
+        ..Default::default()
+    };
+    let mut env = match threads {
+        Some(t) => VecEnv::with_threads(cfg, t)?,
+        None => VecEnv::new(cfg)?,
+    };
+    let n = env.num_agents();
+    let mut out = Buffers::new(n);
+    let (mut cont, mut disc) = (vec![0.0f32; 3 * n], vec![0i64; 2 * n]);
+    env.reset(&mut out)?;
+    let mut policy = ScriptedPolicy::default();
+    let (mut obs, mut acts) = (Vec::new(), Vec::new());
+    let (mut stepping, mut steps, mut decisions) = (Duration::ZERO, 0u64, 0u64);
+    let budget = Duration::from_secs_f64(seconds.max(0.1));
+    let start = Instant::now();
+    while stepping < budget && start.elapsed() < 4 * budget {
+        obs.clear();
+        for k in 0..n {
+            let mut o = Observation::default();
+            o.camera
+                .copy_from_slice(&out.camera[k * IMAGE_BYTES..(k + 1) * IMAGE_BYTES]);
+            o.vector
+                .copy_from_slice(&out.vector[k * VECTOR_LEN..(k + 1) * VECTOR_LEN]);
+            obs.push(o);
+        }
+        policy.act(&obs, &mut acts)?;
+        for (k, a) in acts.iter().enumerate() {
+            cont[3 * k..3 * k + 3].copy_from_slice(&a.continuous);
+            disc[2 * k] = i64::from(a.drop_seed);
+            disc[2 * k + 1] = i64::from(a.save_location);
+        }
+        decisions += out.active.iter().filter(|&&a| a).count() as u64;
+        let t0 = Instant::now();
+        env.step(&cont, &disc, &mut out)?;
+        stepping += t0.elapsed();
+        steps += 1;
+    }
+    let agent_steps = steps * n as u64;
+    say!(
+        "training binding: {:.0} agent-steps/s on {} thread(s) ({worlds} worlds x {drones} \
+         drones, {steps} steps, {:.0} % of them decisions)",
+        agent_steps as f64 / stepping.as_secs_f64(),
+        env.threads(),
+        100.0 * decisions as f64 / agent_steps.max(1) as f64
+    );
+    Ok(())
 }
 
 fn world(seconds: f64, drones: usize, seed: u64) -> Result<()> {

@@ -2,41 +2,12 @@
 //! MAVLink link (real frames, no sockets, no processes), the policy batched over drones.
 //! Step for step it is what `reforest sitl --lockstep` does, only faster.
 
-use reforest_agent::core::{AgentConfig, AgentCore, Phase};
+use reforest_agent::core::{AgentCore, Phase};
 use reforest_agent::policy::{Policy, PolicyAction};
-use reforest_bridge::dialect::MavMessage;
-use reforest_bridge::frame;
-use reforest_bridge::mavlink::MavHeader;
-use reforest_bridge::medium::RadioPayload;
 use reforest_sim::ConfigError;
-use reforest_sim::fleet::Fleet;
-use reforest_sim::vehicle::Outgoing;
 use reforest_sim::world::config::ScenarioConfig;
 use reforest_sim::world::env::{Env, Tracks};
-
-/// Component id the agents send as (MAV_COMP_ID_ONBOARD_COMPUTER).
-const AGENT_COMPONENT: u8 = 191;
-
-/// Sends `msgs` through real MAVLink bytes, calling `f` on each decoded message.
-fn wire(
-    sysid: u8,
-    component: u8,
-    seq: &mut u8,
-    msgs: impl IntoIterator<Item = MavMessage>,
-    mut f: impl FnMut(&MavHeader, &MavMessage),
-) {
-    let mut bytes = Vec::new();
-    for m in msgs {
-        let header = MavHeader {
-            system_id: u32::from(sysid),
-            component_id: component,
-            sequence: *seq,
-        };
-        *seq = seq.wrapping_add(1);
-        frame::encode(header, &m, &mut bytes);
-    }
-    frame::decode_datagram(&bytes, &mut Default::default(), |h, m| f(&h, &m));
-}
+use reforest_train::stacks::{Link, Stacks};
 
 /// Who decides for the swarm.
 #[derive(Debug)]
@@ -47,13 +18,11 @@ enum Policies {
     PerDrone(Vec<Box<dyn Policy>>),
 }
 
-/// A swarm of vehicles and agents over one env.
+/// A swarm of vehicles and agents over one env, flown by its policies.
 #[derive(Debug)]
 pub struct Swarm {
-    fleet: Fleet,
-    agents: Vec<AgentCore>,
+    stacks: Stacks,
     policies: Policies,
-    seq: Vec<[u8; 2]>,
 }
 
 impl Swarm {
@@ -84,30 +53,11 @@ impl Swarm {
     fn build(mut cfg: ScenarioConfig, policies: Policies) -> Result<Swarm, ConfigError> {
         cfg.episode.respawn = false;
         cfg.episode.steps = cfg.episode.steps.max(1);
-        let env = Env::new(cfg)?;
-        let n = env.drones().len();
-        let mut swarm = Swarm {
-            fleet: Fleet::powered_up(env, Default::default(), 0),
-            agents: Vec::new(),
+        Ok(Swarm {
+            // Real MAVLink bytes between the cores: what SITL's sockets carry.
+            stacks: Stacks::new(Env::new(cfg)?, Link::Bytes),
             policies,
-            seq: vec![[0; 2]; n],
-        };
-        swarm.fresh_stacks();
-        Ok(swarm)
-    }
-
-    /// Powered-up vehicles and agents for every drone, as at the start of a SITL run.
-    fn fresh_stacks(&mut self) {
-        let n = self.fleet.env().drones().len();
-        self.fleet.replace_vehicles(
-            (0..n)
-                .map(|i| reforest_sim::vehicle::Vehicle::new(i, Default::default(), 0))
-                .collect(),
-        );
-        self.agents = (0..n)
-            .map(|i| AgentCore::new(AgentConfig::new(u8::try_from(i + 1).unwrap_or(u8::MAX))))
-            .collect();
-        self.seq = vec![[0; 2]; n];
+        })
     }
 
     /// Starts a new episode on the same world, as a fresh SITL run would: the env restarts
@@ -115,67 +65,46 @@ impl Swarm {
     /// drawing from where it was); each forgets a drone's memory when that drone's agent is
     /// not flying, as on every step, so the fresh agents start with none.
     pub fn restart(&mut self) {
-        self.fleet.env_mut().restart();
-        self.fresh_stacks();
+        self.stacks.fleet_mut().env_mut().restart();
+        self.stacks.power_up();
     }
 
     /// Records every drone's track from now on, sampled every `every` steps, until
     /// [`Swarm::take_tracks`].
     pub fn record_tracks(&mut self, every: u64) {
-        self.fleet.record_tracks(every);
+        self.stacks.fleet_mut().record_tracks(every);
     }
 
     /// The tracks recorded since [`Swarm::record_tracks`]; recording stops.
     pub fn take_tracks(&mut self) -> Option<Tracks> {
-        self.fleet.take_tracks()
+        self.stacks.fleet_mut().take_tracks()
     }
 
     /// The env (world, drones, counters, drops).
     pub fn env(&self) -> &Env {
-        self.fleet.env()
+        self.stacks.env()
     }
 
     /// The agents.
     pub fn agents(&self) -> &[AgentCore] {
-        &self.agents
+        self.stacks.agents()
     }
 
     /// Telemetry to the agents, one batched decision, answers to the vehicles.
     fn exchange(&mut self) {
-        let n = self.agents.len();
-        for i in 0..n {
-            let mut out: Vec<Outgoing> = Vec::new();
-            self.fleet.report(i, &mut out);
-            let sys = self.fleet.vehicles()[i].sysid();
-            let agent = &mut self.agents[i];
-            for o in out {
-                wire(sys, o.component, &mut self.seq[i][0], [o.msg], |h, m| {
-                    agent.on_message(h, m);
-                });
-            }
-            let inbox: Vec<RadioPayload> = self.fleet.env().inboxes()[i]
-                .iter()
-                .map(|m| {
-                    RadioPayload::Neighbour([
-                        m.location_enu_m.x as f32,
-                        m.location_enu_m.y as f32,
-                        m.location_enu_m.z as f32,
-                    ])
-                })
-                .collect();
-            agent.set_inbox(&inbox);
-        }
+        self.stacks.sense();
+        let n = self.stacks.agents().len();
         let mut who = Vec::new();
         let mut batch = Vec::new();
-        for (i, a) in self.agents.iter_mut().enumerate() {
-            if a.phase() != Phase::Flying {
+        for i in 0..n {
+            if self.stacks.agents()[i].phase() != Phase::Flying {
                 // A new flight: the policy's memory (if any) starts afresh, as in `runtime`.
                 match &mut self.policies {
                     Policies::Shared(p) => p.reset(i),
                     Policies::PerDrone(ps) => ps[i].reset(i),
                 }
             }
-            if let Some(Ok(o)) = a.observe() {
+            if let Some(Ok(o)) = self.stacks.observe(i) {
                 who.push(i);
                 batch.push(o);
             }
@@ -207,52 +136,15 @@ impl Swarm {
                 .iter()
                 .position(|&w| w == i)
                 .and_then(|k| actions.get(k).copied());
-            let (mut out, mut radio) = (Vec::new(), Vec::new());
-            self.agents[i].step(action.as_ref(), &mut out, &mut radio);
-            for p in radio {
-                if let RadioPayload::Memory(v) = p {
-                    let loc =
-                        nalgebra::Vector3::new(f64::from(v[0]), f64::from(v[1]), f64::from(v[2]));
-                    self.fleet.set_memory(i, loc);
-                }
-            }
-            let fleet = &mut self.fleet;
-            let mut replies = Vec::new();
-            wire(
-                u8::try_from(i + 1).unwrap_or(u8::MAX),
-                AGENT_COMPONENT,
-                &mut self.seq[i][1],
-                out,
-                |h, m| {
-                    fleet.handle(i, h, m, &mut replies);
-                },
-            );
-            // Replies (ACKs) reach the agent before the next step, as on a fast link.
-            let agent = &mut self.agents[i];
-            let sys = fleet.vehicles()[i].sysid();
-            for o in replies {
-                wire(sys, o.component, &mut self.seq[i][0], [o.msg], |h, m| {
-                    agent.on_message(h, m);
-                });
-            }
+            self.stacks.answer(i, action.as_ref());
         }
     }
 
     /// Runs `steps` decision steps.
     pub fn run(&mut self, steps: u64) {
-        let mut out = Vec::new();
         for _ in 0..steps {
             self.exchange();
-            // The vehicles' events of the step (failsafe texts) reach their agents, as over
-            // a link.
-            let (agents, seq) = (&mut self.agents, &mut self.seq);
-            self.fleet.step(&mut out, |i, sysid, _, msgs| {
-                for o in msgs.drain(..) {
-                    wire(sysid, o.component, &mut seq[i][0], [o.msg], |h, m| {
-                        agents[i].on_message(h, m);
-                    });
-                }
-            });
+            self.stacks.step();
         }
     }
 }

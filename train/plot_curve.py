@@ -19,21 +19,19 @@ sys.path.insert(0, str(Path(__file__).resolve().parent / "python"))
 
 def teacher_level(seeds, communication, episode_steps=5000, steps=5000, worlds=10):
     """The scripted baseline's reward per agent-step and drops per 1000 agent-steps in the
-    training env (same seeds, respawn, episode length)."""
+    training env (same seeds, flight path, episode length)."""
     import numpy as np
-    from reforest_train.vec_env import VecEnv, seed_drops
+    from reforest_train.vec_env import VecEnv
     env = VecEnv(seeds=seeds, worlds=worlds, drones=10, communication=communication,
                  episode_steps=episode_steps)
     env.reset()
-    total, drops = 0.0, 0
+    total = 0.0
     for _ in range(steps):
         c, d = env.scripted_actions()
-        before = env.vector.copy()
-        _, vector, reward, _, _ = env.step(c, d)
+        _, _, reward, _, _ = env.step(c, d)
         total += float(reward.sum())
-        drops += seed_drops(d, before, vector)
     n = steps * env.num_agents
-    return total / n, 1000.0 * drops / n
+    return total / n, 1000.0 * env.drops_total() / n
 
 
 def fade_end(x, weight):

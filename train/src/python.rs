@@ -6,7 +6,7 @@ use pyo3::buffer::PyBuffer;
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 
-use crate::vec_env::{VecEnv, VecEnvConfig};
+use crate::vec_env::{Buffers, VecEnv, VecEnvConfig};
 use reforest_agent::mlagents::{CONTINUOUS_ACTIONS, DISCRETE_BRANCHES};
 use reforest_agent::observation::VECTOR_LEN;
 use reforest_bridge::image::IMAGE_BYTES;
@@ -21,11 +21,7 @@ struct PyVecEnv {
     inner: VecEnv,
     continuous: Vec<f32>,
     discrete: Vec<i64>,
-    camera: Vec<f32>,
-    vector: Vec<f32>,
-    reward: Vec<f32>,
-    terminated: Vec<bool>,
-    truncated: Vec<bool>,
+    out: Buffers,
 }
 
 fn read<T: pyo3::buffer::Element + Copy + Default>(
@@ -60,6 +56,24 @@ fn write<T: pyo3::buffer::Element + Copy>(
     buf.copy_from_slice(py, from)
 }
 
+fn bytes(flags: &[bool]) -> Vec<u8> {
+    flags.iter().map(|&b| u8::from(b)).collect()
+}
+
+impl PyVecEnv {
+    fn write_observations(
+        &self,
+        py: Python<'_>,
+        camera: &PyBuffer<f32>,
+        vector: &PyBuffer<f32>,
+        active: &PyBuffer<u8>,
+    ) -> PyResult<()> {
+        write(py, camera, &self.out.camera, "camera")?;
+        write(py, vector, &self.out.vector, "vector")?;
+        write(py, active, &bytes(&self.out.active), "active")
+    }
+}
+
 #[pymethods]
 impl PyVecEnv {
     #[new]
@@ -86,11 +100,7 @@ impl PyVecEnv {
             inner,
             continuous: vec![0.0; n * CONTINUOUS_ACTIONS],
             discrete: vec![0; n * DISCRETE_BRANCHES.len()],
-            camera: vec![0.0; n * IMAGE_BYTES],
-            vector: vec![0.0; n * VECTOR_LEN],
-            reward: vec![0.0; n],
-            terminated: vec![false; n],
-            truncated: vec![false; n],
+            out: Buffers::new(n),
         })
     }
 
@@ -101,6 +111,11 @@ impl PyVecEnv {
     }
 
     /// The seed world `w` currently flies.
+    /// Seeds released in every world since the env was made, over all episodes.
+    fn drops_total(&self) -> u64 {
+        self.inner.drops_total()
+    }
+
     fn seed_of(&self, w: usize) -> PyResult<u64> {
         if w >= self.inner.config().worlds {
             return Err(value_error(format!("world {w} does not exist")));
@@ -115,16 +130,14 @@ impl PyVecEnv {
         py: Python<'_>,
         camera: PyBuffer<f32>,
         vector: PyBuffer<f32>,
+        active: PyBuffer<u8>,
     ) -> PyResult<()> {
-        self.inner
-            .reset(&mut self.camera, &mut self.vector)
-            .map_err(value_error)?;
-        write(py, &camera, &self.camera, "camera")?;
-        write(py, &vector, &self.vector, "vector")
+        self.inner.reset(&mut self.out).map_err(value_error)?;
+        self.write_observations(py, &camera, &vector, &active)
     }
 
     /// One step of every world: reads continuous (N*3 f32) and discrete (N*2 i64), writes
-    /// camera, vector, reward (N f32), terminated and truncated (N u8).
+    /// camera, vector, active, reward (N f32), terminated and truncated (N u8).
     #[allow(clippy::too_many_arguments)]
     fn step(
         &mut self,
@@ -133,6 +146,7 @@ impl PyVecEnv {
         discrete: PyBuffer<i64>,
         camera: PyBuffer<f32>,
         vector: PyBuffer<f32>,
+        active: PyBuffer<u8>,
         reward: PyBuffer<f32>,
         terminated: PyBuffer<u8>,
         truncated: PyBuffer<u8>,
@@ -143,21 +157,14 @@ impl PyVecEnv {
             inner,
             continuous: c,
             discrete: d,
-            camera: cam,
-            vector: vec,
-            reward: r,
-            terminated: te,
-            truncated: tr,
+            out,
         } = self;
-        py.allow_threads(|| inner.step(c, d, cam, vec, r, te, tr))
+        py.allow_threads(|| inner.step(c, d, out))
             .map_err(value_error)?;
-        write(py, &camera, &self.camera, "camera")?;
-        write(py, &vector, &self.vector, "vector")?;
-        write(py, &reward, &self.reward, "reward")?;
-        let te: Vec<u8> = self.terminated.iter().map(|&b| u8::from(b)).collect();
-        let tr: Vec<u8> = self.truncated.iter().map(|&b| u8::from(b)).collect();
-        write(py, &terminated, &te, "terminated")?;
-        write(py, &truncated, &tr, "truncated")
+        self.write_observations(py, &camera, &vector, &active)?;
+        write(py, &reward, &self.out.reward, "reward")?;
+        write(py, &terminated, &bytes(&self.out.terminated), "terminated")?;
+        write(py, &truncated, &bytes(&self.out.truncated), "truncated")
     }
 
     /// The scripted baseline's actions for the current observations (the last `reset` or
@@ -176,9 +183,9 @@ impl PyVecEnv {
             .map(|k| {
                 let mut o = Observation::default();
                 o.camera
-                    .copy_from_slice(&self.camera[k * IMAGE_BYTES..(k + 1) * IMAGE_BYTES]);
+                    .copy_from_slice(&self.out.camera[k * IMAGE_BYTES..(k + 1) * IMAGE_BYTES]);
                 o.vector
-                    .copy_from_slice(&self.vector[k * VECTOR_LEN..(k + 1) * VECTOR_LEN]);
+                    .copy_from_slice(&self.out.vector[k * VECTOR_LEN..(k + 1) * VECTOR_LEN]);
                 o
             })
             .collect();

@@ -5,27 +5,34 @@
 //! action 3 floats (forward, yaw, climb in -1..1), the discrete action 2 integers (drop seed,
 //! save location; 1 = do it).
 //!
+//! The path is SITL's: each drone is a vehicle core flown by an agent core ([`Stacks`]), so
+//! an action reaches the world as the agent's GUIDED setpoint, scaled by
+//! `CommandScale::PAPER`, and the autopilot's bring-up, take-off to 20 m, GUIDED timeout and
+//! battery RTL happen in training as they do in evaluation. The policy decides only while the
+//! agent lets it fly: `active[k]` says whether agent `k`'s observation asks for a decision.
+//! An inactive agent's observation is zeros and its action is ignored; its rewards still
+//! count (the way home and the station service pay). Observations come from the agent's own
+//! builder, fed the telemetry its vehicle reports.
+//!
 //! Episodes: every world runs `episode_steps` steps, then starts the next episode on the next
 //! seed of the list (world `w`'s `k`-th episode uses `seeds[(k * worlds + w) % seeds.len()]`,
-//! so a list of 100 seeds is visited in sequence). A drone that runs out of energy or crashes
-//! ends its agent's episode (`terminated`) and respawns at the station; the end of a world's
-//! episode truncates all its drones (`truncated`). The observation returned with a
-//! terminated or truncated flag is already the first of the next episode.
+//! so a list of 100 seeds is visited in sequence), with freshly powered-up stacks. A drone
+//! that runs out of energy or crashes stays down, as in SITL (`terminated` on that step, then
+//! inactive); the end of a world's episode truncates all its drones (`truncated`). The
+//! observation returned with a truncated flag is already the first of the next episode.
 
 use std::sync::Arc;
 use std::thread::JoinHandle;
 
-use reforest_agent::core::{DECISION_STREAMS, HOME_INTERVAL_US, MSG_HOME_POSITION};
-use reforest_agent::observation::{Observation, ObservationBuilder, VECTOR_LEN};
-use reforest_bridge::Telemetry;
+use reforest_agent::observation::{Observation, VECTOR_LEN};
+use reforest_agent::policy::PolicyAction;
 use reforest_bridge::image::IMAGE_BYTES;
-use reforest_bridge::mavlink::MavHeader;
 use reforest_sim::ConfigError;
-use reforest_sim::fleet::Fleet;
-use reforest_sim::vehicle::{Outgoing, Vehicle};
 use reforest_sim::world::World;
 use reforest_sim::world::config::{ScenarioConfig, WorldConfig};
-use reforest_sim::world::env::{Action, Env};
+use reforest_sim::world::env::Env;
+
+use crate::stacks::{Link, Stacks};
 
 /// What to train on.
 #[derive(Debug, Clone, PartialEq)]
@@ -57,14 +64,17 @@ impl Default for VecEnvConfig {
     }
 }
 
-/// One world and, per drone, the vehicle that reports it and the agent's view of it.
+/// One world's flight stacks.
 #[derive(Debug)]
 struct Slot {
-    /// The world and its vehicles (actions go straight to the world; the vehicles report).
-    fleet: Fleet,
-    telemetry: Vec<Telemetry>,
-    builders: Vec<ObservationBuilder>,
+    /// Which world this is (`w`).
+    index: usize,
+    stacks: Stacks,
     episodes: u64,
+    /// Seeds released in the episodes that ended.
+    ended_drops: u64,
+    /// Who was asked to decide by the last reset or step, per drone.
+    asked: Vec<bool>,
     /// The next episode's world when it is on another seed, generated on its own thread while
     /// this episode flies: generation takes about half a second, and with 16 worlds on 100
     /// seeds it would otherwise stall the rollout for 7 s every episode.
@@ -82,112 +92,196 @@ struct Prefetch {
 pub struct VecEnv {
     cfg: VecEnvConfig,
     slots: Vec<Slot>,
-    actions: Vec<Action>,
-    out: Vec<Outgoing>,
-    inbox: Vec<[f32; 3]>,
+    /// Threads the worlds are stepped on.
+    threads: usize,
 }
 
-fn vehicles(n: usize, decision_ms: u64) -> Vec<Vehicle> {
-    (0..n)
-        .map(|i| {
-            let mut v = Vehicle::new(i, Default::default(), 0);
-            // The streams a flying agent has asked for (see `agent::core`).
-            for id in DECISION_STREAMS {
-                v.set_stream_interval(*id, Some(decision_ms * 1000));
-            }
-            v.set_stream_interval(MSG_HOME_POSITION, Some(u64::from(HOME_INTERVAL_US)));
-            v
-        })
-        .collect()
+/// What the env returns, for every agent: `camera` agents x 256, `vector` agents x 30, and
+/// one value per agent (`active`: whether it decides on these observations).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Buffers {
+    /// Camera frames, 0..1, row 0 forward.
+    pub camera: Vec<f32>,
+    /// `paper-v1` vectors.
+    pub vector: Vec<f32>,
+    /// Whether the agent decides on its observation (zeros when not).
+    pub active: Vec<bool>,
+    /// The step's reward.
+    pub reward: Vec<f32>,
+    /// The drone ran out of energy or crashed on this step.
+    pub terminated: Vec<bool>,
+    /// The world's episode ended on this step (the observation is the next one's first).
+    pub truncated: Vec<bool>,
+}
+
+impl Buffers {
+    /// Zeroed buffers for `agents` agents.
+    pub fn new(agents: usize) -> Buffers {
+        Buffers {
+            camera: vec![0.0; agents * IMAGE_BYTES],
+            vector: vec![0.0; agents * VECTOR_LEN],
+            active: vec![false; agents],
+            reward: vec![0.0; agents],
+            terminated: vec![false; agents],
+            truncated: vec![false; agents],
+        }
+    }
+
+    /// Each world's share, `drones` agents each.
+    fn per_world(&mut self, drones: usize) -> impl Iterator<Item = Out<'_>> {
+        self.camera
+            .chunks_mut(drones * IMAGE_BYTES)
+            .zip(self.vector.chunks_mut(drones * VECTOR_LEN))
+            .zip(self.active.chunks_mut(drones))
+            .zip(self.reward.chunks_mut(drones))
+            .zip(self.terminated.chunks_mut(drones))
+            .zip(self.truncated.chunks_mut(drones))
+            .map(
+                |(((((camera, vector), active), reward), terminated), truncated)| Out {
+                    camera,
+                    vector,
+                    active,
+                    reward,
+                    terminated,
+                    truncated,
+                },
+            )
+    }
+}
+
+/// One world's share of the caller's buffers: drone `i`'s values at index `i` (times the
+/// per-agent length).
+struct Out<'a> {
+    camera: &'a mut [f32],
+    vector: &'a mut [f32],
+    active: &'a mut [bool],
+    reward: &'a mut [f32],
+    terminated: &'a mut [bool],
+    truncated: &'a mut [bool],
 }
 
 impl Slot {
-    fn new(cfg: &VecEnvConfig, seed: u64) -> Result<Slot, ConfigError> {
+    fn new(cfg: &VecEnvConfig, index: usize) -> Result<Slot, ConfigError> {
         let mut sc = ScenarioConfig::default();
-        sc.world.seed = seed;
+        sc.world.seed = seed_for(cfg, index, 0);
         sc.world.difficulty = cfg.difficulty;
         sc.drones.count = cfg.drones;
         sc.radio.enabled = cfg.communication;
         sc.episode.steps = cfg.episode_steps;
-        sc.episode.respawn = true;
+        // As in SITL and the evaluator: a flat or crashed drone stays down.
+        sc.episode.respawn = false;
         let env = Env::new(sc)?;
-        let n = cfg.drones;
-        let decision_ms = (env.config().drones.decision_dt_s * 1000.0).round() as u64;
         Ok(Slot {
-            fleet: Fleet::new(env, vehicles(n, decision_ms)),
-            telemetry: (0..n)
-                .map(|i| Telemetry::new(u8::try_from(i + 1).unwrap_or(u8::MAX)))
-                .collect(),
-            builders: vec![ObservationBuilder::new(); n],
+            index,
+            stacks: Stacks::new(env, Link::Values),
             episodes: 0,
+            ended_drops: 0,
+            asked: vec![false; cfg.drones],
             next: None,
         })
     }
 
-    /// Starts the next episode on `seed`: a fresh world state, fresh vehicles and agents; and
-    /// starts generating the world of the episode after, on `next_seed`.
-    fn restart(&mut self, seed: u64, next_seed: u64, difficulty: u8) -> Result<(), ConfigError> {
+    /// Starts the next episode on its seed: a fresh world state, freshly powered-up stacks;
+    /// and starts generating the world of the episode after.
+    fn restart(&mut self, cfg: &VecEnvConfig) -> Result<(), ConfigError> {
+        let seed = seed_for(cfg, self.index, self.episodes);
+        let next_seed = seed_for(cfg, self.index, self.episodes + 1);
+        let difficulty = cfg.difficulty;
+        self.ended_drops += self.drops_now();
+        let env = self.stacks.fleet_mut().env_mut();
         match self.next.take() {
             Some(p) if (p.cfg.seed, p.cfg.difficulty) == (seed, difficulty) => {
                 let world = p.world.join().expect("world generation panicked");
-                self.fleet.env_mut().reset_with(p.cfg, Arc::new(world));
+                env.reset_with(p.cfg, Arc::new(world));
             }
-            _ => self.fleet.env_mut().reset(seed, difficulty)?,
+            _ => env.reset(seed, difficulty)?,
         }
         if next_seed != seed {
-            let cfg = self.fleet.env().world_config_for(next_seed, difficulty)?;
+            let cfg = env.world_config_for(next_seed, difficulty)?;
             let of = cfg.clone();
             self.next = Some(Prefetch {
                 cfg,
                 world: std::thread::spawn(move || World::generate(&of)),
             });
         }
-        let n = self.fleet.vehicles().len();
-        let decision_ms = (self.fleet.env().config().drones.decision_dt_s * 1000.0).round() as u64;
-        self.fleet.replace_vehicles(vehicles(n, decision_ms));
-        for (i, t) in self.telemetry.iter_mut().enumerate() {
-            *t = Telemetry::new(u8::try_from(i + 1).unwrap_or(u8::MAX));
-        }
-        self.builders.iter_mut().for_each(ObservationBuilder::reset);
+        self.stacks.power_up();
         self.episodes += 1;
         Ok(())
     }
 
-    /// Drone `i`'s vehicle reports the last step; the agent's telemetry takes the messages;
-    /// the agent's builder makes the observation.
-    fn observe(
-        &mut self,
-        i: usize,
-        out: &mut Vec<Outgoing>,
-        inbox: &mut Vec<[f32; 3]>,
-    ) -> Observation {
-        out.clear();
-        self.fleet.report(i, out);
-        let sysid = u32::from(self.fleet.vehicles()[i].sysid());
-        for o in out.drain(..) {
-            let header = MavHeader {
-                system_id: sysid,
-                component_id: o.component,
-                sequence: 0,
+    fn drops_now(&self) -> u64 {
+        self.stacks.env().counters().iter().map(|c| c.drops).sum()
+    }
+
+    /// The vehicles report the last step to their agents; each agent that lets the policy fly
+    /// writes its observation and is marked active, the others write zeros.
+    fn observe(&mut self, out: &mut Out<'_>) {
+        self.stacks.sense();
+        for i in 0..self.asked.len() {
+            let o = match self.stacks.observe(i) {
+                Some(Ok(o)) => Some(o),
+                _ => None,
             };
-            self.telemetry[i].apply(&header, &o.msg);
+            self.asked[i] = o.is_some();
+            out.active[i] = o.is_some();
+            write_obs(&o.unwrap_or_default(), i, out.camera, out.vector);
         }
-        inbox.clear();
-        inbox.extend(self.fleet.env().inboxes()[i].iter().map(|m| {
-            let l = m.location_enu_m;
-            [l.x as f32, l.y as f32, l.z as f32]
-        }));
-        // Every stream the builder needs is due every step, so it is always ready; a zero
-        // observation stands in should a message ever be missing.
-        self.builders[i]
-            .build(&self.telemetry[i], inbox, true)
-            .unwrap_or_default()
+    }
+
+    /// One decision step: the agents the last call asked fly `continuous` / `discrete`
+    /// (this world's share), the others their own bring-up; the fleet steps; the next
+    /// observations, rewards and flags go to `out`.
+    fn step(
+        &mut self,
+        cfg: &VecEnvConfig,
+        continuous: &[f32],
+        discrete: &[i64],
+        out: &mut Out<'_>,
+    ) -> Result<(), ConfigError> {
+        for i in 0..self.asked.len() {
+            // Clamped and sanitised once, by the agent's setpoint scaling.
+            let action = self.asked[i].then(|| PolicyAction {
+                continuous: [
+                    continuous[3 * i],
+                    continuous[3 * i + 1],
+                    continuous[3 * i + 2],
+                ],
+                drop_seed: discrete[2 * i] == 1,
+                save_location: discrete[2 * i + 1] == 1,
+            });
+            self.stacks.answer(i, action.as_ref());
+        }
+        for (i, outcome) in self.stacks.step().iter().enumerate() {
+            out.reward[i] = outcome.reward as f32;
+            out.terminated[i] = outcome.terminal.is_some();
+        }
+        let episode_done = self.stacks.env().episode_done();
+        out.truncated.fill(episode_done);
+        if episode_done {
+            self.restart(cfg)?;
+        }
+        self.observe(out);
+        Ok(())
     }
 }
 
+/// World `w`'s seed in its episode `episode`: the list visited in sequence by all worlds.
+fn seed_for(cfg: &VecEnvConfig, w: usize, episode: u64) -> u64 {
+    let k = (episode as usize).wrapping_mul(cfg.worlds).wrapping_add(w);
+    cfg.seeds[k % cfg.seeds.len()]
+}
+
 impl VecEnv {
-    /// Generates the first world of every slot.
+    /// Generates the first world of every slot; the worlds step on up to two threads (the
+    /// machine's cores, at most two: the trainer's own work waits for the step).
     pub fn new(cfg: VecEnvConfig) -> Result<VecEnv, ConfigError> {
+        let threads = std::thread::available_parallelism().map_or(1, |n| n.get().min(2));
+        Self::with_threads(cfg, threads)
+    }
+
+    /// As [`VecEnv::new`] on `threads` threads (at least one). The results do not depend on
+    /// it: every world steps alone.
+    pub fn with_threads(cfg: VecEnvConfig, threads: usize) -> Result<VecEnv, ConfigError> {
         if cfg.seeds.is_empty() || cfg.worlds == 0 || cfg.drones == 0 {
             return Err(ConfigError::OutOfRange {
                 field: "seeds / worlds / drones",
@@ -201,20 +295,23 @@ impl VecEnv {
             });
         }
         let slots = (0..cfg.worlds)
-            .map(|w| Slot::new(&cfg, cfg.seeds[w % cfg.seeds.len()]))
+            .map(|w| Slot::new(&cfg, w))
             .collect::<Result<Vec<_>, _>>()?;
         Ok(VecEnv {
-            actions: vec![Action::default(); cfg.drones],
             cfg,
             slots,
-            out: Vec::new(),
-            inbox: Vec::new(),
+            threads: threads.max(1),
         })
     }
 
     /// The settings.
     pub fn config(&self) -> &VecEnvConfig {
         &self.cfg
+    }
+
+    /// Threads the worlds step on.
+    pub fn threads(&self) -> usize {
+        self.threads
     }
 
     /// Agents in all worlds.
@@ -224,113 +321,114 @@ impl VecEnv {
 
     /// The seed world `w` currently flies.
     pub fn seed_of(&self, w: usize) -> u64 {
-        self.slots[w].fleet.env().world().seed
+        self.slots[w].stacks.env().world().seed
     }
 
     /// Every world's counters (the paper's metrics), world by world.
     pub fn counters(&self) -> Vec<&[reforest_sim::world::env::DroneCounters]> {
         self.slots
             .iter()
-            .map(|s| s.fleet.env().counters())
+            .map(|s| s.stacks.env().counters())
             .collect()
     }
 
-    fn seed_for(&self, w: usize, episode: u64) -> u64 {
-        let k = (episode as usize)
-            .wrapping_mul(self.cfg.worlds)
-            .wrapping_add(w);
-        self.cfg.seeds[k % self.cfg.seeds.len()]
+    /// Seeds released in every world since this env was made, over all episodes.
+    pub fn drops_total(&self) -> u64 {
+        self.slots
+            .iter()
+            .map(|s| s.ended_drops + s.drops_now())
+            .sum()
     }
 
-    /// Starts world `w`'s next episode on its next seed.
-    fn restart_slot(&mut self, w: usize) -> Result<(), ConfigError> {
-        let episode = self.slots[w].episodes;
-        let (seed, next) = (self.seed_for(w, episode), self.seed_for(w, episode + 1));
-        self.slots[w].restart(seed, next, self.cfg.difficulty)
-    }
-
-    /// Restarts every world on its next seed and writes the first observations.
-    pub fn reset(&mut self, camera: &mut [f32], vector: &mut [f32]) -> Result<(), ConfigError> {
-        self.check_obs(camera, vector);
-        for w in 0..self.slots.len() {
-            self.restart_slot(w)?;
-            for i in 0..self.cfg.drones {
-                let k = w * self.cfg.drones + i;
-                let o = self.slots[w].observe(i, &mut self.out, &mut self.inbox);
-                write_obs(&o, k, camera, vector);
-            }
+    /// Restarts every world on its next seed and writes the first observations, and which
+    /// agents are to decide on them (none right after power-up: the agents bring their
+    /// vehicles up first).
+    ///
+    /// # Panics
+    /// If `out` is not sized for this env's agents (a caller bug).
+    pub fn reset(&mut self, out: &mut Buffers) -> Result<(), ConfigError> {
+        self.check(out);
+        for (slot, mut share) in self.slots.iter_mut().zip(out.per_world(self.cfg.drones)) {
+            slot.restart(&self.cfg)?;
+            slot.observe(&mut share);
         }
         Ok(())
     }
 
-    fn check_obs(&self, camera: &[f32], vector: &[f32]) {
+    fn check(&self, out: &Buffers) {
         let n = self.num_agents();
-        assert_eq!(camera.len(), n * IMAGE_BYTES, "camera buffer: agents x 256");
-        assert_eq!(vector.len(), n * VECTOR_LEN, "vector buffer: agents x 30");
+        assert_eq!(
+            out.camera.len(),
+            n * IMAGE_BYTES,
+            "camera buffer: agents x 256"
+        );
+        assert_eq!(
+            out.vector.len(),
+            n * VECTOR_LEN,
+            "vector buffer: agents x 30"
+        );
+        assert!(
+            [&out.active, &out.terminated, &out.truncated]
+                .iter()
+                .all(|b| b.len() == n)
+                && out.reward.len() == n,
+            "one flag and reward per agent"
+        );
     }
 
-    /// One decision step of every world. `continuous` is agents x 3, `discrete` agents x 2;
-    /// the outputs are agents x 256, agents x 30 and one value per agent.
+    /// One decision step of every world: `continuous` is agents x 3, `discrete` agents x 2,
+    /// read for the agents the last call marked active; the results go to `out`.
     ///
     /// # Panics
     /// If a buffer has the wrong length (a caller bug).
-    #[allow(clippy::too_many_arguments)]
     pub fn step(
         &mut self,
         continuous: &[f32],
         discrete: &[i64],
-        camera: &mut [f32],
-        vector: &mut [f32],
-        reward: &mut [f32],
-        terminated: &mut [bool],
-        truncated: &mut [bool],
+        out: &mut Buffers,
     ) -> Result<(), ConfigError> {
         let n = self.num_agents();
         assert_eq!(continuous.len(), n * 3, "continuous actions: agents x 3");
         assert_eq!(discrete.len(), n * 2, "discrete actions: agents x 2");
-        assert!(reward.len() == n && terminated.len() == n && truncated.len() == n);
-        self.check_obs(camera, vector);
+        self.check(out);
         let d = self.cfg.drones;
-        for w in 0..self.slots.len() {
-            for i in 0..d {
-                let k = w * d + i;
-                self.actions[i] = Action {
-                    // Clamped and sanitised once, by the world (`FlightLimits::command`).
-                    forward: continuous[3 * k],
-                    yaw: continuous[3 * k + 1],
-                    climb: continuous[3 * k + 2],
-                    drop_seed: discrete[2 * k] == 1,
-                    save_location: discrete[2 * k + 1] == 1,
-                };
-            }
-            let slot = &mut self.slots[w];
-            let outcomes = slot.fleet.step_direct(&self.actions).to_vec();
-            let episode_done = slot.fleet.env().episode_done();
-            for (i, outcome) in outcomes.iter().enumerate() {
-                let k = w * d + i;
-                reward[k] = outcome.reward as f32;
-                terminated[k] = outcome.terminal.is_some();
-                truncated[k] = episode_done;
-                if outcome.terminal.is_some() {
-                    // Respawned: the agent's next episode starts with an empty stack.
-                    slot.builders[i].reset();
-                }
-            }
-            if episode_done {
-                self.restart_slot(w)?;
-                for i in 0..d {
-                    let o = self.slots[w].observe(i, &mut self.out, &mut self.inbox);
-                    write_obs(&o, w * d + i, camera, vector);
-                }
-            } else {
-                for i in 0..d {
-                    let o = self.slots[w].observe(i, &mut self.out, &mut self.inbox);
-                    write_obs(&o, w * d + i, camera, vector);
-                }
-            }
+        let mut jobs: Vec<Job<'_>> = self
+            .slots
+            .iter_mut()
+            .zip(continuous.chunks(3 * d).zip(discrete.chunks(2 * d)))
+            .zip(out.per_world(d))
+            .map(|((slot, (continuous, discrete)), out)| Job {
+                slot,
+                continuous,
+                discrete,
+                out,
+            })
+            .collect();
+        let cfg = &self.cfg;
+        let run = |jobs: &mut [Job<'_>]| {
+            jobs.iter_mut()
+                .try_for_each(|j| j.slot.step(cfg, j.continuous, j.discrete, &mut j.out))
+        };
+        if self.threads < 2 || jobs.len() < 2 {
+            return run(&mut jobs);
         }
-        Ok(())
+        let half = jobs.len() / 2;
+        let (first, second) = jobs.split_at_mut(half);
+        std::thread::scope(|s| {
+            let other = s.spawn(|| run(second));
+            let here = run(first);
+            let there = other.join().expect("a world's step panicked");
+            here.and(there)
+        })
     }
+}
+
+/// One world's step: its slot, its actions and its share of the outputs.
+struct Job<'a> {
+    slot: &'a mut Slot,
+    continuous: &'a [f32],
+    discrete: &'a [i64],
+    out: Out<'a>,
 }
 
 fn write_obs(o: &Observation, k: usize, camera: &mut [f32], vector: &mut [f32]) {
@@ -341,6 +439,9 @@ fn write_obs(o: &Observation, k: usize, camera: &mut [f32], vector: &mut [f32]) 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use reforest_agent::observation::feature;
+    use reforest_agent::observation::{CURRENT_FRAME, HEIGHT_SCALE_M};
+    use reforest_agent::policy::{Policy, ScriptedPolicy};
 
     fn small() -> VecEnvConfig {
         VecEnvConfig {
@@ -349,104 +450,133 @@ mod tests {
             drones: 3,
             difficulty: 3,
             communication: true,
-            episode_steps: 40,
+            episode_steps: 400,
         }
     }
 
-    struct Bufs {
-        camera: Vec<f32>,
-        vector: Vec<f32>,
-        reward: Vec<f32>,
-        term: Vec<bool>,
-        trunc: Vec<bool>,
+    /// Feature `f` of the current frame in agent `k`'s vector.
+    fn now(b: &Bufs, k: usize, f: usize) -> f32 {
+        b.vector[k * VECTOR_LEN + CURRENT_FRAME + f]
     }
 
-    impl Bufs {
-        /// One step of `env` into these buffers.
+    type Bufs = Buffers;
+
+    /// Test conveniences over the env's own buffers.
+    trait Drive {
+        fn reset(&mut self, env: &mut VecEnv);
+        fn step(&mut self, env: &mut VecEnv, cont: &[f32], disc: &[i64]);
+        fn hash(&self) -> u64;
+    }
+
+    impl Drive for Buffers {
+        fn reset(&mut self, env: &mut VecEnv) {
+            env.reset(self).expect("reset");
+        }
+
         fn step(&mut self, env: &mut VecEnv, cont: &[f32], disc: &[i64]) {
-            env.step(
-                cont,
-                disc,
-                &mut self.camera,
-                &mut self.vector,
-                &mut self.reward,
-                &mut self.term,
-                &mut self.trunc,
-            )
-            .expect("step");
+            env.step(cont, disc, self).expect("step");
         }
-    }
 
-    fn bufs(n: usize) -> Bufs {
-        Bufs {
-            camera: vec![0.0; n * IMAGE_BYTES],
-            vector: vec![0.0; n * VECTOR_LEN],
-            reward: vec![0.0; n],
-            term: vec![false; n],
-            trunc: vec![false; n],
-        }
-    }
-
-    fn run(env: &mut VecEnv, b: &mut Bufs, steps: usize, climb: f32) -> Vec<u64> {
-        let n = env.num_agents();
-        let cont: Vec<f32> = (0..n).flat_map(|_| [0.5, 0.1, climb]).collect();
-        let disc = vec![0i64; 2 * n];
-        let mut hashes = Vec::new();
-        for _ in 0..steps {
-            b.step(env, &cont, &disc);
+        /// A hash of everything the last step returned.
+        fn hash(&self) -> u64 {
             let mut h = 0u64;
-            for v in b.vector.iter().chain(&b.camera).chain(&b.reward) {
+            for v in self.vector.iter().chain(&self.camera).chain(&self.reward) {
                 h = h.rotate_left(5) ^ u64::from(v.to_bits());
             }
-            hashes.push(h);
+            self.active
+                .iter()
+                .fold(h, |h, &a| h.rotate_left(1) ^ u64::from(a))
         }
-        hashes
+    }
+
+    /// Every agent flies `action` for `steps` steps; the hashes of what each step returned.
+    fn run(env: &mut VecEnv, b: &mut Bufs, steps: usize, action: [f32; 3]) -> Vec<u64> {
+        let n = env.num_agents();
+        let cont: Vec<f32> = (0..n).flat_map(|_| action).collect();
+        let disc = vec![0i64; 2 * n];
+        (0..steps)
+            .map(|_| {
+                b.step(env, &cont, &disc);
+                b.hash()
+            })
+            .collect()
+    }
+
+    /// Steps with hovering actions until every agent decides; the steps it took.
+    fn until_all_active(env: &mut VecEnv, b: &mut Bufs) -> usize {
+        for s in 1..=400 {
+            run(env, b, 1, [0.0; 3]);
+            if b.active.iter().all(|&a| a) {
+                return s;
+            }
+        }
+        panic!("not every agent was flying after 40 s: {:?}", b.active);
     }
 
     #[test]
-    fn observations_are_paper_v1_from_the_first_step() {
+    fn the_policy_decides_once_the_agent_has_taken_off_as_in_sitl() {
         let mut env = VecEnv::new(small()).expect("valid");
-        let mut b = bufs(env.num_agents());
-        env.reset(&mut b.camera, &mut b.vector).expect("reset");
+        let mut b = Bufs::new(env.num_agents());
+        b.reset(&mut env);
+        assert!(
+            b.active.iter().all(|&a| !a),
+            "just powered up: the agents bring their vehicles up first"
+        );
+        assert!(b.vector.iter().chain(&b.camera).all(|&v| v == 0.0));
+        let steps = until_all_active(&mut env, &mut b);
+        // Bring-up (streams, GUIDED, arm) and the autopilot's take-off to 20 m at 2.5 m/s.
+        assert!((50..300).contains(&steps), "flying after {steps} steps");
         for k in 0..env.num_agents() {
-            let v = &b.vector[k * 30..(k + 1) * 30];
-            assert_eq!(
-                &v[..15],
-                &[0.0; 15],
-                "agent {k}: the older frame is zero after a reset"
-            );
-            assert!(
-                v[26] > 0.99,
-                "agent {k}: a full battery in the current frame: {v:?}"
-            );
-            assert_eq!(v[25], 1.0, "holding a seed");
-            let cam = &b.camera[k * 256..(k + 1) * 256];
+            let agl_m = now(&b, k, feature::AGL) * HEIGHT_SCALE_M;
+            assert!((18.0..22.0).contains(&agl_m), "agent {k} at {agl_m} m");
+            assert_eq!(now(&b, k, feature::HAS_SEED), 1.0, "holding a seed");
+            let cam = &b.camera[k * IMAGE_BYTES..(k + 1) * IMAGE_BYTES];
             assert!(cam.iter().any(|&p| p > 0.0), "agent {k}: a camera frame");
         }
-        run(&mut env, &mut b, 30, 1.0);
+        // A climb action climbs: the setpoint reaches the vehicle.
+        run(&mut env, &mut b, 30, [0.0, 0.0, 1.0]);
         for k in 0..env.num_agents() {
-            let agl = b.vector[k * 30 + 15];
-            assert!(
-                agl > 0.1,
-                "agent {k} climbed 10 m in 3 s: {} m",
-                agl * 100.0
-            );
+            let agl_m = now(&b, k, feature::AGL) * HEIGHT_SCALE_M;
+            assert!(agl_m > 25.0, "agent {k} climbed for 3 s: {agl_m} m");
+        }
+    }
+
+    #[test]
+    fn actions_of_agents_not_asked_are_ignored() {
+        let mut a = VecEnv::new(small()).expect("valid");
+        let mut b = VecEnv::new(small()).expect("valid");
+        let (mut ba, mut bb) = (Bufs::new(a.num_agents()), Bufs::new(b.num_agents()));
+        ba.reset(&mut a);
+        bb.reset(&mut b);
+        // Before take-off one env is told to climb and drop, the other nothing.
+        let n = a.num_agents();
+        let wild: Vec<f32> = (0..n).flat_map(|_| [1.0, 1.0, 1.0]).collect();
+        let drop = vec![1i64; 2 * n];
+        for _ in 0..40 {
+            ba.step(&mut a, &wild, &drop);
+            run(&mut b, &mut bb, 1, [0.0; 3]);
+            assert!(ba.active.iter().all(|&x| !x), "still in bring-up");
+            assert_eq!(ba.hash(), bb.hash());
         }
     }
 
     #[test]
     fn the_same_config_gives_the_same_bits_and_seeds_go_in_sequence() {
-        let mut a = VecEnv::new(small()).expect("valid");
-        let mut b = VecEnv::new(small()).expect("valid");
-        let (mut ba, mut bb) = (bufs(a.num_agents()), bufs(b.num_agents()));
-        a.reset(&mut ba.camera, &mut ba.vector).expect("reset");
-        b.reset(&mut bb.camera, &mut bb.vector).expect("reset");
+        let cfg = VecEnvConfig {
+            episode_steps: 40,
+            ..small()
+        };
+        let mut a = VecEnv::new(cfg.clone()).expect("valid");
+        let mut b = VecEnv::new(cfg).expect("valid");
+        let (mut ba, mut bb) = (Bufs::new(a.num_agents()), Bufs::new(b.num_agents()));
+        ba.reset(&mut a);
+        bb.reset(&mut b);
         assert_eq!((a.seed_of(0), a.seed_of(1)), (3, 4));
-        let ha = run(&mut a, &mut ba, 45, 1.0);
-        let hb = run(&mut b, &mut bb, 45, 1.0);
+        let ha = run(&mut a, &mut ba, 45, [0.5, 0.1, 1.0]);
+        let hb = run(&mut b, &mut bb, 45, [0.5, 0.1, 1.0]);
         assert_eq!(ha, hb);
         // Episodes of 40 steps: step 40 truncated everyone; the worlds moved on in sequence.
-        assert!(ba.trunc.iter().all(|&t| !t), "step 45 is mid-episode");
+        assert!(ba.truncated.iter().all(|&t| !t), "step 45 is mid-episode");
         assert_eq!(
             (a.seed_of(0), a.seed_of(1)),
             (5, 3),
@@ -455,13 +585,30 @@ mod tests {
     }
 
     #[test]
+    fn one_thread_or_two_the_same_bits() {
+        let cfg = VecEnvConfig {
+            worlds: 3,
+            ..small()
+        };
+        let mut one = VecEnv::with_threads(cfg.clone(), 1).expect("valid");
+        let mut two = VecEnv::with_threads(cfg, 2).expect("valid");
+        let (mut b1, mut b2) = (Bufs::new(one.num_agents()), Bufs::new(two.num_agents()));
+        b1.reset(&mut one);
+        b2.reset(&mut two);
+        let h1 = run(&mut one, &mut b1, 200, [0.7, -0.2, 0.1]);
+        let h2 = run(&mut two, &mut b2, 200, [0.7, -0.2, 0.1]);
+        assert_eq!(h1, h2);
+        assert!(b1.active.iter().any(|&a| a), "some flew");
+    }
+
+    #[test]
     fn a_world_generated_ahead_starts_its_episode_as_a_fresh_one_would() {
         // World 0 flies seed 3, then seed 5, whose world is generated while seed 3 flies.
         let mut env = VecEnv::new(small()).expect("valid");
-        let mut b = bufs(env.num_agents());
-        env.reset(&mut b.camera, &mut b.vector).expect("reset");
-        run(&mut env, &mut b, 40, 1.0);
-        assert!(b.trunc.iter().all(|&t| t), "step 40 ends the episode");
+        let mut b = Bufs::new(env.num_agents());
+        b.reset(&mut env);
+        run(&mut env, &mut b, 400, [0.5, 0.1, 0.0]);
+        assert!(b.truncated.iter().all(|&t| t), "step 400 ends the episode");
         assert_eq!(env.seed_of(0), 5);
         // The same world generated at once, by a fresh env that starts on it.
         let cfg = VecEnvConfig {
@@ -470,50 +617,58 @@ mod tests {
             ..small()
         };
         let mut fresh = VecEnv::new(cfg).expect("valid");
-        let mut f = bufs(fresh.num_agents());
-        fresh.reset(&mut f.camera, &mut f.vector).expect("reset");
+        let mut f = Bufs::new(fresh.num_agents());
+        f.reset(&mut fresh);
+        let world_hash = |e: &VecEnv| e.slots[0].stacks.env().state_hash();
+        assert_eq!(world_hash(&env), world_hash(&fresh));
+        // And both fly on alike, into the policy's hands.
         let d = small().drones;
+        until_all_active(&mut fresh, &mut f);
+        for _ in 0..400 {
+            run(&mut env, &mut b, 1, [0.0; 3]);
+            if b.active[..d].iter().all(|&a| a) {
+                break;
+            }
+        }
+        assert_eq!(world_hash(&env), world_hash(&fresh));
+        run(&mut env, &mut b, 5, [1.0, 0.2, 0.0]);
+        run(&mut fresh, &mut f, 5, [1.0, 0.2, 0.0]);
         assert_eq!(b.vector[..d * VECTOR_LEN], f.vector[..]);
         assert_eq!(b.camera[..d * IMAGE_BYTES], f.camera[..]);
-        assert!(f.camera.iter().any(|&p| p > 0.0));
-        // And both fly on alike.
-        run(&mut env, &mut b, 5, 1.0);
-        run(&mut fresh, &mut f, 5, 1.0);
-        assert_eq!(b.vector[..d * VECTOR_LEN], f.vector[..]);
     }
 
     #[test]
     fn without_communication_the_inbox_stays_empty() {
-        let cfg = VecEnvConfig {
-            communication: false,
-            ..small()
+        let inbox = |communication: bool| {
+            let cfg = VecEnvConfig {
+                communication,
+                ..small()
+            };
+            let mut env = VecEnv::new(cfg).expect("valid");
+            let mut b = Bufs::new(env.num_agents());
+            b.reset(&mut env);
+            until_all_active(&mut env, &mut b);
+            let n = env.num_agents();
+            let disc: Vec<i64> = (0..n).flat_map(|_| [0, 1]).collect(); // save every step
+            let cont: Vec<f32> = (0..n).flat_map(|_| [0.0, 0.0, 0.5]).collect();
+            for _ in 0..20 {
+                b.step(&mut env, &cont, &disc);
+            }
+            (0..n)
+                .map(|k| {
+                    &b.vector[k * VECTOR_LEN + CURRENT_FRAME..]
+                        [feature::INBOX_EAST..=feature::INBOX_UP]
+                })
+                .any(|v| v != [0.0; 3])
         };
-        let mut env = VecEnv::new(cfg).expect("valid");
-        let mut b = bufs(env.num_agents());
-        env.reset(&mut b.camera, &mut b.vector).expect("reset");
-        let n = env.num_agents();
-        let disc: Vec<i64> = (0..n).flat_map(|_| [0, 1]).collect(); // save every step
-        let cont: Vec<f32> = (0..n).flat_map(|_| [0.0, 0.0, 1.0]).collect();
-        for _ in 0..20 {
-            b.step(&mut env, &cont, &disc);
-        }
-        for k in 0..n {
-            assert_eq!(&b.vector[k * 30 + 27..k * 30 + 30], &[0.0; 3]);
-        }
-        // With communication the same saves reach the neighbours.
-        let mut env = VecEnv::new(small()).expect("valid");
-        env.reset(&mut b.camera, &mut b.vector).expect("reset");
-        for _ in 0..20 {
-            b.step(&mut env, &cont, &disc);
-        }
-        assert!((0..n).any(|k| b.vector[k * 30 + 27..k * 30 + 30] != [0.0; 3]));
+        assert!(!inbox(false), "MA: nothing heard");
+        assert!(inbox(true), "MAC: the saves reach the neighbours");
     }
 
     /// The training env pays for planting: the scripted baseline, reading the observations
     /// this env returns, earns drop rewards (so a policy can learn them).
     #[test]
     fn the_scripted_baseline_earns_drop_rewards_here() {
-        use reforest_agent::policy::{Policy, ScriptedPolicy};
         let cfg = VecEnvConfig {
             seeds: vec![111],
             worlds: 1,
@@ -524,8 +679,8 @@ mod tests {
         };
         let mut env = VecEnv::new(cfg).expect("valid");
         let n = env.num_agents();
-        let mut b = bufs(n);
-        env.reset(&mut b.camera, &mut b.vector).expect("reset");
+        let mut b = Bufs::new(n);
+        b.reset(&mut env);
         let mut policy = ScriptedPolicy::default();
         let (mut cont, mut disc) = (vec![0.0f32; 3 * n], vec![0i64; 2 * n]);
         let (mut obs, mut acts) = (Vec::new(), Vec::new());
@@ -534,8 +689,10 @@ mod tests {
             obs.clear();
             for k in 0..n {
                 let mut o = Observation::default();
-                o.camera.copy_from_slice(&b.camera[k * 256..(k + 1) * 256]);
-                o.vector.copy_from_slice(&b.vector[k * 30..(k + 1) * 30]);
+                o.camera
+                    .copy_from_slice(&b.camera[k * IMAGE_BYTES..(k + 1) * IMAGE_BYTES]);
+                o.vector
+                    .copy_from_slice(&b.vector[k * VECTOR_LEN..(k + 1) * VECTOR_LEN]);
                 obs.push(o);
             }
             policy.act(&obs, &mut acts).expect("act");

@@ -35,27 +35,39 @@ def fly(env, steps, forward=1.0, climb=1.0, drop=0):
     return out[1]
 
 
+def until_active(env, limit=400):
+    """Hovers until every agent decides (bring-up and the autopilot's take-off done)."""
+    for _ in range(limit):
+        v = fly(env, 1, forward=0.0, climb=0.0)
+        if env.active.all():
+            return v
+    raise AssertionError(f"not all agents flying after {limit} steps: {env.active}")
+
+
 def test_names_point_at_their_features_in_real_observations():
     env = VecEnv(seeds=[5], worlds=1, drones=4, difficulty=3, communication=False,
                  episode_steps=1000)
-    _, v0 = env.reset()
-    assert v0.shape == (4, VECTOR_LEN)
-    assert np.all(v0[:, :CURRENT_FRAME] == 0.0), "the older frame is zeros after a reset"
+    camera, v = env.reset()
+    assert v.shape == (4, VECTOR_LEN) and not env.active.any(), "powered up, not flying yet"
+    assert np.all(v == 0.0) and np.all(camera == 0.0), "an inactive agent sees zeros"
+    v0 = until_active(env)
+    assert np.all(v0[:, :CURRENT_FRAME] == 0.0), "the older frame is zeros in a new flight"
     assert np.all(v0[:, HAS_SEED] == 1.0), "every drone takes off with a seed"
-    assert np.allclose(v0[:, BATTERY], 1.0, atol=0.01), "and a full battery"
-    assert np.all(np.abs(v0[:, AGL]) < 0.01), "landed on the pad"
+    # Bring-up and take-off cost about a tenth of the charge (the vehicle drains from power-on).
+    assert np.all((v0[:, BATTERY] > 0.8) & (v0[:, BATTERY] < 1.0)), "most of the battery left"
+    assert np.allclose(v0[:, AGL] * ob.HEIGHT_SCALE_M, 20.0, atol=1.5), "the 20 m take-off"
     heading = v0[:, current("heading_east"):current("heading_up") + 1]
     assert np.allclose(np.linalg.norm(heading, axis=1), 1.0, atol=1e-5), "a unit vector"
     assert np.all(heading[:, 2] == 0.0), "level"
     station = v0[:, current_slice("station_east", "station_north")] * ob.POSITION_SCALE_M
-    assert np.all(np.linalg.norm(station, axis=1) < 10.0), "spawned next to the station"
+    assert np.all(np.linalg.norm(station, axis=1) < 10.0), "took off next to the station"
     # The drones spawn on a ring facing outward: the station lies behind them.
     assert np.all((heading[:, :2] * station).sum(axis=1) < 0.0)
 
-    v1 = fly(env, 20)
+    v1 = fly(env, 30)
     v2 = fly(env, 1)
     assert np.array_equal(v2[:, :FRAME_FEATURES], v1[:, CURRENT_FRAME:]), "[t-1 | t]"
-    assert np.all(v2[:, AGL] * ob.HEIGHT_SCALE_M > 3.0), "climbed"
+    assert np.all(v2[:, AGL] > v0[:, AGL] + 0.03), "climbed"
     assert np.all(v2[:, BATTERY] < v0[:, BATTERY]) and np.all(v2[:, BATTERY] > 0.0)
     assert np.all(v2[:, HAS_SEED] == 1.0)
     assert np.all(v2[:, INBOX] == 0.0), "no radio, empty inbox"

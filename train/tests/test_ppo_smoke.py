@@ -1,5 +1,6 @@
 """Two PPO iterations with curiosity, kickstarting and a checkpoint, on a tiny swarm, then
-export: the trainer runs end to end. And the kickstart term's weighting."""
+export: the trainer runs end to end. The advantage over decisions. And the kickstart term's
+weighting."""
 
 import json
 import subprocess
@@ -14,20 +15,29 @@ from test_export import reforest_binary
 
 
 def test_two_iterations_train_and_export(tmp_path):
-    cfg = ppo.Config(seeds=[3], difficulty=3, worlds=1, drones=2, episode_steps=100,
-                     rollout=64, minibatch=64, total_steps=2 * 64 * 2, curiosity=0.1,
+    # The drones take off (bring-up and the autopilot's climb to 20 m) in about 110 steps:
+    # the first rollout of 128 steps ends with a few decisions, the second is all decisions.
+    cfg = ppo.Config(seeds=[3], difficulty=3, worlds=1, drones=2, episode_steps=400,
+                     rollout=128, minibatch=32, total_steps=2 * 128 * 2, curiosity=0.1,
                      kickstart=1.0, kickstart_until=0.25, kickstart_floor=0.6,
-                     kickstart_floor_homing=0.0, bc_steps=40, bc_epochs=1)
+                     kickstart_floor_homing=0.0, bc_steps=150, bc_epochs=1)
     lines, saved = [], []
-    params, rows = ppo.train(cfg, log=lines.append, checkpoint_every=128,
+    params, rows = ppo.train(cfg, log=lines.append, checkpoint_every=256,
                              checkpoint=lambda p, steps: saved.append((steps, p["log_std"])))
     assert len(rows) == 2
-    # A checkpoint after the first update's 128 agent-steps, none at the end (the caller has
+    # A checkpoint after the first update's 256 agent-steps, none at the end (the caller has
     # the final params), and it holds that update's params, not the final ones.
-    assert [s for s, _ in saved] == [128]
+    assert [s for s, _ in saved] == [256]
     assert not np.array_equal(np.asarray(saved[0][1]), np.asarray(params["log_std"]))
-    assert sum(line.startswith("behaviour cloning") for line in lines) == 4, lines  # 80 samples
-    assert rows[-1]["agent_steps"] == 256
+    # Cloned only on the teacher's decisions in flight: the bring-up steps are not samples.
+    bc = [line for line in lines if line.startswith("behaviour cloning: ")]
+    samples = int(bc[0].split()[2])
+    assert 2 * 20 < samples < 2 * 150, bc
+    # Only decisions are trained on: some in the first rollout, all 256 in the second (the
+    # ones still open at its end are carried into the next rollout, so a few fewer).
+    assert 0 < rows[0]["decisions"] < 2 * 128 / 2, rows[0]
+    assert 2 * 128 * 0.8 < rows[1]["decisions"] <= 2 * 128 + 2, rows[1]
+    assert rows[-1]["agent_steps"] == 512
     assert all(r["intrinsic"] > 0 for r in rows), rows
     # Full imitation first; after a quarter of the run, the floor, and none for the way home.
     assert (rows[0]["kickstart"], rows[0]["kickstart_homing"]) == (1.0, 1.0)
@@ -72,3 +82,56 @@ def test_kickstart_weighs_the_inbox_apart():
     assert np.isclose(loss(0.0, 0.0, 0.0, 1.0), sq / 4)  # drone 0 only
     assert np.isclose(loss(0.0, 0.0, 1.0, 0.0), sq / 2)  # drones 2 and 3
     assert np.isclose(loss(1.0, 0.0, 1.0, 1.0), sq)
+
+
+def classic_gae(rewards, values, dones, last_value, gamma, lam):
+    """The textbook recursion, every step a decision."""
+    adv, last = np.zeros_like(rewards), np.zeros(rewards.shape[1], np.float32)
+    for t in reversed(range(len(rewards))):
+        nxt = last_value if t == len(rewards) - 1 else values[t + 1]
+        nonterm = 1.0 - dones[t]
+        last = rewards[t] + gamma * nxt * nonterm - values[t] + gamma * lam * nonterm * last
+        adv[t] = last
+    return adv
+
+
+def test_decision_gae_is_the_classic_one_when_every_step_decides():
+    rng = np.random.default_rng(0)
+    r, v = rng.normal(size=(12, 3)).astype(np.float32), rng.normal(size=(12, 3)).astype(np.float32)
+    done = (rng.uniform(size=(12, 3)) < 0.15).astype(np.float32)
+    last = rng.normal(size=3).astype(np.float32)
+    adv, ret, (_, _, open_row) = ppo.decision_gae(
+        r, np.full_like(r, 0.99), v, np.ones_like(r, bool), done, last, np.ones(3, bool), 0.95)
+    assert np.allclose(adv, classic_gae(r, v, done, last, 0.99, 0.95), atol=1e-5)
+    assert np.allclose(ret, adv + v) and np.all(open_row == -1)
+
+
+def test_steps_between_decisions_add_their_discounted_rewards_and_an_open_one_carries():
+    g, lam = 0.9, 0.5
+    # One agent: decisions at 0 and 3 (1, 2 under the autopilot), then 4; after 4 the
+    # rollout ends in steps 5, 6 without a decision: 4 is open.
+    active = np.array([1, 0, 0, 1, 1, 0, 0], bool)[:, None]
+    r = np.array([1.0, 2.0, 3.0, 0.5, 4.0, 1.0, 2.0], np.float32)[:, None]
+    v = np.array([0.2, 9.0, 9.0, 0.3, 0.7, 9.0, 9.0], np.float32)[:, None]
+    done = np.zeros_like(r)
+    adv, _, (open_r, open_g, open_row) = ppo.decision_gae(
+        r, np.full_like(r, g), v, active, done, np.zeros(1, np.float32), np.zeros(1, bool), lam)
+    assert open_row[0] == 4
+    assert np.isclose(open_r[0], 4.0 + g * 1.0 + g * g * 2.0) and np.isclose(open_g[0], g ** 3)
+    # 3 bootstraps on the open decision's value, without its (unknown) advantage.
+    assert np.isclose(adv[3, 0], 0.5 + g * 0.7 - 0.3)
+    # 0 sums the rewards of 0, 1, 2 and looks three steps ahead to decision 3.
+    d0 = 1.0 + g * 2.0 + g * g * 3.0 + g ** 3 * 0.3 - 0.2
+    assert np.isclose(adv[0, 0], d0 + g ** 3 * lam * adv[3, 0])
+    assert np.all(adv[[1, 2, 4, 5, 6], 0] == 0.0), "no advantage where no decision closed"
+    # Carried into the next rollout as row 0, with its rewards so far and their discount, the
+    # open decision closes on the next one (here at once, row 1).
+    r2 = np.array([open_r[0], 1.0], np.float32)[:, None]
+    disc = np.array([open_g[0], g], np.float32)[:, None]
+    v2 = np.array([0.7, 0.4], np.float32)[:, None]
+    adv2, _, (_, _, open2) = ppo.decision_gae(
+        r2, disc, v2, np.ones((2, 1), bool), np.zeros((2, 1), np.float32),
+        np.array([0.6], np.float32), np.ones(1, bool), lam)
+    assert open2[0] == -1
+    assert np.isclose(adv2[1, 0], 1.0 + g * 0.6 - 0.4)
+    assert np.isclose(adv2[0, 0], open_r[0] + g ** 3 * 0.4 - 0.7 + g ** 3 * lam * adv2[1, 0])

@@ -24,10 +24,11 @@ def collect(env, steps, params):
     cams, vecs, conts, discs = [], [], [], []
     for _ in range(steps):
         c, d = env.scripted_actions()
-        cams.append(camera)
-        vecs.append(vector)
-        conts.append(c)
-        discs.append(d)
+        a = env.active  # only the decisions the policy would take
+        cams.append(camera[a])
+        vecs.append(vector[a])
+        conts.append(c[a])
+        discs.append(d[a])
         camera, vector, *_ = env.step(c, d)
     featurize = jax.jit(network.camera_features)
     chunk = max(1, CHUNK // env.num_agents)  # steps per call: one call a step is slower

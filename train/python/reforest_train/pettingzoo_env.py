@@ -20,9 +20,12 @@ class ReforestParallelEnv(ParallelEnv):
 
     Observation: ``{"camera": float32[1,16,16], "vector": float32[30]}``; action:
     ``{"continuous": float32[3] in -1..1, "discrete": int64[2]}`` (drop seed, save location).
-    An agent whose drone runs out of energy or crashes is terminated and leaves the episode
-    (its respawned drone hovers in place until the episode ends); the episode is truncated
-    after ``episode_steps`` steps.
+    Each action is the agent's GUIDED setpoint to its simulated ArduCopter, as in SITL;
+    ``infos[agent]["active"]`` says whether the agent decides on its observation (false while
+    it brings the vehicle up or the autopilot flies it home and lands; its observation is
+    zeros and its action ignored). An agent whose drone runs out of energy or crashes is
+    terminated and leaves the episode (the drone stays down); the episode is truncated after
+    ``episode_steps`` steps.
     """
 
     metadata = {"name": "reforest_v0", "render_modes": []}
@@ -60,7 +63,12 @@ class ReforestParallelEnv(ParallelEnv):
             self._vec = VecEnv(seeds=[seed], worlds=1, **self._cfg)
         camera, vector = self._vec.reset()
         self.agents = list(self.possible_agents)
-        return self._obs(camera, vector, self.agents), {a: {} for a in self.agents}
+        return self._obs(camera, vector, self.agents), self._infos(self.agents)
+
+    def _infos(self, agents):
+        # "active": whether this agent decides on its observation (the agent core lets the
+        # policy fly); the actions of inactive agents are ignored.
+        return {a: {"active": bool(self._vec.active[self._index[a]])} for a in agents}
 
     def step(self, actions):
         n = len(self.possible_agents)
@@ -76,6 +84,6 @@ class ReforestParallelEnv(ParallelEnv):
         rewards = {a: float(reward[self._index[a]]) for a in live}
         terms = {a: bool(terminated[self._index[a]]) for a in live}
         truncs = {a: bool(truncated[self._index[a]]) for a in live}
-        infos = {a: {} for a in live}
+        infos = self._infos(live)
         self.agents = [a for a in live if not (terms[a] or truncs[a])]
         return obs, rewards, terms, truncs, infos

@@ -123,18 +123,50 @@ def make_update(cfg: Config, tx):
     return update
 
 
-def gae(rewards, values, dones, last_value, gamma, lam):
-    """rewards, values, dones: [T,N]; dones[t] = the episode ended after step t."""
-    t_max = rewards.shape[0]
-    adv = np.zeros_like(rewards)
-    last = np.zeros(rewards.shape[1], np.float32)
+def decision_gae(rewards, discounts, values, active, dones, last_value, last_active, lam):
+    """Generalised advantage estimation over decisions only, for agents that do not decide on
+    every step (bring-up, the autopilot's RTL and landing): the rewards of the steps between
+    two decisions are summed, discounted, into the first one's, and the discount to the next
+    decision is gamma to the number of steps between them.
+
+    Arrays [T,N]: rewards[t] earned on step t; discounts[t] from step t to t+1 (gamma, or for
+    a carried row the discount accumulated in the last rollout); values[t] the critic's at
+    the decision; active[t] the agent decided at t; dones[t] its episode ended after step t.
+    last_value, last_active [N]: the observation after the last row.
+
+    Returns (adv, ret, pending): adv and ret [T,N], meaningful where `active`; pending [N]
+    (reward, discount, row) for an agent whose last decision has no next decision or episode
+    end in this rollout (row -1 where there is none): that decision is left out of this
+    update and carried into the next rollout, where its segment closes."""
+    t_max, n = rewards.shape
+    adv = np.zeros((t_max, n), np.float32)
+    next_v = np.where(last_active, last_value, 0.0).astype(np.float32)
+    next_adv = np.zeros(n, np.float32)
+    acc_r = np.zeros(n, np.float32)
+    acc_g = np.ones(n, np.float32)
+    closed = np.asarray(last_active, bool).copy()
+    open_row = np.full(n, -1)
+    open_r = np.zeros(n, np.float32)
+    open_g = np.zeros(n, np.float32)
     for t in reversed(range(t_max)):
-        nxt = last_value if t == t_max - 1 else values[t + 1]
         nonterm = 1.0 - dones[t]
-        delta = rewards[t] + gamma * nxt * nonterm - values[t]
-        last = delta + gamma * lam * nonterm * last
-        adv[t] = last
-    return adv, adv + values
+        closed |= dones[t] > 0
+        acc_r = rewards[t] + discounts[t] * nonterm * acc_r
+        acc_g = discounts[t] * nonterm * acc_g
+        a = active[t]
+        delta = acc_r + acc_g * next_v - values[t]
+        here = delta + acc_g * lam * next_adv
+        now_open = a & ~closed
+        open_row = np.where(now_open, t, open_row)
+        open_r = np.where(now_open, acc_r, open_r)
+        open_g = np.where(now_open, acc_g, open_g)
+        adv[t] = np.where(a & closed, here, 0.0)
+        next_v = np.where(a, values[t], next_v)
+        next_adv = np.where(a, np.where(closed, here, 0.0), next_adv)
+        acc_r = np.where(a, 0.0, acc_r)
+        acc_g = np.where(a, 1.0, acc_g)
+        closed |= a
+    return adv, adv + values, (open_r, open_g, open_row)
 
 
 def train(cfg: Config, log=print, checkpoint=None, checkpoint_every=0):
@@ -143,7 +175,7 @@ def train(cfg: Config, log=print, checkpoint=None, checkpoint_every=0):
     calls checkpoint(params, steps) each time another checkpoint_every agent-steps are done
     (not at the end: the caller has the final params)."""
     from .observation import CAMERA_SHAPE, VECTOR_LEN
-    from .vec_env import VecEnv, seed_drops
+    from .vec_env import VecEnv
 
     if cfg.rollout * cfg.worlds * cfg.drones < cfg.minibatch:
         raise ValueError(f"a rollout of {cfg.rollout} steps x {cfg.worlds * cfg.drones} agents is "
@@ -176,60 +208,88 @@ def train(cfg: Config, log=print, checkpoint=None, checkpoint_every=0):
     key, k = jax.random.split(key)
     cur = Curiosity(k) if cfg.curiosity > 0 else None
     T = cfg.rollout
+    # Row 0 holds the decisions carried over from the last rollout (their segment was still
+    # open); rows 1..T this rollout's steps.
+    R = T + 1
     buf = {
-        "feat": np.zeros((T, n, network.feature_size(params)), np.float32),
-        "vector": np.zeros((T, n, VECTOR_LEN), np.float32),
-        "u": np.zeros((T, n, 3), np.float32),
-        "d": np.zeros((T, n, 2), np.int32),
-        "teacher_u": np.zeros((T, n, 3), np.float32),
-        "teacher_d": np.zeros((T, n, 2), np.int32),
-        "logp": np.zeros((T, n), np.float32),
-        "value": np.zeros((T, n), np.float32),
-        "reward": np.zeros((T, n), np.float32),
-        "done": np.zeros((T, n), np.float32),
+        "feat": np.zeros((R, n, network.feature_size(params)), np.float32),
+        "vector": np.zeros((R, n, VECTOR_LEN), np.float32),
+        "u": np.zeros((R, n, 3), np.float32),
+        "d": np.zeros((R, n, 2), np.int32),
+        "teacher_u": np.zeros((R, n, 3), np.float32),
+        "teacher_d": np.zeros((R, n, 2), np.int32),
+        "logp": np.zeros((R, n), np.float32),
+        "value": np.zeros((R, n), np.float32),
+        "reward": np.zeros((R, n), np.float32),
+        "discount": np.full((R, n), cfg.gamma, np.float32),
+        "active": np.zeros((R, n), bool),
+        "done": np.zeros((R, n), np.float32),
         "next_camera": np.zeros((T, n, *CAMERA_SHAPE), np.float32),
         "next_vector": np.zeros((T, n, VECTOR_LEN), np.float32),
+        "next_active": np.zeros((T, n), bool),
     }
+    carried = {"reward": np.zeros(n, np.float32), "discount": np.zeros(n, np.float32),
+               "active": np.zeros(n, bool)}
     rows, steps, t0 = [], 0, time.time()
     rng = np.random.default_rng(cfg.seed)
+    active = env.active
     while steps < cfg.total_steps:
         t_roll = time.time()
-        drops = 0
+        drops_before = env.drops_total()
         raw_reward = 0.0
-        for t in range(T):
+        # The carried row: the open decisions of the last rollout, their rewards so far.
+        buf["reward"][0], buf["discount"][0] = carried["reward"], carried["discount"]
+        buf["active"][0], buf["done"][0] = carried["active"], 0.0
+        for t in range(1, R):
             key, k = jax.random.split(key)
             u, d, logp, value, feat = act(params, k, camera, vector)
             u, d = np.asarray(u), np.asarray(d)
             buf["feat"][t], buf["vector"][t] = np.asarray(feat), vector
-            buf["u"][t], buf["d"][t] = u, d
+            buf["u"][t], buf["d"][t], buf["active"][t] = u, d, active
             if cfg.kickstart > 0:
                 buf["teacher_u"][t], buf["teacher_d"][t] = env.scripted_actions()
             buf["logp"][t], buf["value"][t] = np.asarray(logp), np.asarray(value)
-            before = vector
             camera, vector, reward, term, trunc = env.step(np.clip(u, -3, 3) / 3, d)
-            drops += seed_drops(d, before, vector)
+            active = env.active
             raw_reward += float(reward.sum())
             buf["reward"][t] = reward * cfg.reward_scale
             buf["done"][t] = (term | trunc).astype(np.float32)
             if cur is not None:
-                buf["next_camera"][t], buf["next_vector"][t] = camera, vector
-        rewards = buf["reward"]
+                buf["next_camera"][t - 1], buf["next_vector"][t - 1] = camera, vector
+                buf["next_active"][t - 1] = active
+        rewards = buf["reward"].copy()
         intrinsic = 0.0
         if cur is not None:
-            nc = buf["next_camera"].reshape(T * n, *CAMERA_SHAPE)
-            nv = buf["next_vector"].reshape(T * n, VECTOR_LEN)
-            # The running statistics take this rollout before its rewards are computed.
-            cur.observe_stats(np.asarray(curiosity_features(jnp.asarray(nc), jnp.asarray(nv))))
-            r_int = cur.normalise(cur.reward(nc, nv)).reshape(T, n)
-            intrinsic = float(r_int.mean())
-            rewards = cfg.extrinsic * rewards + cfg.curiosity * r_int
-            cur.train(nc, nv, rng, cfg.minibatch)
+            # Curiosity on the observations the policy decides on (the others are zeros).
+            seen = buf["next_active"].reshape(-1)
+            nc = buf["next_camera"].reshape(T * n, *CAMERA_SHAPE)[seen]
+            nv = buf["next_vector"].reshape(T * n, VECTOR_LEN)[seen]
+            r_int = np.zeros(T * n, np.float32)
+            if len(nv) > 0:
+                # The running statistics take this rollout before its rewards are computed.
+                cur.observe_stats(np.asarray(curiosity_features(jnp.asarray(nc), jnp.asarray(nv))))
+                r_int[seen] = cur.normalise(cur.reward(nc, nv))
+                intrinsic = float(r_int[seen].mean())
+                if len(nv) >= cfg.minibatch:
+                    cur.train(nc, nv, rng, cfg.minibatch)
+            rewards[1:] = cfg.extrinsic * rewards[1:] + cfg.curiosity * r_int.reshape(T, n)
         _, _, last_value = network.forward(params, camera, vector)
-        adv, ret = gae(rewards, buf["value"], buf["done"], np.asarray(last_value),
-                       cfg.gamma, cfg.lam)
-        flat = {k2: v.reshape(T * n, *v.shape[2:]) for k2, v in buf.items()
-                if not k2.startswith("next_")}
-        flat["adv"], flat["ret"] = adv.reshape(-1), ret.reshape(-1)
+        adv, ret, (open_r, open_g, open_row) = decision_gae(
+            rewards, buf["discount"], buf["value"], buf["active"], buf["done"],
+            np.asarray(last_value), active, cfg.lam)
+        # A decision is trained on once its segment has closed.
+        use = buf["active"] & ~(np.arange(R)[:, None] == open_row[None, :])
+        sel = use.reshape(-1)
+        flat = {k2: v.reshape(R * n, *v.shape[2:])[sel] for k2, v in buf.items()
+                if not k2.startswith("next_") and k2 not in ("reward", "discount", "done")}
+        flat["adv"], flat["ret"] = adv.reshape(-1)[sel], ret.reshape(-1)[sel]
+        # Carry the open decisions into row 0 of the next rollout.
+        has = open_row >= 0
+        cols = np.nonzero(has)[0]
+        for k2 in ("feat", "vector", "u", "d", "teacher_u", "teacher_d", "logp", "value"):
+            buf[k2][0, cols] = buf[k2][open_row[cols], cols]
+        carried = {"reward": np.where(has, open_r, 0.0).astype(np.float32),
+                   "discount": np.where(has, open_g, 0.0).astype(np.float32), "active": has}
         t_upd = time.time()
         fade = max(0.0, 1.0 - steps / max(cfg.kickstart_until * cfg.total_steps, 1.0))
         weight = lambda floor: cfg.kickstart * max(fade, floor)
@@ -239,9 +299,11 @@ def train(cfg: Config, log=print, checkpoint=None, checkpoint_every=0):
         kick_inbox = weight(cfg.kickstart_floor if cfg.kickstart_floor_inbox is None
                             else cfg.kickstart_floor_inbox)
         kick = jnp.asarray([kick_coef, kick_coef, kick_home, kick_inbox], jnp.float32)
+        m = int(sel.sum())
+        pg = v = ent = float("nan")
         for _ in range(cfg.epochs):
-            idx = rng.permutation(T * n)
-            for s in range(0, T * n - cfg.minibatch + 1, cfg.minibatch):
+            idx = rng.permutation(m)
+            for s in range(0, m - cfg.minibatch + 1, cfg.minibatch):
                 mb = {k2: jnp.asarray(flat[k2][idx[s:s + cfg.minibatch]])
                       for k2 in ("feat", "vector", "u", "d", "logp", "adv", "ret",
                                  "teacher_u", "teacher_d")}
@@ -256,7 +318,8 @@ def train(cfg: Config, log=print, checkpoint=None, checkpoint_every=0):
         row = {
             "agent_steps": steps,
             "reward_per_step": raw_reward / (T * n),
-            "drops_per_1000": 1000.0 * drops / (T * n),
+            "drops_per_1000": 1000.0 * (env.drops_total() - drops_before) / (T * n),
+            "decisions": m,
             "policy_loss": float(pg), "value_loss": float(v), "entropy": float(ent),
             "intrinsic": intrinsic, "kickstart": kick_coef, "kickstart_homing": kick_home,
             "kickstart_inbox": kick_inbox,
@@ -265,6 +328,6 @@ def train(cfg: Config, log=print, checkpoint=None, checkpoint_every=0):
         }
         rows.append(row)
         log(f"{steps:>9} steps  reward/step {row['reward_per_step']:+.4f}  intrinsic {intrinsic:.3f}  "
-            f"drops/1k {row['drops_per_1000']:.2f}  entropy {row['entropy']:.2f}  "
+            f"drops/1k {row['drops_per_1000']:.2f}  decisions {m}  entropy {row['entropy']:.2f}  "
             f"{row['agent_steps_per_s']:.0f} steps/s")
     return params, rows

@@ -9,20 +9,21 @@ from . import _native
 from .observation import CAMERA_SHAPE, HAS_SEED, INBOX, VECTOR_LEN  # noqa: F401
 
 
-def seed_drops(discrete, vector_before, vector_after):
-    """Seeds actually released this step: drop chosen while holding one, none held after."""
-    return int(((discrete[:, 0] == 1) & (vector_before[:, HAS_SEED] > 0.5)
-                & (vector_after[:, HAS_SEED] < 0.5)).sum())
-
-
 class VecEnv:
     """Many worlds of many drones, stepped in one call.
 
     Observations: ``camera`` float32 [N,1,16,16] (0..1, row 0 forward) and ``vector``
     float32 [N,30] (``paper-v1``). Actions: ``continuous`` float32 [N,3] (forward, yaw, climb
-    in -1..1) and ``discrete`` int64 [N,2] (drop seed, save location). A terminated agent
-    (out of energy, crashed) has already respawned; a truncated world has already started its
-    next episode on the next seed: the observation returned is the new episode's first.
+    in -1..1) and ``discrete`` int64 [N,2] (drop seed, save location).
+
+    The flight path is SITL's: each action is the agent's GUIDED setpoint to its simulated
+    ArduCopter. ``active`` bool [N], set by every ``reset`` and ``step``, says which agents
+    decide on the observations just returned: an agent is inactive while it brings its vehicle
+    up (streams, GUIDED, arm, take-off to 20 m), while the autopilot flies it home on a low
+    battery and lands, and once it is down for good; its observation is zeros, its action is
+    ignored, and its rewards still count. A terminated agent (out of energy, crashed) stays
+    down until the world's episode ends; a truncated world has already started its next
+    episode on the next seed: the observation returned is the new episode's first.
     """
 
     def __init__(self, seeds=(0,), worlds=1, drones=10, difficulty=5, communication=True,
@@ -34,13 +35,16 @@ class VecEnv:
         n = self.num_agents
         self.camera = np.zeros((n, *CAMERA_SHAPE), np.float32)
         self.vector = np.zeros((n, VECTOR_LEN), np.float32)
+        self._active = np.zeros(n, np.uint8)
+        self.active = np.zeros(n, bool)
         self.reward = np.zeros(n, np.float32)
         self.terminated = np.zeros(n, np.uint8)
         self.truncated = np.zeros(n, np.uint8)
 
     def reset(self):
         """Starts every world's next episode; returns (camera, vector) copies."""
-        self._env.reset(self.camera, self.vector)
+        self._env.reset(self.camera, self.vector, self._active)
+        self.active = self._active.astype(bool)
         return self.camera.copy(), self.vector.copy()
 
     def step(self, continuous, discrete):
@@ -51,8 +55,9 @@ class VecEnv:
             raise ValueError(
                 f"actions: continuous {c.shape} and discrete {d.shape}, expected "
                 f"({self.num_agents}, 3) and ({self.num_agents}, 2)")
-        self._env.step(c, d, self.camera, self.vector, self.reward, self.terminated,
-                       self.truncated)
+        self._env.step(c, d, self.camera, self.vector, self._active, self.reward,
+                       self.terminated, self.truncated)
+        self.active = self._active.astype(bool)
         return (self.camera.copy(), self.vector.copy(), self.reward.copy(),
                 self.terminated.astype(bool), self.truncated.astype(bool))
 
@@ -62,6 +67,10 @@ class VecEnv:
         d = np.zeros((self.num_agents, 2), np.int64)
         self._env.scripted_actions(c, d)
         return c, d
+
+    def drops_total(self):
+        """Seeds released in every world since the env was made, over all episodes."""
+        return self._env.drops_total()
 
     def seed_of(self, world):
         return self._env.seed_of(world)

@@ -77,6 +77,12 @@ impl Fleet {
             .for_each(|o| *o = DroneStep::default());
     }
 
+    /// Replaces vehicle `i` (its drone respawned: a fresh vehicle powers up on the pad); its
+    /// last step's outcome is kept, to be reported.
+    pub fn replace_vehicle(&mut self, i: usize, vehicle: Vehicle) {
+        self.vehicles[i] = vehicle;
+    }
+
     /// The world.
     pub fn env(&self) -> &Env {
         &self.env

@@ -77,7 +77,7 @@ impl PyVecEnv {
 #[pymethods]
 impl PyVecEnv {
     #[new]
-    #[pyo3(signature = (seeds, worlds=1, drones=10, difficulty=5, communication=true, episode_steps=5000))]
+    #[pyo3(signature = (seeds, worlds=1, drones=10, difficulty=5, communication=true, episode_steps=5000, respawn=true))]
     fn new(
         seeds: Vec<u64>,
         worlds: usize,
@@ -85,6 +85,7 @@ impl PyVecEnv {
         difficulty: u8,
         communication: bool,
         episode_steps: u64,
+        respawn: bool,
     ) -> PyResult<Self> {
         let inner = VecEnv::new(VecEnvConfig {
             seeds,
@@ -93,6 +94,7 @@ impl PyVecEnv {
             difficulty,
             communication,
             episode_steps,
+            respawn,
         })
         .map_err(value_error)?;
         let n = inner.num_agents();

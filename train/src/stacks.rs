@@ -91,6 +91,15 @@ impl Stacks {
         self.seq = vec![[0; 2]; n];
     }
 
+    /// Drone `i`'s vehicle and agent powered up afresh, as a spare drone on the pad would be
+    /// (its drone respawned in the world).
+    pub fn power_up_drone(&mut self, i: usize) {
+        self.fleet
+            .replace_vehicle(i, Vehicle::new(i, Default::default(), 0));
+        self.agents[i] = AgentCore::new(AgentConfig::new(sysid(i)));
+        self.seq[i] = [0; 2];
+    }
+
     /// The world and the vehicles.
     pub fn fleet(&self) -> &Fleet {
         &self.fleet

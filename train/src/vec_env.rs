@@ -17,9 +17,11 @@
 //! Episodes: every world runs `episode_steps` steps, then starts the next episode on the next
 //! seed of the list (world `w`'s `k`-th episode uses `seeds[(k * worlds + w) % seeds.len()]`,
 //! so a list of 100 seeds is visited in sequence), with freshly powered-up stacks. A drone
-//! that runs out of energy or crashes stays down, as in SITL (`terminated` on that step, then
-//! inactive); the end of a world's episode truncates all its drones (`truncated`). The
-//! observation returned with a truncated flag is already the first of the next episode.
+//! that runs out of energy or crashes ends its agent's episode (`terminated`): with
+//! `respawn` (the default) a fresh drone takes its place on the pad and its agent brings it
+//! up again; without, it stays down until the world's episode ends, as in SITL. The end of a
+//! world's episode truncates all its drones (`truncated`). The observation returned with a
+//! truncated flag is already the first of the next episode.
 
 use std::sync::Arc;
 use std::thread::JoinHandle;
@@ -49,6 +51,10 @@ pub struct VecEnvConfig {
     pub communication: bool,
     /// Decision steps per episode.
     pub episode_steps: u64,
+    /// A drone that runs out of energy or crashes is replaced by a fresh one on the pad,
+    /// which its agent brings up and takes off again (as a spare drone would be). Off, it
+    /// stays down until the episode ends, as in SITL, and its agent sits the episode out.
+    pub respawn: bool,
 }
 
 impl Default for VecEnvConfig {
@@ -60,6 +66,7 @@ impl Default for VecEnvConfig {
             difficulty: 5,
             communication: true,
             episode_steps: 5000,
+            respawn: true,
         }
     }
 }
@@ -168,8 +175,7 @@ impl Slot {
         sc.drones.count = cfg.drones;
         sc.radio.enabled = cfg.communication;
         sc.episode.steps = cfg.episode_steps;
-        // As in SITL and the evaluator: a flat or crashed drone stays down.
-        sc.episode.respawn = false;
+        sc.episode.respawn = cfg.respawn;
         let env = Env::new(sc)?;
         Ok(Slot {
             index,
@@ -254,6 +260,13 @@ impl Slot {
         for (i, outcome) in self.stacks.step().iter().enumerate() {
             out.reward[i] = outcome.reward as f32;
             out.terminated[i] = outcome.terminal.is_some();
+        }
+        if cfg.respawn {
+            for i in 0..self.asked.len() {
+                if out.terminated[i] {
+                    self.stacks.power_up_drone(i);
+                }
+            }
         }
         let episode_done = self.stacks.env().episode_done();
         out.truncated.fill(episode_done);
@@ -451,6 +464,7 @@ mod tests {
             difficulty: 3,
             communication: true,
             episode_steps: 400,
+            respawn: true,
         }
     }
 
@@ -584,6 +598,39 @@ mod tests {
         );
     }
 
+    /// Flying into the ground at full speed: the drone crashes; with respawn a fresh one
+    /// comes up on the pad and flies again, without it the agent sits the episode out.
+    #[test]
+    fn a_crashed_drone_is_replaced_by_a_fresh_one_or_stays_down() {
+        for respawn in [true, false] {
+            let cfg = VecEnvConfig {
+                worlds: 1,
+                drones: 2,
+                episode_steps: 2000,
+                respawn,
+                ..small()
+            };
+            let mut env = VecEnv::new(cfg).expect("valid");
+            let mut b = Bufs::new(env.num_agents());
+            b.reset(&mut env);
+            until_all_active(&mut env, &mut b);
+            let mut crashed = false;
+            for _ in 0..300 {
+                run(&mut env, &mut b, 1, [1.0, 0.0, -1.0]);
+                crashed |= b.terminated.iter().any(|&t| t);
+                if crashed {
+                    break;
+                }
+            }
+            assert!(crashed, "a full-speed descent crashes");
+            let flies_again = (0..300).any(|_| {
+                run(&mut env, &mut b, 1, [0.0; 3]);
+                b.active.iter().all(|&a| a)
+            });
+            assert_eq!(flies_again, respawn, "respawn {respawn}");
+        }
+    }
+
     #[test]
     fn one_thread_or_two_the_same_bits() {
         let cfg = VecEnvConfig {
@@ -676,6 +723,7 @@ mod tests {
             difficulty: 5,
             communication: true,
             episode_steps: 100_000,
+            respawn: true,
         };
         let mut env = VecEnv::new(cfg).expect("valid");
         let n = env.num_agents();

@@ -32,8 +32,9 @@ class ReforestParallelEnv(ParallelEnv):
 
     def __init__(self, seed=0, drones=10, difficulty=5, communication=True, episode_steps=5000):
         self._seed = seed
+        # A terminated agent leaves the episode: its drone stays down (no respawn).
         self._cfg = dict(drones=drones, difficulty=difficulty, communication=communication,
-                         episode_steps=episode_steps)
+                         episode_steps=episode_steps, respawn=False)
         self._vec = VecEnv(seeds=[seed], worlds=1, **self._cfg)
         self.possible_agents = [f"drone_{i}" for i in range(drones)]
         self.agents = []

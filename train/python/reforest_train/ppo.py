@@ -23,6 +23,7 @@ class Config:
     worlds: int = 4
     drones: int = 10
     episode_steps: int = 5000
+    respawn: bool = True               # a crashed or flat drone is replaced on the pad (no idle agents)
     total_steps: int = 1_000_000       # agent-steps
     rollout: int = 256                 # steps per agent per update: 40 agents -> 10240 = the paper's buffer
     minibatch: int = 1024              # the paper's batch size
@@ -182,7 +183,7 @@ def train(cfg: Config, log=print, checkpoint=None, checkpoint_every=0):
                          f"smaller than one minibatch of {cfg.minibatch}")
     env = VecEnv(seeds=cfg.seeds, worlds=cfg.worlds, drones=cfg.drones,
                  difficulty=cfg.difficulty, communication=cfg.communication,
-                 episode_steps=cfg.episode_steps)
+                 episode_steps=cfg.episode_steps, respawn=cfg.respawn)
     n = env.num_agents
     key = jax.random.PRNGKey(cfg.seed)
     key, k = jax.random.split(key)

@@ -21,15 +21,17 @@ class VecEnv:
     decide on the observations just returned: an agent is inactive while it brings its vehicle
     up (streams, GUIDED, arm, take-off to 20 m), while the autopilot flies it home on a low
     battery and lands, and once it is down for good; its observation is zeros, its action is
-    ignored, and its rewards still count. A terminated agent (out of energy, crashed) stays
-    down until the world's episode ends; a truncated world has already started its next
-    episode on the next seed: the observation returned is the new episode's first.
+    ignored, and its rewards still count. A terminated agent (out of energy, crashed) is
+    replaced by a fresh drone on the pad that its agent brings up again (``respawn=False``:
+    it stays down until the world's episode ends, as in SITL); a truncated world has already
+    started its next episode on the next seed: the observation returned is the new episode's
+    first.
     """
 
     def __init__(self, seeds=(0,), worlds=1, drones=10, difficulty=5, communication=True,
-                 episode_steps=5000):
+                 episode_steps=5000, respawn=True):
         self._env = _native.VecEnv(list(seeds), worlds, drones, difficulty, communication,
-                                   episode_steps)
+                                   episode_steps, respawn)
         self.num_agents = self._env.num_agents
         self.worlds, self.drones = worlds, drones
         n = self.num_agents

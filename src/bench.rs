@@ -107,9 +107,6 @@ pub fn run(args: &BenchArgs) -> Result<()> {
 }
 
 fn train(threads: Option<usize>, seconds: f64, worlds: usize, drones: usize) -> Result<()> {
-    use reforest_agent::observation::{Observation, VECTOR_LEN};
-    use reforest_agent::policy::{Policy, ScriptedPolicy};
-    use reforest_bridge::image::IMAGE_BYTES;
     use reforest_train::{Buffers, VecEnv, VecEnvConfig};
 
     // One seed: no world is generated ahead in the background while the timing runs.
@@ -127,27 +124,11 @@ fn train(threads: Option<usize>, seconds: f64, worlds: usize, drones: usize) -> 
     let mut out = Buffers::new(n);
     let (mut cont, mut disc) = (vec![0.0f32; 3 * n], vec![0i64; 2 * n]);
     env.reset(&mut out)?;
-    let mut policy = ScriptedPolicy::default();
-    let (mut obs, mut acts) = (Vec::new(), Vec::new());
     let (mut stepping, mut steps, mut decisions) = (Duration::ZERO, 0u64, 0u64);
     let budget = Duration::from_secs_f64(seconds.max(0.1));
     let start = Instant::now();
     while stepping < budget && start.elapsed() < 4 * budget {
-        obs.clear();
-        for k in 0..n {
-            let mut o = Observation::default();
-            o.camera
-                .copy_from_slice(&out.camera[k * IMAGE_BYTES..(k + 1) * IMAGE_BYTES]);
-            o.vector
-                .copy_from_slice(&out.vector[k * VECTOR_LEN..(k + 1) * VECTOR_LEN]);
-            obs.push(o);
-        }
-        policy.act(&obs, &mut acts)?;
-        for (k, a) in acts.iter().enumerate() {
-            cont[3 * k..3 * k + 3].copy_from_slice(&a.continuous);
-            disc[2 * k] = i64::from(a.drop_seed);
-            disc[2 * k + 1] = i64::from(a.save_location);
-        }
+        out.scripted_actions(&mut cont, &mut disc);
         decisions += out.active.iter().filter(|&&a| a).count() as u64;
         let t0 = Instant::now();
         env.step(&cont, &disc, &mut out)?;

@@ -178,28 +178,9 @@ impl PyVecEnv {
         continuous: PyBuffer<f32>,
         discrete: PyBuffer<i64>,
     ) -> PyResult<()> {
-        use reforest_agent::observation::Observation;
-        use reforest_agent::policy::{Policy, ScriptedPolicy};
         let n = self.inner.num_agents();
-        let obs: Vec<Observation> = (0..n)
-            .map(|k| {
-                let mut o = Observation::default();
-                o.camera
-                    .copy_from_slice(&self.out.camera[k * IMAGE_BYTES..(k + 1) * IMAGE_BYTES]);
-                o.vector
-                    .copy_from_slice(&self.out.vector[k * VECTOR_LEN..(k + 1) * VECTOR_LEN]);
-                o
-            })
-            .collect();
-        let mut acts = Vec::new();
-        ScriptedPolicy::default()
-            .act(&obs, &mut acts)
-            .map_err(value_error)?;
-        let c: Vec<f32> = acts.iter().flat_map(|a| a.continuous).collect();
-        let d: Vec<i64> = acts
-            .iter()
-            .flat_map(|a| [i64::from(a.drop_seed), i64::from(a.save_location)])
-            .collect();
+        let (mut c, mut d) = (vec![0.0f32; 3 * n], vec![0i64; 2 * n]);
+        self.out.scripted_actions(&mut c, &mut d);
         write(py, &continuous, &c, "continuous")?;
         write(py, &discrete, &d, "discrete")
     }

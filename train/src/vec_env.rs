@@ -27,7 +27,7 @@ use std::sync::Arc;
 use std::thread::JoinHandle;
 
 use reforest_agent::observation::{Observation, VECTOR_LEN};
-use reforest_agent::policy::PolicyAction;
+use reforest_agent::policy::{Policy, PolicyAction, ScriptedPolicy};
 use reforest_bridge::image::IMAGE_BYTES;
 use reforest_sim::ConfigError;
 use reforest_sim::world::World;
@@ -131,6 +131,35 @@ impl Buffers {
             reward: vec![0.0; agents],
             terminated: vec![false; agents],
             truncated: vec![false; agents],
+        }
+    }
+
+    /// The scripted baseline's actions for these observations, into `continuous` (agents x 3,
+    /// -1..1) and `discrete` (agents x 2): a teacher, and the benchmark's pilot.
+    ///
+    /// # Panics
+    /// If the action buffers do not hold one action per agent.
+    pub fn scripted_actions(&self, continuous: &mut [f32], discrete: &mut [i64]) {
+        let n = self.active.len();
+        assert!(continuous.len() == 3 * n && discrete.len() == 2 * n);
+        let obs: Vec<Observation> = (0..n)
+            .map(|k| {
+                let mut o = Observation::default();
+                o.camera
+                    .copy_from_slice(&self.camera[k * IMAGE_BYTES..(k + 1) * IMAGE_BYTES]);
+                o.vector
+                    .copy_from_slice(&self.vector[k * VECTOR_LEN..(k + 1) * VECTOR_LEN]);
+                o
+            })
+            .collect();
+        let mut acts = Vec::with_capacity(n);
+        ScriptedPolicy::default()
+            .act(&obs, &mut acts)
+            .expect("the scripted baseline always acts");
+        for (k, a) in acts.iter().enumerate() {
+            continuous[3 * k..3 * k + 3].copy_from_slice(&a.continuous);
+            discrete[2 * k] = i64::from(a.drop_seed);
+            discrete[2 * k + 1] = i64::from(a.save_location);
         }
     }
 
@@ -454,7 +483,6 @@ mod tests {
     use super::*;
     use reforest_agent::observation::feature;
     use reforest_agent::observation::{CURRENT_FRAME, HEIGHT_SCALE_M};
-    use reforest_agent::policy::{Policy, ScriptedPolicy};
 
     fn small() -> VecEnvConfig {
         VecEnvConfig {
@@ -729,26 +757,10 @@ mod tests {
         let n = env.num_agents();
         let mut b = Bufs::new(n);
         b.reset(&mut env);
-        let mut policy = ScriptedPolicy::default();
         let (mut cont, mut disc) = (vec![0.0f32; 3 * n], vec![0i64; 2 * n]);
-        let (mut obs, mut acts) = (Vec::new(), Vec::new());
         let mut best = 0.0f32;
         for _ in 0..3000 {
-            obs.clear();
-            for k in 0..n {
-                let mut o = Observation::default();
-                o.camera
-                    .copy_from_slice(&b.camera[k * IMAGE_BYTES..(k + 1) * IMAGE_BYTES]);
-                o.vector
-                    .copy_from_slice(&b.vector[k * VECTOR_LEN..(k + 1) * VECTOR_LEN]);
-                obs.push(o);
-            }
-            policy.act(&obs, &mut acts).expect("act");
-            for (k, a) in acts.iter().enumerate() {
-                cont[3 * k..3 * k + 3].copy_from_slice(&a.continuous);
-                disc[2 * k] = i64::from(a.drop_seed);
-                disc[2 * k + 1] = i64::from(a.save_location);
-            }
+            b.scripted_actions(&mut cont, &mut disc);
             b.step(&mut env, &cont, &disc);
             best = b.reward.iter().copied().fold(best, f32::max);
         }

@@ -119,8 +119,8 @@ fn parse_seeds(s: &str) -> Result<Seeds, String> {
     })
 }
 
-/// The metrics, in the table's order (the JSON names them). Per episode; see the README for
-/// each definition.
+/// The metrics, in the table's order (the JSON names them). Per episode; docs/results.md
+/// defines each.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Metric {
     DistanceReward,

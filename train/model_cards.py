@@ -52,7 +52,7 @@ deterministic policy repeats its episodes exactly, so more steps give the same n
 `eval_seeds112-141.json` (the same on thirty worlds, also among the 70 validation worlds the
 runs were picked on) and `eval_seeds172-241.json` (the test: seventy worlds first flown after
 the choice; `--runs 1`, so the random policy flies once a world). Per drone and
-5000-step episode; the metrics are defined in the README. Each card's learning curve shows the
+5000-step episode; the metrics are defined in docs/results.md. Each card's learning curve shows the
 scripted teacher's level in the same training env (dashed) and where the kickstart weights
 stopped fading (dotted; dash-dotted for the way home).
 

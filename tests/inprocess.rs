@@ -10,11 +10,7 @@ use reforest_sim::world::config::{ScenarioConfig, WorldConfig};
 /// A scenario of `drones` on the world `(seed, difficulty)` with a `cell_m` terrain grid.
 fn scenario(seed: u64, difficulty: u8, cell_m: f64, drones: usize) -> ScenarioConfig {
     let mut cfg = ScenarioConfig {
-        world: WorldConfig {
-            seed,
-            difficulty,
-            cell_m,
-        },
+        world: WorldConfig::new(seed, difficulty, cell_m),
         ..Default::default()
     };
     cfg.drones.count = drones;

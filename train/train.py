@@ -82,6 +82,14 @@ def main():
     ap.add_argument("--pixel-ramps", action=argparse.BooleanOptionalAction, default=True,
                     help="the fixed per-pixel camera layer before pooling (--no-pixel-ramps pools "
                          "the raw greys, as the first bundled models did)")
+    ap.add_argument("--curriculum-clearance", type=float, default=None, metavar="M",
+                    help="curriculum: the station only M m from the forest at the start (a drop "
+                         "near the pad pays), rising to the paper's 100 m by --curriculum-until")
+    ap.add_argument("--curriculum-difficulty", type=int, default=None, metavar="D",
+                    help="curriculum: terrain difficulty D at the start, rising to the "
+                         "experiment's by --curriculum-until")
+    ap.add_argument("--curriculum-until", type=float, default=0.5,
+                    help="fraction of the run at which the curriculum reaches the paper's world")
     ap.add_argument("--checkpoint-every", type=int, default=0, metavar="STEPS",
                     help="also export the policy every this many agent-steps, as "
                          "OUT-STEM.STEPS.onnx beside OUT (0 = only the final one)")
@@ -95,6 +103,9 @@ def main():
                      kickstart_floor_inbox=args.kickstart_floor_inbox,
                      critic_warmup=args.critic_warmup, lr=args.lr, gamma=args.gamma,
                      pixel_ramps=args.pixel_ramps,
+                     curriculum_clearance=args.curriculum_clearance,
+                     curriculum_difficulty=args.curriculum_difficulty,
+                     curriculum_until=args.curriculum_until,
                      **EXPERIMENTS[args.experiment])
     # The code this run trains with, taken before it starts: the trainer and the crates the
     # binding is built from. "-dirty" when those have uncommitted changes (documents aside).
@@ -132,6 +143,8 @@ def main():
         "agent_steps_per_s": round(rows[-1]["agent_steps"] / wall),
         "seeds": f"{cfg.seeds[0]}..{cfg.seeds[-1]}" if len(cfg.seeds) > 1 else str(cfg.seeds[0]),
         "communication": cfg.communication,
+        # Who it imitated: the scripted pilot (cloning or kickstarting), or nobody.
+        "teacher": "scripted" if cfg.bc_steps > 0 or cfg.kickstart > 0 else None,
         "commit": commit,
         "config": {k: v for k, v in asdict(cfg).items() if k != "seeds"},
         "final": rows[-1],

@@ -14,23 +14,13 @@ fn world_generation(c: &mut Criterion) {
     let mut g = c.benchmark_group("world");
     g.sample_size(10);
     g.bench_function("generate_1m_grid", |b| {
-        b.iter(|| {
-            World::generate(black_box(&WorldConfig {
-                seed: 7,
-                difficulty: 5,
-                cell_m: 1.0,
-            }))
-        })
+        b.iter(|| World::generate(black_box(&WorldConfig::new(7, 5, 1.0))))
     });
     g.finish();
 }
 
 fn hot_paths(c: &mut Criterion) {
-    let world = Arc::new(World::generate(&WorldConfig {
-        seed: 7,
-        difficulty: 5,
-        cell_m: 1.0,
-    }));
+    let world = Arc::new(World::generate(&WorldConfig::new(7, 5, 1.0)));
     let mut frame: Frame = [0.0; CAMERA_PX * CAMERA_PX];
     let pos = Vector3::new(120.0, -80.0, 40.0);
     let ground = world.terrain.height_at(pos.x, pos.y);

@@ -275,18 +275,8 @@ fn same_seed_same_bits_different_seed_different_world() {
     let c = rollout_hash(12, 1000);
     assert_ne!(a.0, c.0, "different seed, different world");
     assert_ne!(a.1, c.1, "different seed, different rollout");
-    let d5 = World::generate(&WorldConfig {
-        seed: 11,
-        difficulty: 5,
-        cell_m: 2.0,
-    })
-    .hash();
-    let d6 = World::generate(&WorldConfig {
-        seed: 11,
-        difficulty: 6,
-        cell_m: 2.0,
-    })
-    .hash();
+    let d5 = World::generate(&WorldConfig::new(11, 5, 2.0)).hash();
+    let d6 = World::generate(&WorldConfig::new(11, 6, 2.0)).hash();
     assert_ne!(d5, d6, "different difficulty, different world");
 }
 

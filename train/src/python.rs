@@ -95,6 +95,7 @@ impl PyVecEnv {
             communication,
             episode_steps,
             respawn,
+            ..VecEnvConfig::default()
         })
         .map_err(value_error)?;
         let n = inner.num_agents();
@@ -113,6 +114,14 @@ impl PyVecEnv {
     }
 
     /// The seed world `w` currently flies.
+    /// The world of every episode that starts from now on (terrain difficulty 1..10, the
+    /// station's least distance to any tree in m, 0..300; the paper's 100).
+    fn set_curriculum(&mut self, difficulty: u8, station_clearance_m: f64) -> PyResult<()> {
+        self.inner
+            .set_curriculum(difficulty, station_clearance_m)
+            .map_err(value_error)
+    }
+
     /// Seeds released in every world since the env was made, over all episodes.
     fn drops_total(&self) -> u64 {
         self.inner.drops_total()
@@ -239,5 +248,10 @@ fn add_layout(m: &Bound<'_, PyModule>) -> PyResult<()> {
 #[pymodule]
 fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyVecEnv>()?;
+    // The paper's station clearance, where a curriculum ends.
+    m.add(
+        "STATION_TREE_CLEARANCE_M",
+        reforest_sim::world::STATION_TREE_CLEARANCE_M,
+    )?;
     add_layout(m)
 }

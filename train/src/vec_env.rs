@@ -51,6 +51,9 @@ pub struct VecEnvConfig {
     pub communication: bool,
     /// Decision steps per episode.
     pub episode_steps: u64,
+    /// The station's least distance to any tree, m (the paper's world: 100); a curriculum
+    /// changes it between episodes with [`VecEnv::set_curriculum`].
+    pub station_clearance_m: f64,
     /// A drone that runs out of energy or crashes is replaced by a fresh one on the pad,
     /// which its agent brings up and takes off again (as a spare drone would be). Off, it
     /// stays down until the episode ends, as in SITL, and its agent sits the episode out.
@@ -66,6 +69,7 @@ impl Default for VecEnvConfig {
             difficulty: 5,
             communication: true,
             episode_steps: 5000,
+            station_clearance_m: reforest_sim::world::STATION_TREE_CLEARANCE_M,
             respawn: true,
         }
     }
@@ -201,6 +205,7 @@ impl Slot {
         let mut sc = ScenarioConfig::default();
         sc.world.seed = seed_for(cfg, index, 0);
         sc.world.difficulty = cfg.difficulty;
+        sc.world.station_clearance_m = cfg.station_clearance_m;
         sc.drones.count = cfg.drones;
         sc.radio.enabled = cfg.communication;
         sc.episode.steps = cfg.episode_steps;
@@ -221,21 +226,29 @@ impl Slot {
     fn restart(&mut self, cfg: &VecEnvConfig) -> Result<(), ConfigError> {
         let seed = seed_for(cfg, self.index, self.episodes);
         let next_seed = seed_for(cfg, self.index, self.episodes + 1);
-        let difficulty = cfg.difficulty;
         self.ended_drops += self.drops_now();
         let env = self.stacks.fleet_mut().env_mut();
+        let world_of = |seed: u64| -> Result<WorldConfig, ConfigError> {
+            let mut w = env.world_config_for(seed, cfg.difficulty)?;
+            w.station_clearance_m = cfg.station_clearance_m;
+            Ok(w)
+        };
+        let (wanted, after) = (world_of(seed)?, world_of(next_seed)?);
         match self.next.take() {
-            Some(p) if (p.cfg.seed, p.cfg.difficulty) == (seed, difficulty) => {
+            Some(p) if p.cfg == wanted => {
                 let world = p.world.join().expect("world generation panicked");
                 env.reset_with(p.cfg, Arc::new(world));
             }
-            _ => env.reset(seed, difficulty)?,
+            _ if env.config().world == wanted => env.restart(),
+            _ => {
+                let world = Arc::new(World::generate(&wanted));
+                env.reset_with(wanted.clone(), world);
+            }
         }
-        if next_seed != seed {
-            let cfg = env.world_config_for(next_seed, difficulty)?;
-            let of = cfg.clone();
+        if after != wanted {
+            let of = after.clone();
             self.next = Some(Prefetch {
-                cfg,
+                cfg: after,
                 world: std::thread::spawn(move || World::generate(&of)),
             });
         }
@@ -349,6 +362,23 @@ impl VecEnv {
     /// The settings.
     pub fn config(&self) -> &VecEnvConfig {
         &self.cfg
+    }
+
+    /// The world of every episode that starts from now on: terrain `difficulty` (1..10) and
+    /// the station's least distance to any tree (0..300 m; the paper's 100). A trainer's
+    /// curriculum calls it as the run progresses; the episodes under way fly on.
+    pub fn set_curriculum(
+        &mut self,
+        difficulty: u8,
+        station_clearance_m: f64,
+    ) -> Result<(), ConfigError> {
+        let mut check = ScenarioConfig::default();
+        check.world.difficulty = difficulty;
+        check.world.station_clearance_m = station_clearance_m;
+        check.validate()?;
+        self.cfg.difficulty = difficulty;
+        self.cfg.station_clearance_m = station_clearance_m;
+        Ok(())
     }
 
     /// Threads the worlds step on.
@@ -492,7 +522,7 @@ mod tests {
             difficulty: 3,
             communication: true,
             episode_steps: 400,
-            respawn: true,
+            ..Default::default()
         }
     }
 
@@ -659,6 +689,41 @@ mod tests {
         }
     }
 
+    /// The curriculum's world takes over at each world's next episode: a station nearer the
+    /// trees, the same seed's terrain.
+    #[test]
+    fn the_curriculum_moves_the_station_nearer_the_forest_from_the_next_episode() {
+        let cfg = VecEnvConfig {
+            seeds: vec![3],
+            worlds: 1,
+            episode_steps: 20,
+            ..small()
+        };
+        let mut env = VecEnv::new(cfg).expect("valid");
+        let mut b = Bufs::new(env.num_agents());
+        b.reset(&mut env);
+        let clearance = |e: &VecEnv| {
+            let w = e.slots[0].stacks.env().world();
+            let s = w.station.pos_enu_m;
+            w.trees.nearest_within_m(s.x, s.y, 1000.0)
+        };
+        let far = clearance(&env);
+        assert!(
+            far >= 100.0,
+            "the paper's station: {far} m from the nearest tree"
+        );
+        assert!(env.set_curriculum(3, 301.0).is_err(), "out of range");
+        env.set_curriculum(3, 20.0).expect("in range");
+        run(&mut env, &mut b, 10, [0.0; 3]);
+        assert_eq!(clearance(&env), far, "the episode under way flies on");
+        run(&mut env, &mut b, 10, [0.0; 3]);
+        let near = clearance(&env);
+        assert!(
+            (20.0..far).contains(&near),
+            "next episode: {near} m (was {far})"
+        );
+    }
+
     #[test]
     fn one_thread_or_two_the_same_bits() {
         let cfg = VecEnvConfig {
@@ -751,7 +816,7 @@ mod tests {
             difficulty: 5,
             communication: true,
             episode_steps: 100_000,
-            respawn: true,
+            ..Default::default()
         };
         let mut env = VecEnv::new(cfg).expect("valid");
         let n = env.num_agents();

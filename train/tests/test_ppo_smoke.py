@@ -135,3 +135,13 @@ def test_steps_between_decisions_add_their_discounted_rewards_and_an_open_one_ca
     assert open2[0] == -1
     assert np.isclose(adv2[1, 0], 1.0 + g * 0.6 - 0.4)
     assert np.isclose(adv2[0, 0], open_r[0] + g ** 3 * 0.4 - 0.7 + g ** 3 * lam * adv2[1, 0])
+
+
+def test_the_curriculum_moves_from_its_start_to_the_papers_world():
+    cfg = ppo.Config(difficulty=5, total_steps=1000, curriculum_clearance=20.0,
+                     curriculum_difficulty=2, curriculum_until=0.5)
+    assert ppo.curriculum(cfg, 0) == (2, 20.0)
+    assert ppo.curriculum(cfg, 250) == (4, 60.0)   # half way: 3.5 rounds to 4, 20 + 40 m
+    assert ppo.curriculum(cfg, 260) == (4, 60.0)   # 61.6 m: in 5 m steps
+    assert ppo.curriculum(cfg, 500) == ppo.curriculum(cfg, 900) == (5, 100.0)
+    assert ppo.curriculum(ppo.Config(difficulty=5), 0) == (5, 100.0), "no curriculum"

@@ -334,11 +334,7 @@ pub fn sample_positions(world: &World, n: usize, seed: u64) -> Vec<Vector3<f64>>
 /// One matrix cell: the terrain of `(seed, difficulty)` on a coarse 4 m grid, with the
 /// station, no overlays.
 fn matrix_thumb(seed: u64, difficulty: u8, px: usize) -> Image {
-    let world = World::generate(&WorldConfig {
-        seed,
-        difficulty,
-        cell_m: 4.0,
-    });
+    let world = World::generate(&WorldConfig::new(seed, difficulty, 4.0));
     let mut img = terrain_base(&world, px);
     let s = world.station.pos_enu_m;
     draw_station_marker(
@@ -436,11 +432,7 @@ mod tests {
     use crate::render::palette::{DRONE, STATION_CORE};
 
     fn world(seed: u64, difficulty: u8) -> World {
-        World::generate(&WorldConfig {
-            seed,
-            difficulty,
-            cell_m: 4.0,
-        })
+        World::generate(&WorldConfig::new(seed, difficulty, 4.0))
     }
 
     fn is_linkish(c: [u8; 3]) -> bool {

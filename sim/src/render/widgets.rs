@@ -318,11 +318,7 @@ mod tests {
             .max();
         let p = pad(1) as usize + 1;
         assert_eq!(right_most, Some(p + Image::text_width("SHORT", 1) - 1));
-        let w = World::generate(&WorldConfig {
-            seed: 1234567,
-            difficulty: 10,
-            cell_m: 4.0,
-        });
+        let w = World::generate(&WorldConfig::new(1234567, 10, 4.0));
         let t = world_titles(&w, "REFORESTATION VALUE", "REFOREST", "X");
         assert_eq!(t[0], "REFORESTATION VALUE  SEED 1234567  DIFFICULTY 10  X");
         assert_eq!(t.last().map(String::as_str), Some("REFOREST"));

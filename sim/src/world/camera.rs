@@ -239,11 +239,7 @@ mod tests {
 
     #[test]
     fn forest_looks_darker_than_grass_which_is_darker_than_bare_ground() {
-        let world = World::generate(&WorldConfig {
-            seed: 23,
-            difficulty: 5,
-            cell_m: 1.0,
-        });
+        let world = World::generate(&WorldConfig::new(23, 5, 1.0));
         // 3 m up, the frame covers 10 m x 10 m: inside each patch.
         let mut means = Vec::new();
         for want in [Ground::Canopy, Ground::Fertile, Ground::Bare] {
@@ -265,11 +261,7 @@ mod tests {
 
     #[test]
     fn values_in_range_and_off_map_is_black() {
-        let world = World::generate(&WorldConfig {
-            seed: 1,
-            difficulty: 3,
-            cell_m: 2.0,
-        });
+        let world = World::generate(&WorldConfig::new(1, 3, 2.0));
         let f = frame(&world, 0.0, 0.0, 60.0, 1.0);
         assert!(f.iter().all(|v| (0.0..=1.0).contains(v)));
         // At the east edge looking north: the right half of the image is off the map.
@@ -283,11 +275,7 @@ mod tests {
     #[test]
     fn image_top_is_forward() {
         // Facing east at the north edge: the image's left (north) is off the map.
-        let world = World::generate(&WorldConfig {
-            seed: 1,
-            difficulty: 3,
-            cell_m: 2.0,
-        });
+        let world = World::generate(&WorldConfig::new(1, 3, 2.0));
         let f = frame(&world, 0.0, 600.0, 30.0, std::f64::consts::FRAC_PI_2);
         for row in 0..CAMERA_PX {
             assert_eq!(

@@ -46,26 +46,28 @@ pub struct WorldConfig {
     pub difficulty: u8,
     /// Terrain grid spacing in metres (the map is always 1200 m x 1200 m).
     pub cell_m: f64,
+    /// The station stands at least this far from any tree, metres. The paper's world (and
+    /// every evaluation) uses 100, farther than the 75 m where a drop stops paying; a
+    /// training curriculum may start nearer, where a drop close to the pad already pays.
+    pub station_clearance_m: f64,
 }
 
 impl WorldConfig {
-    /// The world of `seed` at `difficulty` on a `cell_m` grid.
+    /// The world of `seed` at `difficulty` on a `cell_m` grid, the station where the paper
+    /// puts it.
     pub fn new(seed: u64, difficulty: u8, cell_m: f64) -> Self {
         WorldConfig {
             seed,
             difficulty,
             cell_m,
+            station_clearance_m: crate::world::STATION_TREE_CLEARANCE_M,
         }
     }
 }
 
 impl Default for WorldConfig {
     fn default() -> Self {
-        WorldConfig {
-            seed: 0,
-            difficulty: 5,
-            cell_m: 1.0,
-        }
+        WorldConfig::new(0, 5, 1.0)
     }
 }
 
@@ -218,6 +220,13 @@ impl ScenarioConfig {
             0.25,
             10.0,
             "a grid spacing from 0.25 to 10 m",
+        )?;
+        check(
+            "world.station_clearance_m",
+            w.station_clearance_m,
+            0.0,
+            300.0,
+            "from 0 to 300 m",
         )?;
         let d = &self.drones;
         check("drones.count", d.count, 1, 1000, "from 1 to 1000 drones")?;

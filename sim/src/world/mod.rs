@@ -83,7 +83,7 @@ impl World {
         let tree_list = forest::place_trees(&terrain, &ground, cfg.seed);
         let trees = TreeIndex::new(&tree_list);
         paint_canopy(&terrain, &mut ground, &tree_list);
-        let station = place_station(&terrain, &trees);
+        let station = place_station(&terrain, &trees, cfg.station_clearance_m);
         let texture = GroundTexture::new(&terrain, &ground, &station);
         World {
             seed: cfg.seed,
@@ -162,11 +162,12 @@ fn paint_canopy(terrain: &Terrain, ground: &mut [Ground], trees: &[[f64; 2]]) {
 }
 
 /// Station rule: on a 10 m grid within 450 m of the map centre, the candidates whose pad
-/// (15 m radius) is flatter than 6 degrees and that are at least 100 m from every tree; of
+/// (15 m radius) is flatter than 6 degrees and that are at least `clearance_m` (the paper's
+/// world: [`STATION_TREE_CLEARANCE_M`]) from every tree; of
 /// those, the one nearest the map centre (ties: the first in row-major order from the
 /// south-west). If no candidate qualifies, the flattest tree-free one; failing that, the
 /// flattest of all.
-pub fn place_station(terrain: &Terrain, trees: &TreeIndex) -> Station {
+pub fn place_station(terrain: &Terrain, trees: &TreeIndex, clearance_m: f64) -> Station {
     const GRID_M: f64 = 10.0;
     const MAX_FROM_CENTRE_M: f64 = 450.0;
     let max_grad = libm::tan(STATION_MAX_SLOPE_DEG.to_radians());
@@ -184,7 +185,7 @@ pub fn place_station(terrain: &Terrain, trees: &TreeIndex) -> Station {
                 continue;
             }
             let slope = pad_gradient(terrain, x, y);
-            let clear = trees.nearest_within_m(x, y, STATION_TREE_CLEARANCE_M) == f64::INFINITY;
+            let clear = trees.nearest_within_m(x, y, clearance_m) == f64::INFINITY;
             if clear && slope <= max_grad && better(&best_ok, r) {
                 best_ok = Some((r, x, y));
             }
@@ -232,11 +233,7 @@ mod tests {
     #[test]
     fn station_is_on_flat_open_ground() {
         for seed in [0u64, 23, 111] {
-            let w = World::generate(&WorldConfig {
-                seed,
-                difficulty: 5,
-                cell_m: 2.0,
-            });
+            let w = World::generate(&WorldConfig::new(seed, 5, 2.0));
             let s = w.station.pos_enu_m;
             assert!(
                 pad_gradient(&w.terrain, s.x, s.y) <= libm::tan(STATION_MAX_SLOPE_DEG.to_radians()),

@@ -52,6 +52,28 @@ class Config:
                                        # drones with a seed and a neighbour's memory in the inbox
                                        # (the teacher ignores the inbox); None: the same
     extrinsic: float = 0.9             # the paper's extrinsic strength
+    curriculum_clearance: float | None = None  # the station's distance to the forest at the
+                                       # start, m, rising to the paper's 100 ...
+    curriculum_difficulty: int | None = None   # ... and the terrain difficulty at the start,
+                                       # rising to `difficulty` ...
+    curriculum_until: float = 0.5      # ... by this fraction of the run; None: the paper's world
+
+
+def curriculum(cfg: Config, steps: int):
+    """The world at `steps` agent-steps into the run: (difficulty, station clearance in m),
+    moving linearly from the curriculum's start to the paper's world by `curriculum_until`
+    of the run, the clearance in 5 m steps (each change regenerates the worlds)."""
+    from .vec_env import STATION_TREE_CLEARANCE_M as paper
+    done = min(1.0, steps / max(cfg.curriculum_until * cfg.total_steps, 1.0))
+    diff = cfg.difficulty
+    if cfg.curriculum_difficulty is not None:
+        start = cfg.curriculum_difficulty
+        diff = int(round(start + (cfg.difficulty - start) * done))
+    clear = paper
+    if cfg.curriculum_clearance is not None:
+        start = cfg.curriculum_clearance
+        clear = min(paper, 5.0 * round((start + (paper - start) * done) / 5.0))
+    return diff, clear
 
 
 def _log_prob(params, mu, logits, u, d):
@@ -234,7 +256,11 @@ def train(cfg: Config, log=print, checkpoint=None, checkpoint_every=0):
     rows, steps, t0 = [], 0, time.time()
     rng = np.random.default_rng(cfg.seed)
     active = env.active
+    world = None
     while steps < cfg.total_steps:
+        if curriculum(cfg, steps) != world:
+            world = curriculum(cfg, steps)
+            env.set_curriculum(*world)
         t_roll = time.time()
         drops_before = env.drops_total()
         raw_reward = 0.0
@@ -321,6 +347,7 @@ def train(cfg: Config, log=print, checkpoint=None, checkpoint_every=0):
             "reward_per_step": raw_reward / (T * n),
             "drops_per_1000": 1000.0 * (env.drops_total() - drops_before) / (T * n),
             "decisions": m,
+            "difficulty": world[0], "station_clearance_m": world[1],
             "policy_loss": float(pg), "value_loss": float(v), "entropy": float(ent),
             "intrinsic": intrinsic, "kickstart": kick_coef, "kickstart_homing": kick_home,
             "kickstart_inbox": kick_inbox,

@@ -8,6 +8,9 @@ from . import _native
 # The layout's sizes and indices, from the Rust builder (re-exported: ppo and the tests use them).
 from .observation import CAMERA_SHAPE, HAS_SEED, INBOX, VECTOR_LEN  # noqa: F401
 
+#: The paper's world: the station at least this far from any tree, m (where a curriculum ends).
+STATION_TREE_CLEARANCE_M: float = _native.STATION_TREE_CLEARANCE_M
+
 
 class VecEnv:
     """Many worlds of many drones, stepped in one call.
@@ -69,6 +72,11 @@ class VecEnv:
         d = np.zeros((self.num_agents, 2), np.int64)
         self._env.scripted_actions(c, d)
         return c, d
+
+    def set_curriculum(self, difficulty, station_clearance_m):
+        """The world of every episode that starts from now on: terrain difficulty (1..10) and
+        the station's least distance to any tree (0..300 m; the paper's world: 100)."""
+        self._env.set_curriculum(int(difficulty), float(station_clearance_m))
 
     def drops_total(self):
         """Seeds released in every world since the env was made, over all episodes."""

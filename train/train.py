@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import pickle
 import subprocess
 import sys
 import time
@@ -92,7 +93,12 @@ def main():
                     help="fraction of the run at which the curriculum reaches the paper's world")
     ap.add_argument("--checkpoint-every", type=int, default=0, metavar="STEPS",
                     help="also export the policy every this many agent-steps, as "
-                         "OUT-STEM.STEPS.onnx beside OUT (0 = only the final one)")
+                         "OUT-STEM.STEPS.onnx beside OUT, and the state to go on from, as "
+                         "OUT-STEM.resume.pkl (0 = only at the end)")
+    ap.add_argument("--resume", type=Path, default=None, metavar="PKL",
+                    help="go on from a run's OUT-STEM.resume.pkl (written at each checkpoint and "
+                         "at the end) up to --steps: same experiment and settings; the worlds "
+                         "start afresh, so it is not bit for bit the run that was not stopped")
     args = ap.parse_args()
 
     cfg = ppo.Config(total_steps=args.steps, seed=args.seed, worlds=args.worlds, rollout=args.rollout,
@@ -118,13 +124,33 @@ def main():
     args.out.parent.mkdir(parents=True, exist_ok=True)
     stem = args.out.with_suffix("")
 
-    def checkpoint(params, steps):
+    def save_state(state):
+        tmp = Path(f"{stem}.resume.pkl.tmp")
+        tmp.write_bytes(pickle.dumps({"config": asdict(cfg), "state": state}))
+        tmp.replace(f"{stem}.resume.pkl")  # never a half-written file
+
+    def checkpoint(params, steps, state):
         path = f"{stem}.{steps}.onnx"
         export.to_onnx(params, path)
-        print(f"checkpoint {path}")
+        save_state(state)
+        print(f"checkpoint {path} (resume: {stem}.resume.pkl)")
 
+    resume = None
+    if args.resume is not None:
+        saved = pickle.loads(args.resume.read_bytes())
+        mine = {k: v for k, v in asdict(cfg).items() if k != "total_steps"}
+        theirs = {k: v for k, v in saved["config"].items() if k != "total_steps"}
+        if mine != theirs:
+            diff = sorted(k for k in mine if mine[k] != theirs.get(k))
+            sys.exit(f"train.py: {args.resume} was saved by a run with other settings ({', '.join(diff)})")
+        resume = saved["state"]
+        if resume["steps"] >= cfg.total_steps:
+            sys.exit(f"train.py: {args.resume} is at {resume['steps']:,} agent-steps already; "
+                     f"ask for more with --steps")
     t0 = time.time()
-    params, rows = ppo.train(cfg, checkpoint=checkpoint, checkpoint_every=args.checkpoint_every)
+    params, rows, state = ppo.train(cfg, checkpoint=checkpoint,
+                                    checkpoint_every=args.checkpoint_every, resume=resume)
+    save_state(state)
     wall = time.time() - t0
     export.to_onnx(params, args.out)
     with open(f"{stem}.curve.csv", "w", newline="") as f:
@@ -140,7 +166,9 @@ def main():
         "command": " ".join([Path(sys.argv[0]).as_posix()] + sys.argv[1:]),
         "agent_steps": rows[-1]["agent_steps"],
         "wall_s": round(wall, 1),
-        "agent_steps_per_s": round(rows[-1]["agent_steps"] / wall),
+        # This invocation's steps over its wall time (cloning and compilation included).
+        "agent_steps_per_s": round((rows[-1]["agent_steps"] - (resume or {"steps": 0})["steps"])
+                                   / wall),
         "seeds": f"{cfg.seeds[0]}..{cfg.seeds[-1]}" if len(cfg.seeds) > 1 else str(cfg.seeds[0]),
         "communication": cfg.communication,
         # Who it imitated: the scripted pilot (cloning or kickstarting), or nobody.

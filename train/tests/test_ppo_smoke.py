@@ -22,12 +22,13 @@ def test_two_iterations_train_and_export(tmp_path):
                      kickstart=1.0, kickstart_until=0.25, kickstart_floor=0.6,
                      kickstart_floor_homing=0.0, bc_steps=150, bc_epochs=1)
     lines, saved = [], []
-    params, rows = ppo.train(cfg, log=lines.append, checkpoint_every=256,
-                             checkpoint=lambda p, steps: saved.append((steps, p["log_std"])))
+    params, rows, state = ppo.train(
+        cfg, log=lines.append, checkpoint_every=256,
+        checkpoint=lambda p, steps, st: saved.append((steps, p["log_std"], st)))
     assert len(rows) == 2
     # A checkpoint after the first update's 256 agent-steps, none at the end (the caller has
     # the final params), and it holds that update's params, not the final ones.
-    assert [s for s, _ in saved] == [256]
+    assert [s for s, _, _ in saved] == [256]
     assert not np.array_equal(np.asarray(saved[0][1]), np.asarray(params["log_std"]))
     # Cloned only on the teacher's decisions in flight: the bring-up steps are not samples.
     bc = [line for line in lines if line.startswith("behaviour cloning: ")]
@@ -38,6 +39,17 @@ def test_two_iterations_train_and_export(tmp_path):
     assert 0 < rows[0]["decisions"] < 2 * 128 / 2, rows[0]
     assert 2 * 128 * 0.8 < rows[1]["decisions"] <= 2 * 128 + 2, rows[1]
     assert rows[-1]["agent_steps"] == 512
+    # The checkpoint's state goes on from where it was: one more iteration, the curve kept.
+    import pickle
+    st = pickle.loads(pickle.dumps(saved[0][2]))
+    assert st["steps"] == 256 and len(st["rows"]) == 1
+    more = ppo.Config(**{**cfg.__dict__, "total_steps": 3 * 128 * 2})
+    lines2 = []
+    _, rows2, state2 = ppo.train(more, log=lines2.append, resume=state)
+    assert lines2[0] == "resumed at 512 agent-steps", lines2[:2]
+    assert not any(line.startswith("behaviour cloning") for line in lines2), "not cloned again"
+    assert [r["agent_steps"] for r in rows2] == [256, 512, 768] and rows2[:2] == rows
+    assert state2["steps"] == 768
     assert all(r["intrinsic"] > 0 for r in rows), rows
     # Full imitation first; after a quarter of the run, the floor, and none for the way home.
     assert (rows[0]["kickstart"], rows[0]["kickstart_homing"]) == (1.0, 1.0)

@@ -67,6 +67,20 @@ class Curiosity:
 
         self._step = step
 
+    def state(self):
+        """What `load` needs to go on (numpy values)."""
+        as_np = lambda tree: jax.tree_util.tree_map(np.asarray, tree)
+        return {"target": as_np(self.target), "predictor": as_np(self.predictor),
+                "opt": as_np(self.opt), "mean": self.mean, "var": self.var, "count": self.count,
+                "ret_var": self.ret_var, "ret_count": self.ret_count}
+
+    def load(self, state):
+        as_jnp = lambda tree: jax.tree_util.tree_map(jnp.asarray, tree)
+        self.target, self.predictor = as_jnp(state["target"]), as_jnp(state["predictor"])
+        self.opt = as_jnp(state["opt"])
+        self.mean, self.var, self.count = state["mean"], state["var"], state["count"]
+        self.ret_var, self.ret_count = state["ret_var"], state["ret_count"]
+
     def _norm(self, f):
         return np.clip((f - self.mean) / np.sqrt(self.var + 1e-8), -5, 5).astype(np.float32)
 

@@ -192,11 +192,17 @@ def decision_gae(rewards, discounts, values, active, dones, last_value, last_act
     return adv, adv + values, (open_r, open_g, open_row)
 
 
-def train(cfg: Config, log=print, checkpoint=None, checkpoint_every=0):
-    """Trains; returns (params, curve rows). A row per update: agent-steps, mean reward per
-    agent-step, drops per 1000 agent-steps, losses, throughput. With checkpoint_every > 0,
-    calls checkpoint(params, steps) each time another checkpoint_every agent-steps are done
-    (not at the end: the caller has the final params)."""
+def train(cfg: Config, log=print, checkpoint=None, checkpoint_every=0, resume=None):
+    """Trains; returns (params, curve rows, state). A row per update: agent-steps, mean reward
+    per agent-step, drops per 1000 agent-steps, losses, throughput. With checkpoint_every > 0,
+    calls checkpoint(params, steps, state) each time another checkpoint_every agent-steps are
+    done (not at the end: the caller has the final params and state).
+
+    `state` is everything the run needs to go on (`resume=state`): the parameters, the
+    optimiser's moments, the random streams, the curiosity model, the curve and the step
+    count, as numpy values (picklable). A resumed run starts its worlds afresh on their first
+    episodes (an env cannot be saved), so it is not bit for bit the run that was not stopped;
+    cloning is not repeated."""
     from .observation import CAMERA_SHAPE, VECTOR_LEN
     from .vec_env import VecEnv
 
@@ -211,7 +217,10 @@ def train(cfg: Config, log=print, checkpoint=None, checkpoint_every=0):
     key, k = jax.random.split(key)
     params = network.init(k, cfg.hidden, pixel_ramps=cfg.pixel_ramps)
     w_yes = jnp.ones(2)
-    if cfg.bc_steps > 0:
+    if resume is not None:
+        params = jax.tree_util.tree_map(jnp.asarray, resume["params"])
+        w_yes = jnp.asarray(resume["w_yes"])
+    elif cfg.bc_steps > 0:
         from . import bc
         t_bc = time.time()
         data = bc.collect(env, cfg.bc_steps, params)
@@ -230,6 +239,11 @@ def train(cfg: Config, log=print, checkpoint=None, checkpoint_every=0):
     from .curiosity import features as curiosity_features
     key, k = jax.random.split(key)
     cur = Curiosity(k) if cfg.curiosity > 0 else None
+    if resume is not None:
+        opt_state = jax.tree_util.tree_map(jnp.asarray, resume["opt_state"])
+        key = jnp.asarray(resume["key"])
+        if cur is not None and resume.get("curiosity") is not None:
+            cur.load(resume["curiosity"])
     T = cfg.rollout
     # Row 0 holds the decisions carried over from the last rollout (their segment was still
     # open); rows 1..T this rollout's steps.
@@ -255,6 +269,18 @@ def train(cfg: Config, log=print, checkpoint=None, checkpoint_every=0):
                "active": np.zeros(n, bool)}
     rows, steps, t0 = [], 0, time.time()
     rng = np.random.default_rng(cfg.seed)
+    done_before = 0
+    if resume is not None:
+        rows, steps = list(resume["rows"]), int(resume["steps"])
+        rng.bit_generator.state = resume["rng"]
+        done_before = steps
+        log(f"resumed at {steps:,} agent-steps")
+
+    def state():
+        as_np = lambda tree: jax.tree_util.tree_map(np.asarray, tree)
+        return {"params": as_np(params), "opt_state": as_np(opt_state), "key": np.asarray(key),
+                "rng": rng.bit_generator.state, "w_yes": np.asarray(w_yes), "steps": steps,
+                "rows": list(rows), "curiosity": cur.state() if cur is not None else None}
     active = env.active
     world = None
     while steps < cfg.total_steps:
@@ -338,9 +364,6 @@ def train(cfg: Config, log=print, checkpoint=None, checkpoint_every=0):
                 params, opt_state, loss, (pg, v, ent) = update(
                     params, opt_state, mb, 0.0 if warm else 1.0, kick, w_yes)
         steps += T * n
-        if checkpoint is not None and checkpoint_every > 0 and steps < cfg.total_steps \
-                and steps // checkpoint_every > (steps - T * n) // checkpoint_every:
-            checkpoint(params, steps)
         elapsed = time.time() - t0
         row = {
             "agent_steps": steps,
@@ -352,10 +375,13 @@ def train(cfg: Config, log=print, checkpoint=None, checkpoint_every=0):
             "intrinsic": intrinsic, "kickstart": kick_coef, "kickstart_homing": kick_home,
             "kickstart_inbox": kick_inbox,
             "rollout_s": t_upd - t_roll, "update_s": time.time() - t_upd,
-            "agent_steps_per_s": steps / elapsed,
+            "agent_steps_per_s": (steps - done_before) / elapsed,
         }
         rows.append(row)
         log(f"{steps:>9} steps  reward/step {row['reward_per_step']:+.4f}  intrinsic {intrinsic:.3f}  "
             f"drops/1k {row['drops_per_1000']:.2f}  decisions {m}  entropy {row['entropy']:.2f}  "
             f"{row['agent_steps_per_s']:.0f} steps/s")
-    return params, rows
+        if checkpoint is not None and checkpoint_every > 0 and steps < cfg.total_steps \
+                and steps // checkpoint_every > (steps - T * n) // checkpoint_every:
+            checkpoint(params, steps, state())
+    return params, rows, state()

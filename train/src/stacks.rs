@@ -80,23 +80,18 @@ impl Stacks {
     /// the caller's to reset or restart first).
     pub fn power_up(&mut self) {
         let n = self.fleet.env().drones().len();
-        self.fleet.replace_vehicles(
-            (0..n)
-                .map(|i| Vehicle::new(i, Default::default(), 0))
-                .collect(),
-        );
-        self.agents = (0..n)
-            .map(|i| AgentCore::new(AgentConfig::new(sysid(i))))
-            .collect();
+        let (vehicles, agents) = (0..n).map(fresh_stack).unzip();
+        self.fleet.replace_vehicles(vehicles);
+        self.agents = agents;
         self.seq = vec![[0; 2]; n];
     }
 
     /// Drone `i`'s vehicle and agent powered up afresh, as a spare drone on the pad would be
     /// (its drone respawned in the world).
     pub fn power_up_drone(&mut self, i: usize) {
-        self.fleet
-            .replace_vehicle(i, Vehicle::new(i, Default::default(), 0));
-        self.agents[i] = AgentCore::new(AgentConfig::new(sysid(i)));
+        let (vehicle, agent) = fresh_stack(i);
+        self.fleet.replace_vehicle(i, vehicle);
+        self.agents[i] = agent;
         self.seq[i] = [0; 2];
     }
 
@@ -186,6 +181,14 @@ impl Stacks {
             msgs.clear();
         })
     }
+}
+
+/// Drone `i`'s vehicle and agent as they power up.
+fn fresh_stack(i: usize) -> (Vehicle, AgentCore) {
+    (
+        Vehicle::new(i, Default::default(), 0),
+        AgentCore::new(AgentConfig::new(sysid(i))),
+    )
 }
 
 /// Drone `i`'s MAVLink system id.

@@ -91,6 +91,10 @@ def main():
                          "experiment's by --curriculum-until")
     ap.add_argument("--curriculum-until", type=float, default=0.5,
                     help="fraction of the run at which the curriculum reaches the paper's world")
+    ap.add_argument("--shaping", type=float, default=0.0, metavar="K",
+                    help="potential-based shaping K (gamma phi(s') - phi(s)) with the planting "
+                         "potential phi (1 for a seed next to a tree, 0 at 200 m or without a "
+                         "seed): leaves the best policy unchanged (Ng et al. 1999); 0 = off")
     ap.add_argument("--checkpoint-every", type=int, default=0, metavar="STEPS",
                     help="also export the policy every this many agent-steps, as "
                          "OUT-STEM.STEPS.onnx beside OUT, and the state to go on from, as "
@@ -111,7 +115,7 @@ def main():
                      pixel_ramps=args.pixel_ramps,
                      curriculum_clearance=args.curriculum_clearance,
                      curriculum_difficulty=args.curriculum_difficulty,
-                     curriculum_until=args.curriculum_until,
+                     curriculum_until=args.curriculum_until, shaping=args.shaping,
                      **EXPERIMENTS[args.experiment])
     # The code this run trains with, taken before it starts: the trainer and the crates the
     # binding is built from. "-dirty" when those have uncommitted changes (documents aside).

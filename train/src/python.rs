@@ -178,6 +178,12 @@ impl PyVecEnv {
         write(py, &truncated, &bytes(&self.out.truncated), "truncated")
     }
 
+    /// The planting potential of every agent's current state (the last `reset` or `step`):
+    /// writes N f32, for potential-based shaping (`reforest_sim`'s `planting_potential`).
+    fn potential(&self, py: Python<'_>, into: PyBuffer<f32>) -> PyResult<()> {
+        write(py, &into, &self.out.potential, "potential")
+    }
+
     /// The scripted baseline's actions for the current observations (the last `reset` or
     /// `step`): writes continuous (N*3 f32, -1..1) and discrete (N*2 i64). A teacher for
     /// behaviour cloning.

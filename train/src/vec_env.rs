@@ -123,6 +123,9 @@ pub struct Buffers {
     pub terminated: Vec<bool>,
     /// The world's episode ended on this step (the observation is the next one's first).
     pub truncated: Vec<bool>,
+    /// The planting potential of the state the observation describes
+    /// (`reforest_sim::world::reward::planting_potential`), for potential-based shaping.
+    pub potential: Vec<f32>,
 }
 
 impl Buffers {
@@ -135,6 +138,7 @@ impl Buffers {
             reward: vec![0.0; agents],
             terminated: vec![false; agents],
             truncated: vec![false; agents],
+            potential: vec![0.0; agents],
         }
     }
 
@@ -176,14 +180,18 @@ impl Buffers {
             .zip(self.reward.chunks_mut(drones))
             .zip(self.terminated.chunks_mut(drones))
             .zip(self.truncated.chunks_mut(drones))
+            .zip(self.potential.chunks_mut(drones))
             .map(
-                |(((((camera, vector), active), reward), terminated), truncated)| Out {
-                    camera,
-                    vector,
-                    active,
-                    reward,
-                    terminated,
-                    truncated,
+                |((((((camera, vector), active), reward), terminated), truncated), potential)| {
+                    Out {
+                        camera,
+                        vector,
+                        active,
+                        reward,
+                        terminated,
+                        truncated,
+                        potential,
+                    }
                 },
             )
     }
@@ -198,6 +206,7 @@ struct Out<'a> {
     reward: &'a mut [f32],
     terminated: &'a mut [bool],
     truncated: &'a mut [bool],
+    potential: &'a mut [f32],
 }
 
 impl Slot {
@@ -272,6 +281,7 @@ impl Slot {
             };
             self.asked[i] = o.is_some();
             out.active[i] = o.is_some();
+            out.potential[i] = self.stacks.env().planting_potential(i) as f32;
             write_obs(&o.unwrap_or_default(), i, out.camera, out.vector);
         }
     }
@@ -443,7 +453,8 @@ impl VecEnv {
             [&out.active, &out.terminated, &out.truncated]
                 .iter()
                 .all(|b| b.len() == n)
-                && out.reward.len() == n,
+                && out.reward.len() == n
+                && out.potential.len() == n,
             "one flag and reward per agent"
         );
     }
@@ -807,6 +818,45 @@ mod tests {
 
     /// The training env pays for planting: the scripted baseline, reading the observations
     /// this env returns, earns drop rewards (so a policy can learn them).
+    #[test]
+    fn the_planting_potential_follows_the_seed_toward_the_forest() {
+        use reforest_sim::world::reward::planting_potential;
+        let cfg = VecEnvConfig {
+            seeds: vec![111],
+            worlds: 1,
+            drones: 4,
+            episode_steps: 100_000,
+            ..Default::default()
+        };
+        let mut env = VecEnv::new(cfg).expect("valid");
+        let n = env.num_agents();
+        let mut b = Bufs::new(n);
+        b.reset(&mut env);
+        // Every drone waits on the pad with its seed: the potential of the station's spot.
+        let world = env.slots[0].stacks.env().world().clone();
+        let s = world.station.pos_enu_m;
+        let at_pad = planting_potential(true, world.trees.nearest_distance_m(s.x, s.y)) as f32;
+        assert!(at_pad > 0.0 && at_pad < 1.0, "potential on the pad {at_pad}");
+        for &phi in &b.potential {
+            assert!((phi - at_pad).abs() < 0.05, "{phi} on the pad, expected {at_pad}");
+        }
+        let (mut cont, mut disc) = (vec![0.0f32; 3 * n], vec![0i64; 2 * n]);
+        let (mut best, mut without_seed) = (0.0f32, 0);
+        for _ in 0..3000 {
+            b.scripted_actions(&mut cont, &mut disc);
+            b.step(&mut env, &cont, &disc);
+            for (i, d) in env.slots[0].stacks.env().drones().iter().enumerate() {
+                if !d.has_seed {
+                    assert_eq!(b.potential[i], 0.0, "drone {i} has no seed");
+                    without_seed += 1;
+                }
+                best = best.max(b.potential[i]);
+            }
+        }
+        assert!(without_seed > 0, "the pilot never dropped");
+        assert!(best > at_pad + 0.3, "the pilot's seed never neared the forest: {best}");
+    }
+
     #[test]
     fn the_scripted_baseline_earns_drop_rewards_here() {
         let cfg = VecEnvConfig {

@@ -19,7 +19,7 @@ use crate::world::coverage::Coverage;
 use crate::world::flight::{self, Command, FlightLimits, FlightOutcome, FlightState};
 use crate::world::hash::{Fnv1a, sub_seed};
 use crate::world::radio::{Message, RadioMedium};
-use crate::world::reward::{DropReward, ReturnTracker, drop_reward};
+use crate::world::reward::{self, DropReward, ReturnTracker, drop_reward};
 use crate::world::{STATION_SERVICE_MAX_AGL_M, STATION_SERVICE_RADIUS_M, World};
 
 /// Battery charge in integer units so that lifetimes are exact: full = 2000 units, a step
@@ -638,6 +638,23 @@ impl Env {
     /// Every drone's state.
     pub fn drones(&self) -> &[Drone] {
         &self.drones
+    }
+
+    /// Drone `i`'s planting potential ([`reward::planting_potential`]): training's
+    /// potential-based shaping reads it after every step. A drone that is down for good is
+    /// worth 0.
+    pub fn planting_potential(&self, i: usize) -> f64 {
+        let d = &self.drones[i];
+        if d.depleted || d.wrecked {
+            return 0.0;
+        }
+        let p = d.flight.pos_enu_m;
+        let tree_m = if d.has_seed {
+            self.world.trees.nearest_within_m(p.x, p.y, reward::PLANTING_POTENTIAL_REACH_M)
+        } else {
+            f64::INFINITY
+        };
+        reward::planting_potential(d.has_seed, tree_m)
     }
 
     /// Drone `i`'s state, writable: for tools and tests that stage a scenario (put a drone

@@ -10,6 +10,14 @@
 //! armed only by a drop with `f(d) > 0` (a real planting). Otherwise dropping the seed on the
 //! station pad would be serviced at once and earn +20 every couple of steps, and the policy
 //! would learn that instead of reforesting.
+//!
+//! A second, for the same reason: a drop within [`NO_PLANTING_NEAR_STATION_M`] (25 m) of the
+//! station is no planting (`f = 0`). In the paper's world it changes nothing: the station is
+//! at least 100 m from every tree, so within 25 m of it every point is at least 75 m from a
+//! tree, where `f` is 0 already. It keeps the first refinement closed in a training
+//! curriculum's nearer worlds, where the forest may come within 75 m of the pad: there a
+//! drone serviced on the pad could otherwise drop its new seed where it stands, be serviced
+//! again and earn the drop and the +20 every few steps.
 
 /// Value is 1 at this distance from the nearest tree, metres (closer is too crowded: 0).
 pub const VALUE_NEAR_M: f64 = 2.5;
@@ -33,6 +41,34 @@ pub fn reforestation_value(tree_distance_m: f64) -> f64 {
     }
 }
 
+/// How far from the nearest tree the planting potential reaches, metres: beyond it the
+/// potential is 0, and it rises linearly to 1 at [`VALUE_NEAR_M`]. Wider than
+/// [`VALUE_FAR_M`], so a drone carrying its seed from the station (at least 100 m from any
+/// tree in the paper's world) already feels which way the forest lies.
+pub const PLANTING_POTENTIAL_REACH_M: f64 = 200.0;
+
+/// The planting potential `phi(s)` for training's potential-based shaping (Ng, Harada and
+/// Russell, 1999): a drone holding its seed `tree_distance_m` from the nearest tree is worth
+/// `1 - (d - 2.5) / (200 - 2.5)`, clamped to 0..1; a drone without a seed is worth 0. A
+/// trainer adds `k * (gamma * phi(s') - phi(s))` to a step's reward (and `phi` of a
+/// terminal state is 0), which leaves the optimal policy of the paper's reward unchanged:
+/// over any trajectory the shaping telescopes to `-k * phi(s0)`. Flying a seed toward the
+/// forest earns it; releasing the seed gives it back, so a drop pays only what the paper
+/// pays it above the potential it spends. Evaluation never sees it.
+pub fn planting_potential(has_seed: bool, tree_distance_m: f64) -> f64 {
+    if !has_seed || tree_distance_m.is_nan() {
+        return 0.0;
+    }
+    let reach = PLANTING_POTENTIAL_REACH_M - VALUE_NEAR_M;
+    (1.0 - (tree_distance_m - VALUE_NEAR_M).max(0.0) / reach).clamp(0.0, 1.0)
+}
+
+/// A drop closer than this to the station (horizontally) plants nothing, metres: the paper's
+/// clearance between the station and the forest less the reach of `f`, so that in the
+/// paper's world the rule changes no reward.
+pub const NO_PLANTING_NEAR_STATION_M: f64 =
+    crate::world::STATION_TREE_CLEARANCE_M - VALUE_FAR_M;
+
 /// The two parts of a drop's reward.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DropReward {
@@ -50,9 +86,14 @@ impl DropReward {
 }
 
 /// Reward for dropping a seed `tree_distance_m` from the nearest tree and
-/// `station_distance_m` (horizontal) from the station.
+/// `station_distance_m` (horizontal) from the station: nothing within
+/// [`NO_PLANTING_NEAR_STATION_M`] of the station.
 pub fn drop_reward(tree_distance_m: f64, station_distance_m: f64) -> DropReward {
-    let f = reforestation_value(tree_distance_m);
+    let f = if station_distance_m < NO_PLANTING_NEAR_STATION_M {
+        0.0
+    } else {
+        reforestation_value(tree_distance_m)
+    };
     let far = (station_distance_m / BONUS_FULL_DISTANCE_M).clamp(0.0, 1.0);
     DropReward {
         proximity: DROP_BASE_REWARD * f,
@@ -145,6 +186,33 @@ mod tests {
     }
 
     #[test]
+    fn planting_potential_table() {
+        // (holding a seed, tree distance m, phi)
+        let table = [
+            (true, 0.0, 1.0),
+            (true, 2.5, 1.0),
+            (true, 100.0, 1.0 - 97.5 / 197.5),
+            (true, 200.0, 0.0),
+            (true, 500.0, 0.0),
+            (true, f64::INFINITY, 0.0),
+            (true, f64::NAN, 0.0),
+            (false, 2.5, 0.0),
+            (false, 100.0, 0.0),
+        ];
+        for (seed, d, want) in table {
+            let got = planting_potential(seed, d);
+            assert!((got - want).abs() < 1e-12, "phi({seed}, {d}) = {got}, want {want}");
+        }
+        // Closer is never worth less: the potential points at the forest.
+        let mut last = 0.0;
+        for d in (0..=250).rev() {
+            let phi = planting_potential(true, f64::from(d));
+            assert!(phi >= last, "phi falls toward the forest at {d} m");
+            last = phi;
+        }
+    }
+
+    #[test]
     fn drop_rewards_match_the_design() {
         // 2.5 m from a tree, 600 m from the station: the best drop, 20 + 10.
         let r = drop_reward(2.5, 600.0);
@@ -162,8 +230,20 @@ mod tests {
         // Out of band: nothing, however far out.
         assert_eq!(drop_reward(1.0, 600.0).total(), 0.0);
         assert_eq!(drop_reward(80.0, 600.0).total(), 0.0);
-        // At the station: no bonus.
-        assert_eq!(drop_reward(2.5, 0.0).total(), 20.0);
+        // Near the station: a small bonus, and nothing at all on the station's own ground.
+        assert!((drop_reward(2.5, 30.0).total() - 20.5).abs() < 1e-12);
+        assert_eq!(drop_reward(2.5, 25.0).total(), 20.0 + 10.0 * 25.0 / 600.0);
+        assert_eq!(drop_reward(2.5, 24.99).total(), 0.0);
+        assert_eq!(drop_reward(2.5, 0.0).total(), 0.0);
+        // In the paper's world the rule is idle: 25 m from a station 100 m clear of every
+        // tree is at least 75 m from one, where f is 0 already.
+        assert_eq!(NO_PLANTING_NEAR_STATION_M, 25.0);
+        assert_eq!(
+            reforestation_value(
+                crate::world::STATION_TREE_CLEARANCE_M - NO_PLANTING_NEAR_STATION_M
+            ),
+            0.0
+        );
     }
 
     #[test]

@@ -52,6 +52,9 @@ class Config:
                                        # drones with a seed and a neighbour's memory in the inbox
                                        # (the teacher ignores the inbox); None: the same
     extrinsic: float = 0.9             # the paper's extrinsic strength
+    shaping: float = 0.0               # potential-based shaping k * (gamma phi(s') - phi(s)) with
+                                       # the planting potential phi (VecEnv.potential), in the
+                                       # paper's reward units; 0 = off
     curriculum_clearance: float | None = None  # the station's distance to the forest at the
                                        # start, m, rising to the paper's 100 ...
     curriculum_difficulty: int | None = None   # ... and the terrain difficulty at the start,
@@ -234,7 +237,11 @@ def train(cfg: Config, log=print, checkpoint=None, checkpoint_every=0, resume=No
     tx = optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), optax.adam(cfg.lr))
     opt_state = tx.init(params)
     update = make_update(cfg, tx)
+    # The curriculum's first world is the first episode's (set before the reset).
+    world = curriculum(cfg, 0 if resume is None else int(resume["steps"]))
+    env.set_curriculum(*world)
     camera, vector = env.reset()
+    phi = env.potential()
     from .curiosity import Curiosity
     from .curiosity import features as curiosity_features
     key, k = jax.random.split(key)
@@ -282,7 +289,6 @@ def train(cfg: Config, log=print, checkpoint=None, checkpoint_every=0, resume=No
                 "rng": rng.bit_generator.state, "w_yes": np.asarray(w_yes), "steps": steps,
                 "rows": list(rows), "curiosity": cur.state() if cur is not None else None}
     active = env.active
-    world = None
     while steps < cfg.total_steps:
         if curriculum(cfg, steps) != world:
             world = curriculum(cfg, steps)
@@ -305,8 +311,15 @@ def train(cfg: Config, log=print, checkpoint=None, checkpoint_every=0, resume=No
             camera, vector, reward, term, trunc = env.step(np.clip(u, -3, 3) / 3, d)
             active = env.active
             raw_reward += float(reward.sum())
+            done = (term | trunc).astype(np.float32)
+            if cfg.shaping > 0:
+                # Potential-based shaping (Ng et al., 1999): k (gamma phi(s') - phi(s)), with
+                # phi of an ended episode's last state 0, so it telescopes over every episode.
+                phi_next = env.potential()
+                reward = reward + cfg.shaping * (cfg.gamma * (1.0 - done) * phi_next - phi)
+                phi = phi_next
             buf["reward"][t] = reward * cfg.reward_scale
-            buf["done"][t] = (term | trunc).astype(np.float32)
+            buf["done"][t] = done
             if cur is not None:
                 buf["next_camera"][t - 1], buf["next_vector"][t - 1] = camera, vector
                 buf["next_active"][t - 1] = active

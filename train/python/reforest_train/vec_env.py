@@ -45,6 +45,7 @@ class VecEnv:
         self.reward = np.zeros(n, np.float32)
         self.terminated = np.zeros(n, np.uint8)
         self.truncated = np.zeros(n, np.uint8)
+        self._potential = np.zeros(n, np.float32)
 
     def reset(self):
         """Starts every world's next episode; returns (camera, vector) copies."""
@@ -65,6 +66,14 @@ class VecEnv:
         self.active = self._active.astype(bool)
         return (self.camera.copy(), self.vector.copy(), self.reward.copy(),
                 self.terminated.astype(bool), self.truncated.astype(bool))
+
+    def potential(self):
+        """The planting potential [N] of the states the last ``reset`` or ``step`` returned:
+        1 for a drone holding its seed next to a tree, falling linearly to 0 at 200 m, 0
+        without a seed (``reforest_sim::world::reward::planting_potential``). For
+        potential-based shaping; the env's reward never includes it."""
+        self._env.potential(self._potential)
+        return self._potential.copy()
 
     def scripted_actions(self):
         """The scripted baseline's (continuous [N,3], discrete [N,2]) for the current observations."""

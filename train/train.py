@@ -93,8 +93,8 @@ def main():
                     help="fraction of the run at which the curriculum reaches the paper's world")
     ap.add_argument("--shaping", type=float, default=0.0, metavar="K",
                     help="potential-based shaping K (gamma phi(s') - phi(s)) with the planting "
-                         "potential phi (1 for a seed next to a tree, 0 at 200 m or without a "
-                         "seed): leaves the best policy unchanged (Ng et al. 1999); 0 = off")
+                         "potential phi (1 next to a tree, falling to 0 at 200 m): leaves the "
+                         "best policy unchanged (Ng et al. 1999); 0 = off")
     ap.add_argument("--checkpoint-every", type=int, default=0, metavar="STEPS",
                     help="also export the policy every this many agent-steps, as "
                          "OUT-STEM.STEPS.onnx beside OUT, and the state to go on from, as "

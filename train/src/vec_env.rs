@@ -819,7 +819,7 @@ mod tests {
     /// The training env pays for planting: the scripted baseline, reading the observations
     /// this env returns, earns drop rewards (so a policy can learn them).
     #[test]
-    fn the_planting_potential_follows_the_seed_toward_the_forest() {
+    fn the_planting_potential_rises_toward_the_forest() {
         use reforest_sim::world::reward::planting_potential;
         let cfg = VecEnvConfig {
             seeds: vec![111],
@@ -832,29 +832,27 @@ mod tests {
         let n = env.num_agents();
         let mut b = Bufs::new(n);
         b.reset(&mut env);
-        // Every drone waits on the pad with its seed: the potential of the station's spot.
+        // Every drone waits on the pad: the potential of the station's spot.
         let world = env.slots[0].stacks.env().world().clone();
         let s = world.station.pos_enu_m;
-        let at_pad = planting_potential(true, world.trees.nearest_distance_m(s.x, s.y)) as f32;
+        let at_pad = planting_potential(world.trees.nearest_distance_m(s.x, s.y)) as f32;
         assert!(at_pad > 0.0 && at_pad < 1.0, "potential on the pad {at_pad}");
         for &phi in &b.potential {
             assert!((phi - at_pad).abs() < 0.05, "{phi} on the pad, expected {at_pad}");
         }
         let (mut cont, mut disc) = (vec![0.0f32; 3 * n], vec![0i64; 2 * n]);
-        let (mut best, mut without_seed) = (0.0f32, 0);
+        let mut best = 0.0f32;
         for _ in 0..3000 {
             b.scripted_actions(&mut cont, &mut disc);
             b.step(&mut env, &cont, &disc);
             for (i, d) in env.slots[0].stacks.env().drones().iter().enumerate() {
-                if !d.has_seed {
-                    assert_eq!(b.potential[i], 0.0, "drone {i} has no seed");
-                    without_seed += 1;
-                }
+                let p = d.flight.pos_enu_m;
+                let want = planting_potential(world.trees.nearest_distance_m(p.x, p.y)) as f32;
+                assert_eq!(b.potential[i], want, "drone {i}");
                 best = best.max(b.potential[i]);
             }
         }
-        assert!(without_seed > 0, "the pilot never dropped");
-        assert!(best > at_pad + 0.3, "the pilot's seed never neared the forest: {best}");
+        assert!(best > at_pad + 0.3, "the pilot never neared the forest: {best}");
     }
 
     #[test]

@@ -649,12 +649,11 @@ impl Env {
             return 0.0;
         }
         let p = d.flight.pos_enu_m;
-        let tree_m = if d.has_seed {
-            self.world.trees.nearest_within_m(p.x, p.y, reward::PLANTING_POTENTIAL_REACH_M)
-        } else {
-            f64::INFINITY
-        };
-        reward::planting_potential(d.has_seed, tree_m)
+        reward::planting_potential(self.world.trees.nearest_within_m(
+            p.x,
+            p.y,
+            reward::PLANTING_POTENTIAL_REACH_M,
+        ))
     }
 
     /// Drone `i`'s state, writable: for tools and tests that stage a scenario (put a drone

@@ -48,15 +48,18 @@ pub fn reforestation_value(tree_distance_m: f64) -> f64 {
 pub const PLANTING_POTENTIAL_REACH_M: f64 = 200.0;
 
 /// The planting potential `phi(s)` for training's potential-based shaping (Ng, Harada and
-/// Russell, 1999): a drone holding its seed `tree_distance_m` from the nearest tree is worth
-/// `1 - (d - 2.5) / (200 - 2.5)`, clamped to 0..1; a drone without a seed is worth 0. A
-/// trainer adds `k * (gamma * phi(s') - phi(s))` to a step's reward (and `phi` of a
-/// terminal state is 0), which leaves the optimal policy of the paper's reward unchanged:
-/// over any trajectory the shaping telescopes to `-k * phi(s0)`. Flying a seed toward the
-/// forest earns it; releasing the seed gives it back, so a drop pays only what the paper
-/// pays it above the potential it spends. Evaluation never sees it.
-pub fn planting_potential(has_seed: bool, tree_distance_m: f64) -> f64 {
-    if !has_seed || tree_distance_m.is_nan() {
+/// Russell, 1999): a drone `tree_distance_m` from the nearest tree is worth
+/// `1 - (d - 2.5) / (200 - 2.5)`, clamped to 0..1. A trainer adds
+/// `k * (gamma * phi(s') - phi(s))` to a step's reward (`phi` of a terminal state is 0), which
+/// leaves the optimal policy of the paper's reward unchanged: over any episode the shaping
+/// telescopes to `-k * phi(s0)`. Flying toward the forest earns it and flying home gives it
+/// back. It does not depend on the seed, so releasing one costs nothing: a drop is judged by
+/// what the paper pays for it alone. (A potential held only while carrying a seed was tried
+/// first: it charged every drop the potential it gave up, and a policy from scratch, whose
+/// first drops are near the pad where they pay nothing, learned never to drop.) Evaluation
+/// never sees it.
+pub fn planting_potential(tree_distance_m: f64) -> f64 {
+    if tree_distance_m.is_nan() {
         return 0.0;
     }
     let reach = PLANTING_POTENTIAL_REACH_M - VALUE_NEAR_M;
@@ -187,26 +190,24 @@ mod tests {
 
     #[test]
     fn planting_potential_table() {
-        // (holding a seed, tree distance m, phi)
+        // (tree distance m, phi)
         let table = [
-            (true, 0.0, 1.0),
-            (true, 2.5, 1.0),
-            (true, 100.0, 1.0 - 97.5 / 197.5),
-            (true, 200.0, 0.0),
-            (true, 500.0, 0.0),
-            (true, f64::INFINITY, 0.0),
-            (true, f64::NAN, 0.0),
-            (false, 2.5, 0.0),
-            (false, 100.0, 0.0),
+            (0.0, 1.0),
+            (2.5, 1.0),
+            (100.0, 1.0 - 97.5 / 197.5),
+            (200.0, 0.0),
+            (500.0, 0.0),
+            (f64::INFINITY, 0.0),
+            (f64::NAN, 0.0),
         ];
-        for (seed, d, want) in table {
-            let got = planting_potential(seed, d);
-            assert!((got - want).abs() < 1e-12, "phi({seed}, {d}) = {got}, want {want}");
+        for (d, want) in table {
+            let got = planting_potential(d);
+            assert!((got - want).abs() < 1e-12, "phi({d}) = {got}, want {want}");
         }
         // Closer is never worth less: the potential points at the forest.
         let mut last = 0.0;
         for d in (0..=250).rev() {
-            let phi = planting_potential(true, f64::from(d));
+            let phi = planting_potential(f64::from(d));
             assert!(phi >= last, "phi falls toward the forest at {d} m");
             last = phi;
         }

@@ -37,6 +37,21 @@ RARE_DROP_LOGIT = -5.0
 RARE_SAVE_LOGIT = -3.0
 
 
+# Initial mean of the forward action, before ML-Agents' clip(u, -3, 3) / 3: 1.5 flies at half
+# speed (5 m/s) from the first update. Gaussian actions of mean 0 are white noise at 10
+# decisions a second, so a drone from scratch jitters in place near the pad, where no drop pays
+# (no planting within 25 m of the station), until the battery RTL: it never carries a seed to
+# the forest to find out what a drop is worth. Flying forward with random turns reaches the
+# forest edge within a minute. Like the rare-action logits, a prior on the policy, not a
+# change to the reward; PPO moves it where it pays.
+FORWARD_PRIOR = 1.5
+
+
+def _forward_prior(layer):
+    layer["b"] = jnp.array([FORWARD_PRIOR, 0.0, 0.0], jnp.float32)
+    return layer
+
+
 def _rare_actions(layer):
     layer["b"] = jnp.array([0.0, RARE_DROP_LOGIT, 0.0, RARE_SAVE_LOGIT], jnp.float32)
     return layer
@@ -73,7 +88,7 @@ def init(key, hidden=128, camera_pool=2, pixel_ramps=True):
         "cam": _dense(ks[0], per_pixel * CAMERA_PIXELS // camera_pool ** 2, 64, jnp.sqrt(2.0)),
         "h1": _dense(ks[1], 64 + VECTOR_LEN, hidden, jnp.sqrt(2.0)),
         "h2": _dense(ks[2], hidden, hidden, jnp.sqrt(2.0)),
-        "mu": _dense(ks[3], hidden, 3, 0.01),
+        "mu": _forward_prior(_dense(ks[3], hidden, 3, 0.01)),
         "logits": _rare_actions(_dense(ks[4], hidden, 4, 0.01)),
         "value": _dense(ks[5], hidden, 1, 1.0),
         "log_std": jnp.zeros((3,), jnp.float32),  # std 1, as ML-Agents initialises it

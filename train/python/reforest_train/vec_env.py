@@ -69,8 +69,8 @@ class VecEnv:
 
     def potential(self):
         """The planting potential [N] of the states the last ``reset`` or ``step`` returned:
-        1 for a drone holding its seed next to a tree, falling linearly to 0 at 200 m, 0
-        without a seed (``reforest_sim::world::reward::planting_potential``). For
+        1 for a drone next to a tree, falling linearly to 0 at 200 m
+        (``reforest_sim::world::reward::planting_potential``). For
         potential-based shaping; the env's reward never includes it."""
         self._env.potential(self._potential)
         return self._potential.copy()

@@ -1,4 +1,7 @@
-//! The observation `paper-v1`: one function from what the agent actually receives.
+//! The observation layouts `paper-v1` and `paper-v2`: one function from what the agent
+//! actually receives.
+//!
+//! `paper-v1` (the paper's, and ML-Agents exports'):
 //!
 //! | index | feature | source | normalisation |
 //! |---|---|---|---|
@@ -14,14 +17,107 @@
 //! values. The camera is the 16 x 16 frame as received, `byte / 255`, row 0 = image top.
 //! Training, evaluation and SITL all call [`ObservationBuilder::build`] on a
 //! [`Telemetry`] snapshot, so a policy sees the same bits wherever it runs.
+//!
+//! `paper-v2` (our own models; [`v2`]): the mean of the inbox hides who sent what, so each
+//! of up to [`v2::MESSAGES`] neighbour memories is kept apart, relative to the drone in its
+//! body frame: per frame the first 12 features of `paper-v1` (everything but the inbox
+//! mean), then per message slot `[present, forward, right, up]` (0 or 1, then the memory
+//! location minus the drone's position, / 600 m; zeros when the slot is empty), the messages
+//! nearest first. Two frames stacked oldest first: 48 values. A policy's layout is read from
+//! its vector input's width ([`Layout::of_vector_len`]).
 
 use reforest_bridge::Telemetry;
 use reforest_bridge::geo::ned_to_enu;
 use reforest_bridge::image::{IMAGE_BYTES, dequantize};
 use thiserror::Error;
 
-/// Name of this layout, as model cards and `reforest model inspect` print it.
+/// Name of the default layout, as model cards and `reforest model inspect` print it.
 pub const LAYOUT: &str = "paper-v1";
+
+/// The observation layouts a policy can read, told apart by its vector input's width.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub enum Layout {
+    /// The paper's: 15 features a frame, the inbox as one mean location.
+    #[default]
+    PaperV1,
+    /// Each neighbour message kept apart, in the body frame: 24 features a frame.
+    PaperV2,
+}
+
+impl Layout {
+    /// Every layout.
+    pub const ALL: [Layout; 2] = [Layout::PaperV1, Layout::PaperV2];
+
+    /// Its name, as model cards and `reforest model inspect` print it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Layout::PaperV1 => LAYOUT,
+            Layout::PaperV2 => v2::LAYOUT,
+        }
+    }
+
+    /// The layout called `name`.
+    pub fn parse(name: &str) -> Option<Layout> {
+        Layout::ALL.into_iter().find(|l| l.name() == name)
+    }
+
+    /// Length of its vector observation.
+    pub fn vector_len(self) -> usize {
+        match self {
+            Layout::PaperV1 => VECTOR_LEN,
+            Layout::PaperV2 => v2::VECTOR_LEN,
+        }
+    }
+
+    /// The layout whose vector is `len` long.
+    pub fn of_vector_len(len: usize) -> Option<Layout> {
+        Layout::ALL.into_iter().find(|l| l.vector_len() == len)
+    }
+}
+
+impl std::fmt::Display for Layout {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// The `paper-v2` layout's sizes and indices.
+pub mod v2 {
+    use super::STACK;
+
+    /// Its name.
+    pub const LAYOUT: &str = "paper-v2";
+    /// A frame's own features: `paper-v1`'s frame up to and including the battery
+    /// (indices as [`super::feature`]).
+    pub const OWN_FEATURES: usize = super::feature::BATTERY + 1;
+    /// Neighbour message slots a frame: the radio's neighbours.
+    pub const MESSAGES: usize = reforest_bridge::medium::NEIGHBOURS;
+    /// Features of one message slot.
+    pub const MESSAGE_FEATURES: usize = 4;
+    /// Features of one frame.
+    pub const FRAME_FEATURES: usize = OWN_FEATURES + MESSAGES * MESSAGE_FEATURES;
+    /// Length of the vector observation.
+    pub const VECTOR_LEN: usize = FRAME_FEATURES * STACK;
+    /// Where the current frame starts.
+    pub const CURRENT_FRAME: usize = VECTOR_LEN - FRAME_FEATURES;
+    /// Where message slot `j` starts within a frame.
+    pub const fn message(j: usize) -> usize {
+        OWN_FEATURES + j * MESSAGE_FEATURES
+    }
+    /// Within a message slot: 1 when a message is there, else 0 (and the slot is zeros).
+    pub const PRESENT: usize = 0;
+    /// Within a message slot: the memory location ahead of the drone, / 600 m.
+    pub const FORWARD: usize = 1;
+    /// Within a message slot: to the drone's right, / 600 m.
+    pub const RIGHT: usize = 2;
+    /// Within a message slot: above the drone, / 600 m.
+    pub const UP: usize = 3;
+    /// Names of a message slot's features, in order.
+    pub const MESSAGE_NAMES: [&str; MESSAGE_FEATURES] = ["present", "forward", "right", "up"];
+}
+
+/// A frame's `paper-v2` message block: every slot's `[present, forward, right, up]`.
+pub type Messages = [f32; v2::MESSAGES * v2::MESSAGE_FEATURES];
 /// Features of one frame.
 pub const FRAME_FEATURES: usize = 15;
 /// Stacked frames.
@@ -104,13 +200,16 @@ pub mod feature {
     ];
 }
 
-/// One observation: the stacked vector and the camera.
+/// One observation: the stacked vector and the camera, and the message blocks `paper-v2`
+/// reads in place of the inbox mean.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Observation {
-    /// `obs_1`: two stacked frames of 15 features, oldest first.
+    /// `obs_1` of `paper-v1`: two stacked frames of 15 features, oldest first.
     pub vector: [f32; VECTOR_LEN],
     /// `obs_0`: the camera, row-major, 0..1.
     pub camera: [f32; IMAGE_BYTES],
+    /// The two frames' `paper-v2` message blocks, oldest first (zeros after a reset).
+    pub messages: [Messages; STACK],
 }
 
 impl Default for Observation {
@@ -119,7 +218,70 @@ impl Default for Observation {
         Observation {
             vector: [0.0; VECTOR_LEN],
             camera: [0.0; IMAGE_BYTES],
+            messages: [[0.0; v2::MESSAGES * v2::MESSAGE_FEATURES]; STACK],
         }
+    }
+}
+
+impl Observation {
+    /// The vector observation in `layout`, appended to `out` (`layout.vector_len()` values).
+    pub fn extend_vector(&self, layout: Layout, out: &mut Vec<f32>) {
+        let start = out.len();
+        out.resize(start + layout.vector_len(), 0.0);
+        self.write_vector(layout, &mut out[start..]);
+    }
+
+    /// The vector observation in `layout`, written to `out`.
+    ///
+    /// # Panics
+    /// If `out` is not `layout.vector_len()` long.
+    pub fn write_vector(&self, layout: Layout, out: &mut [f32]) {
+        assert_eq!(out.len(), layout.vector_len(), "a {layout} vector");
+        match layout {
+            Layout::PaperV1 => out.copy_from_slice(&self.vector),
+            Layout::PaperV2 => {
+                let frames = self.vector.chunks_exact(FRAME_FEATURES).zip(&self.messages);
+                for (dst, (frame, messages)) in out.chunks_exact_mut(v2::FRAME_FEATURES).zip(frames)
+                {
+                    dst[..v2::OWN_FEATURES].copy_from_slice(&frame[..v2::OWN_FEATURES]);
+                    dst[v2::OWN_FEATURES..].copy_from_slice(messages);
+                }
+            }
+        }
+    }
+
+    /// The observation a `layout` vector describes, as far as it can: a `paper-v2` vector
+    /// gives every `paper-v1` feature but the inbox mean (zeros), and the message blocks.
+    /// For the scripted pilot, which reads neither.
+    ///
+    /// # Panics
+    /// If `vector` is not `layout.vector_len()` long or `camera` not 256.
+    pub fn from_vector(layout: Layout, vector: &[f32], camera: &[f32]) -> Observation {
+        assert_eq!(vector.len(), layout.vector_len(), "a {layout} vector");
+        let mut o = Observation::default();
+        o.camera.copy_from_slice(camera);
+        match layout {
+            Layout::PaperV1 => o.vector.copy_from_slice(vector),
+            Layout::PaperV2 => {
+                let frames = o
+                    .vector
+                    .chunks_exact_mut(FRAME_FEATURES)
+                    .zip(&mut o.messages);
+                for (src, (frame, messages)) in vector.chunks_exact(v2::FRAME_FEATURES).zip(frames)
+                {
+                    frame[..v2::OWN_FEATURES].copy_from_slice(&src[..v2::OWN_FEATURES]);
+                    messages.copy_from_slice(&src[v2::OWN_FEATURES..]);
+                }
+            }
+        }
+        o
+    }
+
+    /// The vector observation in `layout`, as a new vector.
+    pub fn vector_in(&self, layout: Layout) -> Vec<f32> {
+        let mut v = Vec::with_capacity(layout.vector_len());
+        self.extend_vector(layout, &mut v);
+        v
     }
 }
 
@@ -190,10 +352,44 @@ pub fn frame_features(
     Ok(f)
 }
 
+/// The current frame's `paper-v2` message block from a telemetry snapshot and the inbox
+/// locations (ENU, m): each location relative to the drone, in its body frame (forward,
+/// right, up), / 600 m, with a presence flag, nearest first (ties in inbox order); at most
+/// [`v2::MESSAGES`], the rest zeros.
+pub fn message_features(t: &Telemetry, inbox_enu_m: &[[f32; 3]]) -> Result<Messages, NotReady> {
+    let ned = t.pos_ned_m.ok_or(NotReady::Position)?;
+    let yaw = t.yaw_rad.ok_or(NotReady::Heading)?;
+    let pos = ned_to_enu([f64::from(ned[0]), f64::from(ned[1]), f64::from(ned[2])]);
+    let mut rel: Vec<[f64; 3]> = inbox_enu_m
+        .iter()
+        .map(|m| {
+            let d = [
+                f64::from(m[0]) - pos[0],
+                f64::from(m[1]) - pos[1],
+                f64::from(m[2]) - pos[2],
+            ];
+            let (forward, right) = reforest_bridge::geo::enu_to_body(f64::from(yaw), d[0], d[1]);
+            [forward, right, d[2]]
+        })
+        .filter(|r| r.iter().all(|v| v.is_finite()))
+        .collect();
+    let norm2 = |r: &[f64; 3]| r[0] * r[0] + r[1] * r[1] + r[2] * r[2];
+    rel.sort_by(|a, b| norm2(a).total_cmp(&norm2(b)));
+    let mut out = [0.0f32; v2::MESSAGES * v2::MESSAGE_FEATURES];
+    let p = f64::from(POSITION_SCALE_M);
+    for (slot, r) in out.chunks_exact_mut(v2::MESSAGE_FEATURES).zip(&rel) {
+        slot[v2::PRESENT] = 1.0;
+        slot[v2::FORWARD] = (r[0] / p) as f32;
+        slot[v2::RIGHT] = (r[1] / p) as f32;
+        slot[v2::UP] = (r[2] / p) as f32;
+    }
+    Ok(out)
+}
+
 /// Builds stacked observations, remembering the previous frame.
 #[derive(Debug, Clone, Default)]
 pub struct ObservationBuilder {
-    previous: Option<[f32; FRAME_FEATURES]>,
+    previous: Option<([f32; FRAME_FEATURES], Messages)>,
 }
 
 impl ObservationBuilder {
@@ -216,17 +412,19 @@ impl ObservationBuilder {
     ) -> Result<Observation, NotReady> {
         let image = t.image.ok_or(NotReady::Camera)?;
         let now = frame_features(t, inbox_enu_m, seed_fallback)?;
-        let mut vector = [0.0f32; VECTOR_LEN];
-        if let Some(prev) = self.previous {
-            vector[..FRAME_FEATURES].copy_from_slice(&prev);
+        let heard = message_features(t, inbox_enu_m)?;
+        let mut o = Observation::default();
+        if let Some((prev, prev_heard)) = self.previous {
+            o.vector[..FRAME_FEATURES].copy_from_slice(&prev);
+            o.messages[0] = prev_heard;
         }
-        vector[CURRENT_FRAME..].copy_from_slice(&now);
-        self.previous = Some(now);
-        let mut camera = [0.0f32; IMAGE_BYTES];
-        for (c, b) in camera.iter_mut().zip(image.iter()) {
+        o.vector[CURRENT_FRAME..].copy_from_slice(&now);
+        o.messages[STACK - 1] = heard;
+        self.previous = Some((now, heard));
+        for (c, b) in o.camera.iter_mut().zip(image.iter()) {
             *c = dequantize(*b);
         }
-        Ok(Observation { vector, camera })
+        Ok(o)
     }
 }
 
@@ -327,6 +525,95 @@ mod tests {
         assert_eq!(f[feature::AGL], 0.25);
         assert_eq!((f[feature::HAS_SEED], f[feature::BATTERY]), (1.0, 0.75));
         assert_eq!(f[feature::HEADING_EAST], 1.0, "facing east");
+    }
+
+    #[test]
+    fn messages_are_kept_apart_in_the_body_frame_nearest_first() {
+        // The drone at east -60, north 120, up 30, facing east; memories at (60, 0, 30)
+        // (120 m ahead, 120 m to the right: south) and (0, 120, 30) (60 m ahead).
+        let m = message_features(&telemetry(), &[[60.0, 0.0, 30.0], [0.0, 120.0, 30.0]])
+            .expect("ready");
+        let want = [
+            1.0, 0.1, 0.0, 0.0, // the nearer first: 60 m ahead
+            1.0, 0.2, 0.2, 0.0, // then 120 ahead, 120 right
+            0.0, 0.0, 0.0, 0.0, // an empty slot
+        ];
+        for (i, (a, b)) in m.iter().zip(want.iter()).enumerate() {
+            assert!((a - b).abs() < 1e-6, "message feature {i}: {a} vs {b}");
+        }
+        // More memories than slots: the nearest three.
+        let four = [
+            [0.0, 300.0, 30.0],
+            [0.0, 120.0, 30.0],
+            [-60.0, 121.0, 30.0],
+            [60.0, 0.0, 30.0],
+        ];
+        let m = message_features(&telemetry(), &four).expect("ready");
+        let present: Vec<f32> = m
+            .chunks(v2::MESSAGE_FEATURES)
+            .map(|s| s[v2::PRESENT])
+            .collect();
+        assert_eq!(present, [1.0, 1.0, 1.0]);
+        assert!(
+            (m[v2::FORWARD] - 0.0).abs() < 1e-6 && (m[v2::RIGHT] + 1.0 / 600.0).abs() < 1e-6,
+            "1 m to the left (north) of the drone first: {:?}",
+            &m[..4]
+        );
+        assert!(
+            m.chunks(4).all(|s| (s[v2::FORWARD] - 0.5).abs() > 1e-3),
+            "the farthest left out"
+        );
+        // An empty inbox, or a non-finite memory: nothing present.
+        assert_eq!(
+            message_features(&telemetry(), &[]).expect("ready"),
+            [0.0; 12]
+        );
+        assert_eq!(
+            message_features(&telemetry(), &[[f32::NAN, 0.0, 0.0]]).expect("ready"),
+            [0.0; 12]
+        );
+    }
+
+    #[test]
+    fn paper_v2_stacks_own_features_and_messages_oldest_first() {
+        assert_eq!(
+            (v2::OWN_FEATURES, v2::FRAME_FEATURES, v2::VECTOR_LEN),
+            (12, 24, 48)
+        );
+        for layout in Layout::ALL {
+            assert_eq!(Layout::of_vector_len(layout.vector_len()), Some(layout));
+            assert_eq!(Layout::parse(layout.name()), Some(layout));
+        }
+        assert_eq!(Layout::of_vector_len(31), None);
+        let mut b = ObservationBuilder::new();
+        let t = telemetry();
+        let o1 = b.build(&t, &[[0.0, 120.0, 30.0]], false).expect("ready");
+        let o2 = b.build(&t, &[], false).expect("ready");
+        for (o, heard_before, heard_now) in [(&o1, false, true), (&o2, true, false)] {
+            let v = o.vector_in(Layout::PaperV2);
+            assert_eq!(v.len(), 48);
+            let (old, now) = v.split_at(v2::FRAME_FEATURES);
+            assert_eq!(
+                &now[..v2::OWN_FEATURES],
+                &o.vector[CURRENT_FRAME..CURRENT_FRAME + 12]
+            );
+            assert_eq!(&old[..v2::OWN_FEATURES], &o.vector[..12]);
+            assert_eq!(
+                old[v2::message(0) + v2::PRESENT],
+                f32::from(u8::from(heard_before))
+            );
+            assert_eq!(
+                now[v2::message(0) + v2::PRESENT],
+                f32::from(u8::from(heard_now))
+            );
+            assert_eq!(o.vector_in(Layout::PaperV1), o.vector.to_vec());
+            let back = Observation::from_vector(Layout::PaperV2, &v, &o.camera);
+            assert_eq!(back.vector_in(Layout::PaperV2), v, "round trip");
+            assert_eq!(&back.vector[..12], &o.vector[..12]);
+        }
+        assert!(
+            (o1.vector_in(Layout::PaperV2)[24 + v2::message(0) + v2::FORWARD] - 0.1).abs() < 1e-6
+        );
     }
 
     #[test]

@@ -30,7 +30,7 @@ use rand::{RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::mlagents as ml;
-use crate::observation::{Observation, VECTOR_LEN};
+use crate::observation::{Layout, Observation, VECTOR_LEN};
 use crate::onnx_rewrite::{self as rewrite, Draws, Noise};
 use crate::policy::{Policy, PolicyAction, PolicyError};
 use reforest_bridge::image::IMAGE_PX;
@@ -165,6 +165,8 @@ pub struct Interface {
     pub camera: Port,
     /// Vector input (rank 2).
     pub vector: Port,
+    /// The observation layout the vector input's width asks for.
+    pub layout: Layout,
     /// `action_masks`, if the model takes them.
     pub action_masks: Option<Port>,
     /// `recurrent_in`, if the model has memory.
@@ -201,7 +203,7 @@ impl fmt::Display for Interface {
         };
         writeln!(f, "inputs:")?;
         port(f, "camera", &self.camera, "f32")?;
-        port(f, "vector observation", &self.vector, "f32")?;
+        port(f, "vector observation", &self.vector, self.layout.name())?;
         if let Some(p) = &self.action_masks {
             port(f, "action masks", p, "f32")?;
         }
@@ -424,7 +426,7 @@ impl OnnxPolicy {
         self.vector_buf.clear();
         for o in obs {
             self.camera_buf.extend_from_slice(&o.camera);
-            self.vector_buf.extend_from_slice(&o.vector);
+            o.extend_vector(self.interface.layout, &mut self.vector_buf);
         }
         let backend_err = |e: ort::Error| PolicyError::Backend(e.to_string());
         let px = IMAGE_PX;
@@ -437,9 +439,12 @@ impl OnnxPolicy {
             ),
             (
                 Cow::from(self.interface.vector.name.as_str()),
-                TensorRef::from_array_view(([b, VECTOR_LEN], &self.vector_buf[..]))
-                    .map_err(backend_err)?
-                    .into(),
+                TensorRef::from_array_view((
+                    [b, self.interface.layout.vector_len()],
+                    &self.vector_buf[..],
+                ))
+                .map_err(backend_err)?
+                .into(),
             ),
         ];
         if let Some(port) = &self.interface.action_masks {
@@ -1008,6 +1013,7 @@ fn find_interface(session: &Session) -> Result<Interface, String> {
     }
     let mut camera = None;
     let mut vector = None;
+    let mut layout = Layout::PaperV1;
     let mut action_masks = None;
     let mut recurrent_in = None;
     for input in session.inputs() {
@@ -1038,7 +1044,7 @@ fn find_interface(session: &Session) -> Result<Interface, String> {
             (_, 4) => {
                 if camera.is_some() {
                     return Err(format!(
-                        "has two rank-4 (camera) inputs; `paper-v1` has one, [B,1,{IMAGE_PX},{IMAGE_PX}]"
+                        "has two rank-4 (camera) inputs; a policy has one, [B,1,{IMAGE_PX},{IMAGE_PX}]"
                     ));
                 }
                 expect_shape(name, &shape, &[-1, 1, IMAGE_PX as i64, IMAGE_PX as i64])?;
@@ -1047,10 +1053,25 @@ fn find_interface(session: &Session) -> Result<Interface, String> {
             (_, 2) => {
                 if vector.is_some() {
                     return Err(format!(
-                        "has two rank-2 (vector) inputs; `paper-v1` has one, [B,{VECTOR_LEN}]"
+                        "has two rank-2 (vector) inputs; a policy has one, [B,{VECTOR_LEN}] (`paper-v1`) or [B,{}] (`paper-v2`)",
+                        Layout::PaperV2.vector_len()
                     ));
                 }
-                expect_shape(name, &shape, &[-1, VECTOR_LEN as i64])?;
+                let width = usize::try_from(shape.get(1).copied().unwrap_or(-1)).ok();
+                match width.and_then(Layout::of_vector_len) {
+                    Some(l) => {
+                        expect_shape(name, &shape, &[-1, l.vector_len() as i64])?;
+                        layout = l;
+                    }
+                    None => {
+                        expect_shape(name, &shape, &[-1, VECTOR_LEN as i64]).map_err(|e| {
+                            format!(
+                                "{e} (`paper-v1`) or [B,{}] (`paper-v2`)",
+                                Layout::PaperV2.vector_len()
+                            )
+                        })?;
+                    }
+                }
                 vector = Some(port);
             }
             (_, rank) => {
@@ -1152,6 +1173,7 @@ fn find_interface(session: &Session) -> Result<Interface, String> {
     Ok(Interface {
         camera,
         vector,
+        layout,
         action_masks,
         recurrent_in,
         det_continuous,
@@ -1213,7 +1235,10 @@ mod tests {
         assert!(expect_shape("x", &[-1, 30], &[-1, 30]).is_ok());
         assert!(expect_shape("x", &[1, 30], &[-1, 30]).is_ok());
         let err = expect_shape("obs_1", &[-1, 31], &[-1, 30]).expect_err("31 is not 30");
-        assert_eq!(err, "`obs_1` has shape [B,31], expected [B,30]");
+        assert_eq!(
+            err,
+            "`obs_1` has shape [B,31], expected [B,30] (`paper-v1`) or [B,48] (`paper-v2`)"
+        );
     }
 
     #[test]

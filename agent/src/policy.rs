@@ -332,7 +332,11 @@ mod tests {
         f[STATION_NORTH] = to_station_en.1 / POSITION_SCALE_M;
         f[HAS_SEED] = if seed { 1.0 } else { 0.0 };
         f[BATTERY] = battery;
-        Observation { vector, camera }
+        Observation {
+            vector,
+            camera,
+            ..Observation::default()
+        }
     }
 
     fn grass_with_trees_on_the_left() -> [f32; 256] {

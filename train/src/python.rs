@@ -8,7 +8,7 @@ use pyo3::prelude::*;
 
 use crate::vec_env::{Buffers, VecEnv, VecEnvConfig};
 use reforest_agent::mlagents::{CONTINUOUS_ACTIONS, DISCRETE_BRANCHES};
-use reforest_agent::observation::VECTOR_LEN;
+use reforest_agent::observation::{Layout, VECTOR_LEN};
 use reforest_bridge::image::IMAGE_BYTES;
 
 fn value_error(e: impl std::fmt::Display) -> PyErr {
@@ -77,7 +77,8 @@ impl PyVecEnv {
 #[pymethods]
 impl PyVecEnv {
     #[new]
-    #[pyo3(signature = (seeds, worlds=1, drones=10, difficulty=5, communication=true, episode_steps=5000, respawn=true))]
+    #[pyo3(signature = (seeds, worlds=1, drones=10, difficulty=5, communication=true, episode_steps=5000, respawn=true, layout="paper-v1"))]
+    #[allow(clippy::too_many_arguments)]
     fn new(
         seeds: Vec<u64>,
         worlds: usize,
@@ -86,7 +87,12 @@ impl PyVecEnv {
         communication: bool,
         episode_steps: u64,
         respawn: bool,
+        layout: &str,
     ) -> PyResult<Self> {
+        let layout = Layout::parse(layout).ok_or_else(|| {
+            let known: Vec<&str> = Layout::ALL.iter().map(|l| l.name()).collect();
+            value_error(format!("layout {layout:?}: expected one of {known:?}"))
+        })?;
         let inner = VecEnv::new(VecEnvConfig {
             seeds,
             worlds,
@@ -95,6 +101,7 @@ impl PyVecEnv {
             communication,
             episode_steps,
             respawn,
+            layout,
             ..VecEnvConfig::default()
         })
         .map_err(value_error)?;
@@ -103,7 +110,7 @@ impl PyVecEnv {
             inner,
             continuous: vec![0.0; n * CONTINUOUS_ACTIONS],
             discrete: vec![0; n * DISCRETE_BRANCHES.len()],
-            out: Buffers::new(n),
+            out: Buffers::with_layout(n, layout),
         })
     }
 
@@ -248,6 +255,17 @@ fn add_layout(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("CAMERA_PIXELS", IMAGE_BYTES)?;
     m.add("HEIGHT_SCALE_M", HEIGHT_SCALE_M)?;
     m.add("POSITION_SCALE_M", POSITION_SCALE_M)?;
+    // paper-v2: per frame the first V2_OWN_FEATURES of paper-v1's frame, then V2_MESSAGES
+    // slots of V2_MESSAGE_FEATURES (named V2_MESSAGE_NAMES).
+    use reforest_agent::observation::v2;
+    m.add("V2_LAYOUT", v2::LAYOUT)?;
+    m.add("V2_OWN_FEATURES", v2::OWN_FEATURES)?;
+    m.add("V2_MESSAGES", v2::MESSAGES)?;
+    m.add("V2_MESSAGE_FEATURES", v2::MESSAGE_FEATURES)?;
+    m.add("V2_MESSAGE_NAMES", v2::MESSAGE_NAMES.to_vec())?;
+    m.add("V2_FRAME_FEATURES", v2::FRAME_FEATURES)?;
+    m.add("V2_VECTOR_LEN", v2::VECTOR_LEN)?;
+    m.add("V2_CURRENT_FRAME", v2::CURRENT_FRAME)?;
     Ok(())
 }
 

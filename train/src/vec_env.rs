@@ -26,7 +26,7 @@
 use std::sync::Arc;
 use std::thread::JoinHandle;
 
-use reforest_agent::observation::{Observation, VECTOR_LEN};
+use reforest_agent::observation::{Layout, Observation};
 use reforest_agent::policy::{Policy, PolicyAction, ScriptedPolicy};
 use reforest_bridge::image::IMAGE_BYTES;
 use reforest_sim::ConfigError;
@@ -58,6 +58,8 @@ pub struct VecEnvConfig {
     /// which its agent brings up and takes off again (as a spare drone would be). Off, it
     /// stays down until the episode ends, as in SITL, and its agent sits the episode out.
     pub respawn: bool,
+    /// The observation layout of the vectors returned.
+    pub layout: Layout,
 }
 
 impl Default for VecEnvConfig {
@@ -71,6 +73,7 @@ impl Default for VecEnvConfig {
             episode_steps: 5000,
             station_clearance_m: reforest_sim::world::STATION_TREE_CLEARANCE_M,
             respawn: true,
+            layout: Layout::PaperV1,
         }
     }
 }
@@ -107,14 +110,17 @@ pub struct VecEnv {
     threads: usize,
 }
 
-/// What the env returns, for every agent: `camera` agents x 256, `vector` agents x 30, and
-/// one value per agent (`active`: whether it decides on these observations).
+/// What the env returns, for every agent: `camera` agents x 256, `vector` agents x the
+/// layout's length (30 for `paper-v1`, 48 for `paper-v2`), and one value per agent
+/// (`active`: whether it decides on these observations).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Buffers {
     /// Camera frames, 0..1, row 0 forward.
     pub camera: Vec<f32>,
-    /// `paper-v1` vectors.
+    /// Vectors in `layout`.
     pub vector: Vec<f32>,
+    /// The layout of `vector`.
+    pub layout: Layout,
     /// Whether the agent decides on its observation (zeros when not).
     pub active: Vec<bool>,
     /// The step's reward.
@@ -129,11 +135,17 @@ pub struct Buffers {
 }
 
 impl Buffers {
-    /// Zeroed buffers for `agents` agents.
+    /// Zeroed buffers for `agents` agents, `paper-v1` vectors.
     pub fn new(agents: usize) -> Buffers {
+        Buffers::with_layout(agents, Layout::PaperV1)
+    }
+
+    /// Zeroed buffers for `agents` agents, vectors in `layout`.
+    pub fn with_layout(agents: usize, layout: Layout) -> Buffers {
         Buffers {
             camera: vec![0.0; agents * IMAGE_BYTES],
-            vector: vec![0.0; agents * VECTOR_LEN],
+            vector: vec![0.0; agents * layout.vector_len()],
+            layout,
             active: vec![false; agents],
             reward: vec![0.0; agents],
             terminated: vec![false; agents],
@@ -150,14 +162,14 @@ impl Buffers {
     pub fn scripted_actions(&self, continuous: &mut [f32], discrete: &mut [i64]) {
         let n = self.active.len();
         assert!(continuous.len() == 3 * n && discrete.len() == 2 * n);
+        let len = self.layout.vector_len();
         let obs: Vec<Observation> = (0..n)
             .map(|k| {
-                let mut o = Observation::default();
-                o.camera
-                    .copy_from_slice(&self.camera[k * IMAGE_BYTES..(k + 1) * IMAGE_BYTES]);
-                o.vector
-                    .copy_from_slice(&self.vector[k * VECTOR_LEN..(k + 1) * VECTOR_LEN]);
-                o
+                Observation::from_vector(
+                    self.layout,
+                    &self.vector[k * len..(k + 1) * len],
+                    &self.camera[k * IMAGE_BYTES..(k + 1) * IMAGE_BYTES],
+                )
             })
             .collect();
         let mut acts = Vec::with_capacity(n);
@@ -173,16 +185,20 @@ impl Buffers {
 
     /// Each world's share, `drones` agents each.
     fn per_world(&mut self, drones: usize) -> impl Iterator<Item = Out<'_>> {
+        let layout = self.layout;
         self.camera
             .chunks_mut(drones * IMAGE_BYTES)
-            .zip(self.vector.chunks_mut(drones * VECTOR_LEN))
+            .zip(self.vector.chunks_mut(drones * layout.vector_len()))
             .zip(self.active.chunks_mut(drones))
             .zip(self.reward.chunks_mut(drones))
             .zip(self.terminated.chunks_mut(drones))
             .zip(self.truncated.chunks_mut(drones))
             .zip(self.potential.chunks_mut(drones))
             .map(
-                |((((((camera, vector), active), reward), terminated), truncated), potential)| {
+                move |(
+                    (((((camera, vector), active), reward), terminated), truncated),
+                    potential,
+                )| {
                     Out {
                         camera,
                         vector,
@@ -191,6 +207,7 @@ impl Buffers {
                         terminated,
                         truncated,
                         potential,
+                        layout,
                     }
                 },
             )
@@ -207,6 +224,7 @@ struct Out<'a> {
     terminated: &'a mut [bool],
     truncated: &'a mut [bool],
     potential: &'a mut [f32],
+    layout: Layout,
 }
 
 impl Slot {
@@ -282,7 +300,7 @@ impl Slot {
             self.asked[i] = o.is_some();
             out.active[i] = o.is_some();
             out.potential[i] = self.stacks.env().planting_potential(i) as f32;
-            write_obs(&o.unwrap_or_default(), i, out.camera, out.vector);
+            write_obs(&o.unwrap_or_default(), i, out);
         }
     }
 
@@ -445,9 +463,9 @@ impl VecEnv {
             "camera buffer: agents x 256"
         );
         assert_eq!(
-            out.vector.len(),
-            n * VECTOR_LEN,
-            "vector buffer: agents x 30"
+            (out.layout, out.vector.len()),
+            (self.cfg.layout, n * self.cfg.layout.vector_len()),
+            "vector buffer: agents x the layout's length"
         );
         assert!(
             [&out.active, &out.terminated, &out.truncated]
@@ -514,16 +532,17 @@ struct Job<'a> {
     out: Out<'a>,
 }
 
-fn write_obs(o: &Observation, k: usize, camera: &mut [f32], vector: &mut [f32]) {
-    camera[k * IMAGE_BYTES..(k + 1) * IMAGE_BYTES].copy_from_slice(&o.camera);
-    vector[k * VECTOR_LEN..(k + 1) * VECTOR_LEN].copy_from_slice(&o.vector);
+fn write_obs(o: &Observation, k: usize, out: &mut Out<'_>) {
+    out.camera[k * IMAGE_BYTES..(k + 1) * IMAGE_BYTES].copy_from_slice(&o.camera);
+    let len = out.layout.vector_len();
+    o.write_vector(out.layout, &mut out.vector[k * len..(k + 1) * len]);
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use reforest_agent::observation::feature;
-    use reforest_agent::observation::{CURRENT_FRAME, HEIGHT_SCALE_M};
+    use reforest_agent::observation::{CURRENT_FRAME, HEIGHT_SCALE_M, VECTOR_LEN};
 
     fn small() -> VecEnvConfig {
         VecEnvConfig {
@@ -819,6 +838,62 @@ mod tests {
     /// The training env pays for planting: the scripted baseline, reading the observations
     /// this env returns, earns drop rewards (so a policy can learn them).
     #[test]
+    fn paper_v2_carries_paper_v1_and_the_messages_apart() {
+        use reforest_agent::observation::{CURRENT_FRAME, FRAME_FEATURES, feature, v2};
+        let cfg = |layout| VecEnvConfig {
+            seeds: vec![111],
+            worlds: 1,
+            drones: 6,
+            episode_steps: 100_000,
+            layout,
+            ..Default::default()
+        };
+        let mut one = VecEnv::new(cfg(Layout::PaperV1)).expect("valid");
+        let mut two = VecEnv::new(cfg(Layout::PaperV2)).expect("valid");
+        let n = one.num_agents();
+        let (mut b1, mut b2) = (Bufs::new(n), Bufs::with_layout(n, Layout::PaperV2));
+        b1.reset(&mut one);
+        b2.reset(&mut two);
+        let (mut cont, mut disc) = (vec![0.0f32; 3 * n], vec![0i64; 2 * n]);
+        let (mut heard, mut checked) = (0, 0);
+        for _ in 0..3000 {
+            b1.scripted_actions(&mut cont, &mut disc);
+            // The pilot saves its location now and then, so that the radio has something.
+            for k in 0..n {
+                disc[2 * k + 1] = i64::from(k % 2 == 0);
+            }
+            let (c2, d2) = (cont.clone(), disc.clone());
+            b1.step(&mut one, &cont, &disc);
+            b2.step(&mut two, &c2, &d2);
+            assert_eq!(b1.active, b2.active);
+            assert_eq!(b1.reward, b2.reward, "the same flight");
+            for k in (0..n).filter(|&k| b1.active[k]) {
+                let v1 = &b1.vector[k * 30..(k + 1) * 30];
+                let v = &b2.vector[k * 48..(k + 1) * 48];
+                for f in 0..2 {
+                    assert_eq!(
+                        &v[f * v2::FRAME_FEATURES..f * v2::FRAME_FEATURES + v2::OWN_FEATURES],
+                        &v1[f * FRAME_FEATURES..f * FRAME_FEATURES + v2::OWN_FEATURES]
+                    );
+                }
+                let now = &v[v2::CURRENT_FRAME..];
+                let present: f32 = (0..v2::MESSAGES)
+                    .map(|j| now[v2::message(j) + v2::PRESENT])
+                    .sum();
+                let inbox =
+                    &v1[CURRENT_FRAME + feature::INBOX_EAST..CURRENT_FRAME + feature::INBOX_UP + 1];
+                assert_eq!(present > 0.0, inbox.iter().any(|&x| x != 0.0), "agent {k}");
+                heard += usize::from(present > 0.0);
+                checked += 1;
+            }
+        }
+        assert!(
+            checked > 1000 && heard > 100,
+            "{heard} of {checked} decisions heard a neighbour"
+        );
+    }
+
+    #[test]
     fn the_planting_potential_rises_toward_the_forest() {
         use reforest_sim::world::reward::planting_potential;
         let cfg = VecEnvConfig {
@@ -836,9 +911,15 @@ mod tests {
         let world = env.slots[0].stacks.env().world().clone();
         let s = world.station.pos_enu_m;
         let at_pad = planting_potential(world.trees.nearest_distance_m(s.x, s.y)) as f32;
-        assert!(at_pad > 0.0 && at_pad < 1.0, "potential on the pad {at_pad}");
+        assert!(
+            at_pad > 0.0 && at_pad < 1.0,
+            "potential on the pad {at_pad}"
+        );
         for &phi in &b.potential {
-            assert!((phi - at_pad).abs() < 0.05, "{phi} on the pad, expected {at_pad}");
+            assert!(
+                (phi - at_pad).abs() < 0.05,
+                "{phi} on the pad, expected {at_pad}"
+            );
         }
         let (mut cont, mut disc) = (vec![0.0f32; 3 * n], vec![0i64; 2 * n]);
         let mut best = 0.0f32;
@@ -852,7 +933,10 @@ mod tests {
                 best = best.max(b.potential[i]);
             }
         }
-        assert!(best > at_pad + 0.3, "the pilot never neared the forest: {best}");
+        assert!(
+            best > at_pad + 0.3,
+            "the pilot never neared the forest: {best}"
+        );
     }
 
     #[test]

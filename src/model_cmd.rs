@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
 use reforest_agent::mlagents::{ModelSpec, build_model};
-use reforest_agent::observation::{LAYOUT, Observation};
+use reforest_agent::observation::{Layout, Observation};
 use reforest_agent::onnx_policy::{Actions, Backend, OnnxPolicy};
 use reforest_agent::onnx_rewrite::{Declared, describe};
 use reforest_agent::policy::{self, Policy, PolicyError};
@@ -236,15 +236,26 @@ pub fn run(args: &ModelArgs) -> Result<()> {
     }
 }
 
-/// The test input `inspect` feeds: the zero observation and a mid-grey, half-filled one.
-pub fn test_observations() -> [Observation; 2] {
+/// The test input `inspect` feeds a model of `layout`: the zero observation and a mid-grey one
+/// whose vector is a ramp from -0.5 to 0.5 over the layout's width (the trainer's parity test
+/// feeds the JAX network the same).
+pub fn test_observations(layout: Layout) -> [Observation; 2] {
     let zero = Observation::default();
-    let mut grey = Observation::default();
-    grey.camera.iter_mut().for_each(|v| *v = 0.5);
-    for (i, v) in grey.vector.iter_mut().enumerate() {
-        *v = (i as f32 / 29.0) - 0.5;
-    }
+    let len = layout.vector_len();
+    let ramp: Vec<f32> = (0..len).map(|i| i as f32 / (len - 1) as f32 - 0.5).collect();
+    let mut camera = zero.camera;
+    camera.fill(0.5);
+    let grey = Observation::from_vector(layout, &ramp, &camera);
     [zero, grey]
+}
+
+/// The layouts a model can have, by name and vector width, for error messages.
+fn layouts() -> String {
+    Layout::ALL
+        .iter()
+        .map(|l| format!("{l} [B,{}]", l.vector_len()))
+        .collect::<Vec<_>>()
+        .join(", ")
 }
 
 fn inspect(a: &InspectArgs) -> Result<()> {
@@ -254,7 +265,7 @@ fn inspect(a: &InspectArgs) -> Result<()> {
     // What the file declares comes first, whatever it is: inspecting is how a user finds out
     // what they have, and why it does or does not fly.
     let loaded = OnnxPolicy::load(&a.file, a.backend, Actions::Deterministic).and_then(|mut p| {
-        let (c, d) = p.test_inference(&test_observations())?;
+        let (c, d) = p.test_inference(&test_observations(p.interface().layout))?;
         Ok((p.interface().clone(), c, d))
     });
     if a.json {
@@ -279,7 +290,7 @@ fn inspect(a: &InspectArgs) -> Result<()> {
         match &loaded {
             Ok((iface, continuous, discrete)) => {
                 let port = |p: &reforest_agent::onnx_policy::Port| serde_json::json!({ "name": p.name, "shape": p.shape });
-                v["layout"] = serde_json::json!(LAYOUT);
+                v["layout"] = serde_json::json!(iface.layout.name());
                 v["fits"] = serde_json::json!(true);
                 v["inputs"] = serde_json::json!({
                     "camera": port(&iface.camera),
@@ -336,10 +347,17 @@ fn inspect(a: &InspectArgs) -> Result<()> {
         // A file a backend cannot load is said to be that, not a layout mismatch.
         Err(e @ PolicyError::Backend(_)) => anyhow::bail!("{e}"),
         Err(e) if e.to_string().contains("not a loadable ONNX model") => anyhow::bail!("{e}"),
-        Err(e) => anyhow::bail!("does not fit observation layout {LAYOUT}: {e}"),
+        Err(e) => anyhow::bail!("does not fit an observation layout ({}): {e}", layouts()),
     };
+    let layout = iface.layout;
     say!(
-        "fits observation layout {LAYOUT}: camera [B,1,16,16] + vector [B,30] (two stacked frames of 15)"
+        "fits observation layout {layout}: camera [B,1,16,16] + vector [B,{}] (two stacked frames of {}{})",
+        layout.vector_len(),
+        layout.vector_len() / 2,
+        match layout {
+            Layout::PaperV1 => "",
+            Layout::PaperV2 => ": own features and 3 neighbour messages apart",
+        }
     );
     for line in iface.to_string().lines() {
         say!("{line}");
@@ -363,6 +381,22 @@ fn inspect(a: &InspectArgs) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// What the trainer's parity test (train/tests/test_export.py) feeds the JAX network.
+    #[test]
+    fn the_test_observations_ramp_over_each_layouts_vector() {
+        for layout in Layout::ALL {
+            let [zero, grey] = test_observations(layout);
+            let n = layout.vector_len();
+            assert!(zero.vector_in(layout).iter().all(|&v| v == 0.0), "{layout}");
+            let ramp = grey.vector_in(layout);
+            assert_eq!(ramp.len(), n);
+            for (i, v) in ramp.iter().enumerate() {
+                assert_eq!(*v, i as f32 / (n - 1) as f32 - 0.5, "{layout} [{i}]");
+            }
+            assert!(grey.camera.iter().all(|&c| c == 0.5));
+        }
+    }
 
     fn policy(model: &str, comms: Comms) -> PolicyArgs {
         PolicyArgs {

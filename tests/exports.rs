@@ -83,14 +83,16 @@ fn inspect(file: &Path) -> (bool, String, String) {
 #[test]
 fn inspect_prints_any_ml_agents_interface_and_says_why_it_does_not_fit() {
     let (ok, out, err) = inspect(&fixture("3dball_like.onnx"));
-    assert!(!ok, "a 3DBall-like model does not fit paper-v1");
+    assert!(!ok, "a 3DBall-like model fits no layout");
     assert!(
         out.contains("obs_0") && out.contains("[batch,8]") && out.contains("continuous_actions"),
         "the declared interface is printed: {out}"
     );
     assert!(out.contains("RandomNormalLike"), "{out}");
     assert!(
-        err.contains("does not fit observation layout paper-v1") && err.contains("obs_0"),
+        err.contains("does not fit an observation layout")
+            && err.contains("paper-v1 [B,30], paper-v2 [B,48]")
+            && err.contains("obs_0"),
         "{err}"
     );
     assert_eq!(err.trim().lines().count(), 1, "one sentence: {err}");

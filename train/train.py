@@ -83,6 +83,10 @@ def main():
     ap.add_argument("--pixel-ramps", action=argparse.BooleanOptionalAction, default=True,
                     help="the fixed per-pixel camera layer before pooling (--no-pixel-ramps pools "
                          "the raw greys, as the first bundled models did)")
+    ap.add_argument("--layout", choices=["paper-v1", "paper-v2"], default="paper-v1",
+                    help="the vector observation: paper-v1 (the inbox's mean, as ML-Agents "
+                         "exports) or paper-v2 (each of 3 neighbour messages apart, in the body "
+                         "frame, read by a shared encoder and sum pooling; reward alone only)")
     ap.add_argument("--curriculum-clearance", type=float, default=None, metavar="M",
                     help="curriculum: the station only M m from the forest at the start (a drop "
                          "near the pad pays), rising to the paper's 100 m by --curriculum-until")
@@ -112,7 +116,7 @@ def main():
                      kickstart_floor_homing=args.kickstart_floor_homing,
                      kickstart_floor_inbox=args.kickstart_floor_inbox,
                      critic_warmup=args.critic_warmup, lr=args.lr, gamma=args.gamma,
-                     pixel_ramps=args.pixel_ramps,
+                     pixel_ramps=args.pixel_ramps, layout=args.layout,
                      curriculum_clearance=args.curriculum_clearance,
                      curriculum_difficulty=args.curriculum_difficulty,
                      curriculum_until=args.curriculum_until, shaping=args.shaping,
@@ -144,6 +148,7 @@ def main():
         saved = pickle.loads(args.resume.read_bytes())
         mine = {k: v for k, v in asdict(cfg).items() if k != "total_steps"}
         theirs = {k: v for k, v in saved["config"].items() if k != "total_steps"}
+        theirs.setdefault("layout", "paper-v1")  # saved before there was a choice
         if mine != theirs:
             diff = sorted(k for k in mine if mine[k] != theirs.get(k))
             sys.exit(f"train.py: {args.resume} was saved by a run with other settings ({', '.join(diff)})")
@@ -166,7 +171,7 @@ def main():
                     f"{args.experiment}: {rows[-1]['agent_steps']:,} agent-steps", teacher)
     card = {
         "experiment": args.experiment,
-        "layout": "paper-v1",
+        "layout": cfg.layout,
         "command": " ".join([Path(sys.argv[0]).as_posix()] + sys.argv[1:]),
         "agent_steps": rows[-1]["agent_steps"],
         "wall_s": round(wall, 1),

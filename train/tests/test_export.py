@@ -9,9 +9,13 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from reforest_train import export, network
+from reforest_train import observation as ob
 from reforest_train.observation import CAMERA_SHAPE, VECTOR_LEN
+
+LAYOUTS = [ob.LAYOUT, ob.V2_LAYOUT]
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -25,25 +29,29 @@ def reforest_binary():
     return ROOT / "target" / "release" / "reforest"
 
 
-def inspect_inputs():
+def inspect_inputs(layout=ob.LAYOUT):
     """The two observations `reforest model inspect` feeds (src/model_cmd.rs)."""
+    n = ob.vector_len(layout)
     camera = np.zeros((2, *CAMERA_SHAPE), np.float32)
     camera[1] = 0.5
-    vector = np.zeros((2, VECTOR_LEN), np.float32)
-    vector[1] = np.arange(VECTOR_LEN, dtype=np.float32) / 29.0 - 0.5  # model_cmd.rs's ramp
+    vector = np.zeros((2, n), np.float32)
+    vector[1] = np.arange(n, dtype=np.float32) / (n - 1) - 0.5  # model_cmd.rs's ramp
     return camera, vector
 
 
-def test_exported_policy_matches_jax_in_the_rust_runtime(tmp_path):
-    params = network.init(jax.random.PRNGKey(7), hidden=128)
+@pytest.mark.parametrize("layout", LAYOUTS)
+def test_exported_policy_matches_jax_in_the_rust_runtime(tmp_path, layout):
+    params = network.init(jax.random.PRNGKey(7), hidden=128, layout=layout)
     # Random, not tiny, heads: the comparison must see real numbers.
     params["mu"]["w"] = jax.random.normal(jax.random.PRNGKey(8), params["mu"]["w"].shape) * 0.3
     params["logits"]["w"] = jax.random.normal(jax.random.PRNGKey(9), params["logits"]["w"].shape)
     path = export.to_onnx(params, tmp_path / "policy.onnx")
     out = subprocess.run([str(reforest_binary()), "model", "inspect", "--json", str(path)],
                          capture_output=True, text=True, check=True)
-    rust = json.loads(out.stdout)["test_inference"]
-    camera, vector = inspect_inputs()
+    report = json.loads(out.stdout)
+    assert report["layout"] == layout, "the runtime picks the layout from the model's inputs"
+    rust = report["test_inference"]
+    camera, vector = inspect_inputs(layout)
     cont, disc = network.deterministic(params, jnp.asarray(camera), jnp.asarray(vector))
     rust_cont = np.array(rust["continuous"], np.float32).reshape(2, 3)
     assert np.abs(rust_cont - np.asarray(cont)).max() <= 1e-5, (rust_cont, cont)
@@ -59,11 +67,13 @@ def test_exported_graph_matches_jax_on_textured_cameras(tmp_path):
 
     rng = np.random.default_rng(3)
     camera = rng.uniform(0.0, 1.0, (5, *CAMERA_SHAPE)).astype(np.float32)
-    vector = rng.uniform(-1.0, 1.0, (5, VECTOR_LEN)).astype(np.float32)
-    for ramps in (True, False):
-        params = network.init(jax.random.PRNGKey(11), hidden=64, pixel_ramps=ramps)
+    for ramps, layout in ((True, ob.LAYOUT), (False, ob.LAYOUT), (True, ob.V2_LAYOUT)):
+        vector = rng.uniform(-1.0, 1.0, (5, ob.vector_len(layout))).astype(np.float32)
+        if layout == ob.V2_LAYOUT:  # presence flags are 0 or 1, some slots empty
+            vector[:, ob.V2_PRESENT] = rng.uniform(size=(5, len(ob.V2_PRESENT))) < 0.6
+        params = network.init(jax.random.PRNGKey(11), hidden=64, pixel_ramps=ramps, layout=layout)
         params["mu"]["w"] = jax.random.normal(jax.random.PRNGKey(12), params["mu"]["w"].shape)
-        path = export.to_onnx(params, tmp_path / f"policy{ramps}.onnx")
+        path = export.to_onnx(params, tmp_path / f"policy{ramps}{layout}.onnx")
         (onnx_cont,) = ReferenceEvaluator(str(path)).run(
             ["deterministic_continuous_actions"], {"obs_0": camera, "obs_1": vector})
         cont, _ = network.deterministic(params, jnp.asarray(camera), jnp.asarray(vector))
@@ -82,3 +92,29 @@ def test_pixel_ramps_are_fixed():
     assert float(jnp.abs(grads["cam"]["w"]).max()) > 0.0
     assert np.allclose(np.asarray(params["pix"]["b"]) / -np.asarray(params["pix"]["w"]),
                        network.RAMP_KNOTS)
+
+
+def test_paper_v2_messages_are_pooled_over_slots_and_absent_ones_are_ignored():
+    """Message passing: the order of the neighbours does not change the action, an empty slot's
+    contents are never read, and a message does change it."""
+    params = network.init(jax.random.PRNGKey(21), hidden=64, layout=ob.V2_LAYOUT)
+    params["mu"]["w"] = jax.random.normal(jax.random.PRNGKey(22), params["mu"]["w"].shape)
+    rng = np.random.default_rng(4)
+    camera = jnp.asarray(rng.uniform(0, 1, (1, *CAMERA_SHAPE)).astype(np.float32))
+    v = rng.uniform(-1, 1, ob.V2_VECTOR_LEN).astype(np.float32)
+    slot = lambda f, j: ob.V2_SLOTS.reshape(ob.FRAME_STACK, ob.V2_MESSAGES, -1)[f, j]
+    present = ob.V2_MESSAGE_NAMES.index("present")
+    for f in range(ob.FRAME_STACK):
+        v[slot(f, 0)[present]], v[slot(f, 1)[present]], v[slot(f, 2)[present]] = 1, 1, 0
+    mu = lambda x: np.asarray(network.forward(params, camera, jnp.asarray(x[None]))[0])[0]
+    swapped = v.copy()
+    swapped[slot(1, 0)], swapped[slot(1, 1)] = v[slot(1, 1)], v[slot(1, 0)]
+    assert np.allclose(mu(swapped), mu(v), atol=1e-6), "permutation-invariant"
+    junk = v.copy()
+    junk[slot(1, 2)[present + 1:]] = [5.0, -3.0, 2.0]  # an absent slot's features
+    assert np.allclose(mu(junk), mu(v), atol=1e-6), "absent slots are not read"
+    silent = v.copy()
+    silent[slot(1, 0)] = 0.0
+    assert np.abs(mu(silent) - mu(v)).max() > 1e-4, "a message changes the action"
+    assert network.layout(params) == ob.V2_LAYOUT and network.vector_len(params) == 48
+    assert network.layout(network.init(jax.random.PRNGKey(0))) == ob.LAYOUT

@@ -107,6 +107,25 @@ def classic_gae(rewards, values, dones, last_value, gamma, lam):
     return adv
 
 
+def test_paper_v2_trains_from_the_reward_alone_and_exports_its_layout(tmp_path):
+    """One PPO iteration on the paper-v2 observation (curiosity reads its width too); the
+    exported model is picked up as paper-v2 by the Rust runtime. Cloning, which imitates the
+    paper-v1 teacher, is refused."""
+    import pytest
+    cfg = ppo.Config(seeds=[3], difficulty=3, worlds=1, drones=2, episode_steps=400,
+                     rollout=128, minibatch=32, total_steps=2 * 128, curiosity=0.1,
+                     layout="paper-v2")
+    params, rows, _ = ppo.train(cfg, log=lambda *_: None)
+    assert len(rows) == 1 and "msg" in params
+    path = export.to_onnx(params, tmp_path / "v2.onnx")
+    out = subprocess.run([str(reforest_binary()), "model", "inspect", "--json", str(path)],
+                         capture_output=True, text=True, check=True)
+    report = json.loads(out.stdout)
+    assert report["layout"] == "paper-v2" and report["inputs"]["vector"]["shape"][1] == 48
+    with pytest.raises(ValueError, match="paper-v1"):
+        ppo.train(ppo.Config(**{**cfg.__dict__, "bc_steps": 10}))
+
+
 def test_decision_gae_is_the_classic_one_when_every_step_decides():
     rng = np.random.default_rng(0)
     r, v = rng.normal(size=(12, 3)).astype(np.float32), rng.normal(size=(12, 3)).astype(np.float32)

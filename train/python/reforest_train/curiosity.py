@@ -18,7 +18,8 @@ import optax
 from . import network
 from .observation import VECTOR_LEN
 
-FEATURES = network.CAMERA_PIXELS // 4 + VECTOR_LEN
+#: The camera's features (2x2 pooled greys) beside the vector's.
+CAMERA_FEATURES = network.CAMERA_PIXELS // 4
 
 
 def _mlp(key, sizes):
@@ -40,14 +41,15 @@ def features(camera, vector):
 
 
 class Curiosity:
-    def __init__(self, key, encoding=256, lr=3e-4):
+    def __init__(self, key, encoding=256, lr=3e-4, vector_len=VECTOR_LEN):
+        width = CAMERA_FEATURES + vector_len
         k1, k2 = jax.random.split(key)
-        self.target = _mlp(k1, [FEATURES, encoding, encoding])
-        self.predictor = _mlp(k2, [FEATURES, encoding, encoding, encoding])
+        self.target = _mlp(k1, [width, encoding, encoding])
+        self.predictor = _mlp(k2, [width, encoding, encoding, encoding])
         self.tx = optax.adam(lr)
         self.opt = self.tx.init(self.predictor)
-        self.mean = np.zeros(FEATURES, np.float32)
-        self.var = np.ones(FEATURES, np.float32)
+        self.mean = np.zeros(width, np.float32)
+        self.var = np.ones(width, np.float32)
         self.count = 1e-4
         self.ret_var, self.ret_count = 1.0, 1e-4
 

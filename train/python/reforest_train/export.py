@@ -1,8 +1,10 @@
 """ONNX export in Unity ML-Agents' interface (DESIGN.md section 5), built with onnx.helper.
 
 The graph is network.py's, op for op: [AveragePool(2) when the network pools] -> Flatten ->
-Gemm -> Relu, Concat with
-obs_1, two Gemm/Relu, then the heads. Outputs: deterministic_continuous_actions =
+Gemm -> Relu, Concat with obs_1 (`paper-v1`) or with what network.trunk_vector reads of it
+(`paper-v2`: Gather the own features; Gather the message slots -> Reshape [B,6,4] -> MatMul,
+Add, Relu -> Mul by the Gathered presence flags -> Reshape [B,2,3,16] -> ReduceSum over the
+slots -> Reshape [B,32]), two Gemm/Relu, then the heads. Outputs: deterministic_continuous_actions =
 clip(mu,-3,3)/3; continuous_actions = clip(mu + std * N(0,1), -3, 3)/3 (the RandomNormalLike
 node's name ends in "Like": tract picks that op by node name); deterministic_discrete_actions
 = the arg-max per branch (int64); discrete_actions = a sample per branch (Gumbel-max, through
@@ -16,9 +18,37 @@ import onnx
 from onnx import TensorProto, helper, numpy_helper
 
 from . import network
-from .observation import CAMERA_SHAPE, VECTOR_LEN
+from . import observation as ob
+from .observation import CAMERA_SHAPE
 
 OPSET = 13
+
+
+def trunk_vector(p, const, node):
+    """The nodes of network.trunk_vector: the tensors concatenated after the camera's."""
+    if "msg" not in p:
+        return ["obs_1"]
+    frames, slots, width = ob.FRAME_STACK, ob.V2_MESSAGES, ob.V2_MESSAGE_FEATURES
+    enc = p["msg"]["w"].shape[1]
+    own = node("Gather", ["obs_1", const("v2.own", ob.V2_OWN)], "v2_own", axis=1)
+    m = node("Gather", ["obs_1", const("v2.slots", ob.V2_SLOTS)], "v2_slots", axis=1)
+    m = node("Reshape", [m, const("v2.slots_shape", np.array([-1, frames * slots, width], np.int64))],
+             "v2_slot_rows")
+    h = node("MatMul", [m, const("msg.w", p["msg"]["w"].astype(np.float32))], "msg_mm")
+    h = node("Relu", [node("Add", [h, const("msg.b", p["msg"]["b"].astype(np.float32))], "msg_pre")],
+             "msg_enc")
+    present = node("Gather", ["obs_1", const("v2.present", ob.V2_PRESENT)], "v2_present", axis=1)
+    present = node("Reshape", [present, const("v2.present_shape",
+                                              np.array([-1, frames * slots, 1], np.int64))],
+                   "v2_present_rows")
+    h = node("Mul", [h, present], "msg_heard")
+    h = node("Reshape", [h, const("v2.frame_shape", np.array([-1, frames, slots, enc], np.int64))],
+             "msg_frames")
+    pooled = node("ReduceSum", [h, const("v2.slot_axis", np.array([2], np.int64))], "msg_sum",
+                  keepdims=0)
+    pooled = node("Reshape", [pooled, const("v2.pooled_shape", np.array([-1, frames * enc], np.int64))],
+                  "msg_pooled")
+    return [own, pooled]
 
 
 def to_onnx(params, path, producer="reforest-train"):
@@ -50,7 +80,7 @@ def to_onnx(params, path, producer="reforest-train"):
                                     strides=[k, k])
     flat = node("Flatten", [pooled], "cam_flat", axis=1)
     cam = node("Relu", [dense(flat, "cam", "cam_pre")], "cam_feat")
-    x = node("Concat", [cam, "obs_1"], "trunk_in", axis=1)
+    x = node("Concat", [cam, *trunk_vector(p, const, node)], "trunk_in", axis=1)
     x = node("Relu", [dense(x, "h1", "h1_pre")], "h1_out")
     x = node("Relu", [dense(x, "h2", "h2_pre")], "h2_out")
     mu = dense(x, "mu", "mu")
@@ -95,7 +125,7 @@ def to_onnx(params, path, producer="reforest-train"):
     B = "batch"
     inputs = [
         helper.make_tensor_value_info("obs_0", TensorProto.FLOAT, [B, *CAMERA_SHAPE]),
-        helper.make_tensor_value_info("obs_1", TensorProto.FLOAT, [B, VECTOR_LEN]),
+        helper.make_tensor_value_info("obs_1", TensorProto.FLOAT, [B, network.vector_len(params)]),
     ]
     outputs = [
         helper.make_tensor_value_info("deterministic_continuous_actions", TensorProto.FLOAT, [B, 3]),

@@ -1,8 +1,15 @@
 """The policy network, in plain JAX (parameters are a dict of arrays).
 
 camera [B,1,16,16] -> fixed per-pixel ramps (1x1 convolution to 6 channels, ReLU; not trained)
--> 2x2 average pool -> 6*64 -> dense 64, ReLU; concat with the vector [B,30] -> dense H, ReLU
+-> 2x2 average pool -> 6*64 -> dense 64, ReLU; concat with the vector -> dense H, ReLU
 -> dense H, ReLU (shared trunk)
+
+The vector is `paper-v1`'s [B,30] as it is, or `paper-v2`'s [B,48] read by message passing:
+the own features of both frames [B,24] go to the trunk as they are; each neighbour message
+slot [present, forward, right, up] goes through one shared encoder (dense 4 -> 16, ReLU),
+times its presence flag, and the slots of a frame are summed (a permutation-invariant pooling:
+who is nearest does not matter, what they say does), [B, 2 frames x 16]. Parameters with a
+"msg" layer are `paper-v2`'s.
 heads: continuous mean mu [B,3] with a learned log-std [3]; discrete logits [B,4] (two
 branches of two); value [B].
 
@@ -18,7 +25,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .observation import CAMERA_PIXELS, CAMERA_SHAPE, VECTOR_LEN
+from . import observation as ob
+from .observation import CAMERA_PIXELS, CAMERA_SHAPE, V2_LAYOUT
 
 CAMERA_SIDE = CAMERA_SHAPE[1]  # the camera is square, row-major
 
@@ -78,15 +86,26 @@ def _pixel_ramps():
     return {"w": w, "b": -w * t}
 
 
-def init(key, hidden=128, camera_pool=2, pixel_ramps=True):
+# `paper-v2`'s message encoder: features per message after the shared dense layer.
+MESSAGE_ENCODING = 16
+
+
+def trunk_vector_len(layout):
+    """Width of what the vector part gives the trunk under ``layout``."""
+    if layout == V2_LAYOUT:
+        return ob.FRAME_STACK * (ob.V2_OWN_FEATURES + MESSAGE_ENCODING)
+    return ob.vector_len(layout)
+
+
+def init(key, hidden=128, camera_pool=2, pixel_ramps=True, layout=ob.LAYOUT):
     """camera_pool: 2 averages 2x2 blocks of the per-pixel features; 1 keeps every pixel.
     pixel_ramps: the fixed per-pixel layer first (False: the raw greys are pooled, as the
-    first bundled models did)."""
-    ks = jax.random.split(key, 6)
+    first bundled models did). layout: the vector observation's, `paper-v1` or `paper-v2`."""
+    ks = jax.random.split(key, 7)
     per_pixel = len(RAMP_KNOTS) if pixel_ramps else 1
     params = {
         "cam": _dense(ks[0], per_pixel * CAMERA_PIXELS // camera_pool ** 2, 64, jnp.sqrt(2.0)),
-        "h1": _dense(ks[1], 64 + VECTOR_LEN, hidden, jnp.sqrt(2.0)),
+        "h1": _dense(ks[1], 64 + trunk_vector_len(layout), hidden, jnp.sqrt(2.0)),
         "h2": _dense(ks[2], hidden, hidden, jnp.sqrt(2.0)),
         "mu": _forward_prior(_dense(ks[3], hidden, 3, 0.01)),
         "logits": _rare_actions(_dense(ks[4], hidden, 4, 0.01)),
@@ -95,7 +114,37 @@ def init(key, hidden=128, camera_pool=2, pixel_ramps=True):
     }
     if pixel_ramps:
         params["pix"] = _pixel_ramps()
+    if layout == V2_LAYOUT:
+        params["msg"] = _dense(ks[6], ob.V2_MESSAGE_FEATURES, MESSAGE_ENCODING, jnp.sqrt(2.0))
     return params
+
+
+def layout(params):
+    """The observation layout the parameters read: `paper-v2` when they have a message encoder."""
+    return V2_LAYOUT if "msg" in params else ob.LAYOUT
+
+
+def vector_len(params):
+    """Length of the vector observation the parameters read."""
+    return ob.vector_len(layout(params))
+
+
+def messages(params, vector):
+    """`paper-v2` [B,48] -> [B, 2 x MESSAGE_ENCODING]: every present message through the
+    shared encoder, summed over the slots of each frame (oldest frame first)."""
+    m = vector[:, ob.V2_SLOTS].reshape(vector.shape[0], ob.FRAME_STACK, ob.V2_MESSAGES,
+                                       ob.V2_MESSAGE_FEATURES)
+    present = vector[:, ob.V2_PRESENT].reshape(vector.shape[0], ob.FRAME_STACK, ob.V2_MESSAGES, 1)
+    h = jax.nn.relu(m @ params["msg"]["w"] + params["msg"]["b"]) * present
+    return h.sum(axis=2).reshape(vector.shape[0], -1)
+
+
+def trunk_vector(params, vector):
+    """What the trunk reads of the vector: `paper-v1`'s as it is; `paper-v2`'s own features and
+    its pooled messages."""
+    if "msg" not in params:
+        return vector
+    return jnp.concatenate([vector[:, ob.V2_OWN], messages(params, vector)], axis=1)
 
 
 def pixel_channels(params):
@@ -152,7 +201,7 @@ def camera_features(params, camera):
 def forward_features(params, features, vector):
     """`forward` from `camera_features`: returns (mu [B,3], logits [B,4], value [B])."""
     c = jax.nn.relu(features @ params["cam"]["w"] + params["cam"]["b"])
-    x = jnp.concatenate([c, vector], axis=1)
+    x = jnp.concatenate([c, trunk_vector(params, vector)], axis=1)
     x = jax.nn.relu(x @ params["h1"]["w"] + params["h1"]["b"])
     h = jax.nn.relu(x @ params["h2"]["w"] + params["h2"]["b"])
     mu = h @ params["mu"]["w"] + params["mu"]["b"]

@@ -8,7 +8,8 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from .vec_env import CAMERA_SHAPE, VECTOR_LEN, VecEnv
+from .observation import LAYOUT, vector_len
+from .vec_env import CAMERA_SHAPE, VecEnv
 
 
 def parallel_env(**kwargs):
@@ -18,7 +19,8 @@ def parallel_env(**kwargs):
 class ReforestParallelEnv(ParallelEnv):
     """One world, one agent per drone (``drone_0`` ...).
 
-    Observation: ``{"camera": float32[1,16,16], "vector": float32[30]}``; action:
+    Observation: ``{"camera": float32[1,16,16], "vector": float32[30]}`` (``layout``
+    "paper-v1"; "paper-v2": float32[48]); action:
     ``{"continuous": float32[3] in -1..1, "discrete": int64[2]}`` (drop seed, save location).
     Each action is the agent's GUIDED setpoint to its simulated ArduCopter, as in SITL;
     ``infos[agent]["active"]`` says whether the agent decides on its observation (false while
@@ -30,11 +32,12 @@ class ReforestParallelEnv(ParallelEnv):
 
     metadata = {"name": "reforest_v0", "render_modes": []}
 
-    def __init__(self, seed=0, drones=10, difficulty=5, communication=True, episode_steps=5000):
+    def __init__(self, seed=0, drones=10, difficulty=5, communication=True, episode_steps=5000,
+                 layout=LAYOUT):
         self._seed = seed
         # A terminated agent leaves the episode: its drone stays down (no respawn).
         self._cfg = dict(drones=drones, difficulty=difficulty, communication=communication,
-                         episode_steps=episode_steps, respawn=False)
+                         episode_steps=episode_steps, respawn=False, layout=layout)
         self._vec = VecEnv(seeds=[seed], worlds=1, **self._cfg)
         self.possible_agents = [f"drone_{i}" for i in range(drones)]
         self.agents = []
@@ -44,7 +47,7 @@ class ReforestParallelEnv(ParallelEnv):
     def observation_space(self, agent):
         return spaces.Dict({
             "camera": spaces.Box(0.0, 1.0, CAMERA_SHAPE, np.float32),
-            "vector": spaces.Box(-np.inf, np.inf, (VECTOR_LEN,), np.float32),
+            "vector": spaces.Box(-np.inf, np.inf, (vector_len(self._cfg["layout"]),), np.float32),
         })
 
     @functools.lru_cache(maxsize=None)

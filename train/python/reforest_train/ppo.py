@@ -38,6 +38,8 @@ class Config:
     reward_scale: float = 0.1
     hidden: int = 128                  # the paper's hidden_units, 2 layers
     pixel_ramps: bool = True           # the fixed per-pixel camera layer (network.RAMP_KNOTS)
+    layout: str = "paper-v1"           # the vector observation: "paper-v1", or "paper-v2" (each
+                                       # neighbour message apart, read by message passing)
     seed: int = 1
     curiosity: float = 0.1             # the paper's curiosity strength (0 = off)
     bc_steps: int = 0                  # env steps of scripted-baseline data to clone first (0 = off)
@@ -206,19 +208,23 @@ def train(cfg: Config, log=print, checkpoint=None, checkpoint_every=0, resume=No
     count, as numpy values (picklable). A resumed run starts its worlds afresh on their first
     episodes (an env cannot be saved), so it is not bit for bit the run that was not stopped;
     cloning is not repeated."""
-    from .observation import CAMERA_SHAPE, VECTOR_LEN
+    from .observation import CAMERA_SHAPE, LAYOUT, vector_len
     from .vec_env import VecEnv
 
+    width = vector_len(cfg.layout)
+    if cfg.layout != LAYOUT and (cfg.bc_steps > 0 or cfg.kickstart > 0):
+        raise ValueError(f"cloning and kickstarting read the {LAYOUT} layout (the teacher's); "
+                         f"layout {cfg.layout} trains from the reward alone")
     if cfg.rollout * cfg.worlds * cfg.drones < cfg.minibatch:
         raise ValueError(f"a rollout of {cfg.rollout} steps x {cfg.worlds * cfg.drones} agents is "
                          f"smaller than one minibatch of {cfg.minibatch}")
     env = VecEnv(seeds=cfg.seeds, worlds=cfg.worlds, drones=cfg.drones,
                  difficulty=cfg.difficulty, communication=cfg.communication,
-                 episode_steps=cfg.episode_steps, respawn=cfg.respawn)
+                 episode_steps=cfg.episode_steps, respawn=cfg.respawn, layout=cfg.layout)
     n = env.num_agents
     key = jax.random.PRNGKey(cfg.seed)
     key, k = jax.random.split(key)
-    params = network.init(k, cfg.hidden, pixel_ramps=cfg.pixel_ramps)
+    params = network.init(k, cfg.hidden, pixel_ramps=cfg.pixel_ramps, layout=cfg.layout)
     w_yes = jnp.ones(2)
     if resume is not None:
         params = jax.tree_util.tree_map(jnp.asarray, resume["params"])
@@ -245,7 +251,7 @@ def train(cfg: Config, log=print, checkpoint=None, checkpoint_every=0, resume=No
     from .curiosity import Curiosity
     from .curiosity import features as curiosity_features
     key, k = jax.random.split(key)
-    cur = Curiosity(k) if cfg.curiosity > 0 else None
+    cur = Curiosity(k, vector_len=width) if cfg.curiosity > 0 else None
     if resume is not None:
         opt_state = jax.tree_util.tree_map(jnp.asarray, resume["opt_state"])
         key = jnp.asarray(resume["key"])
@@ -257,7 +263,7 @@ def train(cfg: Config, log=print, checkpoint=None, checkpoint_every=0, resume=No
     R = T + 1
     buf = {
         "feat": np.zeros((R, n, network.feature_size(params)), np.float32),
-        "vector": np.zeros((R, n, VECTOR_LEN), np.float32),
+        "vector": np.zeros((R, n, width), np.float32),
         "u": np.zeros((R, n, 3), np.float32),
         "d": np.zeros((R, n, 2), np.int32),
         "teacher_u": np.zeros((R, n, 3), np.float32),
@@ -269,7 +275,7 @@ def train(cfg: Config, log=print, checkpoint=None, checkpoint_every=0, resume=No
         "active": np.zeros((R, n), bool),
         "done": np.zeros((R, n), np.float32),
         "next_camera": np.zeros((T, n, *CAMERA_SHAPE), np.float32),
-        "next_vector": np.zeros((T, n, VECTOR_LEN), np.float32),
+        "next_vector": np.zeros((T, n, width), np.float32),
         "next_active": np.zeros((T, n), bool),
     }
     carried = {"reward": np.zeros(n, np.float32), "discount": np.zeros(n, np.float32),
@@ -329,7 +335,7 @@ def train(cfg: Config, log=print, checkpoint=None, checkpoint_every=0, resume=No
             # Curiosity on the observations the policy decides on (the others are zeros).
             seen = buf["next_active"].reshape(-1)
             nc = buf["next_camera"].reshape(T * n, *CAMERA_SHAPE)[seen]
-            nv = buf["next_vector"].reshape(T * n, VECTOR_LEN)[seen]
+            nv = buf["next_vector"].reshape(T * n, width)[seen]
             r_int = np.zeros(T * n, np.float32)
             if len(nv) > 0:
                 # The running statistics take this rollout before its rewards are computed.

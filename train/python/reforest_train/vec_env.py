@@ -6,7 +6,7 @@ import numpy as np
 
 from . import _native
 # The layout's sizes and indices, from the Rust builder (re-exported: ppo and the tests use them).
-from .observation import CAMERA_SHAPE, HAS_SEED, INBOX, VECTOR_LEN  # noqa: F401
+from .observation import CAMERA_SHAPE, HAS_SEED, INBOX, LAYOUT, VECTOR_LEN, vector_len  # noqa: F401
 
 #: The paper's world: the station at least this far from any tree, m (where a curriculum ends).
 STATION_TREE_CLEARANCE_M: float = _native.STATION_TREE_CLEARANCE_M
@@ -16,7 +16,8 @@ class VecEnv:
     """Many worlds of many drones, stepped in one call.
 
     Observations: ``camera`` float32 [N,1,16,16] (0..1, row 0 forward) and ``vector``
-    float32 [N,30] (``paper-v1``). Actions: ``continuous`` float32 [N,3] (forward, yaw, climb
+    float32 [N,30] (``layout="paper-v1"``) or [N,48] (``"paper-v2"``: each neighbour's
+    message apart, observation.py). Actions: ``continuous`` float32 [N,3] (forward, yaw, climb
     in -1..1) and ``discrete`` int64 [N,2] (drop seed, save location).
 
     The flight path is SITL's: each action is the agent's GUIDED setpoint to its simulated
@@ -32,14 +33,15 @@ class VecEnv:
     """
 
     def __init__(self, seeds=(0,), worlds=1, drones=10, difficulty=5, communication=True,
-                 episode_steps=5000, respawn=True):
+                 episode_steps=5000, respawn=True, layout=LAYOUT):
         self._env = _native.VecEnv(list(seeds), worlds, drones, difficulty, communication,
-                                   episode_steps, respawn)
+                                   episode_steps, respawn, layout)
+        self.layout = layout
         self.num_agents = self._env.num_agents
         self.worlds, self.drones = worlds, drones
         n = self.num_agents
         self.camera = np.zeros((n, *CAMERA_SHAPE), np.float32)
-        self.vector = np.zeros((n, VECTOR_LEN), np.float32)
+        self.vector = np.zeros((n, vector_len(layout)), np.float32)
         self._active = np.zeros(n, np.uint8)
         self.active = np.zeros(n, bool)
         self.reward = np.zeros(n, np.float32)

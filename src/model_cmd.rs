@@ -242,7 +242,9 @@ pub fn run(args: &ModelArgs) -> Result<()> {
 pub fn test_observations(layout: Layout) -> [Observation; 2] {
     let zero = Observation::default();
     let len = layout.vector_len();
-    let ramp: Vec<f32> = (0..len).map(|i| i as f32 / (len - 1) as f32 - 0.5).collect();
+    let ramp: Vec<f32> = (0..len)
+        .map(|i| i as f32 / (len - 1) as f32 - 0.5)
+        .collect();
     let mut camera = zero.camera;
     camera.fill(0.5);
     let grey = Observation::from_vector(layout, &ramp, &camera);

@@ -1235,10 +1235,7 @@ mod tests {
         assert!(expect_shape("x", &[-1, 30], &[-1, 30]).is_ok());
         assert!(expect_shape("x", &[1, 30], &[-1, 30]).is_ok());
         let err = expect_shape("obs_1", &[-1, 31], &[-1, 30]).expect_err("31 is not 30");
-        assert_eq!(
-            err,
-            "`obs_1` has shape [B,31], expected [B,30] (`paper-v1`) or [B,48] (`paper-v2`)"
-        );
+        assert_eq!(err, "`obs_1` has shape [B,31], expected [B,30]");
     }
 
     #[test]

@@ -262,7 +262,7 @@ fn wrong_shapes_names_and_dtypes_are_refused_with_one_sentence() {
                 vector_len: 31,
                 ..ModelSpec::default()
             }),
-            "`obs_1` has shape [B,31], expected [B,30]",
+            "`obs_1` has shape [B,31], expected [B,30] (`paper-v1`) or [B,48] (`paper-v2`)",
         ),
         (
             "int32.onnx",

@@ -69,8 +69,7 @@ pub fn planting_potential(tree_distance_m: f64) -> f64 {
 /// A drop closer than this to the station (horizontally) plants nothing, metres: the paper's
 /// clearance between the station and the forest less the reach of `f`, so that in the
 /// paper's world the rule changes no reward.
-pub const NO_PLANTING_NEAR_STATION_M: f64 =
-    crate::world::STATION_TREE_CLEARANCE_M - VALUE_FAR_M;
+pub const NO_PLANTING_NEAR_STATION_M: f64 = crate::world::STATION_TREE_CLEARANCE_M - VALUE_FAR_M;
 
 /// The two parts of a drop's reward.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -6,7 +6,7 @@
 use std::path::PathBuf;
 
 use reforest_agent::mlagents::{self as ml, ModelSpec, build_graph, build_model};
-use reforest_agent::observation::Observation;
+use reforest_agent::observation::{Layout, Observation, v2};
 use reforest_agent::onnx_policy::{Actions, Backend, OnnxPolicy, RawModel};
 use reforest_agent::onnx_writer::DType;
 use reforest_agent::policy::{Policy, PolicyAction, PolicyError};
@@ -74,6 +74,41 @@ fn the_reference_model_loads_and_its_interface_is_read() {
     assert_eq!((i.version, i.memory_size), (3.0, 0));
     assert_eq!(i.continuous_actions, 3);
     assert_eq!(i.discrete_branches, vec![2, 2]);
+}
+
+/// A model with a 48-wide vector is `paper-v2`: it is fed each neighbour's message apart, so
+/// what a neighbour says changes its action; a `paper-v1` model is fed the same observation
+/// without the message slots.
+#[test]
+fn a_48_wide_vector_is_paper_v2_and_is_fed_the_messages() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let spec = ModelSpec {
+        vector_len: v2::VECTOR_LEN,
+        conv_encoder: false,
+        ..ModelSpec::default()
+    };
+    let mut p = load(&dir, "v2.onnx", &spec).expect("load");
+    assert_eq!(p.interface().layout, Layout::PaperV2);
+    assert_eq!(p.interface().vector.shape, vec![-1, 48]);
+    let quiet = observations(1).remove(0);
+    let mut heard = quiet.clone();
+    let slot = v2::message(0) - v2::OWN_FEATURES;
+    heard.messages[1][slot + v2::PRESENT] = 1.0;
+    heard.messages[1][slot + v2::FORWARD] = 0.4;
+    heard.messages[1][slot + v2::RIGHT] = -0.3;
+    let one = std::slice::from_ref;
+    let (a, b) = (act(&mut p, one(&quiet)), act(&mut p, one(&heard)));
+    assert_ne!(
+        a[0].continuous, b[0].continuous,
+        "a message changes the action"
+    );
+    let mut v1 = load(&dir, "v1.onnx", &ModelSpec::default()).expect("load");
+    assert_eq!(v1.interface().layout, Layout::PaperV1);
+    assert_eq!(
+        act(&mut v1, &[quiet]),
+        act(&mut v1, &[heard]),
+        "paper-v1 has no slots"
+    );
 }
 
 #[test]

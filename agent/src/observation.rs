@@ -308,6 +308,11 @@ pub enum NotReady {
     Camera,
 }
 
+/// A reported NED position (f32, m) in the map's ENU frame, in f64.
+fn enu_of(ned: [f32; 3]) -> [f64; 3] {
+    ned_to_enu(ned.map(f64::from))
+}
+
 /// The current frame's 15 features from a telemetry snapshot and the inbox locations
 /// (ENU, m). `has_seed` falls back to `seed_fallback` when the vehicle does not report it.
 pub fn frame_features(
@@ -320,12 +325,7 @@ pub fn frame_features(
     let home_ned = t.home_ned_m.ok_or(NotReady::Home)?;
     let agl = t.agl_m.ok_or(NotReady::Height)?;
     let battery = t.battery_frac.ok_or(NotReady::Battery)?;
-    let pos = ned_to_enu([f64::from(ned[0]), f64::from(ned[1]), f64::from(ned[2])]);
-    let home = ned_to_enu([
-        f64::from(home_ned[0]),
-        f64::from(home_ned[1]),
-        f64::from(home_ned[2]),
-    ]);
+    let (pos, home) = (enu_of(ned), enu_of(home_ned));
     let (s, c) = reforest_bridge::geo::heading_enu(yaw);
     let p = POSITION_SCALE_M;
     let mut f = [0.0f32; FRAME_FEATURES];
@@ -359,7 +359,7 @@ pub fn frame_features(
 pub fn message_features(t: &Telemetry, inbox_enu_m: &[[f32; 3]]) -> Result<Messages, NotReady> {
     let ned = t.pos_ned_m.ok_or(NotReady::Position)?;
     let yaw = t.yaw_rad.ok_or(NotReady::Heading)?;
-    let pos = ned_to_enu([f64::from(ned[0]), f64::from(ned[1]), f64::from(ned[2])]);
+    let pos = enu_of(ned);
     let mut rel: Vec<[f64; 3]> = inbox_enu_m
         .iter()
         .map(|m| {

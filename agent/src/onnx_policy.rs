@@ -235,6 +235,15 @@ impl fmt::Display for Interface {
     }
 }
 
+/// The vector inputs a policy may have, by layout: "[B,30] (`paper-v1`) or [B,48] (`paper-v2`)".
+fn vector_widths() -> String {
+    Layout::ALL
+        .iter()
+        .map(|l| format!("[B,{}] (`{l}`)", l.vector_len()))
+        .collect::<Vec<_>>()
+        .join(" or ")
+}
+
 fn shape_str(shape: &[i64]) -> String {
     let dims: Vec<String> = shape
         .iter()
@@ -1053,8 +1062,8 @@ fn find_interface(session: &Session) -> Result<Interface, String> {
             (_, 2) => {
                 if vector.is_some() {
                     return Err(format!(
-                        "has two rank-2 (vector) inputs; a policy has one, [B,{VECTOR_LEN}] (`paper-v1`) or [B,{}] (`paper-v2`)",
-                        Layout::PaperV2.vector_len()
+                        "has two rank-2 (vector) inputs; a policy has one, {}",
+                        vector_widths()
                     ));
                 }
                 let width = usize::try_from(shape.get(1).copied().unwrap_or(-1)).ok();
@@ -1064,12 +1073,11 @@ fn find_interface(session: &Session) -> Result<Interface, String> {
                         layout = l;
                     }
                     None => {
-                        expect_shape(name, &shape, &[-1, VECTOR_LEN as i64]).map_err(|e| {
-                            format!(
-                                "{e} (`paper-v1`) or [B,{}] (`paper-v2`)",
-                                Layout::PaperV2.vector_len()
-                            )
-                        })?;
+                        return Err(format!(
+                            "`{name}` has shape {}, expected {}",
+                            shape_str(&shape),
+                            vector_widths()
+                        ));
                     }
                 }
                 vector = Some(port);

@@ -835,26 +835,30 @@ mod tests {
         assert!(inbox(true), "MAC: the saves reach the neighbours");
     }
 
-    /// The training env pays for planting: the scripted baseline, reading the observations
-    /// this env returns, earns drop rewards (so a policy can learn them).
-    #[test]
-    fn paper_v2_carries_paper_v1_and_the_messages_apart() {
-        use reforest_agent::observation::{CURRENT_FRAME, FRAME_FEATURES, feature, v2};
-        let cfg = |layout| VecEnvConfig {
+    /// Seed 111's world, `drones` drones, one episode longer than any test, in `layout`:
+    /// the env after its reset, its buffers, and zeroed action buffers.
+    fn long_episode(drones: usize, layout: Layout) -> (VecEnv, Bufs, Vec<f32>, Vec<i64>) {
+        let cfg = VecEnvConfig {
             seeds: vec![111],
             worlds: 1,
-            drones: 6,
+            drones,
             episode_steps: 100_000,
             layout,
             ..Default::default()
         };
-        let mut one = VecEnv::new(cfg(Layout::PaperV1)).expect("valid");
-        let mut two = VecEnv::new(cfg(Layout::PaperV2)).expect("valid");
+        let mut env = VecEnv::new(cfg).expect("valid");
+        let n = env.num_agents();
+        let mut b = Bufs::with_layout(n, layout);
+        b.reset(&mut env);
+        (env, b, vec![0.0; 3 * n], vec![0; 2 * n])
+    }
+
+    #[test]
+    fn paper_v2_carries_paper_v1_and_the_messages_apart() {
+        use reforest_agent::observation::{CURRENT_FRAME, FRAME_FEATURES, feature, v2};
+        let (mut one, mut b1, mut cont, mut disc) = long_episode(6, Layout::PaperV1);
+        let (mut two, mut b2, _, _) = long_episode(6, Layout::PaperV2);
         let n = one.num_agents();
-        let (mut b1, mut b2) = (Bufs::new(n), Bufs::with_layout(n, Layout::PaperV2));
-        b1.reset(&mut one);
-        b2.reset(&mut two);
-        let (mut cont, mut disc) = (vec![0.0f32; 3 * n], vec![0i64; 2 * n]);
         let (mut heard, mut checked) = (0, 0);
         for _ in 0..3000 {
             b1.scripted_actions(&mut cont, &mut disc);
@@ -896,17 +900,7 @@ mod tests {
     #[test]
     fn the_planting_potential_rises_toward_the_forest() {
         use reforest_sim::world::reward::planting_potential;
-        let cfg = VecEnvConfig {
-            seeds: vec![111],
-            worlds: 1,
-            drones: 4,
-            episode_steps: 100_000,
-            ..Default::default()
-        };
-        let mut env = VecEnv::new(cfg).expect("valid");
-        let n = env.num_agents();
-        let mut b = Bufs::new(n);
-        b.reset(&mut env);
+        let (mut env, mut b, mut cont, mut disc) = long_episode(4, Layout::PaperV1);
         // Every drone waits on the pad: the potential of the station's spot.
         let world = env.slots[0].stacks.env().world().clone();
         let s = world.station.pos_enu_m;
@@ -921,7 +915,6 @@ mod tests {
                 "{phi} on the pad, expected {at_pad}"
             );
         }
-        let (mut cont, mut disc) = (vec![0.0f32; 3 * n], vec![0i64; 2 * n]);
         let mut best = 0.0f32;
         for _ in 0..3000 {
             b.scripted_actions(&mut cont, &mut disc);
@@ -939,22 +932,12 @@ mod tests {
         );
     }
 
+    /// The training env pays for planting: the scripted baseline, reading the observations
+    /// this env returns, earns drop rewards (so a policy can learn them). Difficulty 5 with
+    /// the radio on, the defaults.
     #[test]
     fn the_scripted_baseline_earns_drop_rewards_here() {
-        let cfg = VecEnvConfig {
-            seeds: vec![111],
-            worlds: 1,
-            drones: 4,
-            difficulty: 5,
-            communication: true,
-            episode_steps: 100_000,
-            ..Default::default()
-        };
-        let mut env = VecEnv::new(cfg).expect("valid");
-        let n = env.num_agents();
-        let mut b = Bufs::new(n);
-        b.reset(&mut env);
-        let (mut cont, mut disc) = (vec![0.0f32; 3 * n], vec![0i64; 2 * n]);
+        let (mut env, mut b, mut cont, mut disc) = long_episode(4, Layout::PaperV1);
         let mut best = 0.0f32;
         for _ in 0..3000 {
             b.scripted_actions(&mut cont, &mut disc);

@@ -16,6 +16,7 @@
 mod python;
 pub mod stacks;
 pub mod vec_env;
+pub mod worlds;
 
 pub use stacks::{Link, Stacks};
 pub use vec_env::{Buffers, VecEnv, VecEnvConfig};

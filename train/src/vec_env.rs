@@ -35,6 +35,7 @@ use reforest_sim::world::config::{ScenarioConfig, WorldConfig};
 use reforest_sim::world::env::Env;
 
 use crate::stacks::{Link, Stacks};
+use crate::worlds::{CACHED_WORLDS, CacheCounts, WorldCache};
 
 /// What to train on.
 #[derive(Debug, Clone, PartialEq)]
@@ -89,16 +90,17 @@ struct Slot {
     ended_drops: u64,
     /// Who was asked to decide by the last reset or step, per drone.
     asked: Vec<bool>,
-    /// The next episode's world when it is on another seed, generated on its own thread while
-    /// this episode flies: generation takes about half a second, and with 16 worlds on 100
-    /// seeds it would otherwise stall the rollout for 7 s every episode.
+    /// The next episode's world when it is on another seed, fetched on its own thread while
+    /// this episode flies: a world not yet in the cache takes about half a second to
+    /// generate, and with 16 worlds on 100 seeds it would otherwise stall the rollout for 7 s
+    /// every episode of the first lap.
     next: Option<Prefetch>,
 }
 
 #[derive(Debug)]
 struct Prefetch {
     cfg: WorldConfig,
-    world: JoinHandle<World>,
+    world: JoinHandle<Arc<World>>,
 }
 
 /// The batched training env.
@@ -108,6 +110,8 @@ pub struct VecEnv {
     slots: Vec<Slot>,
     /// Threads the worlds are stepped on.
     threads: usize,
+    /// Every world generated, for the episodes that come back to its seed.
+    worlds: Arc<WorldCache>,
 }
 
 /// What the env returns, for every agent: `camera` agents x 256, `vector` agents x the
@@ -228,7 +232,8 @@ struct Out<'a> {
 }
 
 impl Slot {
-    fn new(cfg: &VecEnvConfig, index: usize) -> Result<Slot, ConfigError> {
+    /// The scenario of world `index`'s first episode.
+    fn scenario(cfg: &VecEnvConfig, index: usize) -> Result<ScenarioConfig, ConfigError> {
         let mut sc = ScenarioConfig::default();
         sc.world.seed = seed_for(cfg, index, 0);
         sc.world.difficulty = cfg.difficulty;
@@ -237,7 +242,14 @@ impl Slot {
         sc.radio.enabled = cfg.communication;
         sc.episode.steps = cfg.episode_steps;
         sc.episode.respawn = cfg.respawn;
-        let env = Env::new(sc)?;
+        sc.validate()?;
+        Ok(sc)
+    }
+
+    fn new(cfg: &VecEnvConfig, index: usize, worlds: &WorldCache) -> Result<Slot, ConfigError> {
+        let sc = Slot::scenario(cfg, index)?;
+        let world = worlds.get(&sc.world);
+        let env = Env::with_world(sc, world)?;
         Ok(Slot {
             index,
             stacks: Stacks::new(env, Link::Values),
@@ -250,7 +262,7 @@ impl Slot {
 
     /// Starts the next episode on its seed: a fresh world state, freshly powered-up stacks;
     /// and starts generating the world of the episode after.
-    fn restart(&mut self, cfg: &VecEnvConfig) -> Result<(), ConfigError> {
+    fn restart(&mut self, cfg: &VecEnvConfig, worlds: &Arc<WorldCache>) -> Result<(), ConfigError> {
         let seed = seed_for(cfg, self.index, self.episodes);
         let next_seed = seed_for(cfg, self.index, self.episodes + 1);
         self.ended_drops += self.drops_now();
@@ -264,19 +276,16 @@ impl Slot {
         match self.next.take() {
             Some(p) if p.cfg == wanted => {
                 let world = p.world.join().expect("world generation panicked");
-                env.reset_with(p.cfg, Arc::new(world));
+                env.reset_with(p.cfg, world);
             }
             _ if env.config().world == wanted => env.restart(),
-            _ => {
-                let world = Arc::new(World::generate(&wanted));
-                env.reset_with(wanted.clone(), world);
-            }
+            _ => env.reset_with(wanted.clone(), worlds.get(&wanted)),
         }
         if after != wanted {
-            let of = after.clone();
+            let (of, cache) = (after.clone(), worlds.clone());
             self.next = Some(Prefetch {
                 cfg: after,
-                world: std::thread::spawn(move || World::generate(&of)),
+                world: std::thread::spawn(move || cache.get(&of)),
             });
         }
         self.stacks.power_up();
@@ -310,6 +319,7 @@ impl Slot {
     fn step(
         &mut self,
         cfg: &VecEnvConfig,
+        worlds: &Arc<WorldCache>,
         continuous: &[f32],
         discrete: &[i64],
         out: &mut Out<'_>,
@@ -341,7 +351,7 @@ impl Slot {
         let episode_done = self.stacks.env().episode_done();
         out.truncated.fill(episode_done);
         if episode_done {
-            self.restart(cfg)?;
+            self.restart(cfg, worlds)?;
         }
         self.observe(out);
         Ok(())
@@ -377,13 +387,28 @@ impl VecEnv {
                 expected: "at least one of each",
             });
         }
+        let threads = threads.max(1);
+        let worlds = Arc::new(WorldCache::new(CACHED_WORLDS));
+        // The first worlds, generated on the env's threads (64 worlds take half a minute on
+        // one core).
+        let firsts = (0..cfg.worlds)
+            .map(|w| Slot::scenario(&cfg, w).map(|sc| sc.world))
+            .collect::<Result<Vec<_>, _>>()?;
+        let share = firsts.len().div_ceil(threads);
+        std::thread::scope(|s| {
+            for part in firsts.chunks(share) {
+                let cache = &worlds;
+                s.spawn(move || part.iter().for_each(|w| drop(cache.get(w))));
+            }
+        });
         let slots = (0..cfg.worlds)
-            .map(|w| Slot::new(&cfg, w))
+            .map(|w| Slot::new(&cfg, w, &worlds))
             .collect::<Result<Vec<_>, _>>()?;
         Ok(VecEnv {
             cfg,
             slots,
-            threads: threads.max(1),
+            threads,
+            worlds,
         })
     }
 
@@ -407,6 +432,11 @@ impl VecEnv {
         self.cfg.difficulty = difficulty;
         self.cfg.station_clearance_m = station_clearance_m;
         Ok(())
+    }
+
+    /// What the world cache has done: worlds reused, stations moved, worlds generated.
+    pub fn world_counts(&self) -> CacheCounts {
+        self.worlds.counts()
     }
 
     /// Threads the worlds step on.
@@ -449,7 +479,7 @@ impl VecEnv {
     pub fn reset(&mut self, out: &mut Buffers) -> Result<(), ConfigError> {
         self.check(out);
         for (slot, mut share) in self.slots.iter_mut().zip(out.per_world(self.cfg.drones)) {
-            slot.restart(&self.cfg)?;
+            slot.restart(&self.cfg, &self.worlds)?;
             slot.observe(&mut share);
         }
         Ok(())
@@ -505,10 +535,12 @@ impl VecEnv {
                 out,
             })
             .collect();
-        let cfg = &self.cfg;
+        let (cfg, worlds) = (&self.cfg, &self.worlds);
         let run = |jobs: &mut [Job<'_>]| {
-            jobs.iter_mut()
-                .try_for_each(|j| j.slot.step(cfg, j.continuous, j.discrete, &mut j.out))
+            jobs.iter_mut().try_for_each(|j| {
+                j.slot
+                    .step(cfg, worlds, j.continuous, j.discrete, &mut j.out)
+            })
         };
         if self.threads < 2 || jobs.len() < 2 {
             return run(&mut jobs);
@@ -752,6 +784,49 @@ mod tests {
             (20.0..far).contains(&near),
             "next episode: {near} m (was {far})"
         );
+        let counts = env.world_counts();
+        assert_eq!(
+            (counts.generated, counts.moved),
+            (1, 1),
+            "the land is generated once; the curriculum moves its station"
+        );
+    }
+
+    #[test]
+    fn a_seed_flown_again_reuses_its_world() {
+        let cfg = VecEnvConfig {
+            seeds: vec![3, 4],
+            worlds: 1,
+            episode_steps: 20,
+            ..small()
+        };
+        let mut env = VecEnv::new(cfg).expect("valid");
+        let mut b = Bufs::new(env.num_agents());
+        b.reset(&mut env);
+        let mut flown = vec![env.seed_of(0)];
+        for _ in 0..3 {
+            run(&mut env, &mut b, 20, [0.5, 0.1, 0.0]);
+            flown.push(env.seed_of(0));
+        }
+        assert_eq!(flown, [3, 4, 3, 4]);
+        let counts = env.world_counts();
+        assert_eq!(counts.generated, 2, "one world per seed: {counts:?}");
+        assert!(
+            counts.hits >= 2,
+            "the second lap is the cache's: {counts:?}"
+        );
+        // The world of the second lap is the one a fresh env generates for that seed.
+        let cfg = VecEnvConfig {
+            seeds: vec![4],
+            worlds: 1,
+            ..small()
+        };
+        let mut fresh = VecEnv::new(cfg).expect("valid");
+        fresh
+            .reset(&mut Bufs::new(fresh.num_agents()))
+            .expect("reset");
+        let world = |e: &VecEnv| e.slots[0].stacks.env().world().hash();
+        assert_eq!(world(&env), world(&fresh));
     }
 
     #[test]

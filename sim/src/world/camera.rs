@@ -50,7 +50,7 @@ pub const GREY_OFF_MAP: f32 = 0.0;
 pub const PAD_MARK_RADIUS_M: f64 = 6.0;
 
 /// The world as the camera sees it, at every power-of-two resolution.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct GroundTexture {
     /// Level 0 cell, metres (the terrain's).
     cell_m: f64,

@@ -96,6 +96,24 @@ impl World {
         }
     }
 
+    /// This world's land (terrain, ground cover, trees) with the station placed for another
+    /// `clearance_m`: bit for bit what [`World::generate`] gives for the same seed,
+    /// difficulty and grid at that clearance, in a tenth of the time (the land is 90 % of
+    /// the work), for a curriculum that moves the station between episodes.
+    pub fn with_station_clearance(&self, clearance_m: f64) -> World {
+        let station = place_station(&self.terrain, &self.trees, clearance_m);
+        let texture = GroundTexture::new(&self.terrain, &self.ground, &station);
+        World {
+            seed: self.seed,
+            difficulty: self.difficulty,
+            terrain: self.terrain.clone(),
+            ground: self.ground.clone(),
+            trees: self.trees.clone(),
+            station,
+            texture,
+        }
+    }
+
     /// Ground cover at `(x, y)` (nearest terrain sample).
     pub fn ground_at(&self, x_m: f64, y_m: f64) -> Ground {
         let t = &self.terrain;
@@ -245,5 +263,23 @@ mod tests {
             );
             assert_eq!(s.z, w.terrain.height_at(s.x, s.y));
         }
+    }
+
+    #[test]
+    fn moving_the_station_is_generating_at_that_clearance() {
+        let near = WorldConfig {
+            station_clearance_m: 30.0,
+            ..WorldConfig::new(23, 5, 2.0)
+        };
+        let far = WorldConfig {
+            station_clearance_m: STATION_TREE_CLEARANCE_M,
+            ..near.clone()
+        };
+        let moved = World::generate(&near).with_station_clearance(far.station_clearance_m);
+        let generated = World::generate(&far);
+        assert_ne!(World::generate(&near).station, generated.station);
+        assert_eq!(moved.hash(), generated.hash());
+        assert_eq!(moved.station, generated.station);
+        assert_eq!(moved.texture, generated.texture);
     }
 }

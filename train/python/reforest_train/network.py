@@ -19,11 +19,8 @@ the deterministic action as clip(mu,-3,3)/3. The ONNX export (export.py) writes 
 
 from __future__ import annotations
 
-import functools
-
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from . import observation as ob
 from .observation import CAMERA_PIXELS, CAMERA_SHAPE, V2_LAYOUT
@@ -168,22 +165,16 @@ def pixels(params, camera):
     return jax.nn.relu(x * w + b)
 
 
-@functools.cache
-def _pool_matrix(k):
-    """[256, 256/k^2]: k x k average pooling of a row-major 16 x 16 image as one product (much
-    faster on CPU than a reshaped mean)."""
-    side = CAMERA_SIDE // k
-    m = np.zeros((CAMERA_PIXELS, side * side), np.float32)
-    for r in range(CAMERA_SIDE):
-        for c in range(CAMERA_SIDE):
-            m[r * CAMERA_SIDE + c, (r // k) * side + c // k] = 1.0 / (k * k)
-    return m
-
-
 def pool(x, k):
     """[B,C,256] -> [B,C*256/k^2]: k x k average pooling of each channel, then flattening
-    channel-major and row-major (as ONNX's AveragePool and Flatten do)."""
-    return jnp.matmul(x, _pool_matrix(k)).reshape(x.shape[0], -1)
+    channel-major and row-major (as ONNX's AveragePool and Flatten do). Written as a sum of
+    k^2 strided slices, which XLA fuses into one pass: on 2 CPU cores three times faster than
+    a pooling matrix (whose product is almost all zeros) and than a reshaped mean."""
+    if k == 1:
+        return x.reshape(x.shape[0], -1)
+    img = x.reshape(x.shape[0], x.shape[1], CAMERA_SIDE, CAMERA_SIDE)
+    total = sum(img[:, :, r::k, c::k] for r in range(k) for c in range(k))
+    return (total * (1.0 / (k * k))).reshape(x.shape[0], -1)
 
 
 def feature_size(params):

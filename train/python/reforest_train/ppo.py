@@ -142,7 +142,12 @@ def make_update(cfg: Config, tx):
         return loss, (pg, v, ent)
 
     @jax.jit
-    def update(params, opt_state, b, pg_coef=1.0, kick_coef=jnp.zeros(4), w_yes=jnp.ones(2)):
+    def update(params, opt_state, data, rows, pg_coef=1.0, kick_coef=jnp.zeros(4),
+               w_yes=jnp.ones(2)):
+        """One minibatch: `rows` of `data` (the whole rollout, on the device once per update,
+        of the same shape every update so that this compiles once; the gather runs in XLA,
+        where it costs a third of numpy's fancy indexing)."""
+        b = {k: v[rows] for k, v in data.items()}
         (loss, aux), grads = jax.value_and_grad(loss_fn, has_aux=True)(params, b, pg_coef,
                                                                        kick_coef, w_yes)
         updates, opt_state = tx.update(grads, opt_state, params)
@@ -351,10 +356,10 @@ def train(cfg: Config, log=print, checkpoint=None, checkpoint_every=0, resume=No
             np.asarray(last_value), active, cfg.lam)
         # A decision is trained on once its segment has closed.
         use = buf["active"] & ~(np.arange(R)[:, None] == open_row[None, :])
-        sel = use.reshape(-1)
-        flat = {k2: v.reshape(R * n, *v.shape[2:])[sel] for k2, v in buf.items()
-                if not k2.startswith("next_") and k2 not in ("reward", "discount", "done")}
-        flat["adv"], flat["ret"] = adv.reshape(-1)[sel], ret.reshape(-1)[sel]
+        trained = np.flatnonzero(use.reshape(-1)).astype(np.int32)
+        data = {k2: jnp.asarray(buf[k2].reshape(R * n, *buf[k2].shape[2:]))
+                for k2 in ("feat", "vector", "u", "d", "logp", "teacher_u", "teacher_d")}
+        data["adv"], data["ret"] = jnp.asarray(adv.reshape(-1)), jnp.asarray(ret.reshape(-1))
         # Carry the open decisions into row 0 of the next rollout.
         has = open_row >= 0
         cols = np.nonzero(has)[0]
@@ -371,17 +376,15 @@ def train(cfg: Config, log=print, checkpoint=None, checkpoint_every=0, resume=No
         kick_inbox = weight(cfg.kickstart_floor if cfg.kickstart_floor_inbox is None
                             else cfg.kickstart_floor_inbox)
         kick = jnp.asarray([kick_coef, kick_coef, kick_home, kick_inbox], jnp.float32)
-        m = int(sel.sum())
+        m = len(trained)
         pg = v = ent = float("nan")
         for _ in range(cfg.epochs):
-            idx = rng.permutation(m)
+            idx = trained[rng.permutation(m)]
             for s in range(0, m - cfg.minibatch + 1, cfg.minibatch):
-                mb = {k2: jnp.asarray(flat[k2][idx[s:s + cfg.minibatch]])
-                      for k2 in ("feat", "vector", "u", "d", "logp", "adv", "ret",
-                                 "teacher_u", "teacher_d")}
                 warm = len(rows) < cfg.critic_warmup
                 params, opt_state, loss, (pg, v, ent) = update(
-                    params, opt_state, mb, 0.0 if warm else 1.0, kick, w_yes)
+                    params, opt_state, data, idx[s:s + cfg.minibatch], 0.0 if warm else 1.0,
+                    kick, w_yes)
         steps += T * n
         elapsed = time.time() - t0
         row = {

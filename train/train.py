@@ -51,6 +51,9 @@ def main():
     ap.add_argument("--worlds", type=int, default=16, help="worlds stepped side by side")
     ap.add_argument("--rollout", type=int, default=64,
                     help="steps per agent between updates (buffer = rollout x worlds x 10 drones)")
+    ap.add_argument("--minibatch", type=int, default=1024, help="samples per gradient step")
+    ap.add_argument("--epochs", type=int, default=3, help="passes over each rollout")
+    ap.add_argument("--hidden", type=int, default=128, help="units of each of the 2 trunk layers")
     ap.add_argument("--episode-steps", type=int, default=5000, help="decision steps per episode")
     ap.add_argument("--bc-steps", type=int, default=5_000,
                     help="warm start: clone the scripted baseline over this many env steps first "
@@ -110,6 +113,7 @@ def main():
     args = ap.parse_args()
 
     cfg = ppo.Config(total_steps=args.steps, seed=args.seed, worlds=args.worlds, rollout=args.rollout,
+                     minibatch=args.minibatch, epochs=args.epochs, hidden=args.hidden,
                      episode_steps=args.episode_steps, curiosity=args.curiosity, bc_steps=args.bc_steps,
                      bc_epochs=args.bc_epochs, kickstart=args.kickstart,
                      kickstart_until=args.kickstart_until, kickstart_floor=args.kickstart_floor,

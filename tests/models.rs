@@ -1,7 +1,11 @@
 //! The bundled policies in models/: every one loads on the built-in backend, fits the
 //! observation layout the agent builds, has its card, and the default one plants seeds.
 
+mod common;
+
 use std::path::PathBuf;
+
+use common::{json_of, reforest};
 
 use reforest::inprocess::Swarm;
 use reforest_agent::onnx_policy::{Actions, Backend, OnnxPolicy};
@@ -87,4 +91,49 @@ fn the_default_policy_flies_out_and_plants_on_the_unseen_seed() {
     assert!(planted > 0.0, "seeds dropped near trees: {c:?}");
     assert!(recharges >= 1, "and it came home for another: {c:?}");
     assert_eq!(c.iter().map(|c| c.crashes).sum::<u64>(), 0);
+}
+
+/// The stored evaluations are what the bundled models fly today: the default model, flown
+/// again on one of the worlds `models/eval_seeds100-109.json` keeps, gives that file's figures
+/// for it bit for bit (a deterministic policy repeats its episodes exactly). So a model, a
+/// world or a flight-stack change that moves the results cannot land with stale tables
+/// (`tests/docs.rs` checks the tables against the files).
+#[test]
+fn a_bundled_model_flies_its_stored_figures_again() {
+    let file = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("models/eval_seeds100-109.json");
+    let stored: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&file).expect("stored results"))
+            .expect("JSON");
+    let name = "mac_0-99";
+    let kept = stored["policies"]
+        .as_array()
+        .expect("policies")
+        .iter()
+        .find(|p| p["model"] == name)
+        .unwrap_or_else(|| panic!("{} has no {name}", file.display()));
+    let seed = &kept["per_seed"][0];
+    let steps = kept["steps"].to_string();
+    let again = json_of(reforest().args([
+        "eval",
+        "--model",
+        name,
+        "--seed",
+        &seed["seed"].to_string(),
+        "--steps",
+        &steps,
+        "--json",
+    ]));
+    let flown = &again["per_seed"][0];
+    let figures = seed.as_object().expect("per-seed figures");
+    assert!(figures.len() > 10, "{seed}");
+    for (metric, want) in figures {
+        assert_eq!(
+            &flown[metric],
+            want,
+            "{name} on seed {}: {metric} is {} now, {want} in {}",
+            seed["seed"],
+            flown[metric],
+            file.display()
+        );
+    }
 }

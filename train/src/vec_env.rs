@@ -636,6 +636,20 @@ mod tests {
             .collect()
     }
 
+    /// A one-world env of `small()`'s drones on `seeds`, `episode_steps` long, just reset.
+    fn one_world(seeds: Vec<u64>, episode_steps: u64) -> (VecEnv, Bufs) {
+        let cfg = VecEnvConfig {
+            seeds,
+            worlds: 1,
+            episode_steps,
+            ..small()
+        };
+        let mut env = VecEnv::new(cfg).expect("valid");
+        let mut b = Bufs::new(env.num_agents());
+        b.reset(&mut env);
+        (env, b)
+    }
+
     /// Steps with hovering actions until every agent decides; the steps it took.
     fn until_all_active(env: &mut VecEnv, b: &mut Bufs) -> usize {
         for s in 1..=400 {
@@ -755,15 +769,7 @@ mod tests {
     /// trees, the same seed's terrain.
     #[test]
     fn the_curriculum_moves_the_station_nearer_the_forest_from_the_next_episode() {
-        let cfg = VecEnvConfig {
-            seeds: vec![3],
-            worlds: 1,
-            episode_steps: 20,
-            ..small()
-        };
-        let mut env = VecEnv::new(cfg).expect("valid");
-        let mut b = Bufs::new(env.num_agents());
-        b.reset(&mut env);
+        let (mut env, mut b) = one_world(vec![3], 20);
         let clearance = |e: &VecEnv| {
             let w = e.slots[0].stacks.env().world();
             let s = w.station.pos_enu_m;
@@ -794,15 +800,7 @@ mod tests {
 
     #[test]
     fn a_seed_flown_again_reuses_its_world() {
-        let cfg = VecEnvConfig {
-            seeds: vec![3, 4],
-            worlds: 1,
-            episode_steps: 20,
-            ..small()
-        };
-        let mut env = VecEnv::new(cfg).expect("valid");
-        let mut b = Bufs::new(env.num_agents());
-        b.reset(&mut env);
+        let (mut env, mut b) = one_world(vec![3, 4], 20);
         let mut flown = vec![env.seed_of(0)];
         for _ in 0..3 {
             run(&mut env, &mut b, 20, [0.5, 0.1, 0.0]);
@@ -816,15 +814,7 @@ mod tests {
             "the second lap is the cache's: {counts:?}"
         );
         // The world of the second lap is the one a fresh env generates for that seed.
-        let cfg = VecEnvConfig {
-            seeds: vec![4],
-            worlds: 1,
-            ..small()
-        };
-        let mut fresh = VecEnv::new(cfg).expect("valid");
-        fresh
-            .reset(&mut Bufs::new(fresh.num_agents()))
-            .expect("reset");
+        let (fresh, _) = one_world(vec![4], small().episode_steps);
         let world = |e: &VecEnv| e.slots[0].stacks.env().world().hash();
         assert_eq!(world(&env), world(&fresh));
     }

@@ -186,6 +186,11 @@ def main():
         "communication": cfg.communication,
         # Who it imitated: the scripted pilot (cloning or kickstarting), or nobody.
         "teacher": "scripted" if cfg.bc_steps > 0 or cfg.kickstart > 0 else None,
+        # How `reforest` flies it by default (--stochastic / --deterministic override): a policy
+        # learnt from the reward alone is a stochastic one whose rare actions (a drop, about 1
+        # step in 100) are never the mode, so its deterministic outputs never plant; a clone
+        # learnt the teacher's drops as the mode (its yes-weighted loss).
+        "actions": "deterministic" if cfg.bc_steps > 0 or cfg.kickstart > 0 else "sampled",
         "commit": commit,
         "config": {k: v for k, v in asdict(cfg).items() if k != "seeds"},
         "final": rows[-1],

@@ -25,36 +25,39 @@ WHAT = {
 # How each bundled run was picked among the runs of its experiment (train/runs/README.md).
 CHOSEN = {
     "ma_0": "not chosen: the command of `ma_0-99` with the experiment changed",
-    "ma_0-99": "the best of eight MA 0-99 runs (training seeds 1-3 on 16 worlds, 1-5 on 32) by "
-               "cumulative reward on the 70 validation worlds 100-109 and 112-171",
+    "ma_0-99": "the best of three training seeds (1-3) by cumulative reward on the 20 "
+               "validation worlds 100-109 and 112-121 (sampled, one episode a world)",
     "mac_0": "not chosen: the command of `mac_0-99` with the experiment changed",
-    "mac_0-99": "the best of eight MAC 0-99 runs (training seeds 1-3 of this command, 1-3 with "
-                "`--kickstart-floor-inbox 0`, 1-2 with that and 32 worlds) by cumulative reward "
-                "on the 70 validation worlds 100-109 and 112-171",
+    "mac_0-99": "the best of three training seeds (1-3) by cumulative reward on the 20 "
+                "validation worlds 100-109 and 112-121, radio on (sampled, one episode a world)",
 }
 
 HEAD = """# Bundled policies
 
-The paper's four experiments at difficulty 5, trained by `train/` on the Rust world and
-exported in Unity ML-Agents' ONNX interface (DESIGN.md section 5; `agent/src/mlagents.rs`
-lists every tensor). Every command takes them by name: `--model mac_0-99` (the default),
-`mac_0`, `ma_0-99`, `ma_0`. `reforest eval --compare` puts all four beside the scripted
+The paper's four experiments at difficulty 5, trained by PPO from the reward alone (no
+imitation of the scripted pilot: every card says `"teacher": null`) on the Rust world,
+through the flight path SITL flies, and exported in Unity ML-Agents' ONNX interface
+(DESIGN.md section 5; `agent/src/mlagents.rs` lists every tensor). Every command takes them
+by name: `--model mac_0-99` (the default), `mac_0`, `ma_0-99`, `ma_0`. They read the
+`paper-v2` observation (each neighbour's message apart) and are flown with their sampled
+actions (their card says `"actions": "sampled"`; `--deterministic` takes the mean and the
+mode, which never drops a seed). `reforest eval --compare` puts all four beside the scripted
 baseline and the random policy; the README has that table beside the paper's.
+
+The former bundled models, clones of the scripted pilot refined by kickstarted PPO (scoring
+above the pilot), are kept as ablations in `train/runs/2026-12-15_NAME_cloned.onnx`; fly one
+with `--model train/runs/2026-12-15_mac_0-99_cloned.onnx`.
 
 This file is written by `python3 train/model_cards.py` from the `NAME.card.json` files that
 `train/train.py` leaves beside each model; the tests check every card and model here.
 
 The scores under each card come from `eval_seed111.json` (`reforest eval --compare --json`:
-10 runs x 1e6 agent-steps on the unseen seed 111, the paper's protocol) and
-`eval_seeds100-109.json` (`reforest eval --compare --seed 100-109 --steps 5000 --json`: one
-episode on each of ten more unseen worlds, the validation seeds the recipe was chosen on; a
-deterministic policy repeats its episodes exactly, so more steps give the same numbers),
-`eval_seeds112-141.json` (the same on thirty worlds, also among the 70 validation worlds the
-runs were picked on) and `eval_seeds172-241.json` (the test: seventy worlds first flown after
-the choice; `--runs 1`, so the random policy flies once a world). Per drone and
-5000-step episode; the metrics are defined in docs/results.md. Each card's learning curve shows the
-scripted teacher's level in the same training env (dashed) and where the kickstart weights
-stopped fading (dotted; dash-dotted for the way home).
+10 runs x 1e6 agent-steps on the unseen seed 111, the paper's protocol),
+`eval_seeds100-109.json` and `eval_seeds112-141.json` (`reforest eval --compare --seed
+100-109 --steps 5000 --runs 1 --json`: one episode on each world; 100-109 and 112-121 are
+the validation worlds the runs were chosen on) and `eval_seeds242-311.json` (the test:
+seventy worlds first flown after the choice). Per drone and 5000-step episode; the metrics
+are defined in docs/results.md.
 
 Check a file with `cargo run --release -- model inspect models/FILE.onnx`.
 `cargo run --release -- model reference --out out/reference.onnx` writes a random-weight
@@ -65,8 +68,9 @@ model of the heavier reference architecture that `reforest bench policy` times.
 # `reforest eval --compare --json` results kept beside the models (see the README).
 EVALS = [("eval_seed111.json", "unseen seed 111 (the paper's test)"),
          ("eval_seeds100-109.json", "unseen seeds 100-109 (validation)"),
-         ("eval_seeds112-141.json", "unseen seeds 112-141"),
-         ("eval_seeds172-241.json", "unseen seeds 172-241 (test, after the choice)")]
+         ("eval_seeds112-141.json", "unseen seeds 112-141 (112-121: validation)"),
+         ("eval_seeds242-311.json", "unseen seeds 242-311 (test, after the choice)"),
+         ("eval_seeds242-311_comms_off.json", "the same test worlds, radio off")]
 
 
 def eval_rows(name: str) -> list[str]:
@@ -96,7 +100,7 @@ def card_md(name: str, card: dict) -> str:
         "",
         "| | |",
         "|---|---|",
-        f"| observation layout | `{card['layout']}` (30-vector + 16 x 16 camera) |",
+        f"| observation layout | `{card['layout']}` ({VECTOR.get(card['layout'], '?')}-vector + 16 x 16 camera) |",
         f"| training command | `{card['command']}` |",
         f"| agent-steps | {card['agent_steps']:,} |",
         f"| wall time | {wall:.0f} s ({wall / 60:.1f} min), {card['agent_steps_per_s']:,} agent-steps/s, 2-core CPU |",
@@ -104,27 +108,54 @@ def card_md(name: str, card: dict) -> str:
         f"| communication | {'on' if card['communication'] else 'off'} |",
         f"| training seed | {cfg.get('seed')}; {CHOSEN.get(name, 'not chosen')} |",
         f"| commit | `{card['commit']}` |",
-        f"| recipe | behaviour cloning of the scripted baseline ({cfg.get('bc_steps', 0)} env steps, "
-        f"{cfg.get('bc_epochs', 0)} epochs), {cfg.get('critic_warmup', 0)} critic-only updates, then PPO "
-        f"(lr {cfg.get('lr')}, gamma {cfg.get('gamma')}, lambda {cfg.get('lam')}, clip {cfg.get('clip')}, "
-        f"entropy {cfg.get('entropy')}, buffer {cfg.get('rollout', 0) * cfg.get('worlds', 0) * cfg.get('drones', 0)} = "
-        f"{cfg.get('worlds')} worlds x {cfg.get('drones')} drones x {cfg.get('rollout')} steps, "
-        f"minibatch {cfg.get('minibatch')}, {cfg.get('epochs')} epochs) with a kickstarting weight of "
-        f"{cfg.get('kickstart')} fading to {cfg.get('kickstart_floor', 0.0):.0%} of it by "
-        f"{cfg.get('kickstart_until', 0):.0%} of the run{homing_floor(cfg)} |",
-        f"| network | {camera_encoder(cfg)} -> dense 64; with the vector -> 2 x {cfg.get('hidden')} ReLU; "
+        f"| recipe | {recipe(cfg)} |",
+        f"| flown | {card.get('actions', 'deterministic')} actions by default |",
+        f"| network | {camera_encoder(cfg)} -> dense 64; with the {vector_encoder(card['layout'])} -> 2 x {cfg.get('hidden')} ReLU; "
         f"Gaussian (3) and two categorical (2 + 2) heads |",
         f"| files | `{name}.onnx`, `{name}.card.json`, `{name}.curve.csv`, `{name}.curve.png` |",
     ] + eval_rows(name) + [""]
     return "\n".join(lines)
 
 
-def homing_floor(cfg) -> str:
-    """The kickstart floor of a drone's continuous actions on its way home, where it differs."""
-    home = cfg.get("kickstart_floor_homing")
-    if home is None or home == cfg.get("kickstart_floor", 0.0):
-        return ""
-    return f" ({home:.0%} for the continuous actions of a drone without a seed: the way home)"
+VECTOR = {"paper-v1": 30, "paper-v2": 48}
+
+
+def recipe(cfg) -> str:
+    """The training recipe, from the card's config: PPO's settings, and what else shaped it."""
+    ppo = (f"PPO (lr {cfg.get('lr')}, gamma {cfg.get('gamma')}, lambda {cfg.get('lam')}, clip "
+           f"{cfg.get('clip')}, entropy {cfg.get('entropy')}, buffer "
+           f"{cfg.get('rollout', 0) * cfg.get('worlds', 0) * cfg.get('drones', 0)} = "
+           f"{cfg.get('worlds')} worlds x {cfg.get('drones')} drones x {cfg.get('rollout')} steps, "
+           f"minibatch {cfg.get('minibatch')}, {cfg.get('epochs')} epochs, "
+           f"{cfg.get('episode_steps')}-step episodes)")
+    if cfg.get("bc_steps", 0) or cfg.get("kickstart", 0):
+        return (f"behaviour cloning of the scripted baseline ({cfg.get('bc_steps', 0)} env "
+                f"steps, {cfg.get('bc_epochs', 0)} epochs), {cfg.get('critic_warmup', 0)} "
+                f"critic-only updates, then {ppo} with a kickstarting weight of "
+                f"{cfg.get('kickstart')} fading to {cfg.get('kickstart_floor', 0.0):.0%} of it "
+                f"by {cfg.get('kickstart_until', 0):.0%} of the run")
+    extras = []
+    if cfg.get("curriculum_clearance") is not None:
+        extras.append(f"a curriculum: the station {cfg['curriculum_clearance']:g} m from the "
+                      f"forest at the start, 100 m (the paper's) from "
+                      f"{cfg.get('curriculum_until', 0.5):.0%} of the run")
+    if cfg.get("curriculum_difficulty") is not None:
+        extras.append(f"terrain difficulty {cfg['curriculum_difficulty']} rising to "
+                      f"{cfg.get('difficulty')}")
+    if cfg.get("shaping", 0):
+        extras.append(f"potential-based planting shaping K = {cfg['shaping']:g}")
+    if cfg.get("curiosity", 0):
+        extras.append(f"curiosity (RND) {cfg['curiosity']:g}")
+    tail = f"; {', '.join(extras)}" if extras else ""
+    return f"{ppo} from the reward alone (no cloning, no kickstarting){tail}"
+
+
+def vector_encoder(layout) -> str:
+    """What the trunk reads of the vector under the card's layout."""
+    if layout == "paper-v2":
+        return ("own features, and each neighbour message through one shared encoder (dense "
+                "4 -> 16, ReLU) summed over the slots")
+    return "vector"
 
 
 def camera_encoder(cfg) -> str:

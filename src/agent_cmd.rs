@@ -38,8 +38,8 @@ pub struct AgentArgs {
     /// Take-off height above ground, m.
     #[arg(long, default_value_t = 20.0)]
     takeoff_alt: f32,
-    /// Seed of the policy's draws: the random policy's, and an ONNX policy's samples with
-    /// --stochastic (`reforest sitl` passes its scenario seed).
+    /// Seed of the policy's draws: the random policy's, and an ONNX policy's samples when it
+    /// flies its sampled outputs (`reforest sitl` passes its scenario seed).
     #[arg(long, default_value_t = 0)]
     seed: u64,
 }

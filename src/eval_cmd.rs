@@ -333,7 +333,9 @@ pub fn run(args: &EvalArgs) -> Result<()> {
             .chain(candidates)
         {
             let mut p = args.policy.clone();
-            p.stochastic = p.stochastic && !matches!(m.as_str(), "scripted" | "random");
+            if matches!(m.as_str(), "scripted" | "random") {
+                (p.stochastic, p.deterministic) = (false, false);
+            }
             p.model = m;
             models.push(p);
         }
@@ -343,7 +345,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     let jobs: Vec<Job> = models
         .into_iter()
         .map(|policy| {
-            let runs = if policy.deterministic() { 1 } else { args.runs };
+            let runs = if policy.deterministic()? { 1 } else { args.runs };
             let communication = policy.communicates()?;
             Ok(Job {
                 policy,

@@ -1,5 +1,6 @@
 //! `reforest model`: look inside a policy file, or write a reference one; and the policy
-//! arguments (`--model`, `--backend`, `--stochastic`) that `agent`, `sitl` and `eval` share.
+//! arguments (`--model`, `--backend`, `--stochastic`, `--deterministic`, `--comms`) that
+//! `agent`, `sitl` and `eval` share.
 
 use std::path::PathBuf;
 
@@ -42,9 +43,15 @@ pub struct PolicyArgs {
     pub backend: Backend,
     /// Take the model's sampled outputs (`continuous_actions`, `discrete_actions`) instead of
     /// the deterministic ones (ONNX only). Every draw comes from the scenario seed, one stream
-    /// per drone, on either backend: a sampled run repeats bit for bit.
-    #[arg(long)]
+    /// per drone, on either backend: a sampled run repeats bit for bit. The default of a model
+    /// whose card `STEM.card.json` says `"actions": "sampled"`, as every bundled one's does:
+    /// PPO learns a stochastic policy, and its rare actions (a drop) are never the mode.
+    #[arg(long, conflicts_with = "deterministic")]
     pub stochastic: bool,
+    /// Take the model's deterministic outputs (the mean and the mode) even where its card
+    /// asks for sampling; the default of any other model.
+    #[arg(long)]
+    pub deterministic: bool,
     /// Whether the policy's radio inbox is fed: `auto` follows the model (off for an MA
     /// policy, trained without communication: the bundled `ma_*`, or a file whose card
     /// `STEM.card.json` beside it says `"communication": false`; on otherwise), `on`, `off`.
@@ -74,22 +81,50 @@ impl std::fmt::Display for Comms {
     }
 }
 
-/// What a model's card (`STEM.card.json` beside `STEM.onnx`, as `train/train.py` writes
-/// it) says of communication; `None` without a card or without the field.
-pub fn card_communication(model_file: &std::path::Path) -> Result<Option<bool>> {
+/// One field of a model's card (`STEM.card.json` beside `STEM.onnx`, as `train/train.py`
+/// writes it), with the card's path for messages; `None` without a card or without the field.
+fn card_field(
+    model_file: &std::path::Path,
+    key: &str,
+) -> Result<Option<(serde_json::Value, PathBuf)>> {
     let card = model_file.with_extension("card.json");
     let text = match std::fs::read_to_string(&card) {
         Ok(t) => t,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
         Err(e) => return Err(e).with_context(|| format!("reading {}", card.display())),
     };
-    let v: serde_json::Value = serde_json::from_str(&text)
+    let mut v: serde_json::Value = serde_json::from_str(&text)
         .with_context(|| format!("{}: not a JSON model card", card.display()))?;
-    match v.get("communication") {
+    Ok(v.get_mut(key).map(|f| (f.take(), card)))
+}
+
+/// What a model's card says of communication; `None` without a card or without the field.
+pub fn card_communication(model_file: &std::path::Path) -> Result<Option<bool>> {
+    match card_field(model_file, "communication")? {
         None => Ok(None),
-        Some(serde_json::Value::Bool(b)) => Ok(Some(*b)),
-        Some(other) => anyhow::bail!(
+        Some((serde_json::Value::Bool(b), _)) => Ok(Some(b)),
+        Some((other, card)) => anyhow::bail!(
             "{}: \"communication\" is {other}, expected true or false",
+            card.display()
+        ),
+    }
+}
+
+/// Whether a model's card asks for its sampled outputs (`"actions": "sampled"`) or its
+/// deterministic ones (`"deterministic"`); `None` without a card or without the field.
+pub fn card_samples(model_file: &std::path::Path) -> Result<Option<bool>> {
+    match card_field(model_file, "actions")? {
+        None => Ok(None),
+        Some((serde_json::Value::String(s), card)) => match s.as_str() {
+            "sampled" => Ok(Some(true)),
+            "deterministic" => Ok(Some(false)),
+            _ => anyhow::bail!(
+                "{}: \"actions\" is \"{s}\", expected \"sampled\" or \"deterministic\"",
+                card.display()
+            ),
+        },
+        Some((other, card)) => anyhow::bail!(
+            "{}: \"actions\" is {other}, expected \"sampled\" or \"deterministic\"",
             card.display()
         ),
     }
@@ -119,7 +154,7 @@ impl PolicyArgs {
                 BUNDLED_MODELS.join(", ")
             );
         }
-        let actions = if self.stochastic {
+        let actions = if self.samples()? {
             Actions::Sampled {
                 seed: scenario_seed,
             }
@@ -143,22 +178,35 @@ impl PolicyArgs {
         })
     }
 
-    /// Whether every run of this policy is the same (no random draws).
-    pub fn deterministic(&self) -> bool {
-        self.model != "random" && !self.stochastic
+    /// Whether an ONNX policy flies its sampled outputs: `--stochastic`, `--deterministic`,
+    /// or else what its card asks (deterministic without a card). The scripted and random
+    /// policies have no outputs to sample.
+    pub fn samples(&self) -> Result<bool> {
+        if self.stochastic || self.deterministic {
+            return Ok(self.stochastic);
+        }
+        if matches!(self.model.as_str(), "scripted" | "random") {
+            return Ok(false);
+        }
+        Ok(card_samples(std::path::Path::new(&self.resolved_model()))?.unwrap_or(false))
     }
 
-    /// The same flags for a child process.
-    pub fn to_args(&self) -> Vec<String> {
+    /// Whether every run of this policy is the same (no random draws).
+    pub fn deterministic(&self) -> Result<bool> {
+        Ok(self.model != "random" && !self.samples()?)
+    }
+
+    /// The same flags for a child process, resolved (it need not read the card again).
+    pub fn to_args(&self) -> Result<Vec<String>> {
         let mut out = vec![
             format!("--model={}", self.resolved_model()),
             format!("--backend={}", self.backend),
             format!("--comms={}", self.comms),
         ];
-        if self.stochastic {
-            out.push("--stochastic".into());
+        if !matches!(self.model.as_str(), "scripted" | "random") {
+            out.push(if self.samples()? { "--stochastic" } else { "--deterministic" }.into());
         }
-        out
+        Ok(out)
     }
 }
 
@@ -340,7 +388,7 @@ fn inspect(a: &InspectArgs) -> Result<()> {
     }
     if !declared.random_ops.is_empty() {
         say!(
-            "  random nodes: {} (rewritten before loading: the mean and the mode, or draws from the scenario seed when a policy flies with --stochastic)",
+            "  random nodes: {} (rewritten before loading: the mean and the mode, or draws from the scenario seed when a policy flies them sampled: --stochastic, or its card's \"actions\": \"sampled\")",
             declared.random_ops.join(", ")
         );
     }
@@ -405,6 +453,7 @@ mod tests {
             model: model.into(),
             backend: Backend::Tract,
             stochastic: false,
+            deterministic: false,
             comms,
         }
     }
@@ -460,5 +509,36 @@ mod tests {
         std::fs::write(&card, "not json").expect("w");
         let e = card_communication(&file).expect_err("not json");
         assert!(e.to_string().contains("not a JSON model card"), "{e}");
+    }
+
+    #[test]
+    fn a_card_that_asks_for_sampling_is_flown_sampled_unless_a_flag_says_otherwise() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let file = dir.path().join("mine.onnx");
+        let card = dir.path().join("mine.card.json");
+        let with = |stochastic, deterministic| PolicyArgs {
+            stochastic,
+            deterministic,
+            ..policy(&file.to_string_lossy(), Comms::Auto)
+        };
+        // No card: deterministic, and a child process is told so.
+        assert!(!with(false, false).samples().expect("no card"));
+        assert!(with(true, false).samples().expect("flag"));
+        std::fs::write(&card, r#"{"actions": "sampled"}"#).expect("w");
+        assert!(with(false, false).samples().expect("card"));
+        assert!(!with(false, false).deterministic().expect("card"));
+        assert!(!with(false, true).samples().expect("flag wins"));
+        let args = with(false, false).to_args().expect("resolved");
+        assert!(args.contains(&"--stochastic".to_string()), "{args:?}");
+        std::fs::write(&card, r#"{"actions": "deterministic"}"#).expect("w");
+        assert!(!with(false, false).samples().expect("card"));
+        assert!(with(false, false).to_args().expect("ok").contains(&"--deterministic".into()));
+        std::fs::write(&card, r#"{"actions": "mode"}"#).expect("w");
+        let e = with(false, false).samples().expect_err("an unknown value");
+        assert!(e.to_string().contains("expected \"sampled\" or \"deterministic\""), "{e}");
+        // The scripted and random policies have no outputs to sample and no card to read.
+        assert!(!policy("scripted", Comms::Auto).samples().expect("builtin"));
+        let args = policy("random", Comms::Auto).to_args().expect("builtin");
+        assert!(!args.iter().any(|a| a == "--stochastic" || a == "--deterministic"));
     }
 }

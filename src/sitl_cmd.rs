@@ -186,7 +186,7 @@ pub fn run(args: &SitlArgs) -> Result<()> {
                 .arg(format!("--connect=udpin:{}", cfg.agent_out[i]))
                 .arg(format!("--sysid={}", i + 1))
                 .arg(format!("--seed={}", args.seed))
-                .args(args.policy.to_args())
+                .args(args.policy.to_args()?)
                 .args(comms.then(|| format!("--radio=sim:127.0.0.1:{}", args.radio_port)))
                 .env("RUST_LOG", std::env::var("RUST_LOG").unwrap_or_else(|_| "info".into()))
                 .stdin(Stdio::null())

@@ -7,11 +7,17 @@ Experiments (difficulty 5): ma_0 (no communication, seed 0), ma_0-99 (no communi
 0..99 in sequence), mac_0 (communication, seed 0), mac_0-99 (communication, seeds 0..99).
 Writes the model, its learning curve (CSV and PNG) and a JSON card beside it.
 
-The defaults are the recipe of the bundled models (train/README.md): cloning of the scripted
-baseline, then PPO with kickstarting (kept at 60 % of its weight, except on the way home),
-gamma 0.999, lr 1e-4, no curiosity, 16 worlds of 64 steps a rollout, 1e7 agent-steps (6-9 min
-on 2 cores). The paper's own settings, which never planted here:
---bc-steps 0 --kickstart 0 --critic-warmup 0 --lr 3e-4 --gamma 0.99 --curiosity 0.1
+The defaults are the recipe of the bundled models (train/README.md): PPO from the reward
+alone on the paper-v2 observation, the paper's settings but gamma 0.999, a curriculum that
+starts the station 30 m from the forest and moves it to the paper's 100 m by half the run,
+potential-based planting shaping 10, 2000-step episodes, 16 worlds of 64 steps a rollout,
+1.6e7 agent-steps (6-13 min on 2 cores); the bundled runs stopped at 8M and went on with
+--resume. The former bundled recipe, a clone of the scripted pilot refined by kickstarted PPO
+(train/runs/README.md, 2026-12-15):
+--layout paper-v1 --bc-steps 5000 --kickstart 1 --critic-warmup 10 --lr 1e-4 --shaping 0
+--curriculum-clearance none --episode-steps 5000 --steps 10000000
+The paper's own settings, which never planted here:
+--layout paper-v1 --lr 3e-4 --gamma 0.99 --curiosity 0.1 --shaping 0 --curriculum-clearance none
 """
 
 from __future__ import annotations
@@ -39,13 +45,18 @@ EXPERIMENTS = {
 }
 
 
+def clearance(text: str):
+    """--curriculum-clearance: metres, or `none` (no curriculum)."""
+    return None if text.lower() == "none" else float(text)
+
+
 def main():
     class Fmt(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefaultsHelpFormatter):
         pass
 
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=Fmt)
     ap.add_argument("--experiment", choices=sorted(EXPERIMENTS), required=True)
-    ap.add_argument("--steps", type=int, default=10_000_000, help="agent-steps to train")
+    ap.add_argument("--steps", type=int, default=16_000_000, help="agent-steps to train")
     ap.add_argument("--out", type=Path, required=True, help="the .onnx file to write")
     ap.add_argument("--seed", type=int, default=1, help="training seed (network init, sampling)")
     ap.add_argument("--worlds", type=int, default=16, help="worlds stepped side by side")
@@ -54,12 +65,13 @@ def main():
     ap.add_argument("--minibatch", type=int, default=1024, help="samples per gradient step")
     ap.add_argument("--epochs", type=int, default=3, help="passes over each rollout")
     ap.add_argument("--hidden", type=int, default=128, help="units of each of the 2 trunk layers")
-    ap.add_argument("--episode-steps", type=int, default=5000, help="decision steps per episode")
-    ap.add_argument("--bc-steps", type=int, default=5_000,
+    ap.add_argument("--episode-steps", type=int, default=2000,
+                    help="decision steps per episode (evaluation flies 5000)")
+    ap.add_argument("--bc-steps", type=int, default=0,
                     help="warm start: clone the scripted baseline over this many env steps first "
                          "(0 = from scratch)")
     ap.add_argument("--bc-epochs", type=int, default=8, help="passes over the cloning data")
-    ap.add_argument("--kickstart", type=float, default=1.0,
+    ap.add_argument("--kickstart", type=float, default=0.0,
                     help="weight of imitating the scripted teacher on visited states inside the "
                          "PPO loss, fading to --kickstart-floor of it by --kickstart-until "
                          "(Schmitt et al. 2018)")
@@ -74,9 +86,9 @@ def main():
                     help="the same share for the continuous actions of drones that carry a seed "
                          "and hear a neighbour's memory: the teacher ignores the inbox (default: "
                          "--kickstart-floor)")
-    ap.add_argument("--critic-warmup", type=int, default=10,
+    ap.add_argument("--critic-warmup", type=int, default=0,
                     help="updates that train only the value head first (use with --bc-steps)")
-    ap.add_argument("--lr", type=float, default=1e-4, help="Adam step size (the paper's: 3e-4)")
+    ap.add_argument("--lr", type=float, default=3e-4, help="Adam step size (the paper's)")
     ap.add_argument("--gamma", type=float, default=0.999,
                     help="discount (the paper's: 0.99, which sees only about 10 s ahead at 10 "
                          "decisions a second)")
@@ -86,19 +98,20 @@ def main():
     ap.add_argument("--pixel-ramps", action=argparse.BooleanOptionalAction, default=True,
                     help="the fixed per-pixel camera layer before pooling (--no-pixel-ramps pools "
                          "the raw greys, as the first bundled models did)")
-    ap.add_argument("--layout", choices=["paper-v1", "paper-v2"], default="paper-v1",
+    ap.add_argument("--layout", choices=["paper-v1", "paper-v2"], default="paper-v2",
                     help="the vector observation: paper-v1 (the inbox's mean, as ML-Agents "
                          "exports) or paper-v2 (each of 3 neighbour messages apart, in the body "
                          "frame, read by a shared encoder and sum pooling; reward alone only)")
-    ap.add_argument("--curriculum-clearance", type=float, default=None, metavar="M",
+    ap.add_argument("--curriculum-clearance", type=clearance, default=30.0, metavar="M",
                     help="curriculum: the station only M m from the forest at the start (a drop "
-                         "near the pad pays), rising to the paper's 100 m by --curriculum-until")
+                         "near the pad pays), rising to the paper's 100 m by --curriculum-until; "
+                         "`none`: the paper's world throughout")
     ap.add_argument("--curriculum-difficulty", type=int, default=None, metavar="D",
                     help="curriculum: terrain difficulty D at the start, rising to the "
                          "experiment's by --curriculum-until")
     ap.add_argument("--curriculum-until", type=float, default=0.5,
                     help="fraction of the run at which the curriculum reaches the paper's world")
-    ap.add_argument("--shaping", type=float, default=0.0, metavar="K",
+    ap.add_argument("--shaping", type=float, default=10.0, metavar="K",
                     help="potential-based shaping K (gamma phi(s') - phi(s)) with the planting "
                          "potential phi (1 next to a tree, falling to 0 at 200 m): leaves the "
                          "best policy unchanged (Ng et al. 1999); 0 = off")

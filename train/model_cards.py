@@ -101,7 +101,7 @@ def card_md(name: str, card: dict) -> str:
         "| | |",
         "|---|---|",
         f"| observation layout | `{card['layout']}` ({VECTOR.get(card['layout'], '?')}-vector + 16 x 16 camera) |",
-        f"| training command | `{card['command']}` |",
+        f"| training command | {commands(card)} |",
         f"| agent-steps | {card['agent_steps']:,} |",
         f"| wall time | {wall:.0f} s ({wall / 60:.1f} min), {card['agent_steps_per_s']:,} agent-steps/s, 2-core CPU |",
         f"| seeds | {card['seeds']} (difficulty {cfg.get('difficulty', 5)}) |",
@@ -118,6 +118,17 @@ def card_md(name: str, card: dict) -> str:
 
 
 VECTOR = {"paper-v1": 30, "paper-v2": 48}
+
+
+def commands(card) -> str:
+    """The command, or every invocation of a resumed run (cards written before train.py kept
+    them record the last; the bundled runs of 2026-12-20 first ran it with `--steps 8000000`
+    and without `--resume`)."""
+    runs = card.get("commands") or [card["command"]]
+    if len(runs) == 1 and "--resume" in runs[0]:
+        return (f"`{runs[0]}`, resumed from the same command with `--steps 8000000` and "
+                f"without `--resume`")
+    return ", then ".join(f"`{c}`" for c in runs)
 
 
 def recipe(cfg) -> str:

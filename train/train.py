@@ -149,9 +149,13 @@ def main():
     args.out.parent.mkdir(parents=True, exist_ok=True)
     stem = args.out.with_suffix("")
 
+    command = " ".join([Path(sys.argv[0]).as_posix()] + sys.argv[1:])
+    earlier = []  # the invocations a resumed run went on from, oldest first
+
     def save_state(state):
         tmp = Path(f"{stem}.resume.pkl.tmp")
-        tmp.write_bytes(pickle.dumps({"config": asdict(cfg), "state": state}))
+        tmp.write_bytes(pickle.dumps({"config": asdict(cfg), "state": state,
+                                      "commands": earlier + [command]}))
         tmp.replace(f"{stem}.resume.pkl")  # never a half-written file
 
     def checkpoint(params, steps, state):
@@ -170,6 +174,7 @@ def main():
             diff = sorted(k for k in mine if mine[k] != theirs.get(k))
             sys.exit(f"train.py: {args.resume} was saved by a run with other settings ({', '.join(diff)})")
         resume = saved["state"]
+        earlier = saved.get("commands", [])  # none in a state saved before they were kept
         if resume["steps"] >= cfg.total_steps:
             sys.exit(f"train.py: {args.resume} is at {resume['steps']:,} agent-steps already; "
                      f"ask for more with --steps")
@@ -189,7 +194,9 @@ def main():
     card = {
         "experiment": args.experiment,
         "layout": cfg.layout,
-        "command": " ".join([Path(sys.argv[0]).as_posix()] + sys.argv[1:]),
+        "command": command,
+        # Every invocation of a resumed run, oldest first (the last is "command").
+        "commands": earlier + [command],
         "agent_steps": rows[-1]["agent_steps"],
         "wall_s": round(wall, 1),
         # This invocation's steps over its wall time (cloning and compilation included).

@@ -721,9 +721,14 @@ fn eval_file(first_header: &str) -> Option<String> {
     let range = first_header
         .split("seeds ")
         .nth(1)?
-        .split_whitespace()
+        .split(|c: char| c.is_whitespace() || c == ',')
         .next()?;
-    Some(format!("eval_seeds{range}.json"))
+    let comms_off = if first_header.contains("radio off") {
+        "_comms_off"
+    } else {
+        ""
+    };
+    Some(format!("eval_seeds{range}{comms_off}.json"))
 }
 
 fn policy(label: &str) -> Option<&'static str> {
@@ -874,18 +879,18 @@ fn results_tables_match_the_bundled_evaluations() {
     assert_eq!(check_eval_tables("README.md"), 1, "the paper's table");
     assert_eq!(
         check_eval_tables("docs/results.md"),
-        4,
-        "seed 111's other metrics, the test worlds and two validation sets"
+        5,
+        "seed 111's other metrics, the test worlds with the radio on and off, two validation sets"
     );
 
-    // The table of training runs: the bundled ones' seed-111 column is the bundled result.
+    // The table of training runs: the bundled ones' test-world column is the bundled result.
     let tables = tables(&read("docs/results.md"));
     let runs = tables
         .iter()
         .find(|t| t.header[0].starts_with("run ("))
         .expect("the table of training runs");
     let last = runs.header.len() - 1;
-    assert_eq!(runs.header[last], "seed 111");
+    assert_eq!(runs.header[last], "70 test worlds");
     let mut bundled = 0;
     for row in &runs.rows {
         let model = if row[0] == "scripted baseline" {
@@ -899,14 +904,14 @@ fn results_tables_match_the_bundled_evaluations() {
         } else {
             continue;
         };
-        let result = bundled_policy("eval_seed111.json", model);
+        let result = bundled_policy("eval_seeds242-311.json", model);
         let actual = result["per_episode"]["cumulative reward"]["mean"]
             .as_f64()
             .expect("a mean");
         same_figure(&row[last], actual, &format!("runs table, {}", row[0]));
         bundled += 1;
     }
-    assert_eq!(bundled, 3, "the baseline and the two bundled 0-99 runs");
+    assert_eq!(bundled, 5, "the baseline and the four bundled runs");
 
     // The protocol the README states is the bundled result's.
     let p = bundled_policy("eval_seed111.json", "random");
@@ -964,7 +969,7 @@ fn training_throughput_is_the_model_cards() {
         "docs/training.md",
         &training,
         &format!(
-            "{}-{} agent-steps/s over a whole 10M-step run",
+            "{}-{} agent-steps/s over the second half of each 16M-step run",
             hundreds(lo),
             hundreds(hi)
         ),

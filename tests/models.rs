@@ -22,7 +22,7 @@ fn model(name: &str) -> PathBuf {
 }
 
 #[test]
-fn every_bundled_model_loads_and_fits_the_paper_v1_layout() {
+fn every_bundled_model_loads_fits_the_paper_v2_layout_and_learnt_from_the_reward_alone() {
     for name in BUNDLED {
         let path = model(name);
         let policy = OnnxPolicy::load(&path, Backend::Tract, Actions::Deterministic)
@@ -31,8 +31,8 @@ fn every_bundled_model_loads_and_fits_the_paper_v1_layout() {
         assert_eq!(i.camera.shape[1..], [1, 16, 16], "{name}: camera");
         assert_eq!(
             i.vector.shape[1..],
-            [30],
-            "{name}: the 30-value paper-v1 vector"
+            [48],
+            "{name}: the 48-value paper-v2 vector (each neighbour's message apart)"
         );
         assert_eq!(i.continuous_actions, 3, "{name}: forward, yaw, climb");
         assert_eq!(
@@ -54,7 +54,13 @@ fn every_bundled_model_loads_and_fits_the_paper_v1_layout() {
             std::fs::read_to_string(&card).unwrap_or_else(|e| panic!("{}: {e}", card.display()));
         let card: serde_json::Value = serde_json::from_str(&text).expect("card is JSON");
         assert_eq!(card["experiment"], name, "{}", card);
-        assert_eq!(card["layout"], "paper-v1");
+        assert_eq!(card["layout"], "paper-v2");
+        // PPO from the reward alone (issue 16): no cloning, no kickstarting, and so flown
+        // sampled: its drops are never the mode.
+        assert_eq!(card["teacher"], serde_json::Value::Null, "{name}: {card}");
+        assert_eq!(card["config"]["bc_steps"], 0, "{name}");
+        assert_eq!(card["config"]["kickstart"], 0.0, "{name}");
+        assert_eq!(card["actions"], "sampled", "{name}");
         assert!(
             card["agent_steps"].as_u64().unwrap_or(0) >= 1_000_000,
             "{name}: {card}"
@@ -70,17 +76,24 @@ fn every_bundled_model_loads_and_fits_the_paper_v1_layout() {
     }
 }
 
+/// Flown as its card asks (sampled, the draws from the scenario seed).
 #[test]
 fn the_default_policy_flies_out_and_plants_on_the_unseen_seed() {
     let policy: Box<dyn Policy> = Box::new(
-        OnnxPolicy::load(&model("mac_0-99"), Backend::Tract, Actions::Deterministic)
-            .expect("loads"),
+        OnnxPolicy::load(
+            &model("mac_0-99"),
+            Backend::Tract,
+            Actions::Sampled { seed: 111 },
+        )
+        .expect("loads"),
     );
     let mut cfg = ScenarioConfig::default();
     cfg.world.seed = 111;
-    cfg.drones.count = 3;
+    // One evaluation episode of the paper's swarm: a learnt drone comes home about once in
+    // two episodes, so fewer drones or a shorter flight might see none.
+    cfg.drones.count = 10;
     let mut swarm = Swarm::new(cfg, policy).expect("valid");
-    swarm.run(2500);
+    swarm.run(5000);
     let c = swarm.env().counters();
     let planted: f64 = c.iter().map(|c| c.drop_proximity_reward).sum();
     let recharges: u64 = c.iter().map(|c| c.recharges).sum();
@@ -94,10 +107,10 @@ fn the_default_policy_flies_out_and_plants_on_the_unseen_seed() {
 }
 
 /// The stored evaluations are what the bundled models fly today: the default model, flown
-/// again on one of the worlds `models/eval_seeds100-109.json` keeps, gives that file's figures
-/// for it bit for bit (a deterministic policy repeats its episodes exactly). So a model, a
-/// world or a flight-stack change that moves the results cannot land with stale tables
-/// (`tests/docs.rs` checks the tables against the files).
+/// again on one of the worlds `models/eval_seeds100-109.json` keeps, with as many runs, gives
+/// that file's figures for it bit for bit (its sampled actions draw from the scenario seed, so
+/// a run repeats exactly). So a model, a world or a flight-stack change that moves the results
+/// cannot land with stale tables (`tests/docs.rs` checks the tables against the files).
 #[test]
 fn a_bundled_model_flies_its_stored_figures_again() {
     let file = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("models/eval_seeds100-109.json");
@@ -113,6 +126,7 @@ fn a_bundled_model_flies_its_stored_figures_again() {
         .unwrap_or_else(|| panic!("{} has no {name}", file.display()));
     let seed = &kept["per_seed"][0];
     let steps = kept["steps"].to_string();
+    let runs = kept["runs"].to_string();
     let again = json_of(reforest().args([
         "eval",
         "--model",
@@ -121,6 +135,8 @@ fn a_bundled_model_flies_its_stored_figures_again() {
         &seed["seed"].to_string(),
         "--steps",
         &steps,
+        "--runs",
+        &runs,
         "--json",
     ]));
     let flown = &again["per_seed"][0];

@@ -345,7 +345,11 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     let jobs: Vec<Job> = models
         .into_iter()
         .map(|policy| {
-            let runs = if policy.deterministic()? { 1 } else { args.runs };
+            let runs = if policy.deterministic()? {
+                1
+            } else {
+                args.runs
+            };
             let communication = policy.communicates()?;
             Ok(Job {
                 policy,

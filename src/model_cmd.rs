@@ -204,7 +204,14 @@ impl PolicyArgs {
             format!("--comms={}", self.comms),
         ];
         if !matches!(self.model.as_str(), "scripted" | "random") {
-            out.push(if self.samples()? { "--stochastic" } else { "--deterministic" }.into());
+            out.push(
+                if self.samples()? {
+                    "--stochastic"
+                } else {
+                    "--deterministic"
+                }
+                .into(),
+            );
         }
         Ok(out)
     }
@@ -532,13 +539,26 @@ mod tests {
         assert!(args.contains(&"--stochastic".to_string()), "{args:?}");
         std::fs::write(&card, r#"{"actions": "deterministic"}"#).expect("w");
         assert!(!with(false, false).samples().expect("card"));
-        assert!(with(false, false).to_args().expect("ok").contains(&"--deterministic".into()));
+        assert!(
+            with(false, false)
+                .to_args()
+                .expect("ok")
+                .contains(&"--deterministic".into())
+        );
         std::fs::write(&card, r#"{"actions": "mode"}"#).expect("w");
         let e = with(false, false).samples().expect_err("an unknown value");
-        assert!(e.to_string().contains("expected \"sampled\" or \"deterministic\""), "{e}");
+        assert!(
+            e.to_string()
+                .contains("expected \"sampled\" or \"deterministic\""),
+            "{e}"
+        );
         // The scripted and random policies have no outputs to sample and no card to read.
         assert!(!policy("scripted", Comms::Auto).samples().expect("builtin"));
         let args = policy("random", Comms::Auto).to_args().expect("builtin");
-        assert!(!args.iter().any(|a| a == "--stochastic" || a == "--deterministic"));
+        assert!(
+            !args
+                .iter()
+                .any(|a| a == "--stochastic" || a == "--deterministic")
+        );
     }
 }

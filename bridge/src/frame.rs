@@ -4,9 +4,18 @@
 //! each complete candidate to the `mavlink` crate for CRC check and decoding, so a stream
 //! (TCP) and datagrams (UDP) share one decoder, and garbage or a bad CRC costs one resync,
 //! never a panic.
+//!
+//! Hostile input cannot slow it down: the buffer is read through a cursor (a rejected
+//! candidate moves the cursor one byte, it never shifts the buffer), and a candidate is checked
+//! in O(1) before its checksum is computed: a MAVLink 2 header with unknown incompatibility
+//! flags, or a MAVLink 1 header whose length is not its message's, is rejected at once. So a
+//! buffer of nothing but start markers (`0xFE`, `0xFD`) costs a few operations per byte, and
+//! the checksum is computed at most once per plausible header.
+
+use std::sync::OnceLock;
 
 use mavlink::dialects::ardupilotmega::MavMessage;
-use mavlink::{MavHeader, MavlinkReader, Message};
+use mavlink::{MavHeader, MavlinkReader, MavlinkVersion, Message};
 
 /// MAVLink 2 start-of-frame marker.
 const STX_V2: u8 = 0xFD;
@@ -19,6 +28,8 @@ const V1_HEADER: usize = 6;
 const CHECKSUM: usize = 2;
 const SIGNATURE: usize = 13;
 const IFLAG_SIGNED: u8 = 0x01;
+/// Most bytes a stream decoder holds: a peer that sends only garbage cannot grow it further.
+pub const MAX_BUFFER: usize = 64 * 1024;
 
 /// Why bytes were not a frame.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -40,14 +51,31 @@ pub struct DecodeStats {
     pub bad_frames: u64,
     /// Frames of unknown message ids.
     pub unknown_messages: u64,
+    /// Bytes of candidate frames whose checksum was computed: with the bytes received, the
+    /// work decoding took (hostile input must not make this grow faster than the input).
+    pub checked_bytes: u64,
 }
 
 /// Incremental frame splitter and decoder.
 #[derive(Debug, Default)]
 pub struct FrameDecoder {
     buf: Vec<u8>,
+    /// Where the next candidate is looked for in `buf`.
+    pos: usize,
     /// What has been seen so far.
     pub stats: DecodeStats,
+}
+
+/// What one look at the buffer found.
+enum Scan {
+    /// Not enough bytes yet for the candidate at the cursor.
+    NeedMore,
+    /// Not a frame start: skip one byte.
+    Skip,
+    /// A complete candidate of this many bytes at the cursor.
+    Candidate(usize),
+    /// A well-formed frame of an unknown message id, this many bytes: skip it whole.
+    Unknown(u32, usize),
 }
 
 impl FrameDecoder {
@@ -56,11 +84,19 @@ impl FrameDecoder {
         Self::default()
     }
 
-    /// Appends received bytes.
+    /// Bytes held and not yet decoded.
+    pub fn buffered(&self) -> usize {
+        self.buf.len() - self.pos
+    }
+
+    /// Appends received bytes (at most [`MAX_BUFFER`] are held: the oldest go first, counted
+    /// as garbage).
     pub fn push(&mut self, bytes: &[u8]) {
+        if self.pos > 0 {
+            self.buf.drain(..self.pos);
+            self.pos = 0;
+        }
         self.buf.extend_from_slice(bytes);
-        // A peer that sends only garbage must not grow the buffer without bound.
-        const MAX_BUFFER: usize = 64 * 1024;
         if self.buf.len() > MAX_BUFFER {
             let cut = self.buf.len() - MAX_BUFFER;
             self.stats.garbage_bytes += cut as u64;
@@ -71,67 +107,131 @@ impl FrameDecoder {
     /// The next complete frame in the buffer: `Some(Ok)` a message, `Some(Err)` a rejected
     /// frame (already counted), `None` until more bytes arrive.
     pub fn next_frame(&mut self) -> Option<Result<(MavHeader, MavMessage), Rejected>> {
-        let Some(start) = self.buf.iter().position(|&b| b == STX_V2 || b == STX_V1) else {
-            self.stats.garbage_bytes += self.buf.len() as u64;
-            self.buf.clear();
-            return None;
-        };
-        if start > 0 {
-            self.stats.garbage_bytes += start as u64;
-            self.buf.drain(..start);
-        }
-        let total = frame_len(&self.buf)?;
-        if self.buf.len() < total {
-            return None;
-        }
-        let result = decode_exact(&self.buf[..total]);
-        match result {
-            Ok(_) => {
-                self.buf.drain(..total);
-                self.stats.frames += 1;
-            }
-            Err(Rejected::UnknownMessage(_)) => {
-                self.buf.drain(..total);
-                self.stats.unknown_messages += 1;
-            }
-            Err(Rejected::BadFrame) => {
-                // Resync one byte on: the start marker may have been payload.
-                self.buf.drain(..1);
-                self.stats.bad_frames += 1;
-            }
-        }
-        Some(result)
-    }
-}
-
-/// Length of the frame starting at `buf[0]` (an STX), once its header is in.
-fn frame_len(buf: &[u8]) -> Option<usize> {
-    match buf.first()? {
-        &STX_V2 => {
-            if buf.len() < 3 {
+        loop {
+            let rest = &self.buf[self.pos..];
+            let Some(start) = rest.iter().position(|&b| b == STX_V2 || b == STX_V1) else {
+                self.stats.garbage_bytes += rest.len() as u64;
+                self.buf.clear();
+                self.pos = 0;
                 return None;
+            };
+            self.stats.garbage_bytes += start as u64;
+            self.pos += start;
+            match scan(&self.buf[self.pos..]) {
+                Scan::NeedMore => return None,
+                Scan::Skip => {
+                    self.stats.garbage_bytes += 1;
+                    self.pos += 1;
+                }
+                Scan::Unknown(id, total) => {
+                    self.pos += total;
+                    self.stats.unknown_messages += 1;
+                    return Some(Err(Rejected::UnknownMessage(id)));
+                }
+                Scan::Candidate(total) => {
+                    self.stats.checked_bytes += total as u64;
+                    let result = decode_exact(&self.buf[self.pos..self.pos + total]);
+                    if result.is_ok() {
+                        self.pos += total;
+                        self.stats.frames += 1;
+                    } else {
+                        // Resync one byte on: the start marker may have been payload.
+                        self.pos += 1;
+                        self.stats.bad_frames += 1;
+                    }
+                    return Some(result);
+                }
             }
-            let signed = buf[2] & IFLAG_SIGNED != 0;
-            Some(V2_HEADER + usize::from(buf[1]) + CHECKSUM + if signed { SIGNATURE } else { 0 })
         }
-        _ => Some(V1_HEADER + usize::from(*buf.get(1)?) + CHECKSUM),
+    }
+
+    /// Skips one byte at the cursor (a datagram's unfinished candidate was a stray marker);
+    /// false when nothing is left.
+    fn skip_one(&mut self) -> bool {
+        if self.pos >= self.buf.len() {
+            return false;
+        }
+        self.pos += 1;
+        self.stats.garbage_bytes += 1;
+        true
     }
 }
 
-fn message_id(frame: &[u8]) -> u32 {
-    if frame[0] == STX_V2 {
-        u32::from_le_bytes([frame[7], frame[8], frame[9], 0])
+/// The message ids of the dialect, and each MAVLink 1 message's exact payload length.
+struct Known {
+    v1_len: [Option<u8>; 256],
+}
+
+fn known() -> &'static Known {
+    static KNOWN: OnceLock<Known> = OnceLock::new();
+    KNOWN.get_or_init(|| {
+        let mut v1_len = [None; 256];
+        let mut payload = [0u8; 255];
+        for &id in MavMessage::all_ids().iter().filter(|&&id| id < 256) {
+            if let Some(m) = MavMessage::default_message_from_id(id) {
+                // MAVLink 1 carries the whole base payload, never truncated.
+                v1_len[id as usize] = u8::try_from(m.ser(MavlinkVersion::V1, &mut payload)).ok();
+            }
+        }
+        Known { v1_len }
+    })
+}
+
+fn is_known(id: u32) -> bool {
+    MavMessage::all_ids().binary_search(&id).is_ok()
+}
+
+/// Looks at the candidate starting at `buf[0]` (a start marker), in O(1).
+fn scan(buf: &[u8]) -> Scan {
+    if buf[0] == STX_V2 {
+        if buf.len() < 3 {
+            return Scan::NeedMore;
+        }
+        let incompat = buf[2];
+        if incompat & !IFLAG_SIGNED != 0 {
+            return Scan::Skip; // Flags no MAVLink 2 sender sets: not a header.
+        }
+        let signed = incompat & IFLAG_SIGNED != 0;
+        let total = V2_HEADER + usize::from(buf[1]) + CHECKSUM + if signed { SIGNATURE } else { 0 };
+        if buf.len() < V2_HEADER {
+            return Scan::NeedMore;
+        }
+        let id = u32::from_le_bytes([buf[7], buf[8], buf[9], 0]);
+        if !is_known(id) {
+            return if buf.len() < total {
+                Scan::NeedMore
+            } else {
+                Scan::Unknown(id, total)
+            };
+        }
+        if buf.len() < total {
+            Scan::NeedMore
+        } else {
+            Scan::Candidate(total)
+        }
     } else {
-        u32::from(frame[5])
+        if buf.len() < V1_HEADER {
+            return Scan::NeedMore;
+        }
+        let len = buf[1];
+        let total = V1_HEADER + usize::from(len) + CHECKSUM;
+        match known().v1_len[usize::from(buf[5])] {
+            None => {
+                if buf.len() < total {
+                    Scan::NeedMore
+                } else {
+                    Scan::Unknown(u32::from(buf[5]), total)
+                }
+            }
+            Some(expected) if expected != len => Scan::Skip,
+            Some(_) if buf.len() < total => Scan::NeedMore,
+            Some(_) => Scan::Candidate(total),
+        }
     }
 }
 
-/// Decodes exactly one complete frame.
+/// Decodes exactly one complete frame of a known message id.
 fn decode_exact(frame: &[u8]) -> Result<(MavHeader, MavMessage), Rejected> {
-    let id = message_id(frame);
-    if MavMessage::default_message_from_id(id).is_none() {
-        return Err(Rejected::UnknownMessage(id));
-    }
     let mut reader = MavlinkReader::new(frame);
     reader
         .read_any_message::<MavMessage>()
@@ -153,17 +253,25 @@ pub fn decode_datagram(
             Some(Err(_)) => {}
             // A datagram holds whole frames: an unfinished candidate was a stray start
             // marker, so skip it and look again.
-            None if !d.buf.is_empty() => {
-                d.buf.drain(..1);
-                d.stats.garbage_bytes += 1;
+            None => {
+                if !d.skip_one() {
+                    break;
+                }
             }
-            None => break,
         }
     }
-    stats.frames += d.stats.frames;
-    stats.garbage_bytes += d.stats.garbage_bytes;
-    stats.bad_frames += d.stats.bad_frames;
-    stats.unknown_messages += d.stats.unknown_messages;
+    stats.add(&d.stats);
+}
+
+impl DecodeStats {
+    /// Adds `other`'s counts to these.
+    pub fn add(&mut self, other: &DecodeStats) {
+        self.frames += other.frames;
+        self.garbage_bytes += other.garbage_bytes;
+        self.bad_frames += other.bad_frames;
+        self.unknown_messages += other.unknown_messages;
+        self.checked_bytes += other.checked_bytes;
+    }
 }
 
 /// Appends `msg` as a MAVLink 2 frame to `out`; returns its length.
@@ -276,6 +384,128 @@ mod tests {
         assert_eq!(stats.unknown_messages, 1);
     }
 
+    /// Deterministic pseudo-random bytes (xorshift64*).
+    fn noise(n: usize, mut state: u64) -> Vec<u8> {
+        (0..n)
+            .map(|_| {
+                state ^= state >> 12;
+                state ^= state << 25;
+                state ^= state >> 27;
+                (state.wrapping_mul(0x2545_f491_4f6c_dd1d) >> 56) as u8
+            })
+            .collect()
+    }
+
+    /// The worst inputs known: nothing but start markers, and back-to-back maximum-length
+    /// headers of a real message id whose checksum is wrong.
+    fn hostile_patterns(n: usize) -> Vec<(&'static str, Vec<u8>)> {
+        let mut max_len = Vec::new();
+        while max_len.len() < n {
+            // MAVLink 2, len 255, no flags, msgid 0 (HEARTBEAT), payload of zeros, bad CRC.
+            max_len.extend_from_slice(&[STX_V2, 255, 0, 0, 0, 1, 1, 0, 0, 0]);
+            max_len.extend(std::iter::repeat_n(0u8, 255));
+            max_len.extend_from_slice(&[0xDE, 0xAD]);
+        }
+        max_len.truncate(n);
+        let mut v1 = Vec::new();
+        while v1.len() < n {
+            // MAVLink 1 HEARTBEAT header of the right length with a bad CRC, nested: every
+            // payload byte is a start marker again.
+            v1.extend_from_slice(&[STX_V1, 9, 0, 1, 1, 0]);
+            v1.extend(std::iter::repeat_n(STX_V1, 9));
+            v1.extend_from_slice(&[0xBE, 0xEF]);
+        }
+        v1.truncate(n);
+        vec![
+            ("all 0xFE", vec![STX_V1; n]),
+            ("all 0xFD", vec![STX_V2; n]),
+            ("max-length MAVLink 2 headers, bad CRC", max_len),
+            ("MAVLink 1 headers, bad CRC, nested", v1),
+        ]
+    }
+
+    #[test]
+    fn hostile_bytes_cost_no_more_than_valid_frames_checksummed() {
+        // Work is counted, not timed: every byte is looked at a bounded number of times and
+        // checksummed at most about once, as in a stream of valid frames.
+        let n = 65_000;
+        let mut random = DecodeStats::default();
+        decode_datagram(&noise(n, 7), &mut random, |_, _| {});
+        for (name, bytes) in hostile_patterns(n) {
+            let mut stats = DecodeStats::default();
+            let mut frames = 0;
+            decode_datagram(&bytes, &mut stats, |_, _| frames += 1);
+            assert_eq!(frames, 0, "{name}: nothing in it is a frame");
+            assert!(
+                stats.checked_bytes <= n as u64 * 11 / 10,
+                "{name}: {} bytes checksummed for {n} received",
+                stats.checked_bytes
+            );
+            // The same bytes through the stream decoder, in MTU-sized pieces.
+            let mut d = FrameDecoder::new();
+            for part in bytes.chunks(1400) {
+                d.push(part);
+                while d.next_frame().is_some() {}
+            }
+            assert!(d.stats.checked_bytes <= n as u64 * 11 / 10, "{name} (stream)");
+        }
+        assert!(random.checked_bytes <= n as u64 / 10, "{random:?}");
+    }
+
+    #[test]
+    fn hostile_bytes_cost_per_byte_within_a_small_factor_of_random_bytes() {
+        // The check, in CPU time: the best of several tries of each, so a noisy
+        // machine slows both sides alike; the factor is generous, the quadratic resync this
+        // replaced cost hundreds of times more per byte.
+        let n = 65_000;
+        let best = |bytes: &[u8]| {
+            (0..7)
+                .map(|_| {
+                    let t = std::time::Instant::now();
+                    decode_datagram(bytes, &mut DecodeStats::default(), |_, _| {});
+                    t.elapsed().as_secs_f64()
+                })
+                .fold(f64::INFINITY, f64::min)
+        };
+        // Random bytes with valid frames among them, as a busy link carries.
+        let mut random = noise(n, 11);
+        for k in (0..n - 64).step_by(1000) {
+            let f = to_bytes(header(1), &heartbeat(5));
+            random[k..k + f.len()].copy_from_slice(&f);
+        }
+        let base = best(&random).max(1e-6);
+        for (name, bytes) in hostile_patterns(n) {
+            let t = best(&bytes);
+            assert!(
+                t <= 25.0 * base,
+                "{name}: {:.1} ns/byte against {:.1} ns/byte for random bytes",
+                t / n as f64 * 1e9,
+                base / n as f64 * 1e9
+            );
+        }
+    }
+
+    #[test]
+    fn a_frame_after_hostile_bytes_is_still_found() {
+        for (name, mut bytes) in hostile_patterns(3000) {
+            bytes.extend(to_bytes(header(9), &heartbeat(42)));
+            let mut got = Vec::new();
+            decode_datagram(&bytes, &mut DecodeStats::default(), |h, m| got.push((h, m)));
+            assert_eq!(got.len(), 1, "{name}");
+            assert_eq!(got[0].0.sequence, 9, "{name}");
+        }
+    }
+
+    #[test]
+    fn mavlink1_frames_decode() {
+        let mut out = Vec::new();
+        mavlink::write_v1_msg(&mut out, header(4), &heartbeat(3)).expect("v1");
+        let mut got = Vec::new();
+        decode_datagram(&out, &mut DecodeStats::default(), |h, m| got.push((h, m)));
+        assert_eq!(got.len(), 1);
+        assert!(matches!(got[0].1, MavMessage::HEARTBEAT(ref h) if h.custom_mode == 3));
+    }
+
     #[test]
     fn endless_garbage_never_grows_the_buffer_unbounded() {
         let mut d = FrameDecoder::new();
@@ -283,6 +513,6 @@ mod tests {
             d.push(&[0xFD; 4096]); // all start markers, none completes
             while d.next_frame().is_some() {}
         }
-        assert!(d.buf.len() <= 64 * 1024);
+        assert!(d.buffered() <= MAX_BUFFER);
     }
 }

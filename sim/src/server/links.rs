@@ -238,7 +238,7 @@ impl Links {
             Inbound::TcpClosed { vehicle, conn } => {
                 self.tcp_conns[vehicle].retain(|(c, _)| *c != conn);
                 if let Some(d) = self.tcp_decoders.remove(&(vehicle, conn)) {
-                    add_stats(&mut self.stats.decode, &d.stats);
+                    self.stats.decode.add(&d.stats);
                 }
                 None
             }
@@ -418,11 +418,4 @@ impl Outbox {
         self.bytes[i].clone_from(bytes);
         self.ends[i].clone_from(ends);
     }
-}
-
-fn add_stats(a: &mut DecodeStats, b: &DecodeStats) {
-    a.frames += b.frames;
-    a.garbage_bytes += b.garbage_bytes;
-    a.bad_frames += b.bad_frames;
-    a.unknown_messages += b.unknown_messages;
 }

@@ -447,7 +447,10 @@ mod tests {
                 d.push(part);
                 while d.next_frame().is_some() {}
             }
-            assert!(d.stats.checked_bytes <= n as u64 * 11 / 10, "{name} (stream)");
+            assert!(
+                d.stats.checked_bytes <= n as u64 * 11 / 10,
+                "{name} (stream)"
+            );
         }
         assert!(random.checked_bytes <= n as u64 / 10, "{random:?}");
     }

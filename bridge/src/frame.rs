@@ -6,11 +6,13 @@
 //! never a panic.
 //!
 //! Hostile input cannot slow it down: the buffer is read through a cursor (a rejected
-//! candidate moves the cursor one byte, it never shifts the buffer), and a candidate is checked
-//! in O(1) before its checksum is computed: a MAVLink 2 header with unknown incompatibility
-//! flags, or a MAVLink 1 header whose length is not its message's, is rejected at once. So a
-//! buffer of nothing but start markers (`0xFE`, `0xFD`) costs a few operations per byte, and
-//! the checksum is computed at most once per plausible header.
+//! candidate moves the cursor one byte, it never shifts the buffer), and every candidate is
+//! judged in O(1): a MAVLink 2 header with unknown incompatibility flags, or a MAVLink 1 header
+//! whose length is not its message's, is rejected at once, and the checksum of any candidate
+//! comes from running checksum states kept for the buffer (one pass over the bytes as they
+//! arrive; the checksum is linear, see `window_crc`). So start markers nested in each other
+//! (all `0xFE`, all `0xFD`, a header every few bytes) cost a few operations per byte, and only
+//! a frame whose checksum matches is decoded.
 
 use std::sync::OnceLock;
 
@@ -51,8 +53,9 @@ pub struct DecodeStats {
     pub bad_frames: u64,
     /// Frames of unknown message ids.
     pub unknown_messages: u64,
-    /// Bytes of candidate frames whose checksum was computed: with the bytes received, the
-    /// work decoding took (hostile input must not make this grow faster than the input).
+    /// Bytes of candidate frames decoded after their checksum matched: with the bytes
+    /// received, the work decoding took (a candidate is rejected in O(1), so hostile input
+    /// cannot make this grow faster than the input).
     pub checked_bytes: u64,
 }
 
@@ -60,6 +63,9 @@ pub struct DecodeStats {
 #[derive(Debug, Default)]
 pub struct FrameDecoder {
     buf: Vec<u8>,
+    /// The running checksum state before each byte of `buf` (one more entry than `buf`,
+    /// or none while `buf` is empty): any candidate's checksum in O(1), see [`window_crc`].
+    prefix: Vec<u16>,
     /// Where the next candidate is looked for in `buf`.
     pos: usize,
     /// What has been seen so far.
@@ -93,15 +99,50 @@ impl FrameDecoder {
     /// as garbage).
     pub fn push(&mut self, bytes: &[u8]) {
         if self.pos > 0 {
-            self.buf.drain(..self.pos);
-            self.pos = 0;
+            self.forget(self.pos);
+        }
+        if self.prefix.is_empty() {
+            self.prefix.push(0);
         }
         self.buf.extend_from_slice(bytes);
+        let mut state = self.prefix.last().copied().unwrap_or(0);
+        self.prefix.extend(bytes.iter().map(|&b| {
+            state = crc_step(state, b);
+            state
+        }));
         if self.buf.len() > MAX_BUFFER {
             let cut = self.buf.len() - MAX_BUFFER;
             self.stats.garbage_bytes += cut as u64;
-            self.buf.drain(..cut);
+            self.forget(cut);
         }
+    }
+
+    /// Drops the first `n` bytes (and their checksum states; the differences between the
+    /// states left are unchanged, which is all [`window_crc`] uses).
+    fn forget(&mut self, n: usize) {
+        self.buf.drain(..n);
+        self.prefix.drain(..n);
+        self.pos = self.pos.saturating_sub(n);
+    }
+
+    /// Whether the candidate of `total` bytes at the cursor carries the right checksum,
+    /// found in O(1) from the running states: a rejected candidate costs no pass over it.
+    fn checksum_ok(&self, total: usize) -> bool {
+        let b = &self.buf[self.pos..self.pos + total];
+        let len = usize::from(b[1]);
+        let (id, body) = if b[0] == STX_V2 {
+            (u32::from_le_bytes([b[7], b[8], b[9], 0]), V2_HEADER + len)
+        } else {
+            (u32::from(b[5]), V1_HEADER + len)
+        };
+        // The checksum covers the header after the start marker and the payload, then the
+        // message's CRC_EXTRA byte.
+        let (s, e) = (self.pos + 1, self.pos + body);
+        let crc = crc_step(
+            window_crc(self.prefix[s], self.prefix[e], e - s),
+            MavMessage::extra_crc(id),
+        );
+        crc == u16::from_le_bytes([b[body], b[body + 1]])
     }
 
     /// The next complete frame in the buffer: `Some(Ok)` a message, `Some(Err)` a rejected
@@ -112,6 +153,7 @@ impl FrameDecoder {
             let Some(start) = rest.iter().position(|&b| b == STX_V2 || b == STX_V1) else {
                 self.stats.garbage_bytes += rest.len() as u64;
                 self.buf.clear();
+                self.prefix.clear();
                 self.pos = 0;
                 return None;
             };
@@ -129,8 +171,12 @@ impl FrameDecoder {
                     return Some(Err(Rejected::UnknownMessage(id)));
                 }
                 Scan::Candidate(total) => {
-                    self.stats.checked_bytes += total as u64;
-                    let result = decode_exact(&self.buf[self.pos..self.pos + total]);
+                    let result = if self.checksum_ok(total) {
+                        self.stats.checked_bytes += total as u64;
+                        decode_exact(&self.buf[self.pos..self.pos + total])
+                    } else {
+                        Err(Rejected::BadFrame)
+                    };
                     if result.is_ok() {
                         self.pos += total;
                         self.stats.frames += 1;
@@ -230,6 +276,53 @@ fn scan(buf: &[u8]) -> Scan {
     }
 }
 
+/// One step of MAVLink's checksum (X.25, CRC-16/MCRF4XX) over `byte`. Linear over GF(2) in
+/// the state and the byte together, which [`window_crc`] relies on.
+const fn crc_step(crc: u16, byte: u8) -> u16 {
+    let mut tmp = byte ^ (crc as u8);
+    tmp ^= tmp << 4;
+    let tmp = tmp as u16;
+    (crc >> 8) ^ (tmp << 8) ^ (tmp << 3) ^ (tmp >> 4)
+}
+
+/// Longest run of bytes a frame's checksum covers (MAVLink 2: nine header bytes and 255 of
+/// payload).
+const MAX_COVERED: usize = V2_HEADER - 1 + 255;
+
+/// `SHIFT[k][j]`: the state after `k` zero bytes from the state with only bit `j` set. By
+/// linearity, the state after `k` zero bytes from any state is the sum of its bits' columns.
+fn shift_table() -> &'static [[u16; 16]] {
+    static SHIFT: OnceLock<Vec<[u16; 16]>> = OnceLock::new();
+    SHIFT.get_or_init(|| {
+        let mut table = vec![[0u16; 16]; MAX_COVERED + 1];
+        for j in 0..16 {
+            table[0][j] = 1 << j;
+        }
+        for k in 1..=MAX_COVERED {
+            for j in 0..16 {
+                table[k][j] = crc_step(table[k - 1][j], 0);
+            }
+        }
+        table
+    })
+}
+
+/// The checksum, from MAVLink's initial state `0xFFFF`, of the `k` bytes between running
+/// states `before` and `after` (states of one pass over the buffer from any start): the pass
+/// from `before` and the pass from `0xFFFF` differ only by their start's evolution under `k`
+/// zero bytes.
+fn window_crc(before: u16, after: u16, k: usize) -> u16 {
+    let mut diff = before ^ 0xFFFF;
+    let column = &shift_table()[k];
+    let mut out = after;
+    while diff != 0 {
+        let j = diff.trailing_zeros() as usize;
+        out ^= column[j];
+        diff &= diff - 1;
+    }
+    out
+}
+
 /// Decodes exactly one complete frame of a known message id.
 fn decode_exact(frame: &[u8]) -> Result<(MavHeader, MavMessage), Rejected> {
     let mut reader = MavlinkReader::new(frame);
@@ -287,8 +380,57 @@ pub fn to_bytes(header: MavHeader, msg: &MavMessage) -> Vec<u8> {
     out
 }
 
+/// Hostile inputs for tests and benchmarks: what a fuzzer or an attacker would send.
+pub mod hostile {
+    use super::{STX_V1, STX_V2};
+
+    /// Deterministic pseudo-random bytes (xorshift64*).
+    pub fn noise(n: usize, mut state: u64) -> Vec<u8> {
+        (0..n)
+            .map(|_| {
+                state ^= state >> 12;
+                state ^= state << 25;
+                state ^= state >> 27;
+                (state.wrapping_mul(0x2545_f491_4f6c_dd1d) >> 56) as u8
+            })
+            .collect()
+    }
+
+    /// `unit` repeated to `n` bytes.
+    fn repeat(unit: &[u8], n: usize) -> Vec<u8> {
+        unit.iter().copied().cycle().take(n).collect()
+    }
+
+    /// The worst inputs known, `n` bytes each, none holding a frame: nothing but start
+    /// markers; back-to-back maximum-length MAVLink 2 headers of a real message id with a
+    /// wrong checksum; MAVLink 1 headers of the right length nested in each other's payload;
+    /// and MAVLink 2 headers nested every 10 bytes (each a candidate the checksum must
+    /// reject).
+    pub fn patterns(n: usize) -> Vec<(&'static str, Vec<u8>)> {
+        // MAVLink 2, len 255, no flags, msgid 0 (HEARTBEAT), payload of zeros, bad CRC.
+        let mut max_len = vec![STX_V2, 255, 0, 0, 0, 1, 1, 0, 0, 0];
+        max_len.extend(std::iter::repeat_n(0u8, 255));
+        max_len.extend_from_slice(&[0xDE, 0xAD]);
+        // MAVLink 1 HEARTBEAT header of the right length with a bad CRC, every payload byte
+        // a start marker again.
+        let mut v1 = vec![STX_V1, 9, 0, 1, 1, 0];
+        v1.extend(std::iter::repeat_n(STX_V1, 9));
+        v1.extend_from_slice(&[0xBE, 0xEF]);
+        // A MAVLink 2 header of ENCAPSULATED_DATA (id 131, up to 255 bytes) every 10 bytes.
+        let nested = [STX_V2, 255, 0, 0, 0, 1, 1, 131, 0, 0];
+        vec![
+            ("all 0xFE", vec![STX_V1; n]),
+            ("all 0xFD", vec![STX_V2; n]),
+            ("max-length MAVLink 2 headers, bad CRC", repeat(&max_len, n)),
+            ("MAVLink 1 headers, bad CRC, nested", repeat(&v1, n)),
+            ("MAVLink 2 headers every 10 bytes", repeat(&nested, n)),
+        ]
+    }
+}
+
 #[cfg(test)]
 mod tests {
+    use super::hostile::{noise, patterns as hostile_patterns};
     use super::*;
     use mavlink::dialects::ardupilotmega::{
         HEARTBEAT_DATA, MavAutopilot, MavModeFlag, MavState, MavType,
@@ -384,44 +526,26 @@ mod tests {
         assert_eq!(stats.unknown_messages, 1);
     }
 
-    /// Deterministic pseudo-random bytes (xorshift64*).
-    fn noise(n: usize, mut state: u64) -> Vec<u8> {
-        (0..n)
-            .map(|_| {
-                state ^= state >> 12;
-                state ^= state << 25;
-                state ^= state >> 27;
-                (state.wrapping_mul(0x2545_f491_4f6c_dd1d) >> 56) as u8
-            })
-            .collect()
-    }
-
-    /// The worst inputs known: nothing but start markers, and back-to-back maximum-length
-    /// headers of a real message id whose checksum is wrong.
-    fn hostile_patterns(n: usize) -> Vec<(&'static str, Vec<u8>)> {
-        let mut max_len = Vec::new();
-        while max_len.len() < n {
-            // MAVLink 2, len 255, no flags, msgid 0 (HEARTBEAT), payload of zeros, bad CRC.
-            max_len.extend_from_slice(&[STX_V2, 255, 0, 0, 0, 1, 1, 0, 0, 0]);
-            max_len.extend(std::iter::repeat_n(0u8, 255));
-            max_len.extend_from_slice(&[0xDE, 0xAD]);
+    #[test]
+    fn the_checksum_of_any_window_comes_from_the_running_states() {
+        let bytes = noise(600, 3);
+        let mut states = vec![0x1234u16];
+        for &b in &bytes {
+            let last = states[states.len() - 1];
+            states.push(crc_step(last, b));
         }
-        max_len.truncate(n);
-        let mut v1 = Vec::new();
-        while v1.len() < n {
-            // MAVLink 1 HEARTBEAT header of the right length with a bad CRC, nested: every
-            // payload byte is a start marker again.
-            v1.extend_from_slice(&[STX_V1, 9, 0, 1, 1, 0]);
-            v1.extend(std::iter::repeat_n(STX_V1, 9));
-            v1.extend_from_slice(&[0xBE, 0xEF]);
+        for (s, e) in [(0, 0), (0, 1), (5, 17), (100, 364), (1, 265), (336, 600)] {
+            let direct = bytes[s..e].iter().fold(0xFFFF, |c, &b| crc_step(c, b));
+            assert_eq!(window_crc(states[s], states[e], e - s), direct, "{s}..{e}");
         }
-        v1.truncate(n);
-        vec![
-            ("all 0xFE", vec![STX_V1; n]),
-            ("all 0xFD", vec![STX_V2; n]),
-            ("max-length MAVLink 2 headers, bad CRC", max_len),
-            ("MAVLink 1 headers, bad CRC, nested", v1),
-        ]
+        // And it is MAVLink's checksum, CRC_EXTRA included.
+        let f = to_bytes(header(9), &heartbeat(77));
+        let body = f.len() - 2;
+        let crc = crc_step(
+            f[1..body].iter().fold(0xFFFF, |c, &b| crc_step(c, b)),
+            MavMessage::extra_crc(0),
+        );
+        assert_eq!(crc.to_le_bytes(), [f[body], f[body + 1]]);
     }
 
     #[test]

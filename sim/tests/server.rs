@@ -481,3 +481,105 @@ async fn tlog_holds_every_frame_with_a_timestamp() {
         s.links.sent
     );
 }
+
+#[tokio::test]
+async fn a_new_ground_station_is_always_answered_after_a_flood_of_senders() {
+    let h = start(1, Clock::RealTime { speedup: 5.0 }, None).await;
+    let hb = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+        mavtype: MavType::MAV_TYPE_GCS,
+        ..Default::default()
+    });
+    // Forty senders, far more than the peers the sim answers, each once.
+    let mut flood = Vec::new();
+    for _ in 0..40 {
+        let s = UdpSocket::bind(lo()).await.expect("bind");
+        send(&s, h.server_gcs, &hb).await;
+        flood.push(s);
+    }
+    let late = UdpSocket::bind(lo()).await.expect("bind");
+    send(&late, h.server_gcs, &hb).await;
+    let got = recv_until(&late, Duration::from_secs(3), |hd, m| {
+        hd.system_id == 1 && matches!(m, MavMessage::HEARTBEAT(_))
+    })
+    .await;
+    assert!(got.is_some(), "the newest ground station is answered");
+    let s = h.finish().await;
+    assert!(
+        s.links.gcs_peers_evicted >= 40 + 1 - 16,
+        "the quietest peers made room: {:?}",
+        s.links
+    );
+}
+
+#[tokio::test]
+async fn a_tcp_client_that_never_reads_is_disconnected_and_a_reading_one_is_kept() {
+    use tokio::io::AsyncReadExt;
+    let mut cfg = ServerConfig::sitl(scenario(1), Clock::RealTime { speedup: 200.0 });
+    cfg.agent_out = Vec::new();
+    cfg.gcs_out = None;
+    cfg.radio_listen = None;
+    cfg.tcp_listen = vec![lo()];
+    cfg.tcp_backlog_bytes = 16 * 1024;
+    let server = Server::bind(cfg).await.expect("binds");
+    let tcp = server.addrs().tcp[0];
+    let (stop, stopped) = oneshot::channel::<()>();
+    let run = tokio::spawn(server.run(async move {
+        let _ = stopped.await;
+    }));
+    // The silent client keeps its kernel buffer small, so the backlog fills quickly.
+    let silent = tokio::net::TcpSocket::new_v4().expect("socket");
+    silent.set_recv_buffer_size(4096).expect("rcvbuf");
+    let mut silent = silent.connect(tcp).await.expect("connects");
+    let mut reader = tokio::net::TcpStream::connect(tcp).await.expect("connects");
+    // Ask for every stream at the step rate, so there is plenty to send.
+    use tokio::io::AsyncWriteExt;
+    for id in [
+        LOCAL_POSITION_NED_DATA::ID,
+        30,  // ATTITUDE
+        33,  // GLOBAL_POSITION_INT
+        1,   // SYS_STATUS
+        147, // BATTERY_STATUS
+    ] {
+        reader
+            .write_all(&frame::to_bytes(
+                ME,
+                &vocab::set_message_interval(1, id, 1_000.0),
+            ))
+            .await
+            .expect("write");
+    }
+    // Read the reader's share until well over what the silent client's backlog and kernel
+    // buffers can hold.
+    let mut buf = vec![0u8; 65_536];
+    let mut received = 0usize;
+    let end = tokio::time::Instant::now() + Duration::from_secs(20);
+    while received < 2 << 20 && tokio::time::Instant::now() < end {
+        if let Ok(r) = timeout(Duration::from_millis(200), reader.read(&mut buf)).await {
+            let n = r.expect("the reading client stays connected");
+            assert!(n > 0, "the reading client stays connected");
+            received += n;
+        }
+    }
+    assert!(
+        received >= 1 << 20,
+        "the reader got its streams: {received} bytes"
+    );
+    // Now the silent client reads what its kernel buffer holds: a dropped connection ends
+    // there; one still served would go on for ever.
+    let mut ended = false;
+    let end = tokio::time::Instant::now() + Duration::from_secs(5);
+    while !ended && tokio::time::Instant::now() < end {
+        match timeout(Duration::from_millis(200), silent.read(&mut buf)).await {
+            Ok(Ok(0)) | Ok(Err(_)) => ended = true,
+            _ => {}
+        }
+    }
+    let _ = stop.send(());
+    let s = timeout(Duration::from_secs(5), run)
+        .await
+        .expect("stops")
+        .expect("joins")
+        .expect("runs");
+    assert_eq!(s.links.tcp_slow_disconnects, 1, "{:?}", s.links);
+    assert!(ended, "the silent client saw its connection end");
+}

@@ -5,23 +5,55 @@
 use std::collections::HashMap;
 use std::net::SocketAddr;
 use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::Duration;
 
 use mavlink::MavHeader;
 use reforest_bridge::dialect::MavMessage;
-use reforest_bridge::frame::{self, DecodeStats, FrameDecoder};
+use reforest_bridge::frame::{self, FrameDecoder};
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::{TcpListener, UdpSocket};
-use tokio::sync::mpsc;
+use tokio::sync::{OwnedSemaphorePermit, Semaphore, mpsc, oneshot};
+use tokio::time::Instant;
 
 use super::tlog::Tlog;
 use super::{LinkStats, MAX_DATAGRAM, ServerAddrs, ServerConfig};
 use crate::vehicle::Outgoing;
 
-/// Bytes queued for one TCP connection's writer task.
-type TcpOut = mpsc::UnboundedSender<Arc<Vec<u8>>>;
-
-/// Most GCS peers answered besides the configured destination.
+/// Most GCS peers answered besides the configured destination: when full, the one quiet the
+/// longest makes room, so a new ground station is always answered.
 const MAX_GCS_PEERS: usize = 16;
+
+/// A GCS peer that has sent nothing for this long is no longer answered.
+pub(super) const GCS_PEER_TIMEOUT: Duration = Duration::from_secs(10);
+
+/// Most received bytes one socket (or TCP connection) may have waiting for the server's loop.
+/// A UDP datagram beyond it is dropped and counted; a TCP reader waits (TCP's own flow
+/// control then slows the sender).
+pub(super) const INBOUND_BUDGET: usize = 256 * 1024;
+
+/// Kernel send buffer of a TCP connection (fixed, so the kernel does not grow it to
+/// megabytes for a client that does not read).
+const TCP_SEND_BUFFER: usize = 128 * 1024;
+
+/// Most bytes queued for one TCP client by default (`ServerConfig::tcp_backlog_bytes`): one
+/// that does not read is disconnected beyond it.
+pub(super) const TCP_BACKLOG: usize = 1024 * 1024;
+
+/// Bytes queued for one TCP connection's writer task, each batch holding its share of the
+/// connection's backlog budget.
+#[derive(Debug)]
+pub(super) struct TcpOut {
+    tx: mpsc::UnboundedSender<(Arc<Vec<u8>>, OwnedSemaphorePermit)>,
+    backlog: Arc<Semaphore>,
+}
+
+/// What the socket tasks dropped or cut off, counted where it happens.
+#[derive(Debug, Default)]
+struct Dropped {
+    datagrams: AtomicU64,
+    bytes: AtomicU64,
+}
 
 /// Where a message came from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -43,6 +75,8 @@ pub(super) enum Inbound {
         link: Link,
         from: SocketAddr,
         bytes: Vec<u8>,
+        /// The bytes' share of their socket's inbound budget, returned when handled.
+        permit: Option<OwnedSemaphorePermit>,
     },
     TcpOpen {
         vehicle: usize,
@@ -71,7 +105,8 @@ pub(super) struct Links {
     agent_socks: Vec<Arc<UdpSocket>>,
     agent_peer: Vec<Option<SocketAddr>>,
     gcs_sock: Option<Arc<UdpSocket>>,
-    gcs_peers: Vec<SocketAddr>,
+    /// Ground stations that wrote to the GCS socket, and when each last did.
+    gcs_peers: Vec<(SocketAddr, Instant)>,
     pub radio_sock: Option<Arc<UdpSocket>>,
     /// The radio address of each agent, by sysid, learnt from what it sent.
     pub radio_peers: HashMap<u8, SocketAddr>,
@@ -82,6 +117,7 @@ pub(super) struct Links {
     _tx: mpsc::UnboundedSender<Inbound>,
     pub addrs: ServerAddrs,
     pub stats: LinkStats,
+    dropped: Arc<Dropped>,
     buf: Vec<u8>,
 }
 
@@ -91,22 +127,42 @@ fn forward(
     link: Link,
     from: SocketAddr,
     bytes: &[u8],
+    permit: OwnedSemaphorePermit,
 ) -> bool {
     tx.send(Inbound::Bytes {
         link,
         from,
         bytes: bytes.to_vec(),
+        permit: Some(permit),
     })
     .is_ok()
 }
 
-fn spawn_udp_reader(sock: Arc<UdpSocket>, link: Link, tx: mpsc::UnboundedSender<Inbound>) {
+/// `n` bytes' worth of permits (at least one, so that an empty datagram is counted too).
+fn permits(n: usize) -> u32 {
+    u32::try_from(n.max(1)).unwrap_or(u32::MAX)
+}
+
+fn spawn_udp_reader(
+    sock: Arc<UdpSocket>,
+    link: Link,
+    tx: mpsc::UnboundedSender<Inbound>,
+    dropped: Arc<Dropped>,
+) {
+    let budget = Arc::new(Semaphore::new(INBOUND_BUDGET));
     tokio::spawn(async move {
         let mut buf = vec![0u8; 65_536];
         loop {
             match sock.recv_from(&mut buf).await {
                 Ok((n, from)) => {
-                    if !forward(&tx, link, from, &buf[..n]) {
+                    // A flood fills this socket's budget and is dropped here, counted; the
+                    // other sockets' datagrams are not queued behind it.
+                    let Ok(permit) = budget.clone().try_acquire_many_owned(permits(n)) else {
+                        dropped.datagrams.fetch_add(1, Ordering::Relaxed);
+                        dropped.bytes.fetch_add(n as u64, Ordering::Relaxed);
+                        continue;
+                    };
+                    if !forward(&tx, link, from, &buf[..n], permit) {
                         return;
                     }
                 }
@@ -118,51 +174,72 @@ fn spawn_udp_reader(sock: Arc<UdpSocket>, link: Link, tx: mpsc::UnboundedSender<
     });
 }
 
-fn spawn_tcp_listener(listener: TcpListener, i: usize, tx: mpsc::UnboundedSender<Inbound>) {
+fn spawn_tcp_listener(
+    listener: TcpListener,
+    i: usize,
+    backlog: usize,
+    tx: mpsc::UnboundedSender<Inbound>,
+) {
     tokio::spawn(async move {
         let mut next_conn = 0u64;
         while let Ok((stream, _)) = listener.accept().await {
             let _ = stream.set_nodelay(true);
+            let _ = socket2::SockRef::from(&stream).set_send_buffer_size(TCP_SEND_BUFFER);
             let conn = next_conn;
             next_conn += 1;
             let from = stream
                 .peer_addr()
                 .unwrap_or_else(|_| SocketAddr::from(([0, 0, 0, 0], 0)));
             let (mut read, mut write) = stream.into_split();
-            let (out_tx, mut out_rx) = mpsc::unbounded_channel::<Arc<Vec<u8>>>();
+            let (out_tx, mut out_rx) = mpsc::unbounded_channel::<(Arc<Vec<u8>>, _)>();
+            let out = TcpOut {
+                tx: out_tx,
+                backlog: Arc::new(Semaphore::new(backlog)),
+            };
             if tx
                 .send(Inbound::TcpOpen {
                     vehicle: i,
                     conn,
-                    tx: out_tx,
+                    tx: out,
                 })
                 .is_err()
             {
                 return;
             }
+            // The writer ends when the server drops the connection (a client over its
+            // backlog, or shutdown) or a write fails; the reader then ends too, which closes
+            // the socket and frees what it held.
+            let (gone_tx, mut gone_rx) = oneshot::channel::<()>();
             tokio::spawn(async move {
-                while let Some(bytes) = out_rx.recv().await {
+                while let Some((bytes, _permit)) = out_rx.recv().await {
                     if write.write_all(&bytes).await.is_err() {
-                        return;
+                        break;
                     }
                 }
+                drop(gone_tx);
             });
             let tx = tx.clone();
             tokio::spawn(async move {
+                let budget = Arc::new(Semaphore::new(INBOUND_BUDGET));
                 let mut buf = vec![0u8; 16_384];
                 loop {
-                    match read.read(&mut buf).await {
-                        Ok(0) | Err(_) => {
-                            let _ = tx.send(Inbound::TcpClosed { vehicle: i, conn });
-                            return;
-                        }
-                        Ok(k) => {
-                            if !forward(&tx, Link::Tcp(i, conn), from, &buf[..k]) {
-                                return;
-                            }
-                        }
+                    let k = tokio::select! {
+                        r = read.read(&mut buf) => match r {
+                            Ok(0) | Err(_) => break,
+                            Ok(k) => k,
+                        },
+                        _ = &mut gone_rx => break,
+                    };
+                    // Waits while this connection's earlier bytes are unhandled: the kernel
+                    // buffer fills and TCP slows the sender down.
+                    let Ok(permit) = budget.clone().acquire_many_owned(permits(k)).await else {
+                        break;
+                    };
+                    if !forward(&tx, Link::Tcp(i, conn), from, &buf[..k], permit) {
+                        return;
                     }
                 }
+                let _ = tx.send(Inbound::TcpClosed { vehicle: i, conn });
             });
         }
     });
@@ -172,26 +249,27 @@ impl Links {
     /// Binds every socket of `cfg` for `n` vehicles and starts their reader tasks.
     pub(super) async fn bind(cfg: &ServerConfig, n: usize) -> std::io::Result<Links> {
         let (tx, rx) = mpsc::unbounded_channel();
+        let dropped = Arc::new(Dropped::default());
         let mut addrs = ServerAddrs::default();
         let mut agent_socks = Vec::new();
         if !cfg.agent_out.is_empty() {
             for i in 0..n {
                 let sock = Arc::new(UdpSocket::bind(cfg.agent_bind).await?);
                 addrs.agent.push(sock.local_addr()?);
-                spawn_udp_reader(sock.clone(), Link::Agent(i), tx.clone());
+                spawn_udp_reader(sock.clone(), Link::Agent(i), tx.clone(), dropped.clone());
                 agent_socks.push(sock);
             }
         }
         for (i, addr) in cfg.tcp_listen.iter().enumerate().take(n) {
             let listener = TcpListener::bind(addr).await?;
             addrs.tcp.push(listener.local_addr()?);
-            spawn_tcp_listener(listener, i, tx.clone());
+            spawn_tcp_listener(listener, i, cfg.tcp_backlog_bytes, tx.clone());
         }
         let gcs_sock = match cfg.gcs_out {
             Some(_) => {
                 let sock = Arc::new(UdpSocket::bind(cfg.gcs_bind).await?);
                 addrs.gcs = Some(sock.local_addr()?);
-                spawn_udp_reader(sock.clone(), Link::Gcs, tx.clone());
+                spawn_udp_reader(sock.clone(), Link::Gcs, tx.clone(), dropped.clone());
                 Some(sock)
             }
             None => None,
@@ -200,7 +278,7 @@ impl Links {
             Some(addr) => {
                 let sock = Arc::new(UdpSocket::bind(addr).await?);
                 addrs.radio = Some(sock.local_addr()?);
-                spawn_udp_reader(sock.clone(), Link::Radio, tx.clone());
+                spawn_udp_reader(sock.clone(), Link::Radio, tx.clone(), dropped.clone());
                 Some(sock)
             }
             None => None,
@@ -214,12 +292,13 @@ impl Links {
             gcs_peers: Vec::new(),
             radio_sock,
             radio_peers: HashMap::new(),
-            tcp_conns: vec![Vec::new(); n],
+            tcp_conns: (0..n).map(|_| Vec::new()).collect(),
             tcp_decoders: HashMap::new(),
             rx,
             _tx: tx,
             addrs,
             stats: LinkStats::default(),
+            dropped,
             buf: Vec::with_capacity(512),
         })
     }
@@ -242,7 +321,12 @@ impl Links {
                 }
                 None
             }
-            Inbound::Bytes { link, from, bytes } => {
+            Inbound::Bytes {
+                link,
+                from,
+                bytes,
+                permit: _permit,
+            } => {
                 let mut msgs = Vec::new();
                 match link {
                     Link::Tcp(v, c) => {
@@ -263,18 +347,49 @@ impl Links {
                     Link::Agent(i) if Some(&from) != self.agent_out.get(i) => {
                         self.agent_peer[i] = Some(from)
                     }
-                    Link::Gcs
-                        if Some(from) != self.gcs_out
-                            && !self.gcs_peers.contains(&from)
-                            && self.gcs_peers.len() < MAX_GCS_PEERS =>
-                    {
-                        self.gcs_peers.push(from)
-                    }
+                    Link::Gcs if Some(from) != self.gcs_out => self.note_gcs_peer(from),
                     _ => {}
                 }
                 Some(Received { link, from, msgs })
             }
         }
+    }
+
+    /// Remembers `from` as a ground station to answer: known ones are refreshed; a new one
+    /// takes the place of the one quiet the longest when the set is full.
+    fn note_gcs_peer(&mut self, from: SocketAddr) {
+        let now = Instant::now();
+        if let Some(p) = self.gcs_peers.iter_mut().find(|(a, _)| *a == from) {
+            p.1 = now;
+            return;
+        }
+        if self.gcs_peers.len() >= MAX_GCS_PEERS {
+            if let Some(k) = (0..self.gcs_peers.len()).min_by_key(|&k| self.gcs_peers[k].1) {
+                self.gcs_peers.swap_remove(k);
+                self.stats.gcs_peers_evicted += 1;
+            }
+        }
+        self.gcs_peers.push((from, now));
+    }
+
+    /// Forgets ground stations quiet for [`GCS_PEER_TIMEOUT`].
+    pub(super) fn expire_gcs_peers(&mut self) {
+        let now = Instant::now();
+        let before = self.gcs_peers.len();
+        self.gcs_peers
+            .retain(|(_, seen)| now.duration_since(*seen) < GCS_PEER_TIMEOUT);
+        self.stats.gcs_peers_evicted += (before - self.gcs_peers.len()) as u64;
+    }
+
+    /// The link statistics, with what the socket tasks dropped.
+    pub(super) fn stats(&self) -> LinkStats {
+        let mut s = self.stats;
+        for d in self.tcp_decoders.values() {
+            s.decode.add(&d.stats);
+        }
+        s.dropped_datagrams = self.dropped.datagrams.load(Ordering::Relaxed);
+        s.dropped_bytes = self.dropped.bytes.load(Ordering::Relaxed);
+        s
     }
 
     /// Every datagram waiting on the radio socket now, as inbound bytes.
@@ -288,6 +403,7 @@ impl Links {
                     link: Link::Radio,
                     from,
                     bytes: buf[..n].to_vec(),
+                    permit: None,
                 });
             }
             self.buf = buf;
@@ -338,7 +454,7 @@ impl Links {
                 if let Some(to) = self.gcs_out {
                     let _ = sock.try_send_to(datagram, to);
                 }
-                for peer in &self.gcs_peers {
+                for (peer, _) in &self.gcs_peers {
                     let _ = sock.try_send_to(datagram, *peer);
                 }
             }
@@ -346,7 +462,21 @@ impl Links {
         }
         if !self.tcp_conns[i].is_empty() {
             let shared = Arc::new(bytes.clone());
-            self.tcp_conns[i].retain(|(_, tx)| tx.send(shared.clone()).is_ok());
+            // A client whose backlog is full is not reading: it is dropped, and its writer
+            // and reader end with it.
+            let mut slow = 0;
+            self.tcp_conns[i].retain(|(_, out)| {
+                let Ok(permit) = out
+                    .backlog
+                    .clone()
+                    .try_acquire_many_owned(permits(shared.len()))
+                else {
+                    slow += 1;
+                    return false;
+                };
+                out.tx.send((shared.clone(), permit)).is_ok()
+            });
+            self.stats.tcp_slow_disconnects += slow;
         }
         let mut bytes = bytes;
         bytes.clear();

@@ -92,6 +92,8 @@ pub struct ServerConfig {
     pub progress: Option<tokio::sync::watch::Sender<Progress>>,
     /// Record every drone's position every this many steps (for flight-path pictures).
     pub path_every_steps: Option<u64>,
+    /// Most bytes queued for one TCP client before it is disconnected as not reading.
+    pub tcp_backlog_bytes: usize,
 }
 
 /// Swarm totals after a step, for progress displays.
@@ -132,6 +134,7 @@ impl ServerConfig {
             unix_epoch_us: 0,
             progress: None,
             path_every_steps: None,
+            tcp_backlog_bytes: links::TCP_BACKLOG,
             scenario,
         }
     }
@@ -161,6 +164,14 @@ pub struct LinkStats {
     pub misrouted: u64,
     /// Radio messages relayed to agents.
     pub radio_relayed: u64,
+    /// Datagrams dropped unread because their socket's inbound queue was full (a flood).
+    pub dropped_datagrams: u64,
+    /// Bytes of those datagrams.
+    pub dropped_bytes: u64,
+    /// TCP clients disconnected because they did not read what was sent to them.
+    pub tcp_slow_disconnects: u64,
+    /// Ground stations no longer answered: quiet too long, or displaced by a new one.
+    pub gcs_peers_evicted: u64,
 }
 
 /// What a run did.
@@ -337,7 +348,7 @@ impl Server {
         self.tlog.flush()?;
         let n = self.fleet.vehicles().len();
         let env = self.fleet.env();
-        let mut links = self.links.stats;
+        let mut links = self.links.stats();
         links.sent = self.outbox.sent;
         Ok(RunSummary {
             steps: env.step_count(),
@@ -437,6 +448,7 @@ impl Server {
             self.queue_pending(i);
         }
         self.relay_radio();
+        self.links.expire_gcs_peers();
         self.flush_all();
         self.publish_progress();
     }

@@ -4,10 +4,16 @@
 use std::io::Write;
 use std::path::Path;
 
-/// A tlog being written, or none.
+/// Bytes gathered before they are written out.
+const CHUNK: usize = 64 * 1024;
+
+/// A tlog being written, or none. Entries are gathered whole and written out in chunks of
+/// whole entries, so a recorder killed at any moment (`kill -9`) leaves a file that ends on an
+/// entry boundary: every tlog reader can read it to its end.
 #[derive(Debug, Default)]
 pub(super) struct Tlog {
-    file: Option<std::io::BufWriter<std::fs::File>>,
+    file: Option<std::fs::File>,
+    buf: Vec<u8>,
 }
 
 impl Tlog {
@@ -15,9 +21,10 @@ impl Tlog {
     pub(super) fn create(path: Option<&Path>) -> std::io::Result<Tlog> {
         Ok(Tlog {
             file: match path {
-                Some(p) => Some(std::io::BufWriter::new(std::fs::File::create(p)?)),
+                Some(p) => Some(std::fs::File::create(p)?),
                 None => None,
             },
+            buf: Vec::with_capacity(CHUNK + 512),
         })
     }
 
@@ -28,16 +35,29 @@ impl Tlog {
 
     /// Appends one entry: the timestamp, then the raw frame.
     pub(super) fn entry(&mut self, stamp_us: u64, frame: &[u8]) {
-        if let Some(t) = self.file.as_mut() {
-            let _ = t.write_all(&stamp_us.to_be_bytes());
-            let _ = t.write_all(frame);
+        if self.file.is_some() {
+            self.buf.extend_from_slice(&stamp_us.to_be_bytes());
+            self.buf.extend_from_slice(frame);
+            if self.buf.len() >= CHUNK {
+                let _ = self.write_out();
+            }
         }
     }
 
-    /// Writes out what is buffered.
+    fn write_out(&mut self) -> std::io::Result<()> {
+        let Some(f) = self.file.as_mut() else {
+            return Ok(());
+        };
+        let r = f.write_all(&self.buf);
+        self.buf.clear();
+        r
+    }
+
+    /// Writes out what is gathered.
     pub(super) fn flush(&mut self) -> std::io::Result<()> {
+        self.write_out()?;
         match self.file.as_mut() {
-            Some(t) => t.flush(),
+            Some(f) => f.flush(),
             None => Ok(()),
         }
     }

@@ -51,6 +51,9 @@ pub use telemetry::Telemetry;
 pub use time::SimTime;
 pub use vocab::{Autopilot, CopterMode, DropSeed, Setpoint};
 
+/// Component id of a vehicle's autopilot (MAV_COMP_ID_AUTOPILOT1), ArduPilot's and PX4's.
+pub const AUTOPILOT_COMPONENT_ID: u8 = 1;
+
 /// MAVLink system id of drone `index` (0-based) in a reforest swarm: ArduPilot SITL numbering.
 pub const fn sysid_of_drone(index: u8) -> u8 {
     index + 1

@@ -15,6 +15,7 @@
 use mavlink::MavHeader;
 use mavlink::dialects::ardupilotmega::{MavLandedState, MavMessage, MavModeFlag, MavState};
 
+use crate::AUTOPILOT_COMPONENT_ID;
 use crate::image::{CAMERA_COMPONENT_ID, IMAGE_BYTES, ImageAssembler};
 
 /// NAMED_VALUE_INT name carrying "holding a seed" (0 or 1).
@@ -91,6 +92,11 @@ impl Telemetry {
                 self.images += 1;
                 changed.image = true;
             }
+            return changed;
+        }
+        if header.component_id != AUTOPILOT_COMPONENT_ID {
+            // Another component of the vehicle's system (a companion computer, this very
+            // agent's frames looped back by a router) is not the autopilot.
             return changed;
         }
         match msg {

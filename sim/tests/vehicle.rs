@@ -16,6 +16,8 @@ use reforest_sim::world::env::Env;
 struct Rig {
     fleet: Fleet,
     out: Vec<Outgoing>,
+    /// Who the rig's messages come from (the ground station unless a test says otherwise).
+    from: MavHeader,
 }
 
 const GCS: MavHeader = vocab::GROUND_STATION;
@@ -28,6 +30,7 @@ impl Rig {
         Rig {
             fleet: Fleet::powered_up(env, Default::default(), 0),
             out: Vec::new(),
+            from: GCS,
         }
     }
 
@@ -44,7 +47,8 @@ impl Rig {
     }
 
     fn send(&mut self, msg: MavMessage) {
-        self.fleet.handle(0, &GCS, &msg, &mut self.out);
+        let from = self.from;
+        self.fleet.handle(0, &from, &msg, &mut self.out);
     }
 
     /// Sends a command and returns its ACK result.
@@ -111,8 +115,17 @@ impl Rig {
             .collect()
     }
 
-    /// Arm in GUIDED and take off to `alt` m.
+    /// Arm in GUIDED and take off to `alt` m, with the rig's heartbeats.
     fn airborne(&mut self, alt: f32) {
+        self.take_off(alt, true);
+    }
+
+    /// Arm in GUIDED and take off to `alt` m, sending no heartbeat.
+    fn airborne_without_heartbeats(&mut self, alt: f32) {
+        self.take_off(alt, false);
+    }
+
+    fn take_off(&mut self, alt: f32, heartbeats: bool) {
         assert_eq!(
             self.command(vocab::Autopilot::ArduPilot.set_external_control(1)),
             MavResult::MAV_RESULT_ACCEPTED
@@ -126,7 +139,9 @@ impl Rig {
             MavResult::MAV_RESULT_ACCEPTED
         );
         for _ in 0..300 {
-            self.heartbeat();
+            if heartbeats {
+                self.heartbeat();
+            }
             self.step();
             if (self.agl() - f64::from(alt)).abs() < 0.25
                 && self.env().drones()[0].flight.vel_enu_m_s.norm() < 0.2
@@ -343,6 +358,83 @@ fn lost_controller_heartbeat_triggers_rtl() {
         "{:?}",
         r.texts()
     );
+}
+
+/// The agent speaks for its drone: the vehicle's own system id, the onboard computer's
+/// component (as `reforest agent` and a companion computer do).
+const AGENT: MavHeader = MavHeader {
+    system_id: 1,
+    component_id: 191,
+    sequence: 0,
+};
+
+#[test]
+fn an_agent_on_the_vehicles_own_system_is_its_controller_and_its_loss_is_noticed() {
+    let mut r = Rig::new();
+    r.from = AGENT;
+    r.send(MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+        mavtype: MavType::MAV_TYPE_ONBOARD_CONTROLLER,
+        ..Default::default()
+    }));
+    r.airborne(10.0);
+    // The agent keeps flying it; a ground station that only watches sends heartbeats too.
+    let agent_heartbeat = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+        mavtype: MavType::MAV_TYPE_ONBOARD_CONTROLLER,
+        ..Default::default()
+    });
+    let mut died = r.now();
+    for k in 0..100 {
+        if k % 10 == 0 {
+            r.from = AGENT;
+            r.send(agent_heartbeat.clone());
+            died = r.now();
+            r.from = GCS;
+            r.heartbeat();
+        }
+        r.step();
+    }
+    assert_eq!(r.vehicle().mode(), CopterMode::Guided, "alive: no failsafe");
+    // The agent died after its last heartbeat; the ground station still sends heartbeats,
+    // which do not stand in for the controller's.
+    r.out.clear();
+    let mut rtl_at = None;
+    for k in 0..1200 {
+        if k % 10 == 0 {
+            r.heartbeat();
+        }
+        r.step();
+        if rtl_at.is_none() && r.vehicle().mode() == CopterMode::Rtl {
+            rtl_at = Some(r.now());
+        }
+    }
+    let rtl_at = rtl_at.expect("the GCS failsafe fired");
+    let after = rtl_at.saturating_since(died).as_secs_f64();
+    assert!(
+        (5.0..=6.0).contains(&after),
+        "RTL {after} s after the last heartbeat (FS_GCS_TIMEOUT 5 s)"
+    );
+    assert!(r.texts().iter().any(|t| t.contains("GCS Failsafe")));
+    let d = &r.env().drones()[0];
+    let home = r.env().world().station.pos_enu_m;
+    assert!(d.flight.landed, "landed");
+    assert!(
+        (d.flight.pos_enu_m.xy() - home.xy()).norm() < 3.0,
+        "at the station"
+    );
+}
+
+#[test]
+fn a_controller_that_sends_no_heartbeats_never_trips_the_gcs_failsafe() {
+    let mut r = Rig::new();
+    r.heartbeat(); // A ground station was there before...
+    r.from = MavHeader {
+        system_id: 200,
+        component_id: 1,
+        sequence: 0,
+    };
+    r.airborne_without_heartbeats(10.0); // ...and a script commands without heartbeats.
+    r.steps(120);
+    assert_eq!(r.vehicle().mode(), CopterMode::Guided);
 }
 
 #[test]

@@ -15,7 +15,7 @@
 //! | setpoints | SET_POSITION_TARGET_LOCAL_NED in LOCAL_NED, LOCAL_OFFSET_NED, BODY_NED, BODY_OFFSET_NED; velocity (+ yaw rate) or position (+ yaw); ignored unless GUIDED and airborne; after GUID_TIMEOUT without one: brake and hold |
 //! | seed | MAV_CMD_DO_GRIPPER p2 = 0 (release) drops the seed: ACCEPTED, or FAILED without one |
 //! | streams | defaults below; MAV_CMD_SET_MESSAGE_INTERVAL, MAV_CMD_REQUEST_MESSAGE, REQUEST_DATA_STREAM |
-//! | failsafes | controller heartbeats lost for FS_GCS_TIMEOUT: RTL; BATT_LOW_MAH left: BATT_FS_LOW_ACT (RTL by default); depleted: forced landing (the world's) |
+//! | failsafes | the controller's heartbeats (the component that last sent a command, mode or setpoint: the agent's MAV_COMP_ID_ONBOARD_COMPUTER) lost for FS_GCS_TIMEOUT in the air: FS_GCS_ENABLE's action (RTL); BATT_LOW_MAH left: BATT_FS_LOW_ACT (RTL by default); depleted: forced landing (the world's) |
 //! | parameters, mission, time | PARAM_REQUEST_LIST / READ / SET over [`crate::vehicle::params`]; an empty mission; TIMESYNC |
 //! | camera | component 100 sends each decision step's frame ([`reforest_bridge::image`]) |
 //!
@@ -71,8 +71,8 @@ pub mod params;
 mod services;
 mod telemetry;
 
-/// MAVLink component id of the autopilot.
-pub const AUTOPILOT_COMPONENT_ID: u8 = 1;
+/// Component id of the autopilot.
+pub use reforest_bridge::AUTOPILOT_COMPONENT_ID;
 /// Position-hold gain, 1/s (ArduPilot PSC_POSXY_P is 1).
 const POS_P_PER_S: f64 = 1.0;
 /// Vertical position gain, 1/s (ArduPilot PSC_POSZ_P is 1).
@@ -166,6 +166,9 @@ pub struct Vehicle {
     guided: Option<(Guided, SimTime)>,
     hold: Option<(Vector3<f64>, f64)>,
     rtl: RtlPhase,
+    /// The component that commands the vehicle (system, component): the last one that sent
+    /// a command, a mode change or a setpoint. The GCS failsafe watches its heartbeats.
+    controller: Option<(u32, u8)>,
     last_controller_heartbeat: Option<SimTime>,
     gcs_failsafe: bool,
     battery_low: bool,
@@ -217,6 +220,7 @@ impl Vehicle {
             guided: None,
             hold: None,
             rtl: RtlPhase::Climb,
+            controller: None,
             last_controller_heartbeat: None,
             gcs_failsafe: false,
             battery_low: false,

@@ -25,18 +25,26 @@ impl Vehicle {
         self.stats.messages += 1;
         match msg {
             MavMessage::HEARTBEAT(h) => {
-                let is_vehicle = !matches!(
+                let is_controller = matches!(
                     h.mavtype,
                     MavType::MAV_TYPE_GCS
                         | MavType::MAV_TYPE_ONBOARD_CONTROLLER
                         | MavType::MAV_TYPE_GENERIC
                 );
-                if from.system_id != u32::from(self.sysid()) && !is_vehicle {
+                let who = (from.system_id, from.component_id);
+                // Before anyone has commanded the vehicle any ground station's heartbeat
+                // counts (ArduPilot's rule); after, only the commanding component's, so a
+                // dead agent is noticed even while a ground station watches.
+                if is_controller
+                    && !self.is_own_component(from)
+                    && self.controller.is_none_or(|c| c == who)
+                {
                     self.last_controller_heartbeat = Some(now);
                     self.gcs_failsafe = false;
                 }
             }
             MavMessage::COMMAND_LONG(c) => {
+                self.note_controller(from);
                 let p = [
                     c.param1, c.param2, c.param3, c.param4, c.param5, c.param6, c.param7,
                 ];
@@ -44,6 +52,7 @@ impl Vehicle {
                 out.push(ack(c.command, r));
             }
             MavMessage::COMMAND_INT(c) => {
+                self.note_controller(from);
                 let p = [
                     c.param1, c.param2, c.param3, c.param4, c.x as f32, c.y as f32, c.z,
                 ];
@@ -51,11 +60,13 @@ impl Vehicle {
                 out.push(ack(c.command, r));
             }
             MavMessage::SET_MODE(m) => {
+                self.note_controller(from);
                 let r = self.set_mode(m.custom_mode, now, view);
                 self.count_result(r);
                 out.push(ack(MavCmd::MAV_CMD_DO_SET_MODE, r));
             }
             MavMessage::SET_POSITION_TARGET_LOCAL_NED(t) => {
+                self.note_controller(from);
                 // Any stamped setpoint answers the lockstep frame, whatever the mode.
                 self.last_answer_ms = Some(t.time_boot_ms);
                 self.setpoint(now, t, view);
@@ -146,6 +157,29 @@ impl Vehicle {
             }
             _ => self.stats.unhandled += 1,
         }
+    }
+
+    /// A command, mode change or setpoint makes its sender the vehicle's controller. A new
+    /// controller is watched from its first heartbeat: one that sends none (a script) never
+    /// trips the GCS failsafe, as on ArduPilot without a ground station.
+    fn note_controller(&mut self, from: &MavHeader) {
+        if self.is_own_component(from) {
+            return;
+        }
+        let who = (from.system_id, from.component_id);
+        if self.controller != Some(who) {
+            self.controller = Some(who);
+            self.last_controller_heartbeat = None;
+        }
+    }
+
+    /// The vehicle's own autopilot or camera (a frame looped back).
+    fn is_own_component(&self, from: &MavHeader) -> bool {
+        from.system_id == u32::from(self.sysid())
+            && matches!(
+                from.component_id,
+                AUTOPILOT_COMPONENT_ID | CAMERA_COMPONENT_ID
+            )
     }
 
     pub(super) fn count_result(&mut self, r: MavResult) {

@@ -1,7 +1,10 @@
 //! The agent over real sockets: the thin tokio layer around [`crate::core::AgentCore`].
 //!
-//! One UDP link to the vehicle (`udpin:IP:PORT` listens and answers whoever talks,
-//! `udpout:IP:PORT` sends there), and optionally the simulator's radio medium. Every message
+//! One UDP link to the vehicle (`udpin:IP:PORT` listens and answers whoever speaks as the
+//! vehicle, `udpout:IP:PORT` sends there), and optionally the simulator's radio medium. Once
+//! bring-up has succeeded the agent locks onto the vehicle's address: datagrams from anyone
+//! else are dropped unread, so a forged telemetry frame cannot redirect its setpoints and a
+//! flood cannot take its decisions. The lock is released when the vehicle falls silent. Every message
 //! is decoded by the bridge's sans-IO decoder and handed to the core; each new telemetry frame
 //! gets one policy decision and one stamped answer.
 
@@ -12,7 +15,7 @@ use mavlink::MavHeader;
 use reforest_bridge::dialect::MavMessage;
 use reforest_bridge::frame::{self, DecodeStats};
 use reforest_bridge::medium::RadioPayload;
-use reforest_bridge::vocab;
+use reforest_bridge::{AUTOPILOT_COMPONENT_ID, vocab};
 use thiserror::Error;
 use tokio::net::UdpSocket;
 use tracing::{debug, info, warn};
@@ -116,6 +119,10 @@ pub async fn run(
     let mut actions: Vec<PolicyAction> = Vec::new();
     let mut heard: Vec<RadioPayload> = Vec::new();
     let mut link_up = false;
+    // The vehicle's address, once bring-up has succeeded: from then on nothing else is read.
+    let mut locked: Option<SocketAddr> = None;
+    let mut ignored = 0u64;
+    let mut last_heard = tokio::time::Instant::now();
     info!(drone = sysid, link = ?cfg.link, radio = ?cfg.radio, policy = %policy.name(), "agent starting");
     loop {
         // A udpout link says hello until the vehicle answers, so it learns where we are.
@@ -132,39 +139,71 @@ pub async fn run(
                 )
                 .await;
         }
+        // Silence is measured from the vehicle's last message, not from any datagram: a
+        // flood from elsewhere must not hide a lost vehicle.
+        let wait = LINK_LOST_AFTER.saturating_sub(last_heard.elapsed());
         let recv = tokio::select! {
             biased;
             _ = &mut shutdown => break,
-            r = tokio::time::timeout(LINK_LOST_AFTER, sock.recv_from(&mut buf)) => r,
+            r = tokio::time::timeout(wait, sock.recv_from(&mut buf)) => r,
+        };
+        let lost = |link_up: &mut bool, locked: &mut Option<SocketAddr>, core: &mut AgentCore| {
+            if *link_up {
+                warn!(
+                    drone = sysid,
+                    "no message from the vehicle for {:?}: link lost; will bring it up again when it talks",
+                    LINK_LOST_AFTER
+                );
+                core.link_lost();
+                *link_up = false;
+                *locked = None;
+            }
         };
         let (n, from) = match recv {
             Ok(Ok(v)) => v,
             Ok(Err(e)) if e.kind() == std::io::ErrorKind::ConnectionReset => continue,
             Ok(Err(e)) => return Err(e),
             Err(_) => {
-                if link_up {
-                    warn!(
-                        drone = sysid,
-                        "no message from the vehicle for {:?}: link lost; will bring it up again when it talks",
-                        LINK_LOST_AFTER
-                    );
-                    core.link_lost();
-                    link_up = false;
-                }
+                lost(&mut link_up, &mut locked, &mut core);
+                last_heard = tokio::time::Instant::now();
                 continue;
             }
         };
+        if locked.is_some_and(|v| v != from) {
+            // Not our vehicle: dropped unread, whatever it claims to be.
+            ignored += 1;
+            if ignored.is_power_of_two() {
+                warn!(drone = sysid, %from, ignored, "datagrams from an address other than the vehicle's ignored");
+            }
+            if last_heard.elapsed() >= LINK_LOST_AFTER {
+                lost(&mut link_up, &mut locked, &mut core);
+                last_heard = tokio::time::Instant::now();
+            }
+            continue;
+        }
+        let mut new_frame = false;
+        let mut from_vehicle = false;
+        frame::decode_datagram(&buf[..n], &mut stats, |h, m| {
+            from_vehicle |=
+                h.system_id == u32::from(sysid) && h.component_id == AUTOPILOT_COMPONENT_ID;
+            new_frame |= core.on_message(&h, &m)
+        });
+        if !from_vehicle {
+            continue;
+        }
+        last_heard = tokio::time::Instant::now();
         if !link_up {
             info!(drone = sysid, %from, "vehicle link up");
             link_up = true;
         }
-        if matches!(cfg.link, Link::UdpIn(_)) {
+        if matches!(cfg.link, Link::UdpIn(_)) && locked.is_none() {
+            // Until locked, answer whoever last spoke as the vehicle (its sysid, autopilot).
             peer = Some(from);
         }
-        let mut new_frame = false;
-        frame::decode_datagram(&buf[..n], &mut stats, |h, m| {
-            new_frame |= core.on_message(&h, &m)
-        });
+        if locked.is_none() && core.phase() == Phase::Flying {
+            info!(drone = sysid, %from, "vehicle locked: only its datagrams are read from now on");
+            locked = Some(from);
+        }
         if !new_frame {
             continue;
         }
@@ -212,7 +251,7 @@ pub async fn run(
             let _ = sock.send_to(&bytes, p).await;
         }
     }
-    info!(drone = sysid, stats = ?core.stats, radio_errors = radio.as_ref().map_or(0, |r| r.errors()), "agent stopped");
+    info!(drone = sysid, stats = ?core.stats, ignored, radio_errors = radio.as_ref().map_or(0, |r| r.errors()), "agent stopped");
     Ok(core.stats)
 }
 

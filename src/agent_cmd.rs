@@ -42,6 +42,10 @@ pub struct AgentArgs {
     /// flies its sampled outputs (`reforest sitl` passes its scenario seed).
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Exit (as on SIGTERM) when this process, the one that started the agent, dies: what
+    /// `reforest sitl` passes, so that no agent outlives it (Linux).
+    #[arg(long, hide = true)]
+    parent_pid: Option<u32>,
 }
 
 /// Runs `reforest agent`.
@@ -51,6 +55,9 @@ pub fn run(args: &AgentArgs) -> Result<()> {
             "--takeoff-alt {} is out of range: expected more than 0 and at most 120 m",
             args.takeoff_alt
         );
+    }
+    if let Some(parent) = args.parent_pid {
+        exit_with_parent(parent)?;
     }
     let policy = args.policy.load(args.seed, args.seed)?;
     let mut core = AgentConfig::new(args.sysid);
@@ -77,7 +84,9 @@ pub fn run(args: &AgentArgs) -> Result<()> {
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()?;
-    let stats = rt.block_on(runtime::run(cfg, policy, crate::sim_cmd::shutdown_signal()))?;
+    let stats = rt.block_on(runtime::run(cfg, policy, async {
+        crate::sim_cmd::shutdown_signal().await;
+    }))?;
     say!(
         "agent {}: {} frames, {} decisions, {} drops ({} refused), {} take-offs",
         args.sysid,
@@ -87,5 +96,24 @@ pub fn run(args: &AgentArgs) -> Result<()> {
         stats.drops_refused,
         stats.takeoffs
     );
+    Ok(())
+}
+
+/// Asks the kernel for SIGTERM when the parent dies, then checks the parent is still
+/// `parent` (it may have died before the request).
+#[cfg(target_os = "linux")]
+fn exit_with_parent(parent: u32) -> Result<()> {
+    use rustix::process::{Signal, getppid, set_parent_process_death_signal};
+    set_parent_process_death_signal(Some(Signal::TERM))?;
+    let now = getppid().map_or(0, |p| p.as_raw_nonzero().get());
+    if i64::from(now) != i64::from(parent) {
+        bail!("--parent-pid {parent}: the parent has already exited");
+    }
+    Ok(())
+}
+
+/// Elsewhere the agent notices a dead `sitl` by its vehicle's silence only.
+#[cfg(not(target_os = "linux"))]
+fn exit_with_parent(_parent: u32) -> Result<()> {
     Ok(())
 }

@@ -21,6 +21,7 @@ mod model_cmd;
 mod render_cmd;
 mod sim_cmd;
 mod sitl_cmd;
+mod supervise;
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -100,12 +101,39 @@ fn main() -> ExitCode {
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
+        Err(e) if e.downcast_ref::<Exit>().is_some() => {
+            let code = e.downcast_ref::<Exit>().map_or(1, |x| x.code);
+            eprintln!("{e}");
+            ExitCode::from(code)
+        }
         Err(e) => {
             eprintln!("error: {e:#}");
             ExitCode::FAILURE
         }
     }
 }
+
+/// An ending that is not a failure of the program but must not read as success: a run
+/// stopped by a signal exits 128 + its number, as a shell reports it.
+#[derive(Debug)]
+pub(crate) struct Exit {
+    code: u8,
+    message: String,
+}
+
+impl Exit {
+    pub(crate) fn new(code: u8, message: String) -> Exit {
+        Exit { code, message }
+    }
+}
+
+impl std::fmt::Display for Exit {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.message)
+    }
+}
+
+impl std::error::Error for Exit {}
 
 /// Loads a scenario TOML file if one is given, else the defaults.
 pub(crate) fn load_scenario(

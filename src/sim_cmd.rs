@@ -169,7 +169,10 @@ pub fn run(args: &SimArgs) -> Result<()> {
             say!("  tlog:        {}", t.display());
         }
         say!("Ctrl-C stops.");
-        let summary = server.run(shutdown_signal()).await?;
+        let stop = std::cell::Cell::new(None);
+        let summary = server
+            .run(async { stop.set(Some(shutdown_signal().await)) })
+            .await?;
         let drops: u64 = summary.counters.iter().map(|c| c.drops).sum();
         say!(
             "stopped after {} steps ({:.1} s simulated): {} seeds dropped, {} frames sent, {} bad frames, {} late ticks",
@@ -180,12 +183,46 @@ pub fn run(args: &SimArgs) -> Result<()> {
             summary.links.decode.bad_frames,
             summary.late_ticks
         );
-        Ok(())
+        match stop.get() {
+            Some(s) => Err(crate::Exit::new(
+                s.exit_code(),
+                format!("interrupted by {} after {} steps", s.name(), summary.steps),
+            )
+            .into()),
+            None => Ok(()),
+        }
     })
 }
 
-/// Completes on SIGINT or SIGTERM.
-pub async fn shutdown_signal() {
+/// The signal that stopped a run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Stop {
+    /// SIGINT (Ctrl-C).
+    Interrupt,
+    /// SIGTERM.
+    Terminate,
+}
+
+impl Stop {
+    /// The shell's exit status for a process ended by this signal: 128 + its number.
+    pub fn exit_code(self) -> u8 {
+        match self {
+            Stop::Interrupt => 130,
+            Stop::Terminate => 143,
+        }
+    }
+
+    /// The signal's name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Stop::Interrupt => "SIGINT",
+            Stop::Terminate => "SIGTERM",
+        }
+    }
+}
+
+/// Completes on SIGINT or SIGTERM, saying which.
+pub async fn shutdown_signal() -> Stop {
     let ctrl_c = tokio::signal::ctrl_c();
     #[cfg(unix)]
     {
@@ -194,16 +231,17 @@ pub async fn shutdown_signal() {
                 Ok(s) => s,
                 Err(_) => {
                     let _ = ctrl_c.await;
-                    return;
+                    return Stop::Interrupt;
                 }
             };
         tokio::select! {
-            _ = ctrl_c => {}
-            _ = term.recv() => {}
+            _ = ctrl_c => Stop::Interrupt,
+            _ = term.recv() => Stop::Terminate,
         }
     }
     #[cfg(not(unix))]
     {
         let _ = ctrl_c.await;
+        Stop::Interrupt
     }
 }

@@ -3,7 +3,6 @@
 use std::fmt::Write as _;
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use anyhow::{Context, Result, bail};
@@ -11,6 +10,8 @@ use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use reforest_sim::render;
 use reforest_sim::server::{Clock, Progress, RunSummary, Server, ServerConfig};
+
+use crate::supervise::Supervisor;
 use reforest_sim::world::env::DroneCounters;
 use reforest_sim::world::reward::{VALUE_FAR_M, VALUE_NEAR_M};
 
@@ -52,49 +53,10 @@ pub struct SitlArgs {
     /// GCS destination to mirror all traffic to (for MAVProxy / QGroundControl), or none.
     #[arg(long, default_value = "none")]
     gcs: String,
-}
-
-/// Agent processes, killed when dropped so that no exit path leaves one running, and the
-/// peak resident memory each was last seen with.
-struct Agents {
-    children: Vec<Child>,
-    peak_mb: Vec<Option<f64>>,
-}
-
-impl Drop for Agents {
-    fn drop(&mut self) {
-        for c in &mut self.children {
-            let _ = c.kill();
-            let _ = c.wait();
-        }
-    }
-}
-
-impl Agents {
-    /// How often the agents' memory is read while the swarm flies.
-    const SAMPLE_EVERY: std::time::Duration = std::time::Duration::from_millis(250);
-
-    fn push(&mut self, child: Child) {
-        self.children.push(child);
-        self.peak_mb.push(None);
-        self.sample();
-    }
-
-    /// Reads each agent's peak resident memory (VmHWM). An agent that has exited reads as
-    /// nothing, so the peak it was last seen with stays: an agent that ran is never `None`
-    /// (on Linux; elsewhere there is no `/proc` and every agent is `None`).
-    fn sample(&mut self) {
-        for (c, peak) in self.children.iter().zip(&mut self.peak_mb) {
-            if let Some(now) = peak_rss_mb(c.id()) {
-                *peak = Some(peak.map_or(now, |p| p.max(now)));
-            }
-        }
-    }
-}
-
-/// Peak resident set (VmHWM) of process `pid`, MB, from `/proc/PID/status`.
-fn peak_rss_mb(pid: u32) -> Option<f64> {
-    proc_status_mb(&pid.to_string(), "VmHWM:")
+    /// Restart an agent that exits or is killed, up to this many times each (0: never; its
+    /// drone is then left to its lost-controller failsafe, RTL).
+    #[arg(long, default_value_t = 3, value_name = "N")]
+    restart_agents: u32,
 }
 
 /// A memory line (`VmRSS:`, `VmHWM:`) of `/proc/PROC/status` (`PROC` a pid or `self`), MB.
@@ -118,6 +80,8 @@ pub fn run(args: &SitlArgs) -> Result<()> {
     }
     // Load the policy once here so a bad model fails before any process starts.
     drop(args.policy.load(0, args.seed)?);
+    // Every port this run will bind, before anything starts and before the run folder exists.
+    ports_free(args)?;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating run folder {}", args.out.display()))?;
     let mut scenario = reforest_sim::ScenarioConfig::default();
@@ -172,80 +136,98 @@ pub fn run(args: &SitlArgs) -> Result<()> {
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()?;
-    let summary = rt.block_on(async {
+    let stop = std::cell::Cell::new(None::<crate::sim_cmd::Stop>);
+    let result = rt.block_on(async {
         let server = Server::bind(cfg.clone()).await.context("binding the simulator's sockets (is another sim running? try --agent-port / --radio-port)")?;
         let world = server.env().world().clone();
-        let mut agents = Agents {
-            children: Vec::new(),
-            peak_mb: Vec::new(),
-        };
+        let mut agents = Supervisor::new(exe, args.restart_agents);
         for i in 0..n {
-            let log = std::fs::File::create(args.out.join(format!("agent_{}.log", i + 1)))?;
-            let child = Command::new(&exe)
-                .arg("agent")
-                .arg(format!("--connect=udpin:{}", cfg.agent_out[i]))
-                .arg(format!("--sysid={}", i + 1))
-                .arg(format!("--seed={}", args.seed))
-                .args(args.policy.to_args()?)
-                .args(comms.then(|| format!("--radio=sim:127.0.0.1:{}", args.radio_port)))
-                .env("RUST_LOG", std::env::var("RUST_LOG").unwrap_or_else(|_| "info".into()))
-                .stdin(Stdio::null())
-                .stdout(log.try_clone()?)
-                .stderr(log)
-                .spawn()
-                .with_context(|| format!("starting agent {}", i + 1))?;
-            agents.push(child);
+            let mut agent_args = vec![
+                format!("--connect=udpin:{}", cfg.agent_out[i]),
+                format!("--sysid={}", i + 1),
+                format!("--seed={}", args.seed),
+            ];
+            agent_args.extend(args.policy.to_args()?);
+            if comms {
+                agent_args.push(format!("--radio=sim:127.0.0.1:{}", args.radio_port));
+            }
+            let sysid = u8::try_from(i + 1).context("at most 255 drones")?;
+            agents.start(sysid, agent_args, &args.out.join(format!("agent_{}.log", i + 1)))?;
         }
         let bar = if args.json { ProgressBar::hidden() } else { ProgressBar::new(args.steps) };
         bar.set_style(
             ProgressStyle::with_template("{bar:30} {pos}/{len} steps  {msg}  [{elapsed_precise}]").unwrap_or_else(|_| ProgressStyle::default_bar()),
         );
         let first_step = std::cell::Cell::new(None::<(Instant, u64)>);
-        let mut sampled = Instant::now();
-        let progress = async {
-            while rx.changed().await.is_ok() {
-                if sampled.elapsed() >= Agents::SAMPLE_EVERY {
-                    agents.sample();
-                    sampled = Instant::now();
+        // Progress, and the agents watched: one that dies is reported and restarted (not
+        // once the run is being stopped).
+        let watch = async {
+            let mut look = tokio::time::interval(SUPERVISE_EVERY);
+            let mut step = 0;
+            loop {
+                tokio::select! {
+                    changed = rx.changed() => {
+                        if changed.is_err() {
+                            break;
+                        }
+                        let p = *rx.borrow();
+                        step = p.step;
+                        if p.step >= 1 && first_step.get().is_none() {
+                            first_step.set(Some((Instant::now(), p.step)));
+                        }
+                        bar.set_position(p.step);
+                        bar.set_message(format!(
+                            "sim {:.0} s  drops {}  recharges {}  out of energy {}  crashes {}  reward {:.1}",
+                            p.sim_time.as_secs_f64(),
+                            p.drops,
+                            p.recharges,
+                            p.out_of_energy,
+                            p.crashes,
+                            p.reward
+                        ));
+                    }
+                    _ = look.tick() => {
+                        for line in agents.poll(step, stop.get().is_none()) {
+                            tracing::warn!("{line}");
+                        }
+                    }
                 }
-                let p = *rx.borrow();
-                if p.step >= 1 && first_step.get().is_none() {
-                    first_step.set(Some((Instant::now(), p.step)));
-                }
-                bar.set_position(p.step);
-                bar.set_message(format!(
-                    "sim {:.0} s  drops {}  recharges {}  out of energy {}  crashes {}  reward {:.1}",
-                    p.sim_time.as_secs_f64(),
-                    p.drops,
-                    p.recharges,
-                    p.out_of_energy,
-                    p.crashes,
-                    p.reward
-                ));
             }
         };
-        let run = server.run(crate::sim_cmd::shutdown_signal());
+        let shutdown = async {
+            stop.set(Some(crate::sim_cmd::shutdown_signal().await));
+        };
+        let run = server.run(shutdown);
         tokio::pin!(run);
         let summary = tokio::select! {
-            s = &mut run => s?,
-            _ = progress => run.await?,
+            s = &mut run => s,
+            _ = watch => run.await,
         };
         bar.finish_and_clear();
+        // Whatever happened, the agents are stopped (SIGTERM first) before the files are
+        // written, so their logs end with their final stats line.
+        for line in agents.poll(summary.as_ref().map_or(0, |s| s.steps), false) {
+            tracing::warn!("{line}");
+        }
+        agents.stop(Duration::from_secs(3));
+        let summary = summary?;
         // Speed after the first step, so process start-up and policy loading do not count.
         let speed = first_step.get().map(|(t, first)| {
             let s = t.elapsed().as_secs_f64();
             summary.steps.saturating_sub(first) as f64 / s.max(1e-9)
         });
-        agents.sample();
-        let rss = agents.peak_mb.clone();
-        drop(agents);
-        Ok::<_, anyhow::Error>((summary, world, speed, rss))
-    })?;
-    let (summary, world, speed, rss) = summary;
+        Ok::<_, anyhow::Error>((summary, world, speed, agents))
+    });
+    let (summary, world, speed, agents) = result?;
+    let interrupted = stop.get();
 
+    let failures = agents.failures();
     let mut metrics = metrics_json(args, &summary, comms);
     metrics["swarm_steps_per_s"] = serde_json::json!(speed);
-    metrics["agent_peak_rss_mb"] = serde_json::json!(rss);
+    metrics["agent_peak_rss_mb"] = serde_json::json!(agents.peak_mb());
+    metrics["agents"] = agents.report();
+    metrics["interrupted"] = serde_json::json!(interrupted.is_some());
+    drop(agents);
     let json = serde_json::to_string_pretty(&metrics)?;
     write(&args.out.join("metrics.json"), json.as_bytes())?;
     write(
@@ -264,6 +246,60 @@ pub fn run(args: &SitlArgs) -> Result<()> {
             "run folder: {} (run.tlog, metrics.json, metrics.csv, summary.txt, flight_paths.png, agent_*.log)",
             args.out.display()
         );
+    }
+    if let Some(stop) = interrupted {
+        return Err(crate::Exit::new(
+            stop.exit_code(),
+            format!(
+                "interrupted by {} after {} steps; the run folder {} is complete",
+                stop.name(),
+                summary.steps,
+                args.out.display()
+            ),
+        )
+        .into());
+    }
+    if !failures.is_empty() {
+        bail!(
+            "{} (metrics.json lists every agent's exits)",
+            failures.join("; ")
+        );
+    }
+    Ok(())
+}
+
+/// How often the agents are looked at.
+const SUPERVISE_EVERY: Duration = Duration::from_millis(200);
+
+/// Fails, naming the port and the flag that sets it, when a port this run must bind is taken.
+fn ports_free(args: &SitlArgs) -> Result<()> {
+    let taken = |port: u32| {
+        u16::try_from(port)
+            .ok()
+            .is_some_and(|p| std::net::UdpSocket::bind(("127.0.0.1", p)).is_err())
+    };
+    if taken(u32::from(args.radio_port)) {
+        bail!(
+            "UDP port {} (the radio medium, --radio-port) is already in use on 127.0.0.1: is another reforest sim or sitl running? Choose a free port with --radio-port",
+            args.radio_port
+        );
+    }
+    for i in 0..args.drones {
+        let port = u32::from(args.agent_port) + i;
+        if port > u32::from(u16::MAX) {
+            bail!(
+                "--agent-port {} with {} drones needs ports beyond 65535: lower --agent-port",
+                args.agent_port,
+                args.drones
+            );
+        }
+        if taken(port) {
+            bail!(
+                "UDP port {port} (agent {}'s link, --agent-port {} + {i}) is already in use on 127.0.0.1: is another reforest sim or sitl running? Choose a free range with --agent-port",
+                i + 1,
+                args.agent_port
+            );
+        }
     }
     Ok(())
 }

@@ -5,13 +5,12 @@
 mod common;
 
 use std::io::Write;
-use std::net::UdpSocket;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::sync::OnceLock;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
-use common::{succeeds, text};
+use common::{SpawnPiped, free_base, free_udp_port, succeeds, succeeds_within, text, wait};
 
 /// The test virtualenv's python, created on first use.
 fn python() -> &'static Path {
@@ -51,24 +50,6 @@ fn python() -> &'static Path {
     })
 }
 
-fn free_udp_port() -> u16 {
-    UdpSocket::bind("127.0.0.1:0")
-        .and_then(|s| s.local_addr())
-        .map(|a| a.port())
-        .expect("a free port")
-}
-
-/// A base port with `n` consecutive free UDP ports after it.
-fn free_base(n: u16) -> u16 {
-    for _ in 0..50 {
-        let base = free_udp_port();
-        if base < 60_000 && (0..n).all(|i| UdpSocket::bind(("127.0.0.1", base + i)).is_ok()) {
-            return base;
-        }
-    }
-    panic!("no {n} consecutive free ports");
-}
-
 /// A running `reforest sim`, killed on drop.
 struct Sim(Child);
 
@@ -88,50 +69,6 @@ fn sim(args: &[&str]) -> Sim {
     }
     let child = cmd.args(args).spawn_piped("reforest sim starts");
     Sim(child)
-}
-
-/// Starting a command with its stdout and stderr captured, for [`wait`].
-trait SpawnPiped {
-    /// Spawns with stdout and stderr piped; panics with `what` if it cannot start.
-    fn spawn_piped(&mut self, what: &str) -> Child;
-}
-
-impl SpawnPiped for Command {
-    fn spawn_piped(&mut self, what: &str) -> Child {
-        self.stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap_or_else(|e| panic!("{what}: {e}"))
-    }
-}
-
-/// Waits up to `limit` for `child` and asserts it succeeded (else the failure names `what`
-/// and shows what it printed); returns what it printed.
-fn succeeds_within(child: &mut Child, limit: Duration, what: &str) -> String {
-    let (ok, out) = wait(child, limit);
-    assert!(ok, "{what} failed:\n{out}");
-    out
-}
-
-/// Waits for `child` with a deadline; kills it past the deadline.
-fn wait(child: &mut Child, limit: Duration) -> (bool, String) {
-    let end = Instant::now() + limit;
-    while Instant::now() < end {
-        if let Ok(Some(status)) = child.try_wait() {
-            let mut out = String::new();
-            if let Some(mut s) = child.stdout.take() {
-                let _ = std::io::Read::read_to_string(&mut s, &mut out);
-            }
-            if let Some(mut s) = child.stderr.take() {
-                let _ = std::io::Read::read_to_string(&mut s, &mut out);
-            }
-            return (status.success(), out);
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
-    let _ = child.kill();
-    let _ = child.wait();
-    (false, format!("timed out after {limit:?}"))
 }
 
 /// Runs `tests/python/read_tlog.py` on `tlog`: per-type message counts and the systems seen.

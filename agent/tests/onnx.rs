@@ -161,7 +161,15 @@ fn sampling_repeats_from_the_seed_and_each_drone_has_its_own_stream() {
     let mut alone = sampled(7);
     let mut out = Vec::new();
     alone.act_for(&[2], &obs[2..3], &mut out).expect("acts");
-    assert_eq!(out[0], a[2]);
+    // The same draw; the network's outputs may differ in the last bit between a batch of one
+    // and of four (tract picks other matrix kernels for them on AVX-512 machines).
+    assert_eq!(
+        (out[0].drop_seed, out[0].save_location),
+        (a[2].drop_seed, a[2].save_location)
+    );
+    for (x, y) in out[0].continuous.iter().zip(a[2].continuous) {
+        assert!((x - y).abs() <= 1e-6, "{:?} against {:?}", out[0], a[2]);
+    }
 }
 
 #[test]

@@ -3,7 +3,9 @@
 //! it was and what it printed. Each test file takes what it needs (`mod common;`).
 #![allow(dead_code)]
 
-use std::process::{Command, Output};
+use std::net::UdpSocket;
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
 
 /// The `reforest` binary this package builds, ready for arguments.
 pub fn reforest() -> Command {
@@ -67,4 +69,67 @@ pub fn fails(cmd: &mut Command) -> String {
 pub fn fails_saying(args: &[&str], needle: &str) {
     let err = fails(reforest().args(args));
     assert!(err.contains(needle), "{args:?}: {err}");
+}
+
+/// A free loopback UDP port (free when probed).
+pub fn free_udp_port() -> u16 {
+    UdpSocket::bind("127.0.0.1:0")
+        .and_then(|s| s.local_addr())
+        .map(|a| a.port())
+        .expect("a free port")
+}
+
+/// A base port with `n` consecutive free UDP ports after it.
+pub fn free_base(n: u16) -> u16 {
+    for _ in 0..50 {
+        let base = free_udp_port();
+        if base < 60_000 && (0..n).all(|i| UdpSocket::bind(("127.0.0.1", base + i)).is_ok()) {
+            return base;
+        }
+    }
+    panic!("no {n} consecutive free ports");
+}
+
+/// Starting a command with its stdout and stderr captured, for [`wait`].
+pub trait SpawnPiped {
+    /// Spawns with stdout and stderr piped; panics with `what` if it cannot start.
+    fn spawn_piped(&mut self, what: &str) -> Child;
+}
+
+impl SpawnPiped for Command {
+    fn spawn_piped(&mut self, what: &str) -> Child {
+        self.stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap_or_else(|e| panic!("{what}: {e}"))
+    }
+}
+
+/// Waits up to `limit` for `child` and asserts it succeeded (else the failure names `what`
+/// and shows what it printed); returns what it printed.
+pub fn succeeds_within(child: &mut Child, limit: Duration, what: &str) -> String {
+    let (ok, out) = wait(child, limit);
+    assert!(ok, "{what} failed:\n{out}");
+    out
+}
+
+/// Waits for `child` with a deadline; kills it past the deadline.
+pub fn wait(child: &mut Child, limit: Duration) -> (bool, String) {
+    let end = Instant::now() + limit;
+    while Instant::now() < end {
+        if let Ok(Some(status)) = child.try_wait() {
+            let mut out = String::new();
+            if let Some(mut s) = child.stdout.take() {
+                let _ = std::io::Read::read_to_string(&mut s, &mut out);
+            }
+            if let Some(mut s) = child.stderr.take() {
+                let _ = std::io::Read::read_to_string(&mut s, &mut out);
+            }
+            return (status.success(), out);
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let _ = child.kill();
+    let _ = child.wait();
+    (false, format!("timed out after {limit:?}"))
 }

@@ -70,6 +70,15 @@ enum BenchWhat {
     /// lockstep SITL with agent processes flying it: swarm-steps/s and each agent's peak
     /// memory.
     Policy(crate::bench_policy::PolicyBenchArgs),
+    /// MAVLink framing under hostile bytes: decoding cost per byte of the worst patterns
+    /// known (nothing but start markers, maximum-length headers with bad checksums, nested
+    /// headers) against random bytes with valid frames among them, one 65,000-byte datagram
+    /// at a time.
+    Framing {
+        /// Datagrams decoded per pattern (the median is reported).
+        #[arg(long, default_value_t = 200)]
+        repeats: u32,
+    },
 }
 
 /// Runs `reforest bench`.
@@ -103,7 +112,45 @@ pub fn run(args: &BenchArgs) -> Result<()> {
             *drones as usize,
         ),
         BenchWhat::Policy(a) => crate::bench_policy::run(a),
+        BenchWhat::Framing { repeats } => framing(*repeats as usize),
     }
+}
+
+fn framing(repeats: usize) -> Result<()> {
+    use reforest_bridge::frame::{DecodeStats, decode_datagram, hostile, to_bytes};
+    let n = 65_000;
+    // Random bytes with a valid HEARTBEAT every 1000 bytes, as a busy link carries.
+    let mut random = hostile::noise(n, 11);
+    let beat = to_bytes(
+        reforest_bridge::vocab::GROUND_STATION,
+        &reforest_bridge::vocab::companion_heartbeat(),
+    );
+    for k in (0..n - beat.len()).step_by(1000) {
+        random[k..k + beat.len()].copy_from_slice(&beat);
+    }
+    let median_ns_per_byte = |bytes: &[u8]| {
+        let mut t: Vec<f64> = (0..repeats.max(1))
+            .map(|_| {
+                let t0 = Instant::now();
+                decode_datagram(bytes, &mut DecodeStats::default(), |_, _| {});
+                t0.elapsed().as_secs_f64() * 1e9 / bytes.len() as f64
+            })
+            .collect();
+        t.sort_by(f64::total_cmp);
+        t[t.len() / 2]
+    };
+    let base = median_ns_per_byte(&random);
+    say!("framing: median decode cost per byte, {repeats} datagrams of {n} bytes each");
+    say!("  {:<42} {base:>7.2} ns/byte  (1.0x)", "random bytes with valid frames");
+    for (name, bytes) in hostile::patterns(n) {
+        let c = median_ns_per_byte(&bytes);
+        say!(
+            "  {name:<42} {c:>7.2} ns/byte  ({:.1}x), {:.0} MB/s on one core",
+            c / base,
+            1e3 / c
+        );
+    }
+    Ok(())
 }
 
 fn train(threads: Option<usize>, seconds: f64, worlds: usize, drones: usize) -> Result<()> {

@@ -141,7 +141,10 @@ fn framing(repeats: usize) -> Result<()> {
     };
     let base = median_ns_per_byte(&random);
     say!("framing: median decode cost per byte, {repeats} datagrams of {n} bytes each");
-    say!("  {:<42} {base:>7.2} ns/byte  (1.0x)", "random bytes with valid frames");
+    say!(
+        "  {:<42} {base:>7.2} ns/byte  (1.0x)",
+        "random bytes with valid frames"
+    );
     for (name, bytes) in hostile::patterns(n) {
         let c = median_ns_per_byte(&bytes);
         say!(

@@ -76,7 +76,7 @@ impl Seen {
         }
     }
 
-    fn from_station_m(&self) -> f32 {
+    fn distance_to_station_m(&self) -> f32 {
         match (self.xy, self.start_xy) {
             (Some(a), Some(b)) => ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt(),
             _ => f32::INFINITY,
@@ -152,6 +152,7 @@ fn a_killed_agent_is_noticed_and_its_drone_returns_and_lands_at_the_station() {
     });
     assert!(failsafe, "no GCS failsafe after the agent died: {seen:?}");
     let after_s = f64::from(seen.ms - killed_ms) / 1000.0;
+    eprintln!("kill -9 of the agent to the GCS failsafe: {after_s:.1} s simulated");
     assert!(
         after_s <= 5.0 + 1.0,
         "failsafe {after_s} s after the kill (FS_GCS_TIMEOUT 5 s + 1 s)"
@@ -165,9 +166,9 @@ fn a_killed_agent_is_noticed_and_its_drone_returns_and_lands_at_the_station() {
     });
     assert!(landed, "did not land and disarm: {seen:?}");
     assert!(
-        seen.from_station_m() < 3.0,
+        seen.distance_to_station_m() < 3.0,
         "landed {} m from the station",
-        seen.from_station_m()
+        seen.distance_to_station_m()
     );
 }
 

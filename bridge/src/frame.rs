@@ -294,14 +294,12 @@ const MAX_COVERED: usize = V2_HEADER - 1 + 255;
 fn shift_table() -> &'static [[u16; 16]] {
     static SHIFT: OnceLock<Vec<[u16; 16]>> = OnceLock::new();
     SHIFT.get_or_init(|| {
-        let mut table = vec![[0u16; 16]; MAX_COVERED + 1];
-        for j in 0..16 {
-            table[0][j] = 1 << j;
-        }
-        for k in 1..=MAX_COVERED {
-            for j in 0..16 {
-                table[k][j] = crc_step(table[k - 1][j], 0);
-            }
+        let mut column: [u16; 16] = std::array::from_fn(|j| 1 << j);
+        let mut table = Vec::with_capacity(MAX_COVERED + 1);
+        table.push(column);
+        for _ in 0..MAX_COVERED {
+            column = column.map(|c| crc_step(c, 0));
+            table.push(column);
         }
         table
     })

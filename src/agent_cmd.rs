@@ -46,6 +46,10 @@ pub struct AgentArgs {
     /// `reforest sitl` passes, so that no agent outlives it (Linux).
     #[arg(long, hide = true)]
     parent_pid: Option<u32>,
+    /// MAVLink 2 signing of the vehicle link (the key file `reforest sim --signing-key`
+    /// takes): sign everything sent, accept only frames signed with the key.
+    #[arg(long, value_name = "FILE")]
+    signing_key: Option<std::path::PathBuf>,
 }
 
 /// Runs `reforest agent`.
@@ -80,6 +84,7 @@ pub fn run(args: &AgentArgs) -> Result<()> {
         link: args.connect,
         radio,
         core,
+        signing: crate::sim_cmd::load_signing_key(args.signing_key.as_deref())?,
     };
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()

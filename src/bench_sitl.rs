@@ -7,6 +7,7 @@ use anyhow::{Context, Result};
 use reforest_bridge::dialect::{ATTITUDE_DATA, LOCAL_POSITION_NED_DATA, MavMessage};
 use reforest_bridge::frame::{self, DecodeStats};
 use reforest_bridge::mavlink::{MavHeader, MessageData};
+use reforest_bridge::signing::{Signer, SigningKey};
 use reforest_bridge::vocab::{self, Setpoint};
 use reforest_sim::server::{Clock, Server, ServerConfig};
 use reforest_sim::world::config::ScenarioConfig;
@@ -219,25 +220,53 @@ pub fn run(
         steps.0
     );
 
-    // (c) COMMAND_LONG -> COMMAND_ACK round trip on the agent link, real time.
+    // (c) COMMAND_LONG -> COMMAND_ACK round trip on the agent link, real time; unsigned,
+    // then both ways signed (MAVLink 2 signing, --signing-key).
+    for key in [None, Some(SigningKey::from_passphrase("bench"))] {
+        let signed = key.is_some();
+        let (acked, p50, p99) = round_trip(round_trips, key)?;
+        say!(
+            "sitl command round trip{}: {acked} of {round_trips} acked, p50 {:.0} us, p99 {:.0} us (target p99 < 2000 us)",
+            if signed { " (signed)" } else { "" },
+            p50.as_secs_f64() * 1e6,
+            p99.as_secs_f64() * 1e6
+        );
+    }
+    Ok(())
+}
+
+/// `n` SET_MESSAGE_INTERVAL -> COMMAND_ACK round trips to one vehicle, signed with `key` if
+/// given (the vehicle then signs too): how many were acked, p50 and p99.
+fn round_trip(n: usize, key: Option<SigningKey>) -> Result<(usize, Duration, Duration)> {
     let client = StdUdp::bind(lo())?;
     client.set_read_timeout(Some(Duration::from_millis(500)))?;
-    let cfg = config(
+    let mut cfg = config(
         1,
         Clock::RealTime { speedup: 1.0 },
         vec![client.local_addr()?],
         None,
     );
+    cfg.signing = key.clone();
+    let mut signer = key.map(|k| Signer::new(k, 7));
     let (server_addrs, stop, handle) = serve(cfg)?;
     let to = server_addrs[0];
-    let request = frame::to_bytes(
-        ME,
-        &vocab::set_message_interval(1, ATTITUDE_DATA::ID, 250_000.0),
-    );
-    let mut rtts = Vec::with_capacity(round_trips);
+    let msg = vocab::set_message_interval(1, ATTITUDE_DATA::ID, 250_000.0);
+    let mut rtts = Vec::with_capacity(n);
     let mut buf = vec![0u8; 65_536];
-    for _ in 0..round_trips {
+    let epoch = Instant::now();
+    for _ in 0..n {
         let t0 = Instant::now();
+        // Signing is part of the round trip: the frame is signed here, at send time.
+        let request = match signer.as_mut() {
+            Some(s) => {
+                let mut out = Vec::new();
+                // The bench server's clock starts at the signing epoch: so does this one.
+                let now = epoch.elapsed().as_micros() as u64 / 10;
+                s.encode(ME, &msg, now, &mut out);
+                out
+            }
+            None => frame::to_bytes(ME, &msg),
+        };
         client.send_to(&request, to)?;
         let mut got = false;
         while !got && t0.elapsed() < Duration::from_secs(1) {
@@ -260,11 +289,5 @@ pub fn run(
             .copied()
             .unwrap_or_default()
     };
-    say!(
-        "sitl command round trip: {} of {round_trips} acked, p50 {:.0} us, p99 {:.0} us (target p99 < 2000 us)",
-        rtts.len(),
-        pct(0.5).as_secs_f64() * 1e6,
-        pct(0.99).as_secs_f64() * 1e6
-    );
-    Ok(())
+    Ok((rtts.len(), pct(0.5), pct(0.99)))
 }

@@ -51,6 +51,11 @@ pub struct SimArgs {
     /// Record every frame to this .tlog file.
     #[arg(long)]
     tlog: Option<PathBuf>,
+    /// MAVLink 2 signing: a file holding the 32-byte key as 64 hex characters, or one line of
+    /// passphrase (hashed with SHA-256, as MAVProxy's `signing setup PASSPHRASE`). Every
+    /// vehicle then signs what it sends and accepts only frames signed with the key.
+    #[arg(long, value_name = "FILE")]
+    signing_key: Option<PathBuf>,
     /// Stop after this many decision steps (default: run until Ctrl-C).
     #[arg(long)]
     steps: Option<u64>,
@@ -125,6 +130,13 @@ pub fn run(args: &SimArgs) -> Result<()> {
     cfg.radio_listen = (args.radio_port != 0).then(|| SocketAddr::new(args.bind, args.radio_port));
     cfg.tlog = args.tlog.clone();
     cfg.max_steps = args.steps;
+    cfg.signing = load_signing_key(args.signing_key.as_deref())?;
+    if !args.bind.is_loopback() && cfg.signing.is_none() {
+        tracing::warn!(
+            "--bind {} without --signing-key: anyone who can reach this address can command, reconfigure or disarm every vehicle (MAVLink is unauthenticated without signing)",
+            args.bind
+        );
+    }
     cfg.geo = GeoOrigin {
         lat_deg: args.lat,
         lon_deg: args.lon,
@@ -192,6 +204,17 @@ pub fn run(args: &SimArgs) -> Result<()> {
             None => Ok(()),
         }
     })
+}
+
+/// The signing key of `--signing-key FILE`, if given.
+pub fn load_signing_key(
+    path: Option<&std::path::Path>,
+) -> Result<Option<reforest_bridge::signing::SigningKey>> {
+    path.map(|p| {
+        reforest_bridge::signing::SigningKey::load(p)
+            .with_context(|| format!("--signing-key {}", p.display()))
+    })
+    .transpose()
 }
 
 /// The signal that stopped a run.

@@ -57,6 +57,10 @@ pub struct SitlArgs {
     /// drone is then left to its lost-controller failsafe, RTL).
     #[arg(long, default_value_t = 3, value_name = "N")]
     restart_agents: u32,
+    /// MAVLink 2 signing (see `reforest sim --signing-key`): the simulator and every agent
+    /// sign with this key and accept only frames signed with it.
+    #[arg(long, value_name = "FILE")]
+    signing_key: Option<PathBuf>,
 }
 
 /// A memory line (`VmRSS:`, `VmHWM:`) of `/proc/PROC/status` (`PROC` a pid or `self`), MB.
@@ -129,6 +133,14 @@ pub fn run(args: &SitlArgs) -> Result<()> {
         .duration_since(UNIX_EPOCH)
         .map(|d| d.as_micros() as u64)
         .unwrap_or(0);
+    cfg.signing = crate::sim_cmd::load_signing_key(args.signing_key.as_deref())?;
+    // Agents run from this directory too, but an absolute path survives any change.
+    let signing_key = match &args.signing_key {
+        Some(p) => Some(
+            std::fs::canonicalize(p).with_context(|| format!("--signing-key {}", p.display()))?,
+        ),
+        None => None,
+    };
     let (tx, mut rx) = tokio::sync::watch::channel(Progress::default());
     cfg.progress = Some(tx);
 
@@ -150,6 +162,9 @@ pub fn run(args: &SitlArgs) -> Result<()> {
             agent_args.extend(args.policy.to_args()?);
             if comms {
                 agent_args.push(format!("--radio=sim:127.0.0.1:{}", args.radio_port));
+            }
+            if let Some(k) = &signing_key {
+                agent_args.push(format!("--signing-key={}", k.display()));
             }
             let sysid = u8::try_from(i + 1).context("at most 255 drones")?;
             agents.start(sysid, agent_args, &args.out.join(format!("agent_{}.log", i + 1)))?;

@@ -93,11 +93,23 @@ fn recorded_sim(
     speedup: &str,
     steps: &str,
 ) -> (Sim, String, PathBuf) {
+    recorded_sim_with(dir, name, drones, speedup, steps, &[])
+}
+
+/// [`recorded_sim`] with more flags.
+fn recorded_sim_with(
+    dir: &Path,
+    name: &str,
+    drones: u16,
+    speedup: &str,
+    steps: &str,
+    extra: &[&str],
+) -> (Sim, String, PathBuf) {
     let tlog = dir.join(name);
     let gcs = format!("127.0.0.1:{}", free_udp_port());
     let agents = free_base(drones).to_string();
     let drones = drones.to_string();
-    let s = sim(&[
+    let mut all = vec![
         "--drones",
         &drones,
         "--speedup",
@@ -110,7 +122,9 @@ fn recorded_sim(
         &agents,
         "--tlog",
         tlog.to_str().expect("utf-8"),
-    ]);
+    ];
+    all.extend_from_slice(extra);
+    let s = sim(&all);
     (s, gcs, tlog)
 }
 
@@ -186,9 +200,28 @@ fn tlog_round_trips_through_pymavlink() {
 
 #[test]
 fn mavproxy_connects_and_takes_off() {
+    mavproxy_takes_off(None);
+}
+
+/// MAVProxy with `signing setup PASSPHRASE` against `reforest sim --signing-key` holding the
+/// same passphrase: its signed commands fly the vehicle.
+#[test]
+fn mavproxy_with_signing_flies_a_signed_vehicle() {
+    // One word: MAVProxy's `signing setup` takes the first word as the passphrase.
+    mavproxy_takes_off(Some("reforest-swarm-passphrase"));
+}
+
+fn mavproxy_takes_off(passphrase: Option<&str>) {
     let py = python();
     let dir = tempfile::tempdir().expect("tempdir");
-    let (mut s, gcs, tlog) = recorded_sim(dir.path(), "sim.tlog", 1, "2", "460");
+    let key = dir.path().join("key.txt");
+    let mut extra = Vec::new();
+    if let Some(p) = passphrase {
+        std::fs::write(&key, format!("{p}\n")).expect("key file");
+        extra = vec!["--signing-key", key.to_str().expect("utf-8")];
+    }
+    let (mut s, gcs, tlog) = recorded_sim_with(dir.path(), "sim.tlog", 1, "2", "460", &extra);
+    let setup = passphrase.map(|p| format!("signing setup {p}"));
     let mavproxy = py.parent().expect("bin").join("mavproxy.py");
     let mut mp = Command::new(py)
         .arg(&mavproxy)
@@ -202,6 +235,10 @@ fn mavproxy_connects_and_takes_off() {
     // miss the first round before it has seen the vehicle, so the sequence goes three times;
     // repeats are harmless (the same mode, already armed, already flying).
     let script = std::thread::spawn(move || {
+        if let Some(cmd) = setup {
+            std::thread::sleep(Duration::from_secs(2));
+            let _ = writeln!(stdin, "{cmd}");
+        }
         let round = [(1, "mode guided"), (1, "arm throttle"), (1, "takeoff 10")];
         let steps = std::iter::once((3, ""))
             .chain(round)
@@ -481,4 +518,67 @@ fn a_sampled_ml_agents_export_draws_the_same_in_process_and_in_sitl() {
         .join("agent/tests/fixtures/mlagents/match3_hybrid.onnx");
     let (drops, _) = one_path(model.to_str().expect("utf-8 path"), 600, 3, true, true);
     assert!(drops >= 1, "the policy flew and dropped: {drops}");
+}
+
+#[test]
+fn signed_commands_work_and_unsigned_wrong_and_replayed_ones_do_nothing() {
+    let py = python();
+    let dir = tempfile::tempdir().expect("tempdir");
+    let key = dir.path().join("key.txt");
+    std::fs::write(&key, "correct horse battery staple\n").expect("key file");
+    let (mut s, gcs, _tlog) = recorded_sim_with(
+        dir.path(),
+        "sim.tlog",
+        1,
+        "2",
+        "2000",
+        &["--signing-key", key.to_str().expect("utf-8")],
+    );
+    let mut client = Command::new(py)
+        .arg(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/tests/python/signing_client.py"
+        ))
+        .arg(format!("--connect=udpin:{gcs}"))
+        .args(["--passphrase", "correct horse battery staple"])
+        .spawn_piped("signing client starts");
+    let out = succeeds_within(&mut client, Duration::from_secs(90), "signing_client.py");
+    for line in [
+        "ok: the vehicle's frames are signed",
+        "ok: signed PARAM_SET takes effect",
+        "ok: unsigned PARAM_SET has no effect",
+        "ok: a wrongly signed PARAM_SET has no effect",
+        "ok: a replayed PARAM_SET has no effect",
+    ] {
+        assert!(out.contains(line), "{out}");
+    }
+    let _ = s.0.kill();
+}
+
+#[test]
+fn a_signed_sitl_swarm_flies() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let key = dir.path().join("key.hex");
+    std::fs::write(&key, format!("{}\n", "a5".repeat(32))).expect("key file");
+    let run = dir.path().join("run");
+    std::fs::create_dir(&run).expect("run dir");
+    let m = sitl_metrics(
+        &run,
+        &[
+            "--drones",
+            "2",
+            "--steps",
+            "400",
+            "--model",
+            "scripted",
+            "--signing-key",
+            key.to_str().expect("utf-8"),
+        ],
+    );
+    for d in m["per_drone"].as_array().expect("per drone") {
+        assert!(
+            d["distance_flown_m"].as_f64().unwrap_or(0.0) > 20.0,
+            "every signed agent flew its drone: {m}"
+        );
+    }
 }

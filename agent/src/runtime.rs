@@ -15,6 +15,7 @@ use mavlink::MavHeader;
 use reforest_bridge::dialect::MavMessage;
 use reforest_bridge::frame::{self, DecodeStats};
 use reforest_bridge::medium::RadioPayload;
+use reforest_bridge::signing::{Signer, Verifier};
 use reforest_bridge::{AUTOPILOT_COMPONENT_ID, vocab};
 use thiserror::Error;
 use tokio::net::UdpSocket;
@@ -72,6 +73,18 @@ pub struct RuntimeConfig {
     pub radio: Option<RadioUrl>,
     /// The core's settings.
     pub core: AgentConfig,
+    /// MAVLink 2 signing of the vehicle link: sign everything sent, accept only frames signed
+    /// with this key (None: no signing).
+    pub signing: Option<reforest_bridge::signing::SigningKey>,
+}
+
+/// The signing timestamp of the wall clock now (the agent's only use of the wall clock; the
+/// core never sees it).
+fn signing_now() -> u64 {
+    let unix_us = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_micros() as u64);
+    reforest_bridge::signing::timestamp_of_unix_us(unix_us)
 }
 
 /// Runs one agent until `shutdown` completes; returns what it did.
@@ -111,6 +124,8 @@ pub async fn run(
         None => None,
     };
     let mut core = AgentCore::new(cfg.core);
+    let mut signer = cfg.signing.clone().map(|k| Signer::new(k, 0));
+    let mut verifier = cfg.signing.clone().map(Verifier::new);
     let mut seq = 0u8;
     let mut buf = vec![0u8; 65_536];
     let mut stats = DecodeStats::default();
@@ -129,12 +144,7 @@ pub async fn run(
         if let (false, Some(p), Link::UdpOut(_)) = (link_up, peer, cfg.link) {
             let _ = sock
                 .send_to(
-                    &encode(
-                        sysid,
-                        AGENT_COMPONENT_ID,
-                        &mut seq,
-                        &vocab::companion_heartbeat(),
-                    ),
+                    &encode(sysid, &mut seq, &mut signer, &vocab::companion_heartbeat()),
                     p,
                 )
                 .await;
@@ -183,7 +193,13 @@ pub async fn run(
         }
         let mut new_frame = false;
         let mut from_vehicle = false;
-        frame::decode_datagram(&buf[..n], &mut stats, |h, m| {
+        let now = signing_now();
+        frame::decode_datagram_raw(&buf[..n], &mut stats, |h, m, raw| {
+            if let Some(v) = verifier.as_mut() {
+                if !v.check(raw, now).accepted() {
+                    return; // Unsigned, forged or replayed: not the vehicle.
+                }
+            }
             from_vehicle |=
                 h.system_id == u32::from(sysid) && h.component_id == AUTOPILOT_COMPONENT_ID;
             new_frame |= core.on_message(&h, &m)
@@ -246,23 +262,31 @@ pub async fn run(
         if let Some(p) = peer {
             let mut bytes = Vec::new();
             for m in &out {
-                bytes.extend(encode(sysid, AGENT_COMPONENT_ID, &mut seq, m));
+                bytes.extend(encode(sysid, &mut seq, &mut signer, m));
             }
             let _ = sock.send_to(&bytes, p).await;
         }
     }
-    info!(drone = sysid, stats = ?core.stats, ignored, radio_errors = radio.as_ref().map_or(0, |r| r.errors()), "agent stopped");
+    info!(drone = sysid, stats = ?core.stats, ignored, refused_by_signing = ?verifier.map(|v| v.stats), radio_errors = radio.as_ref().map_or(0, |r| r.errors()), "agent stopped");
     Ok(core.stats)
 }
 
-fn encode(sysid: u8, component: u8, seq: &mut u8, msg: &MavMessage) -> Vec<u8> {
+/// One frame from the agent's component, signed when there is a signer.
+fn encode(sysid: u8, seq: &mut u8, signer: &mut Option<Signer>, msg: &MavMessage) -> Vec<u8> {
     let header = MavHeader {
         system_id: u32::from(sysid),
-        component_id: component,
+        component_id: AGENT_COMPONENT_ID,
         sequence: *seq,
     };
     *seq = seq.wrapping_add(1);
-    frame::to_bytes(header, msg)
+    match signer {
+        Some(s) => {
+            let mut out = Vec::with_capacity(64);
+            s.encode(header, msg, signing_now(), &mut out);
+            out
+        }
+        None => frame::to_bytes(header, msg),
+    }
 }
 
 #[cfg(test)]

@@ -68,6 +68,8 @@ pub struct FrameDecoder {
     prefix: Vec<u16>,
     /// Where the next candidate is looked for in `buf`.
     pos: usize,
+    /// Where the last decoded frame lies in `buf` (start, end).
+    last: (usize, usize),
     /// What has been seen so far.
     pub stats: DecodeStats,
 }
@@ -117,12 +119,19 @@ impl FrameDecoder {
         }
     }
 
+    /// The bytes of the frame [`FrameDecoder::next_frame`] last decoded (its signature
+    /// included), until the next [`FrameDecoder::push`].
+    pub fn last_frame(&self) -> &[u8] {
+        self.buf.get(self.last.0..self.last.1).unwrap_or(&[])
+    }
+
     /// Drops the first `n` bytes (and their checksum states; the differences between the
     /// states left are unchanged, which is all [`window_crc`] uses).
     fn forget(&mut self, n: usize) {
         self.buf.drain(..n);
         self.prefix.drain(..n);
         self.pos = self.pos.saturating_sub(n);
+        self.last = (0, 0);
     }
 
     /// Whether the candidate of `total` bytes at the cursor carries the right checksum,
@@ -178,6 +187,7 @@ impl FrameDecoder {
                         Err(Rejected::BadFrame)
                     };
                     if result.is_ok() {
+                        self.last = (self.pos, self.pos + total);
                         self.pos += total;
                         self.stats.frames += 1;
                     } else {
@@ -336,11 +346,20 @@ pub fn decode_datagram(
     stats: &mut DecodeStats,
     mut f: impl FnMut(MavHeader, MavMessage),
 ) {
+    decode_datagram_raw(bytes, stats, |h, m, _| f(h, m));
+}
+
+/// [`decode_datagram`], also handing over each frame's bytes (to check its signature).
+pub fn decode_datagram_raw(
+    bytes: &[u8],
+    stats: &mut DecodeStats,
+    mut f: impl FnMut(MavHeader, MavMessage, &[u8]),
+) {
     let mut d = FrameDecoder::new();
     d.push(bytes);
     loop {
         match d.next_frame() {
-            Some(Ok((h, m))) => f(h, m),
+            Some(Ok((h, m))) => f(h, m, d.last_frame()),
             Some(Err(_)) => {}
             // A datagram holds whole frames: an unfinished candidate was a stray start
             // marker, so skip it and look again.

@@ -41,6 +41,7 @@ pub mod geo;
 pub mod image;
 pub mod medium;
 pub mod seed;
+pub mod signing;
 pub mod telemetry;
 pub mod time;
 pub mod vocab;

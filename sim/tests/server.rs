@@ -583,3 +583,107 @@ async fn a_tcp_client_that_never_reads_is_disconnected_and_a_reading_one_is_kept
     assert_eq!(s.links.tcp_slow_disconnects, 1, "{:?}", s.links);
     assert!(ended, "the silent client saw its connection end");
 }
+
+#[tokio::test]
+async fn with_a_key_only_signed_frames_count_and_a_signed_setup_signing_changes_it() {
+    use reforest_bridge::signing::{Signer, SigningKey, Verifier};
+    let old = SigningKey::from_passphrase("old");
+    let new = SigningKey::from_passphrase("new");
+    let agent = UdpSocket::bind(lo()).await.expect("bind");
+    let mut cfg = ServerConfig::sitl(scenario(1), Clock::RealTime { speedup: 5.0 });
+    cfg.agent_out = vec![agent.local_addr().expect("addr")];
+    cfg.tcp_listen = Vec::new();
+    cfg.gcs_out = None;
+    cfg.radio_listen = None;
+    cfg.signing = Some(old.clone());
+    let server = Server::bind(cfg).await.expect("binds");
+    let to = server.addrs().agent[0];
+    let (stop, stopped) = oneshot::channel::<()>();
+    let run = tokio::spawn(server.run(async move {
+        let _ = stopped.await;
+    }));
+    let mut stamp = 1_000u64;
+    let mut send_signed = |key: &SigningKey, msg: &MavMessage| {
+        stamp += 10;
+        let mut out = Vec::new();
+        Signer::new(key.clone(), 3).encode(ME, msg, stamp, &mut out);
+        out
+    };
+    // Waits for an ACK that verifies with `key`.
+    async fn acked(sock: &UdpSocket, key: &SigningKey) -> Option<MavResult> {
+        let mut v = Verifier::new(key.clone());
+        let mut buf = vec![0u8; 65_536];
+        let end = tokio::time::Instant::now() + Duration::from_secs(2);
+        while let Some(left) = end.checked_duration_since(tokio::time::Instant::now()) {
+            let Ok(Ok((n, _))) = timeout(left, sock.recv_from(&mut buf)).await else {
+                return None;
+            };
+            let mut found = None;
+            frame::decode_datagram_raw(&buf[..n], &mut DecodeStats::default(), |_, m, raw| {
+                if v.check(raw, 0).accepted() && found.is_none() {
+                    found = ack_of(&m);
+                }
+            });
+            if found.is_some() {
+                return found;
+            }
+        }
+        None
+    }
+    let cmd = vocab::set_message_interval(1, 30, 200_000.0);
+    // Unsigned: no answer at all.
+    send(&agent, to, &cmd).await;
+    assert_eq!(
+        acked(&agent, &old).await,
+        None,
+        "an unsigned command is dropped"
+    );
+    // Signed with the key: answered, signed.
+    agent
+        .send_to(&send_signed(&old, &cmd), to)
+        .await
+        .expect("send");
+    assert_eq!(
+        acked(&agent, &old).await,
+        Some(MavResult::MAV_RESULT_ACCEPTED)
+    );
+    // SETUP_SIGNING, signed with the old key, brings the new one.
+    let setup = MavMessage::SETUP_SIGNING(reforest_bridge::dialect::SETUP_SIGNING_DATA {
+        initial_timestamp: 0,
+        target_system: 1,
+        target_component: 1,
+        secret_key: new.0,
+    });
+    agent
+        .send_to(&send_signed(&old, &setup), to)
+        .await
+        .expect("send");
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    drain(&agent);
+    agent
+        .send_to(&send_signed(&old, &cmd), to)
+        .await
+        .expect("send");
+    assert_eq!(
+        acked(&agent, &new).await,
+        None,
+        "the old key no longer counts"
+    );
+    agent
+        .send_to(&send_signed(&new, &cmd), to)
+        .await
+        .expect("send");
+    assert_eq!(
+        acked(&agent, &new).await,
+        Some(MavResult::MAV_RESULT_ACCEPTED),
+        "the new key counts, and the vehicle signs with it"
+    );
+    let _ = stop.send(());
+    let s = timeout(Duration::from_secs(5), run)
+        .await
+        .expect("stops")
+        .expect("joins")
+        .expect("runs");
+    assert!(s.links.signing.unsigned >= 1, "{:?}", s.links.signing);
+    assert!(s.links.signing.bad_signature >= 1, "{:?}", s.links.signing);
+}

@@ -11,6 +11,7 @@ use std::time::Duration;
 use mavlink::MavHeader;
 use reforest_bridge::dialect::MavMessage;
 use reforest_bridge::frame::{self, FrameDecoder};
+use reforest_bridge::signing::{self, Signer, SigningKey, Verifier};
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::{TcpListener, UdpSocket};
 use tokio::sync::{OwnedSemaphorePermit, Semaphore, mpsc, oneshot};
@@ -118,6 +119,10 @@ pub(super) struct Links {
     pub addrs: ServerAddrs,
     pub stats: LinkStats,
     dropped: Arc<Dropped>,
+    /// With signing: the judge of every frame on the vehicle links.
+    verifier: Option<Verifier>,
+    /// A key a signed SETUP_SIGNING brought, for the outbox to sign with.
+    new_key: Option<SigningKey>,
     buf: Vec<u8>,
 }
 
@@ -299,6 +304,8 @@ impl Links {
             addrs,
             stats: LinkStats::default(),
             dropped,
+            verifier: cfg.signing.clone().map(Verifier::new),
+            new_key: None,
             buf: Vec::with_capacity(512),
         })
     }
@@ -306,7 +313,7 @@ impl Links {
     /// Takes in what a socket task handed over: connections opened and closed are noted,
     /// bytes are decoded (and the sender remembered as a peer to answer, as ArduPilot's udpin
     /// does, in a bounded set).
-    pub(super) fn receive(&mut self, inbound: Inbound) -> Option<Received> {
+    pub(super) fn receive(&mut self, inbound: Inbound, now_us: u64) -> Option<Received> {
         match inbound {
             Inbound::TcpOpen { vehicle, conn, tx } => {
                 self.tcp_conns[vehicle].push((conn, tx));
@@ -328,20 +335,41 @@ impl Links {
                 permit: _permit,
             } => {
                 let mut msgs = Vec::new();
+                // The radio medium is not signed; every vehicle link is, with a key.
+                let mut verifier = match link {
+                    Link::Radio => None,
+                    _ => self.verifier.as_mut(),
+                };
+                let now = signing::timestamp_of_unix_us(now_us);
+                let mut new_key = None;
+                let mut take = |h: MavHeader, m: MavMessage, raw: &[u8]| {
+                    if let Some(v) = verifier.as_deref_mut() {
+                        if !v.check(raw, now).accepted() {
+                            return;
+                        }
+                        // A signed SETUP_SIGNING changes the key from the next frame on.
+                        if let Some(k) = signing::setup_key(&m) {
+                            v.set_key(k.clone());
+                            new_key = Some(k);
+                        }
+                    }
+                    msgs.push((h, m));
+                };
                 match link {
                     Link::Tcp(v, c) => {
                         if let Some(d) = self.tcp_decoders.get_mut(&(v, c)) {
                             d.push(&bytes);
                             while let Some(r) = d.next_frame() {
-                                if let Ok(m) = r {
-                                    msgs.push(m);
+                                if let Ok((h, m)) = r {
+                                    take(h, m, d.last_frame());
                                 }
                             }
                         }
                     }
-                    _ => frame::decode_datagram(&bytes, &mut self.stats.decode, |h, m| {
-                        msgs.push((h, m))
-                    }),
+                    _ => frame::decode_datagram_raw(&bytes, &mut self.stats.decode, take),
+                }
+                if new_key.is_some() {
+                    self.new_key = new_key;
                 }
                 match link {
                     Link::Agent(i) if Some(&from) != self.agent_out.get(i) => {
@@ -372,6 +400,11 @@ impl Links {
         self.gcs_peers.push((from, now));
     }
 
+    /// The key a signed SETUP_SIGNING brought since the last call.
+    pub(super) fn take_new_key(&mut self) -> Option<SigningKey> {
+        self.new_key.take()
+    }
+
     /// Forgets ground stations quiet for [`GCS_PEER_TIMEOUT`].
     pub(super) fn expire_gcs_peers(&mut self) {
         let now = Instant::now();
@@ -387,6 +420,7 @@ impl Links {
         for d in self.tcp_decoders.values() {
             s.decode.add(&d.stats);
         }
+        s.signing = self.verifier.as_ref().map(|v| v.stats).unwrap_or_default();
         s.dropped_datagrams = self.dropped.datagrams.load(Ordering::Relaxed);
         s.dropped_bytes = self.dropped.bytes.load(Ordering::Relaxed);
         s
@@ -494,17 +528,28 @@ pub(super) struct Outbox {
     bytes: Vec<Vec<u8>>,
     ends: Vec<Vec<usize>>,
     seq: Vec<[u8; 256]>,
+    /// With a key, every frame is signed.
+    signer: Option<Signer>,
     /// Frames encoded (counted once per message, whatever the number of links).
     pub sent: u64,
 }
 
 impl Outbox {
-    pub(super) fn new(n: usize) -> Outbox {
+    pub(super) fn new(n: usize, key: Option<SigningKey>) -> Outbox {
         Outbox {
             bytes: vec![Vec::with_capacity(4096); n],
             ends: vec![Vec::with_capacity(64); n],
             seq: vec![[0u8; 256]; n],
+            signer: key.map(|k| Signer::new(k, 0)),
             sent: 0,
+        }
+    }
+
+    /// Signs with `key` from now on.
+    pub(super) fn set_key(&mut self, key: SigningKey) {
+        match &mut self.signer {
+            Some(s) => s.set_key(key),
+            None => self.signer = Some(Signer::new(key, 0)),
         }
     }
 
@@ -527,7 +572,15 @@ impl Outbox {
             };
             *seq = seq.wrapping_add(1);
             let start = self.bytes[i].len();
-            frame::encode(header, &o.msg, &mut self.bytes[i]);
+            match &mut self.signer {
+                Some(s) => {
+                    let now = signing::timestamp_of_unix_us(stamp_us);
+                    s.encode(header, &o.msg, now, &mut self.bytes[i]);
+                }
+                None => {
+                    frame::encode(header, &o.msg, &mut self.bytes[i]);
+                }
+            }
             self.ends[i].push(self.bytes[i].len());
             self.sent += 1;
             tlog.entry(stamp_us, &self.bytes[i][start..]);

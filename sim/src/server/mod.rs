@@ -94,6 +94,10 @@ pub struct ServerConfig {
     pub path_every_steps: Option<u64>,
     /// Most bytes queued for one TCP client before it is disconnected as not reading.
     pub tcp_backlog_bytes: usize,
+    /// MAVLink 2 signing: with a key every frame the vehicles send is signed, and only frames
+    /// signed with it (fresh) are accepted on the vehicle links (the radio medium is not
+    /// signed). None: no signing, everything accepted.
+    pub signing: Option<reforest_bridge::signing::SigningKey>,
 }
 
 /// Swarm totals after a step, for progress displays.
@@ -135,6 +139,7 @@ impl ServerConfig {
             progress: None,
             path_every_steps: None,
             tcp_backlog_bytes: links::TCP_BACKLOG,
+            signing: None,
             scenario,
         }
     }
@@ -168,6 +173,8 @@ pub struct LinkStats {
     pub dropped_datagrams: u64,
     /// Bytes of those datagrams.
     pub dropped_bytes: u64,
+    /// Frames refused by MAVLink 2 signing (unsigned, wrong signature, replayed).
+    pub signing: reforest_bridge::signing::VerifyStats,
     /// TCP clients disconnected because they did not read what was sent to them.
     pub tcp_slow_disconnects: u64,
     /// Ground stations no longer answered: quiet too long, or displaced by a new one.
@@ -241,7 +248,7 @@ impl Server {
         Ok(Server {
             fleet,
             links,
-            outbox: Outbox::new(n),
+            outbox: Outbox::new(n, cfg.signing.clone()),
             tlog,
             pending: Vec::new(),
             radio_seq: 0,
@@ -500,9 +507,13 @@ impl Server {
     }
 
     fn inbound(&mut self, inbound: Inbound) {
-        let Some(Received { link, from, msgs }) = self.links.receive(inbound) else {
+        let now_us = self.stamp(self.fleet.now());
+        let Some(Received { link, from, msgs }) = self.links.receive(inbound, now_us) else {
             return;
         };
+        if let Some(key) = self.links.take_new_key() {
+            self.outbox.set_key(key);
+        }
         for (h, m) in msgs {
             self.record(&h, &m);
             self.route(link, from, &h, &m);

@@ -18,7 +18,7 @@ use std::time::Duration;
 use mavlink::MavHeader;
 use nalgebra::Vector3;
 use reforest_bridge::SimTime;
-use reforest_bridge::dialect::MavMessage;
+use reforest_bridge::dialect::{MavMessage, PARAM_REQUEST_READ_DATA};
 use reforest_bridge::geo::GeoOrigin;
 
 use crate::vehicle::{Outgoing, Vehicle, View};
@@ -127,8 +127,36 @@ impl Fleet {
         }
         let now = self.env.time();
         let view = view(&self.env, i);
+        if self.takes_anothers_sysid(i, msg) {
+            // Two vehicles answering one system id would split every link's routing: the
+            // set is refused, answered with the unchanged value as ArduPilot answers a
+            // refused set.
+            let read = MavMessage::PARAM_REQUEST_READ(PARAM_REQUEST_READ_DATA {
+                param_index: -1,
+                target_system: self.vehicles[i].sysid(),
+                target_component: 1,
+                param_id: "SYSID_THISMAV".into(),
+            });
+            self.vehicles[i].handle(now, from, &read, &view, out);
+            return true;
+        }
         self.vehicles[i].handle(now, from, msg, &view, out);
         true
+    }
+
+    /// Whether `msg` is a PARAM_SET of vehicle `i`'s SYSID_THISMAV to another vehicle's id.
+    fn takes_anothers_sysid(&self, i: usize, msg: &MavMessage) -> bool {
+        let MavMessage::PARAM_SET(p) = msg else {
+            return false;
+        };
+        if p.param_id.to_str().unwrap_or("").trim_end_matches('\0') != "SYSID_THISMAV" {
+            return false;
+        }
+        let wanted = p.param_value.round();
+        self.vehicles
+            .iter()
+            .enumerate()
+            .any(|(k, v)| k != i && f32::from(v.sysid()) == wanted)
     }
 
     /// One decision step: every vehicle's control (its events go to
@@ -326,6 +354,33 @@ mod tests {
 
     fn rule(n: usize) -> Lockstep {
         Lockstep::new(n, 300 * MS, 1000 * MS, 100 * MS)
+    }
+
+    #[test]
+    fn no_vehicle_takes_another_ones_system_id() {
+        use crate::world::config::{ScenarioConfig, WorldConfig};
+        let env = Env::new(ScenarioConfig::of(WorldConfig::new(2, 3, 4.0), 3)).expect("env");
+        let mut fleet = Fleet::powered_up(env, GeoOrigin::default(), 0);
+        let set = |value: f32| {
+            MavMessage::PARAM_SET(reforest_bridge::dialect::PARAM_SET_DATA {
+                param_value: value,
+                target_system: 3,
+                target_component: 1,
+                param_id: "SYSID_THISMAV".into(),
+                ..Default::default()
+            })
+        };
+        let gcs = reforest_bridge::vocab::GROUND_STATION;
+        let mut out = Vec::new();
+        assert!(fleet.handle(2, &gcs, &set(1.0), &mut out));
+        assert_eq!(fleet.vehicles()[2].sysid(), 3, "sysid 1 is vehicle 1's");
+        let answered = out
+            .iter()
+            .any(|o| matches!(&o.msg, MavMessage::PARAM_VALUE(v) if v.param_value == 3.0));
+        assert!(answered, "answered with the unchanged value: {out:?}");
+        // A free id is taken.
+        assert!(fleet.handle(2, &gcs, &set(7.0), &mut out));
+        assert_eq!(fleet.vehicles()[2].sysid(), 7);
     }
 
     #[test]

@@ -79,6 +79,17 @@ enum BenchWhat {
         #[arg(long, default_value_t = 200)]
         repeats: u32,
     },
+    /// Faulty links: `reforest sitl` with the scripted swarm in real time (x10), clean and
+    /// with 20 % loss, 50 ms latency, 20 ms jitter and 5 % duplicates on every agent link:
+    /// drops, recharges, crashes and the agents' fate side by side.
+    Faults {
+        /// Decision steps of each run.
+        #[arg(long, default_value_t = 3000)]
+        steps: u64,
+        /// Drones.
+        #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u32).range(1..=100))]
+        drones: u32,
+    },
 }
 
 /// Runs `reforest bench`.
@@ -113,7 +124,78 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         ),
         BenchWhat::Policy(a) => crate::bench_policy::run(a),
         BenchWhat::Framing { repeats } => framing(*repeats as usize),
+        BenchWhat::Faults { steps, drones } => faults(*steps, *drones),
     }
+}
+
+fn faults(steps: u64, drones: u32) -> Result<()> {
+    use anyhow::Context as _;
+    let exe = std::env::current_exe().context("finding the reforest binary")?;
+    let faulty = [
+        "--link-loss=0.2",
+        "--link-latency-ms=50",
+        "--link-jitter-ms=20",
+        "--link-duplicate=0.05",
+    ];
+    say!("faults: {drones} scripted drones, {steps} steps, real time x10");
+    for (name, flags) in [
+        ("clean links", &[][..]),
+        ("20 % loss, 50 +- 20 ms, 5 % dup", &faulty[..]),
+    ] {
+        let dir = tempfile::tempdir()?;
+        // Ports the OS has free now: a running `reforest sim` keeps the defaults.
+        let base = free_udp_base(drones as u16 + 1)?;
+        let t0 = Instant::now();
+        let out = std::process::Command::new(&exe)
+            .args(["sitl", "--model", "scripted", "--speedup", "10", "--json"])
+            .arg(format!("--drones={drones}"))
+            .arg(format!("--steps={steps}"))
+            .arg(format!("--agent-port={base}"))
+            .arg(format!("--radio-port={}", base + drones as u16))
+            .args(flags)
+            .arg("--out")
+            .arg(dir.path())
+            .output()
+            .context("running reforest sitl")?;
+        let wall = t0.elapsed().as_secs_f64();
+        let m: serde_json::Value = serde_json::from_slice(&out.stdout).with_context(|| {
+            format!(
+                "reforest sitl failed: {}",
+                String::from_utf8_lossy(&out.stderr)
+            )
+        })?;
+        let per: &[serde_json::Value] = m["per_drone"].as_array().map_or(&[], Vec::as_slice);
+        let sum = |k: &str| per.iter().filter_map(|d| d[k].as_u64()).sum::<u64>();
+        let every = |k: &str| per.iter().all(|d| d[k].as_u64().unwrap_or(0) >= 1);
+        let agents: &[serde_json::Value] = m["agents"].as_array().map_or(&[], Vec::as_slice);
+        let lost = agents.iter().filter(|a| a["status"] == "died").count();
+        let restarts: u64 = agents.iter().filter_map(|a| a["restarts"].as_u64()).sum();
+        say!(
+            "  {name:<34} drops {:>3} (every drone: {}), recharges {:>3} (every drone: {}), crashes {}, out of energy {}, agents lost {lost}, restarts {restarts}, {wall:.0} s",
+            sum("drops"),
+            if every("drops") { "yes" } else { "no" },
+            sum("recharges"),
+            if every("recharges") { "yes" } else { "no" },
+            sum("crashes"),
+            sum("out_of_energy"),
+        );
+    }
+    Ok(())
+}
+
+/// A base port with `n` consecutive UDP ports free on loopback now.
+fn free_udp_base(n: u16) -> Result<u16> {
+    for _ in 0..50 {
+        let base = std::net::UdpSocket::bind("127.0.0.1:0")?
+            .local_addr()?
+            .port();
+        if base < 60_000
+            && (0..n).all(|i| std::net::UdpSocket::bind(("127.0.0.1", base + i)).is_ok())
+        {
+            return Ok(base);
+        }
+    }
+    anyhow::bail!("no {n} consecutive free UDP ports on 127.0.0.1")
 }
 
 fn framing(repeats: usize) -> Result<()> {

@@ -56,6 +56,8 @@ pub struct SimArgs {
     /// vehicle then signs what it sends and accepts only frames signed with the key.
     #[arg(long, value_name = "FILE")]
     signing_key: Option<PathBuf>,
+    #[command(flatten)]
+    faults: LinkFaultArgs,
     /// Stop after this many decision steps (default: run until Ctrl-C).
     #[arg(long)]
     steps: Option<u64>,
@@ -131,6 +133,7 @@ pub fn run(args: &SimArgs) -> Result<()> {
     cfg.tlog = args.tlog.clone();
     cfg.max_steps = args.steps;
     cfg.signing = load_signing_key(args.signing_key.as_deref())?;
+    cfg.link_faults = args.faults.faults(clock)?;
     if !args.bind.is_loopback() && cfg.signing.is_none() {
         tracing::warn!(
             "--bind {} without --signing-key: anyone who can reach this address can command, reconfigure or disarm every vehicle (MAVLink is unauthenticated without signing)",
@@ -204,6 +207,52 @@ pub fn run(args: &SimArgs) -> Result<()> {
             None => Ok(()),
         }
     })
+}
+
+/// Faults injected on the agent links (`reforest sim` and `reforest sitl`).
+#[derive(Debug, Clone, clap::Args)]
+pub struct LinkFaultArgs {
+    /// Fault injection: chance that a datagram between a vehicle and its controller is lost
+    /// (both directions; drawn from the scenario seed).
+    #[arg(long, default_value_t = 0.0, value_name = "P")]
+    link_loss: f64,
+    /// Fault injection: delay of every datagram on the agent links, simulated milliseconds
+    /// (wall milliseconds with --lockstep).
+    #[arg(long, default_value_t = 0.0, value_name = "MS")]
+    link_latency_ms: f64,
+    /// Fault injection: each delay varies by up to this, uniformly, milliseconds.
+    #[arg(long, default_value_t = 0.0, value_name = "MS")]
+    link_jitter_ms: f64,
+    /// Fault injection: chance that a datagram arrives twice.
+    #[arg(long, default_value_t = 0.0, value_name = "P")]
+    link_duplicate: f64,
+}
+
+impl LinkFaultArgs {
+    /// The faults, their delays in wall time for `clock`.
+    pub fn faults(&self, clock: Clock) -> Result<reforest_sim::server::faults::LinkFaults> {
+        for (flag, ms) in [
+            ("--link-latency-ms", self.link_latency_ms),
+            ("--link-jitter-ms", self.link_jitter_ms),
+        ] {
+            if !(0.0..=60_000.0).contains(&ms) {
+                bail!("{flag} {ms}: expected 0 to 60000 ms");
+            }
+        }
+        let scale = match clock {
+            Clock::RealTime { speedup } => 1.0 / speedup,
+            Clock::Lockstep { .. } => 1.0,
+        };
+        let wall = |ms: f64| std::time::Duration::from_secs_f64(ms * scale / 1000.0);
+        let f = reforest_sim::server::faults::LinkFaults {
+            loss: self.link_loss,
+            latency: wall(self.link_latency_ms),
+            jitter: wall(self.link_jitter_ms),
+            duplicate: self.link_duplicate,
+        };
+        f.check().map_err(anyhow::Error::msg)?;
+        Ok(f)
+    }
 }
 
 /// The signing key of `--signing-key FILE`, if given.

@@ -61,6 +61,8 @@ pub struct SitlArgs {
     /// sign with this key and accept only frames signed with it.
     #[arg(long, value_name = "FILE")]
     signing_key: Option<PathBuf>,
+    #[command(flatten)]
+    faults: crate::sim_cmd::LinkFaultArgs,
 }
 
 /// A memory line (`VmRSS:`, `VmHWM:`) of `/proc/PROC/status` (`PROC` a pid or `self`), MB.
@@ -84,7 +86,9 @@ pub fn run(args: &SitlArgs) -> Result<()> {
     }
     // Load the policy once here so a bad model fails before any process starts.
     drop(args.policy.load(0, args.seed)?);
-    // Every port this run will bind, before anything starts and before the run folder exists.
+    // Bad fault flags and every port this run will bind, before anything starts and before
+    // the run folder exists.
+    args.faults.faults(Clock::RealTime { speedup: 1.0 })?;
     ports_free(args)?;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating run folder {}", args.out.display()))?;
@@ -134,6 +138,7 @@ pub fn run(args: &SitlArgs) -> Result<()> {
         .map(|d| d.as_micros() as u64)
         .unwrap_or(0);
     cfg.signing = crate::sim_cmd::load_signing_key(args.signing_key.as_deref())?;
+    cfg.link_faults = args.faults.faults(clock)?;
     // Agents run from this directory too, but an absolute path survives any change.
     let signing_key = match &args.signing_key {
         Some(p) => Some(

@@ -536,3 +536,55 @@ fn an_agent_ignores_forged_telemetry_and_floods_from_other_ports() {
         "{said}"
     );
 }
+
+#[test]
+fn a_lossy_laggy_swarm_still_plants_and_recharges() {
+    // The soak: 10 drones, 20 % loss, 50 ms latency, 20 ms jitter, 5 % duplicates
+    // on every agent link, both ways, 3000 steps in real time.
+    let dir = tempfile::tempdir().expect("tempdir");
+    let agents = free_base(10);
+    let mut run = Proc(
+        reforest()
+            .args([
+                "sitl",
+                "--drones",
+                "10",
+                "--model",
+                "scripted",
+                "--speedup",
+                "10",
+            ])
+            .args(["--steps", "3000", "--json"])
+            .args(["--agent-port", &agents.to_string()])
+            .args(["--radio-port", &free_udp_port().to_string()])
+            .args(["--link-loss", "0.2", "--link-latency-ms", "50"])
+            .args(["--link-jitter-ms", "20", "--link-duplicate", "0.05"])
+            .arg("--out")
+            .arg(dir.path())
+            .spawn_piped("sitl starts"),
+    );
+    let (code, out) = exit_of(&mut run, Duration::from_secs(300));
+    assert_eq!(code, Some(0), "{out}");
+    let m = metrics(dir.path());
+    for (i, d) in m["per_drone"]
+        .as_array()
+        .expect("per drone")
+        .iter()
+        .enumerate()
+    {
+        assert!(
+            d["drops"].as_u64() >= Some(1),
+            "drone {} planted nothing: {d}",
+            i + 1
+        );
+        assert!(
+            d["recharges"].as_u64() >= Some(1),
+            "drone {} never recharged: {d}",
+            i + 1
+        );
+        assert_eq!(d["crashes"], 0, "drone {}", i + 1);
+    }
+    for a in m["agents"].as_array().expect("agents") {
+        assert_eq!(a["status"], "ok", "{a}");
+    }
+}

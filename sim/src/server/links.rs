@@ -17,6 +17,7 @@ use tokio::net::{TcpListener, UdpSocket};
 use tokio::sync::{OwnedSemaphorePermit, Semaphore, mpsc, oneshot};
 use tokio::time::Instant;
 
+use super::faults::FaultDraws;
 use super::tlog::Tlog;
 use super::{LinkStats, MAX_DATAGRAM, ServerAddrs, ServerConfig};
 use crate::vehicle::Outgoing;
@@ -105,6 +106,8 @@ pub(super) struct Links {
     gcs_out: Option<SocketAddr>,
     agent_socks: Vec<Arc<UdpSocket>>,
     agent_peer: Vec<Option<SocketAddr>>,
+    /// Injected faults on each vehicle's agent link, vehicle to controller.
+    agent_faults: Vec<Option<FaultDraws>>,
     gcs_sock: Option<Arc<UdpSocket>>,
     /// Ground stations that wrote to the GCS socket, and when each last did.
     gcs_peers: Vec<(SocketAddr, Instant)>,
@@ -153,6 +156,7 @@ fn spawn_udp_reader(
     link: Link,
     tx: mpsc::UnboundedSender<Inbound>,
     dropped: Arc<Dropped>,
+    mut faults: Option<FaultDraws>,
 ) {
     let budget = Arc::new(Semaphore::new(INBOUND_BUDGET));
     tokio::spawn(async move {
@@ -167,8 +171,27 @@ fn spawn_udp_reader(
                         dropped.bytes.fetch_add(n as u64, Ordering::Relaxed);
                         continue;
                     };
-                    if !forward(&tx, link, from, &buf[..n], permit) {
-                        return;
+                    let Some(f) = faults.as_mut() else {
+                        if !forward(&tx, link, from, &buf[..n], permit) {
+                            return;
+                        }
+                        continue;
+                    };
+                    // Injected faults: each copy (none if lost) arrives after its delay.
+                    let mut permit = Some(permit);
+                    for delay in f.copies() {
+                        let (tx, bytes) = (tx.clone(), buf[..n].to_vec());
+                        let p = match permit.take() {
+                            Some(p) => p,
+                            None => match budget.clone().try_acquire_many_owned(permits(n)) {
+                                Ok(p) => p,
+                                Err(_) => continue,
+                            },
+                        };
+                        tokio::spawn(async move {
+                            tokio::time::sleep(delay).await;
+                            forward(&tx, link, from, &bytes, p);
+                        });
                     }
                 }
                 // ICMP "port unreachable" from a peer that is not listening yet: keep going.
@@ -255,13 +278,22 @@ impl Links {
     pub(super) async fn bind(cfg: &ServerConfig, n: usize) -> std::io::Result<Links> {
         let (tx, rx) = mpsc::unbounded_channel();
         let dropped = Arc::new(Dropped::default());
+        let seed = cfg.scenario.world.seed;
         let mut addrs = ServerAddrs::default();
         let mut agent_socks = Vec::new();
         if !cfg.agent_out.is_empty() {
             for i in 0..n {
                 let sock = Arc::new(UdpSocket::bind(cfg.agent_bind).await?);
                 addrs.agent.push(sock.local_addr()?);
-                spawn_udp_reader(sock.clone(), Link::Agent(i), tx.clone(), dropped.clone());
+                let faults = (!cfg.link_faults.is_none())
+                    .then(|| FaultDraws::new(cfg.link_faults, seed, 2 * i as u64 + 1));
+                spawn_udp_reader(
+                    sock.clone(),
+                    Link::Agent(i),
+                    tx.clone(),
+                    dropped.clone(),
+                    faults,
+                );
                 agent_socks.push(sock);
             }
         }
@@ -274,7 +306,7 @@ impl Links {
             Some(_) => {
                 let sock = Arc::new(UdpSocket::bind(cfg.gcs_bind).await?);
                 addrs.gcs = Some(sock.local_addr()?);
-                spawn_udp_reader(sock.clone(), Link::Gcs, tx.clone(), dropped.clone());
+                spawn_udp_reader(sock.clone(), Link::Gcs, tx.clone(), dropped.clone(), None);
                 Some(sock)
             }
             None => None,
@@ -283,7 +315,7 @@ impl Links {
             Some(addr) => {
                 let sock = Arc::new(UdpSocket::bind(addr).await?);
                 addrs.radio = Some(sock.local_addr()?);
-                spawn_udp_reader(sock.clone(), Link::Radio, tx.clone(), dropped.clone());
+                spawn_udp_reader(sock.clone(), Link::Radio, tx.clone(), dropped.clone(), None);
                 Some(sock)
             }
             None => None,
@@ -292,6 +324,12 @@ impl Links {
             agent_out: cfg.agent_out.clone(),
             gcs_out: cfg.gcs_out,
             agent_peer: vec![None; agent_socks.len()],
+            agent_faults: (0..agent_socks.len())
+                .map(|i| {
+                    (!cfg.link_faults.is_none())
+                        .then(|| FaultDraws::new(cfg.link_faults, seed, 2 * i as u64))
+                })
+                .collect(),
             agent_socks,
             gcs_sock,
             gcs_peers: Vec::new(),
@@ -477,11 +515,22 @@ impl Links {
             }
             let datagram = &bytes[start..end];
             if let Some(sock) = self.agent_socks.get(i) {
-                if let Some(to) = self.agent_out.get(i) {
-                    let _ = sock.try_send_to(datagram, *to);
-                }
-                if let Some(peer) = self.agent_peer[i] {
-                    let _ = sock.try_send_to(datagram, peer);
+                let to = self.agent_out.get(i).copied().into_iter();
+                for to in to.chain(self.agent_peer[i]) {
+                    match self.agent_faults[i].as_mut() {
+                        None => {
+                            let _ = sock.try_send_to(datagram, to);
+                        }
+                        Some(f) => {
+                            for delay in f.copies() {
+                                let (sock, bytes) = (sock.clone(), datagram.to_vec());
+                                tokio::spawn(async move {
+                                    tokio::time::sleep(delay).await;
+                                    let _ = sock.try_send_to(&bytes, to);
+                                });
+                            }
+                        }
+                    }
                 }
             }
             if let Some(sock) = &self.gcs_sock {

@@ -36,6 +36,7 @@ use crate::vehicle::{Outgoing, VehicleStats};
 use crate::world::config::ScenarioConfig;
 use crate::world::env::{DroneCounters, DropRecord, Env, Tracks};
 
+pub mod faults;
 mod links;
 mod tlog;
 
@@ -98,6 +99,9 @@ pub struct ServerConfig {
     /// signed with it (fresh) are accepted on the vehicle links (the radio medium is not
     /// signed). None: no signing, everything accepted.
     pub signing: Option<reforest_bridge::signing::SigningKey>,
+    /// Faults injected on every agent link, both directions (loss, latency, duplicates),
+    /// drawn from the scenario seed.
+    pub link_faults: faults::LinkFaults,
 }
 
 /// Swarm totals after a step, for progress displays.
@@ -140,6 +144,7 @@ impl ServerConfig {
             path_every_steps: None,
             tcp_backlog_bytes: links::TCP_BACKLOG,
             signing: None,
+            link_faults: faults::LinkFaults::default(),
             scenario,
         }
     }

@@ -399,18 +399,154 @@ pub fn to_bytes(header: MavHeader, msg: &MavMessage) -> Vec<u8> {
 
 /// Hostile inputs for tests and benchmarks: what a fuzzer or an attacker would send.
 pub mod hostile {
-    use super::{STX_V1, STX_V2};
+    use super::{STX_V1, STX_V2, V2_HEADER, to_bytes};
+    use mavlink::dialects::ardupilotmega::{
+        MavFrame, MavMessage, PARAM_SET_DATA, PositionTargetTypemask,
+        SET_POSITION_TARGET_LOCAL_NED_DATA,
+    };
+    use mavlink::{MavHeader, Message};
 
-    /// Deterministic pseudo-random bytes (xorshift64*).
+    /// One xorshift64* draw.
+    pub fn next(state: &mut u64) -> u64 {
+        *state ^= *state >> 12;
+        *state ^= *state << 25;
+        *state ^= *state >> 27;
+        state.wrapping_mul(0x2545_f491_4f6c_dd1d)
+    }
+
+    /// A float an attacker would pick: NaN, infinities, huge, zero, negative, or anything.
+    fn nasty_f32(state: &mut u64) -> f32 {
+        match next(state) % 8 {
+            0 => f32::NAN,
+            1 => f32::INFINITY,
+            2 => f32::NEG_INFINITY,
+            3 => 1e30,
+            4 => -1e30,
+            5 => 0.0,
+            6 => -1.0,
+            _ => f32::from_bits(next(state) as u32),
+        }
+    }
+
+    /// Parameter names to set: the vehicle's own and made-up ones.
+    const PARAM_NAMES: &[&str] = &[
+        "SYSID_THISMAV",
+        "FS_GCS_ENABLE",
+        "FS_GCS_TIMEOUT",
+        "GUID_TIMEOUT",
+        "BATT_CAPACITY",
+        "BATT_LOW_MAH",
+        "RTL_ALT",
+        "WPNAV_SPEED",
+        "SIM_SPEEDUP",
+        "ANGLE_MAX",
+        "NO_SUCH_PARAM",
+        "",
+    ];
+
+    /// Command ids worth trying (arm/disarm and force disarm, take-off, land, RTL, mode,
+    /// gripper, message intervals, reboot) and any other.
+    const COMMANDS: &[u16] = &[400, 22, 21, 20, 176, 211, 511, 512, 246, 0, 65535];
+
+    /// Appends one hostile frame of a mix aimed at system `target` to `out`: random bytes; a
+    /// valid frame cut short; a MAVLink 2 frame of a real message id with a random payload
+    /// and a correct checksum (COMMAND_LONG with any command and parameters among them); a
+    /// setpoint with NaN or infinite fields; a PARAM_SET of a real or made-up name to any
+    /// value.
+    #[allow(deprecated)] // BODY_NED and BODY_OFFSET_NED: frames the vehicle accepts.
+    pub fn mixed_frame(state: &mut u64, target: u8, out: &mut Vec<u8>) {
+        let me = MavHeader {
+            system_id: 255,
+            component_id: 190,
+            sequence: next(state) as u8,
+        };
+        match next(state) % 5 {
+            0 => {
+                let n = 1 + (next(state) % 280) as usize;
+                out.extend((0..n).map(|_| next(state) as u8));
+            }
+            1 => {
+                let f = to_bytes(me, &MavMessage::PARAM_SET(PARAM_SET_DATA::default()));
+                let cut = (next(state) as usize % (f.len() - 1)).max(1);
+                out.extend_from_slice(&f[..cut]);
+            }
+            2 => {
+                let ids = MavMessage::all_ids();
+                let id = if next(state) % 3 == 0 {
+                    76 // COMMAND_LONG
+                } else {
+                    ids[next(state) as usize % ids.len()]
+                };
+                let len = 1 + (next(state) % 255) as usize;
+                let mut payload: Vec<u8> = (0..len).map(|_| next(state) as u8).collect();
+                if id == 76 && len >= 33 {
+                    let cmd = COMMANDS[next(state) as usize % COMMANDS.len()];
+                    let cmd = if cmd == 0 { next(state) as u16 } else { cmd };
+                    for k in 0..7 {
+                        payload[4 * k..4 * k + 4].copy_from_slice(&nasty_f32(state).to_le_bytes());
+                    }
+                    payload[28..30].copy_from_slice(&cmd.to_le_bytes());
+                    payload[30] = target;
+                    payload[31] = 1;
+                }
+                let mut f = vec![
+                    STX_V2,
+                    len as u8,
+                    0,
+                    0,
+                    me.sequence,
+                    255,
+                    190,
+                    id as u8,
+                    (id >> 8) as u8,
+                    (id >> 16) as u8,
+                ];
+                f.extend_from_slice(&payload);
+                let crc = mavlink::calculate_crc(&f[1..V2_HEADER + len], MavMessage::extra_crc(id));
+                f.extend_from_slice(&crc.to_le_bytes());
+                out.extend_from_slice(&f);
+            }
+            3 => {
+                let m =
+                    MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
+                        time_boot_ms: next(state) as u32,
+                        x: nasty_f32(state),
+                        y: nasty_f32(state),
+                        z: nasty_f32(state),
+                        vx: nasty_f32(state),
+                        vy: nasty_f32(state),
+                        vz: nasty_f32(state),
+                        yaw: nasty_f32(state),
+                        yaw_rate: nasty_f32(state),
+                        type_mask: PositionTargetTypemask::from_bits_truncate(next(state) as u16),
+                        target_system: target,
+                        target_component: 1,
+                        coordinate_frame: [
+                            MavFrame::MAV_FRAME_LOCAL_NED,
+                            MavFrame::MAV_FRAME_BODY_NED,
+                            MavFrame::MAV_FRAME_BODY_OFFSET_NED,
+                            MavFrame::MAV_FRAME_GLOBAL,
+                        ][next(state) as usize % 4],
+                        ..Default::default()
+                    });
+                out.extend(to_bytes(me, &m));
+            }
+            _ => {
+                let m = MavMessage::PARAM_SET(PARAM_SET_DATA {
+                    param_value: nasty_f32(state),
+                    target_system: target,
+                    target_component: 1,
+                    param_id: PARAM_NAMES[next(state) as usize % PARAM_NAMES.len()].into(),
+                    ..Default::default()
+                });
+                out.extend(to_bytes(me, &m));
+            }
+        }
+    }
+
+    /// Deterministic pseudo-random bytes.
     pub fn noise(n: usize, mut state: u64) -> Vec<u8> {
-        (0..n)
-            .map(|_| {
-                state ^= state >> 12;
-                state ^= state << 25;
-                state ^= state >> 27;
-                (state.wrapping_mul(0x2545_f491_4f6c_dd1d) >> 56) as u8
-            })
-            .collect()
+        (0..n).map(|_| (next(&mut state) >> 56) as u8).collect()
     }
 
     /// `unit` repeated to `n` bytes.
@@ -658,5 +794,74 @@ mod tests {
             while d.next_frame().is_some() {}
         }
         assert!(d.buffered() <= MAX_BUFFER);
+    }
+
+    mod fuzz {
+        use super::*;
+        use proptest::collection::vec;
+        use proptest::prelude::*;
+
+        /// Every message the stream decoder finds when fed `bytes` cut at `cuts` (cycled), as
+        /// its bytes (NaN fields compare unequal as messages).
+        fn stream(bytes: &[u8], cuts: &[usize]) -> Vec<Vec<u8>> {
+            let mut d = FrameDecoder::new();
+            let mut got = Vec::new();
+            let mut at = 0;
+            for &c in cuts.iter().cycle() {
+                if at >= bytes.len() {
+                    break;
+                }
+                let end = (at + c.max(1)).min(bytes.len());
+                d.push(&bytes[at..end]);
+                at = end;
+                while let Some(r) = d.next_frame() {
+                    got.extend(r.ok().map(|(h, m)| to_bytes(h, &m)));
+                }
+                assert!(d.buffered() <= MAX_BUFFER);
+            }
+            got
+        }
+
+        proptest! {
+            #![proptest_config(ProptestConfig::with_cases(256))]
+
+            #[test]
+            fn any_bytes_cut_anywhere_decode_alike_and_cost_at_most_once(
+                seed in any::<u64>(),
+                frames in 0usize..40,
+                cuts in vec(1usize..700, 1..12),
+            ) {
+                // Hostile frames of every kind, back to back.
+                let mut state = seed | 1;
+                let mut bytes = Vec::new();
+                for _ in 0..frames {
+                    hostile::mixed_frame(&mut state, 1, &mut bytes);
+                }
+                prop_assert_eq!(stream(&bytes, &[bytes.len().max(1)]), stream(&bytes, &cuts));
+                let mut stats = DecodeStats::default();
+                decode_datagram(&bytes, &mut stats, |_, _| {});
+                prop_assert!(stats.checked_bytes <= bytes.len() as u64);
+            }
+
+            #[test]
+            fn valid_frames_amid_garbage_are_all_found(
+                garbage in vec(vec(any::<u8>().prop_filter("no start marker", |b| *b != STX_V1 && *b != STX_V2), 0..60), 1..10),
+                modes in vec(any::<u32>(), 10),
+            ) {
+                let mut bytes = Vec::new();
+                let mut want = Vec::new();
+                for (k, g) in garbage.iter().enumerate() {
+                    bytes.extend_from_slice(g);
+                    let h = header(k as u8);
+                    bytes.extend(to_bytes(h, &heartbeat(modes[k])));
+                    want.push((h, heartbeat(modes[k])));
+                }
+                let mut got = Vec::new();
+                decode_datagram(&bytes, &mut DecodeStats::default(), |h, m| got.push((h, m)));
+                prop_assert_eq!(&got, &want);
+                let want: Vec<Vec<u8>> = want.iter().map(|(h, m)| to_bytes(*h, m)).collect();
+                prop_assert_eq!(stream(&bytes, &[7, 300, 1]), want);
+            }
+        }
     }
 }

@@ -687,3 +687,126 @@ async fn with_a_key_only_signed_frames_count_and_a_signed_setup_signing_changes_
     assert!(s.links.signing.unsigned >= 1, "{:?}", s.links.signing);
     assert!(s.links.signing.bad_signature >= 1, "{:?}", s.links.signing);
 }
+
+/// LOCAL_POSITION_NED frames `sock` receives in `window`.
+async fn position_rate(sock: &UdpSocket, window: Duration) -> usize {
+    let mut n = 0;
+    let mut buf = vec![0u8; 65_536];
+    let end = tokio::time::Instant::now() + window;
+    while let Some(left) = end.checked_duration_since(tokio::time::Instant::now()) {
+        let Ok(Ok((k, _))) = timeout(left, sock.recv_from(&mut buf)).await else {
+            break;
+        };
+        frame::decode_datagram(&buf[..k], &mut DecodeStats::default(), |_, m| {
+            n += usize::from(matches!(m, MavMessage::LOCAL_POSITION_NED(_)));
+        });
+    }
+    n
+}
+
+#[tokio::test]
+async fn a_million_hostile_frames_at_one_vehicle_leave_the_other_flying() {
+    use reforest_bridge::frame::hostile;
+    let h = start(2, Clock::RealTime { speedup: 10.0 }, None).await;
+    position_every_step(&h).await;
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    drain(&h.agents[1]);
+    let window = Duration::from_secs(2);
+    let before = position_rate(&h.agents[1], window).await;
+    // A million mixed hostile frames at vehicle 1's agent link, from another thread, packed
+    // into datagrams of up to 1400 bytes.
+    let to = h.server_agent[0];
+    let flood = std::thread::spawn(move || {
+        let sock = std::net::UdpSocket::bind("127.0.0.1:0").expect("bind");
+        let mut state = 0x9E37_79B9_7F4A_7C15u64;
+        let (mut datagram, mut frames) = (Vec::with_capacity(2048), 0u64);
+        let t0 = std::time::Instant::now();
+        while frames < 1_000_000 {
+            hostile::mixed_frame(&mut state, 1, &mut datagram);
+            frames += 1;
+            if datagram.len() >= 1100 {
+                let _ = sock.send_to(&datagram, to);
+                datagram.clear();
+            }
+        }
+        let _ = sock.send_to(&datagram, to);
+        (frames, t0.elapsed())
+    });
+    let mut during = Vec::new();
+    while !flood.is_finished() {
+        during.push(position_rate(&h.agents[1], window).await);
+    }
+    let (frames, took) = flood.join().expect("flood");
+    let after = position_rate(&h.agents[1], window).await;
+    // Vehicle 1 still answers, and its parameters are inside their documented ranges
+    // (broadcast: the flood may have changed its system id to any free one).
+    drain(&h.agents[0]);
+    send(
+        &h.agents[0],
+        to,
+        &MavMessage::PARAM_REQUEST_LIST(reforest_bridge::dialect::PARAM_REQUEST_LIST_DATA {
+            target_system: 0,
+            target_component: 0,
+        }),
+    )
+    .await;
+    let table = reforest_sim::vehicle::params::DEFAULTS;
+    let mut seen = std::collections::BTreeMap::new();
+    let mut sysid = None;
+    let mut buf = vec![0u8; 65_536];
+    let end = tokio::time::Instant::now() + Duration::from_secs(3);
+    while seen.len() < table.len() && tokio::time::Instant::now() < end {
+        let Ok(Ok((k, _))) =
+            timeout(Duration::from_millis(300), h.agents[0].recv_from(&mut buf)).await
+        else {
+            continue;
+        };
+        frame::decode_datagram(&buf[..k], &mut DecodeStats::default(), |hd, m| {
+            if let MavMessage::PARAM_VALUE(p) = m {
+                sysid = Some(hd.system_id);
+                let name = p
+                    .param_id
+                    .to_str()
+                    .unwrap_or("")
+                    .trim_end_matches('\0')
+                    .to_string();
+                seen.insert(name, p.param_value);
+            }
+        });
+    }
+    let s = h.finish().await;
+    eprintln!(
+        "{frames} hostile frames in {:.2} s ({:.0} frames/s offered): decoded {} good, {} bad, {} unknown; {} datagrams dropped at the full queue; vehicle 2's positions per 2 s: before {before}, during {during:?}, after {after}",
+        took.as_secs_f64(),
+        frames as f64 / took.as_secs_f64(),
+        s.links.decode.frames,
+        s.links.decode.bad_frames,
+        s.links.decode.unknown_messages,
+        s.links.dropped_datagrams,
+    );
+    assert_eq!(
+        seen.len(),
+        table.len(),
+        "every parameter read back: {seen:?}"
+    );
+    for p in table {
+        let v = seen[p.name];
+        assert!(
+            v.is_finite() && v >= p.min && v <= p.max,
+            "{} = {v} outside {}..={}",
+            p.name,
+            p.min,
+            p.max
+        );
+    }
+    assert_ne!(sysid, Some(2), "vehicle 1 never took vehicle 2's system id");
+    assert!(before > 100, "vehicle 2 streamed before: {before}");
+    // The rate over the whole flood (its windows, the last one partly after it), and after.
+    let mean_during = during.iter().sum::<usize>() as f64 / during.len().max(1) as f64;
+    for (what, rate) in [("during", mean_during), ("after", after as f64)] {
+        assert!(
+            rate >= 0.9 * before as f64,
+            "vehicle 2's telemetry fell from {before} to {rate} per {window:?} {what} the flood ({during:?})"
+        );
+    }
+}

@@ -588,3 +588,23 @@ fn a_lossy_laggy_swarm_still_plants_and_recharges() {
         assert_eq!(a["status"], "ok", "{a}");
     }
 }
+
+#[test]
+fn lockstep_keeps_stepping_under_loss() {
+    // A lost frame or answer costs a resend (100 ms), not the step's timeout.
+    let dir = tempfile::tempdir().expect("tempdir");
+    let t0 = Instant::now();
+    let (mut run, _) = sitl(
+        dir.path(),
+        "150",
+        &["--lockstep", "--link-loss", "0.2", "--json"],
+    );
+    let (code, out) = exit_of(&mut run, Duration::from_secs(240));
+    assert_eq!(code, Some(0), "{out}");
+    let m = metrics(dir.path());
+    assert_eq!(m["steps"], 150);
+    eprintln!(
+        "lockstep, 2 drones, 20 % loss: 150 steps in {:.1} s",
+        t0.elapsed().as_secs_f64()
+    );
+}

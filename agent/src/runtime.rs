@@ -133,6 +133,8 @@ pub async fn run(
     let mut radio_out = Vec::new();
     let mut actions: Vec<PolicyAction> = Vec::new();
     let mut heard: Vec<RadioPayload> = Vec::new();
+    // The last answer sent (its frame's time_boot_ms, its bytes), to repeat for a repeated frame.
+    let mut last_answer: Option<(u32, Vec<u8>)> = None;
     let mut link_up = false;
     // The vehicle's address, once bring-up has succeeded: from then on nothing else is read.
     let mut locked: Option<SocketAddr> = None;
@@ -251,20 +253,28 @@ pub async fn run(
         }
         out.clear();
         radio_out.clear();
+        let frame_ms = core.telemetry.time_boot_ms;
         core.step(action.as_ref(), &mut out, &mut radio_out);
         if let Some(r) = radio.as_mut() {
-            r.send(
-                own_pos,
-                &radio_out,
-                u64::from(core.telemetry.time_boot_ms) * 1000,
-            );
+            r.send(own_pos, &radio_out, u64::from(frame_ms) * 1000);
         }
         if let Some(p) = peer {
+            if out.is_empty() {
+                // The frame already answered, again: the lockstep simulator re-sends it when
+                // our answer was lost. The same answer goes again (no new decision).
+                if let Some((ms, bytes)) = &last_answer {
+                    if *ms == frame_ms {
+                        let _ = sock.send_to(bytes, p).await;
+                    }
+                }
+                continue;
+            }
             let mut bytes = Vec::new();
             for m in &out {
                 bytes.extend(encode(sysid, &mut seq, &mut signer, m));
             }
             let _ = sock.send_to(&bytes, p).await;
+            last_answer = Some((frame_ms, bytes));
         }
     }
     info!(drone = sysid, stats = ?core.stats, ignored, refused_by_signing = ?verifier.map(|v| v.stats), radio_errors = radio.as_ref().map_or(0, |r| r.errors()), "agent stopped");

@@ -239,8 +239,8 @@ fn view(env: &Env, i: usize) -> View<'_> {
 /// The world steps once every live controller has answered the latest step, or at the
 /// step's deadline (`timeout` after the step began); a controller silent at a deadline is
 /// no longer live, so later steps do not wait for it, until it answers again. Before the
-/// first step every vehicle's controller is waited for, up to `startup`, and while nobody
-/// has answered the frame is to be re-sent every `resend_every`.
+/// first step every vehicle's controller is waited for, up to `startup`. While a controller
+/// has not answered, the frame is to be re-sent to it every `resend_every`.
 #[derive(Debug, Clone)]
 pub struct Lockstep {
     timeout: Duration,
@@ -326,15 +326,12 @@ impl Lockstep {
             self.current = None;
             return Verdict::Step;
         }
-        // Controllers still starting, or none answering: repeat the frame every so often so
-        // a late listener can answer this step.
-        let resend = first || !any_live;
-        let until = if resend {
-            deadline.min(now + self.resend_every)
-        } else {
-            deadline
-        };
-        Verdict::Wait { until, resend }
+        // Repeat the frame every so often to whoever has not answered: a controller still
+        // starting, or one whose frame or answer a lossy link lost, answers this step then.
+        Verdict::Wait {
+            until: deadline.min(now + self.resend_every),
+            resend: true,
+        }
     }
 }
 
@@ -416,7 +413,7 @@ mod tests {
         // The next step goes as soon as the live one answers.
         assert_eq!(
             l.poll(100, &[Some(0), None], false, 1001 * MS),
-            wait(1301, false)
+            wait(1101, true)
         );
         assert_eq!(
             l.poll(100, &[Some(100), None], false, 1002 * MS),
@@ -448,10 +445,11 @@ mod tests {
             l.poll(100, &[Some(100), Some(100)], false, 1 * MS),
             Verdict::Step
         );
-        // Step 200: vehicle 1 is silent; the live one answered; wait for the deadline only.
+        // Step 200: vehicle 1 is silent; the live one answered; wait for the deadline,
+        // re-sending the frame (a lossy link may have lost it or the answer).
         assert_eq!(
             l.poll(200, &[Some(200), Some(100)], false, 2 * MS),
-            wait(302, false)
+            wait(102, true)
         );
         assert_eq!(
             l.poll(200, &[Some(200), Some(100)], false, 302 * MS),
@@ -480,9 +478,10 @@ mod tests {
     fn a_stale_answer_is_not_an_answer() {
         let mut l = rule(1);
         assert_eq!(l.poll(0, &[Some(0)], true, Duration::ZERO), Verdict::Step);
-        assert!(matches!(
+        // Frame 100 is waited for, and re-sent to its controller meanwhile.
+        assert_eq!(
             l.poll(100, &[Some(0)], false, Duration::ZERO),
-            Verdict::Wait { resend: false, .. }
-        ));
+            wait(100, true)
+        );
     }
 }

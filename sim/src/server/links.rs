@@ -34,6 +34,12 @@ pub(super) const GCS_PEER_TIMEOUT: Duration = Duration::from_secs(10);
 /// control then slows the sender).
 pub(super) const INBOUND_BUDGET: usize = 256 * 1024;
 
+/// On the GCS socket, each sender's own share: one ground station's flood cannot crowd out
+/// another's commands. At most [`MAX_TRACKED_PEERS`] senders have their own share at a time
+/// (those with nothing queued make room); beyond them the socket's budget is shared.
+const PEER_BUDGET: usize = 64 * 1024;
+const MAX_TRACKED_PEERS: usize = 256;
+
 /// Kernel send buffer of a TCP connection (fixed, so the kernel does not grow it to
 /// megabytes for a client that does not read).
 const TCP_SEND_BUFFER: usize = 128 * 1024;
@@ -159,14 +165,31 @@ fn spawn_udp_reader(
     mut faults: Option<FaultDraws>,
 ) {
     let budget = Arc::new(Semaphore::new(INBOUND_BUDGET));
+    let per_peer = link == Link::Gcs;
+    let mut peers: HashMap<SocketAddr, Arc<Semaphore>> = HashMap::new();
     tokio::spawn(async move {
         let mut buf = vec![0u8; 65_536];
         loop {
             match sock.recv_from(&mut buf).await {
                 Ok((n, from)) => {
-                    // A flood fills this socket's budget and is dropped here, counted; the
-                    // other sockets' datagrams are not queued behind it.
-                    let Ok(permit) = budget.clone().try_acquire_many_owned(permits(n)) else {
+                    let share = if per_peer {
+                        if !peers.contains_key(&from) && peers.len() >= MAX_TRACKED_PEERS {
+                            peers.retain(|_, s| s.available_permits() < PEER_BUDGET);
+                        }
+                        if peers.len() < MAX_TRACKED_PEERS || peers.contains_key(&from) {
+                            peers
+                                .entry(from)
+                                .or_insert_with(|| Arc::new(Semaphore::new(PEER_BUDGET)))
+                                .clone()
+                        } else {
+                            budget.clone()
+                        }
+                    } else {
+                        budget.clone()
+                    };
+                    // A flood fills this socket's (or this sender's) budget and is dropped
+                    // here, counted; other sockets' datagrams are not queued behind it.
+                    let Ok(permit) = share.try_acquire_many_owned(permits(n)) else {
                         dropped.datagrams.fetch_add(1, Ordering::Relaxed);
                         dropped.bytes.fetch_add(n as u64, Ordering::Relaxed);
                         continue;

@@ -228,9 +228,10 @@ pub struct Server {
     tlog: Tlog,
     pending: Vec<Outgoing>,
     radio_seq: u8,
-    /// Each vehicle's first telemetry (bytes, frame ends), repeated in lockstep until its
-    /// controller answers: a late agent sees exactly what an early one saw.
-    initial: Vec<(Vec<u8>, Vec<usize>)>,
+    /// Each vehicle's latest frame (bytes, frame ends), repeated in lockstep until its
+    /// controller answers: a late agent sees exactly what an early one saw, and a frame or
+    /// an answer lost on the way costs a resend, not the step's timeout.
+    last_frame: Vec<(Vec<u8>, Vec<usize>)>,
 }
 
 impl Server {
@@ -257,7 +258,7 @@ impl Server {
             tlog,
             pending: Vec::new(),
             radio_seq: 0,
-            initial: Vec::new(),
+            last_frame: Vec::new(),
             cfg,
         })
     }
@@ -339,7 +340,7 @@ impl Server {
                             biased;
                             _ = &mut shutdown => break 'run,
                             _ = tokio::time::sleep_until(t0 + until) => if resend {
-                                if first { self.resend_initial(frame_ms) } else { self.resend_frame() }
+                                self.resend_unanswered(frame_ms);
                             },
                             inbound = self.links.rx.recv() => match inbound {
                                 Some(i) => { self.inbound(i); self.drain_inbound(); }
@@ -414,19 +415,19 @@ impl Server {
             self.fleet.report(i, &mut self.pending);
             self.queue_pending(i);
         }
-        self.initial = self.outbox.snapshot();
+        self.last_frame = self.outbox.snapshot();
         self.flush_all();
     }
 
-    /// Sends the first telemetry again, byte for byte, to vehicles whose controller has not
+    /// Sends the current frame again, byte for byte, to vehicles whose controller has not
     /// answered frame `frame_ms` yet (nothing in the vehicles or the tlog changes).
-    fn resend_initial(&mut self, frame_ms: u32) {
+    fn resend_unanswered(&mut self, frame_ms: u32) {
         for i in 0..self.fleet.vehicles().len() {
             if self.fleet.vehicles()[i].last_answer_ms() == Some(frame_ms) {
                 continue;
             }
-            if let Some(initial) = self.initial.get(i) {
-                self.outbox.restore(i, initial);
+            if let Some(frame) = self.last_frame.get(i) {
+                self.outbox.restore(i, frame);
                 self.links.flush(i, &mut self.outbox);
             }
         }
@@ -441,14 +442,6 @@ impl Server {
         self.drain_inbound();
     }
 
-    fn resend_frame(&mut self) {
-        for i in 0..self.fleet.vehicles().len() {
-            self.fleet.frame_messages(i, &mut self.pending);
-            self.queue_pending(i);
-        }
-        self.flush_all();
-    }
-
     /// One decision step: controls and the world ([`Fleet::step`]), telemetry, the radio.
     fn tick(&mut self) {
         let (outbox, tlog, epoch) = (&mut self.outbox, &mut self.tlog, self.cfg.unix_epoch_us);
@@ -461,6 +454,10 @@ impl Server {
         }
         self.relay_radio();
         self.links.expire_gcs_peers();
+        if matches!(self.cfg.clock, Clock::Lockstep { .. }) {
+            // Kept for re-sending to a controller that has not answered (a lost frame).
+            self.last_frame = self.outbox.snapshot();
+        }
         self.flush_all();
         self.publish_progress();
     }

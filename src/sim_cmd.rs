@@ -198,6 +198,22 @@ pub fn run(args: &SimArgs) -> Result<()> {
             summary.links.decode.bad_frames,
             summary.late_ticks
         );
+        let l = &summary.links;
+        if l.dropped_datagrams + l.tcp_slow_disconnects > 0 {
+            say!(
+                "  floods: {} datagrams dropped at a full queue, {} TCP clients disconnected for not reading",
+                l.dropped_datagrams,
+                l.tcp_slow_disconnects
+            );
+        }
+        if cfg.signing.is_some() {
+            say!(
+                "  signing: refused {} unsigned, {} wrongly signed, {} replayed frames",
+                l.signing.unsigned,
+                l.signing.bad_signature,
+                l.signing.stale
+            );
+        }
         match stop.get() {
             Some(s) => Err(crate::Exit::new(
                 s.exit_code(),

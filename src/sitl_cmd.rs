@@ -397,6 +397,13 @@ fn metrics_json(args: &SitlArgs, s: &RunSummary, comms: bool) -> serde_json::Val
         "frames_sent": s.links.sent,
         "radio_relayed": s.links.radio_relayed,
         "bad_frames": s.links.decode.bad_frames,
+        "dropped_datagrams": s.links.dropped_datagrams,
+        "signing_refused": {
+            "unsigned": s.links.signing.unsigned,
+            "bad_signature": s.links.signing.bad_signature,
+            "stale": s.links.signing.stale,
+        },
+        "signing": args.signing_key.is_some(),
         "late_ticks": s.late_ticks,
     })
 }

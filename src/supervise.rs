@@ -316,3 +316,48 @@ fn terminate(child: &Child) {
 fn peak_rss_mb(pid: u32) -> Option<f64> {
     crate::sitl_cmd::proc_status_mb(&pid.to_string(), "VmHWM:")
 }
+
+#[cfg(all(test, unix))]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_agent_that_cannot_start_is_restarted_then_reported_as_such() {
+        // `false agent ... --parent-pid N` exits 1 at once, as an agent that cannot start.
+        let dir = tempfile::tempdir().expect("tempdir");
+        let mut s = Supervisor::new(PathBuf::from("false"), 2);
+        s.start(4, vec!["--sysid=4".into()], &dir.path().join("agent_4.log"))
+            .expect("starts");
+        let mut said = Vec::new();
+        let end = Instant::now() + Duration::from_secs(10);
+        while Instant::now() < end && said.iter().all(|l: &String| !l.contains("not restarted")) {
+            said.extend(s.poll(7, true));
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        assert!(
+            said[0].contains("agent 4 exit code 1 at step 7: restarted (1 of 2)"),
+            "{said:?}"
+        );
+        assert!(
+            said.last()
+                .is_some_and(|l| l.contains("not restarted (2 restarts used")),
+            "{said:?}"
+        );
+        let failures = s.failures();
+        assert_eq!(failures.len(), 1);
+        assert!(
+            failures[0].starts_with("agent 4 could not start (exit code 1"),
+            "{failures:?}"
+        );
+        let r = s.report();
+        assert_eq!(r[0]["status"], "could not start");
+        assert_eq!(r[0]["restarts"], 2);
+        assert_eq!(r[0]["exits"].as_array().map(Vec::len), Some(3));
+        let log = std::fs::read_to_string(dir.path().join("agent_4.log")).expect("log");
+        assert_eq!(
+            log.matches("--- reforest sitl: restart").count(),
+            2,
+            "{log}"
+        );
+    }
+}

@@ -319,6 +319,15 @@ fn sitl_without_restarts_fails_when_an_agent_dies() {
 
 #[test]
 fn sigint_stops_sitl_with_130_and_every_file_complete() {
+    stopped_by(Signal::INT, 130, "SIGINT");
+}
+
+#[test]
+fn sigterm_stops_sitl_with_143_and_every_file_complete() {
+    stopped_by(Signal::TERM, 143, "SIGTERM");
+}
+
+fn stopped_by(sig: Signal, want: i32, name: &str) {
     let dir = tempfile::tempdir().expect("tempdir");
     let (mut run, _) = sitl(dir.path(), "100000", &[]);
     assert!(log_says(
@@ -327,10 +336,10 @@ fn sigint_stops_sitl_with_130_and_every_file_complete() {
         1,
         Duration::from_secs(30)
     ));
-    signal(run.0.id(), Signal::INT);
+    signal(run.0.id(), sig);
     let (code, out) = exit_of(&mut run, Duration::from_secs(30));
-    assert_eq!(code, Some(130), "{out}");
-    assert!(out.contains("interrupted by SIGINT"), "{out}");
+    assert_eq!(code, Some(want), "{out}");
+    assert!(out.contains(&format!("interrupted by {name}")), "{out}");
     let m = metrics(dir.path());
     assert_eq!(m["interrupted"], true);
     for f in ["run.tlog", "metrics.csv", "summary.txt", "flight_paths.png"] {

@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """Draws a learning curve (train.py's CSV) as a PNG: the raw per-update values, a rolling
-mean, where the kickstart weights stopped fading, and the scripted teacher's level in the
+mean, where the kickstart weights stopped fading, and the scripted baseline's level in the
 same env.
 
     python train/plot_curve.py models/mac_0-99.curve.csv   # writes models/mac_0-99.curve.png
@@ -65,7 +65,7 @@ def plot(rows, png, title, teacher=None, window=25):
             smooth = np.convolve(y, np.ones(window) / window, mode="valid")
             a.plot(x[window - 1:], smooth, color="tab:blue", lw=2, label=f"mean of {window} updates")
         if teacher is not None:
-            a.axhline(teacher[ref], color="tab:green", ls="--", lw=1.5, label="scripted teacher")
+            a.axhline(teacher[ref], color="tab:green", ls="--", lw=1.5, label="scripted baseline")
         for end, what, ls in zip(ends, ends.values(), (":", "-.")):
             a.axvline(end, color="tab:gray", ls=ls, lw=1.5, label=what)
         a.set_title(label)
@@ -81,7 +81,7 @@ def plot(rows, png, title, teacher=None, window=25):
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("csv", type=Path, nargs="+", help="curve CSVs written by train.py")
-    ap.add_argument("--no-teacher", action="store_true", help="skip the scripted teacher's line")
+    ap.add_argument("--no-teacher", action="store_true", help="skip the scripted baseline's line")
     args = ap.parse_args()
     for path in args.csv:
         rows = list(csv.DictReader(open(path)))

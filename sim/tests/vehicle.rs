@@ -723,3 +723,69 @@ fn low_battery_rtl_and_depletion_emergency() {
         "a flat vehicle cannot arm"
     );
 }
+
+#[test]
+fn gps_hud_ekf_and_the_origin_report_a_healthy_copter_as_arducopter_does() {
+    use reforest_bridge::dialect::{EkfStatusFlags, GpsFixType, MavSysStatusSensor};
+    let mut r = Rig::new();
+    r.steps(12);
+    let mut origins = 0;
+    let (mut gps, mut hud, mut ekf, mut status, mut global) = (None, None, None, None, None);
+    for o in &r.out {
+        match &o.msg {
+            MavMessage::GPS_RAW_INT(g) => gps = Some(g.clone()),
+            MavMessage::VFR_HUD(h) => hud = Some(h.clone()),
+            MavMessage::EKF_STATUS_REPORT(e) => ekf = Some(e.clone()),
+            MavMessage::SYS_STATUS(s) => status = Some(s.clone()),
+            MavMessage::GLOBAL_POSITION_INT(g) => global = Some(g.clone()),
+            MavMessage::GPS_GLOBAL_ORIGIN(_) => origins += 1,
+            _ => {}
+        }
+    }
+    let gps = gps.expect("GPS_RAW_INT streams by default");
+    assert_eq!(gps.fix_type, GpsFixType::GPS_FIX_TYPE_3D_FIX);
+    assert!(gps.satellites_visible >= 12 && gps.eph <= 100, "{gps:?}");
+    let global = global.expect("GLOBAL_POSITION_INT");
+    assert_eq!((gps.lat, gps.lon), (global.lat, global.lon), "one position");
+    let hud = hud.expect("VFR_HUD streams by default");
+    assert!(
+        (hud.alt - global.alt as f32 / 1000.0).abs() < 0.01,
+        "{hud:?}"
+    );
+    assert_eq!(hud.throttle, 0, "disarmed on the ground");
+    let ekf = ekf.expect("EKF_STATUS_REPORT streams by default");
+    assert!(ekf.flags.contains(
+        EkfStatusFlags::EKF_ATTITUDE
+            | EkfStatusFlags::EKF_VELOCITY_HORIZ
+            | EkfStatusFlags::EKF_POS_HORIZ_ABS
+            | EkfStatusFlags::EKF_PRED_POS_HORIZ_ABS
+    ));
+    assert!(
+        !ekf.flags
+            .intersects(EkfStatusFlags::EKF_CONST_POS_MODE | EkfStatusFlags::EKF_UNINITIALIZED)
+    );
+    let health = status.expect("SYS_STATUS").onboard_control_sensors_health;
+    assert!(health.contains(
+        MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_3D_MAG
+            | MavSysStatusSensor::MAV_SYS_STATUS_AHRS
+            | MavSysStatusSensor::MAV_SYS_STATUS_PREARM_CHECK
+            | MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_GPS
+    ));
+    assert_eq!(origins, 1, "the EKF origin is announced once at power-up");
+    // And on request.
+    r.out.clear();
+    assert_eq!(
+        r.command(vocab::command(
+            1,
+            MavCmd::MAV_CMD_REQUEST_MESSAGE,
+            [49.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0] // GPS_GLOBAL_ORIGIN
+        )),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    r.step();
+    assert!(
+        r.out
+            .iter()
+            .any(|o| matches!(o.msg, MavMessage::GPS_GLOBAL_ORIGIN(_)))
+    );
+}

@@ -42,13 +42,14 @@ use mavlink::{MavHeader, MessageData};
 use nalgebra::Vector3;
 use reforest_bridge::dialect::{
     ATTITUDE_DATA, AUTOPILOT_VERSION_DATA, BATTERY_STATUS_DATA, COMMAND_ACK_DATA,
-    DISTANCE_SENSOR_DATA, EXTENDED_SYS_STATE_DATA, GLOBAL_POSITION_INT_DATA, HEARTBEAT_DATA,
+    DISTANCE_SENSOR_DATA, EKF_STATUS_REPORT_DATA, EXTENDED_SYS_STATE_DATA, EkfStatusFlags,
+    GLOBAL_POSITION_INT_DATA, GPS_GLOBAL_ORIGIN_DATA, GPS_RAW_INT_DATA, GpsFixType, HEARTBEAT_DATA,
     HOME_POSITION_DATA, LOCAL_POSITION_NED_DATA, MISSION_ACK_DATA, MISSION_COUNT_DATA,
     MavAutopilot, MavBatteryFunction, MavBatteryType, MavCmd, MavDataStream, MavDistanceSensor,
     MavLandedState, MavMessage, MavMissionResult, MavModeFlag, MavParamType, MavProtocolCapability,
     MavResult, MavSensorOrientation, MavSeverity, MavState, MavSysStatusSensor, MavType,
     MavVtolState, NAMED_VALUE_INT_DATA, PARAM_VALUE_DATA, STATUSTEXT_DATA, SYS_STATUS_DATA,
-    SYSTEM_TIME_DATA, TERRAIN_REPORT_DATA, TIMESYNC_DATA,
+    SYSTEM_TIME_DATA, TERRAIN_REPORT_DATA, TIMESYNC_DATA, VFR_HUD_DATA,
 };
 use reforest_bridge::geo::{GeoOrigin, body_to_enu, enu_to_body, enu_to_ned, wrap_pi, yaw_of_enu};
 use reforest_bridge::image::{CAMERA_COMPONENT_ID, IMAGE_BYTES, encode_image, quantize};
@@ -106,6 +107,11 @@ const STREAMS: &[(u32, Option<u64>)] = &[
     (HOME_POSITION_DATA::ID, Some(2_000_000)),
     (EXTENDED_SYS_STATE_DATA::ID, Some(1_000_000)),
     (NAMED_VALUE_INT_DATA::ID, Some(1_000_000)), // "SEED"
+    (GPS_RAW_INT_DATA::ID, Some(1_000_000)),
+    (VFR_HUD_DATA::ID, Some(250_000)),
+    (EKF_STATUS_REPORT_DATA::ID, Some(1_000_000)),
+    // Sent once at boot (the EKF origin is set) and on request, as ArduCopter does.
+    (GPS_GLOBAL_ORIGIN_DATA::ID, None),
 ];
 /// Message id of AUTOPILOT_VERSION (request only).
 const MSG_AUTOPILOT_VERSION: u32 = AUTOPILOT_VERSION_DATA::ID;
@@ -236,7 +242,8 @@ impl Vehicle {
                     next_due: SimTime::ZERO,
                 })
                 .collect(),
-            once: Vec::new(),
+            // The EKF origin is announced once it is set: at power-up here.
+            once: vec![GPS_GLOBAL_ORIGIN_DATA::ID],
             next_heartbeat: SimTime::ZERO,
             geo,
             unix_epoch_us,

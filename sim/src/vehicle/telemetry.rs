@@ -130,12 +130,25 @@ impl Vehicle {
         Some(match id {
             MSG_HEARTBEAT => self.heartbeat(),
             SYS_STATUS_DATA::ID => {
+                // What ArduCopter reports for a healthy copter with GPS and a rangefinder:
+                // sensors, the control loops, the AHRS and the passed pre-arm checks.
                 let sensors = MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_3D_GYRO
                     | MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_3D_ACCEL
+                    | MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_3D_MAG
+                    | MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
                     | MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_GPS
                     | MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_LASER_POSITION
+                    | MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
+                    | MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+                    | MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_YAW_POSITION
+                    | MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
+                    | MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
+                    | MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+                    | MavSysStatusSensor::MAV_SYS_STATUS_AHRS
+                    | MavSysStatusSensor::MAV_SYS_STATUS_TERRAIN
                     | MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_BATTERY
-                    | MavSysStatusSensor::MAV_SYS_STATUS_GEOFENCE;
+                    | MavSysStatusSensor::MAV_SYS_STATUS_GEOFENCE
+                    | MavSysStatusSensor::MAV_SYS_STATUS_PREARM_CHECK;
                 MavMessage::SYS_STATUS(SYS_STATUS_DATA {
                     onboard_control_sensors_present: sensors,
                     onboard_control_sensors_enabled: sensors,
@@ -265,6 +278,68 @@ impl Vehicle {
                 value: i32::from(d.has_seed),
                 name: NAME_SEED.into(),
             }),
+            GPS_RAW_INT_DATA::ID => {
+                let (lat, lon, alt) = self.geo.to_global_int([p.x, p.y, p.z]);
+                let ground_speed = f.vel_enu_m_s.xy().norm();
+                let cog = libm::atan2(f.vel_enu_m_s.x, f.vel_enu_m_s.y)
+                    .to_degrees()
+                    .rem_euclid(360.0);
+                MavMessage::GPS_RAW_INT(GPS_RAW_INT_DATA {
+                    time_usec: now.as_micros(),
+                    lat,
+                    lon,
+                    alt,
+                    eph: 70, // HDOP 0.7
+                    epv: 120,
+                    vel: (ground_speed * 100.0).round().min(65_534.0) as u16,
+                    cog: if ground_speed > 0.2 {
+                        ((cog * 100.0).round() as u16) % 36000
+                    } else {
+                        u16::MAX
+                    },
+                    fix_type: GpsFixType::GPS_FIX_TYPE_3D_FIX,
+                    satellites_visible: 14,
+                })
+            }
+            VFR_HUD_DATA::ID => {
+                let (_, _, alt_mm) = self.geo.to_global_int([p.x, p.y, p.z]);
+                let heading = wrap_pi(f.yaw_rad).to_degrees().rem_euclid(360.0);
+                MavMessage::VFR_HUD(VFR_HUD_DATA {
+                    airspeed: f.vel_enu_m_s.xy().norm() as f32,
+                    groundspeed: f.vel_enu_m_s.xy().norm() as f32,
+                    alt: alt_mm as f32 / 1000.0,
+                    climb: f.vel_enu_m_s.z as f32,
+                    heading: (heading.round() as i16) % 360,
+                    throttle: if self.armed && !f.landed { 50 } else { 0 },
+                })
+            }
+            EKF_STATUS_REPORT_DATA::ID => MavMessage::EKF_STATUS_REPORT(EKF_STATUS_REPORT_DATA {
+                velocity_variance: 0.05,
+                pos_horiz_variance: 0.05,
+                pos_vert_variance: 0.05,
+                compass_variance: 0.05,
+                terrain_alt_variance: 0.05,
+                // ArduCopter's healthy set: everything but constant-position mode, GPS glitch
+                // and uninitialised.
+                flags: EkfStatusFlags::EKF_ATTITUDE
+                    | EkfStatusFlags::EKF_VELOCITY_HORIZ
+                    | EkfStatusFlags::EKF_VELOCITY_VERT
+                    | EkfStatusFlags::EKF_POS_HORIZ_REL
+                    | EkfStatusFlags::EKF_POS_HORIZ_ABS
+                    | EkfStatusFlags::EKF_POS_VERT_ABS
+                    | EkfStatusFlags::EKF_POS_VERT_AGL
+                    | EkfStatusFlags::EKF_PRED_POS_HORIZ_REL
+                    | EkfStatusFlags::EKF_PRED_POS_HORIZ_ABS,
+            }),
+            GPS_GLOBAL_ORIGIN_DATA::ID => {
+                // LOCAL_POSITION_NED's origin: the map centre at the origin's altitude.
+                let (lat, lon, alt) = self.geo.to_global_int([0.0, 0.0, 0.0]);
+                MavMessage::GPS_GLOBAL_ORIGIN(GPS_GLOBAL_ORIGIN_DATA {
+                    latitude: lat,
+                    longitude: lon,
+                    altitude: alt,
+                })
+            }
             MSG_AUTOPILOT_VERSION => MavMessage::AUTOPILOT_VERSION(AUTOPILOT_VERSION_DATA {
                 capabilities: MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_MAVLINK2
                     | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT

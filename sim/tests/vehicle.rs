@@ -789,3 +789,56 @@ fn gps_hud_ekf_and_the_origin_report_a_healthy_copter_as_arducopter_does() {
             .any(|o| matches!(o.msg, MavMessage::GPS_GLOBAL_ORIGIN(_)))
     );
 }
+
+#[test]
+#[allow(deprecated)] // MAV_CMD_REQUEST_CAMERA_INFORMATION: older ground stations still send it.
+fn the_camera_component_answers_camera_information_and_acknowledges_every_command() {
+    use reforest_bridge::dialect::COMMAND_LONG_DATA;
+    let mut r = Rig::new();
+    let to_camera = |command, param1| {
+        MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+            param1,
+            command,
+            target_system: 1,
+            target_component: 100,
+            ..Default::default()
+        })
+    };
+    for (command, param1) in [
+        (MavCmd::MAV_CMD_REQUEST_MESSAGE, 259.0), // CAMERA_INFORMATION
+        (MavCmd::MAV_CMD_REQUEST_CAMERA_INFORMATION, 1.0),
+    ] {
+        r.out.clear();
+        r.send(to_camera(command, param1));
+        let from_camera: Vec<&MavMessage> = r
+            .out
+            .iter()
+            .filter(|o| o.component == 100)
+            .map(|o| &o.msg)
+            .collect();
+        assert!(
+            from_camera.iter().any(|m| matches!(m,
+                MavMessage::COMMAND_ACK(a) if a.command == command && a.result == MavResult::MAV_RESULT_ACCEPTED)),
+            "{from_camera:?}"
+        );
+        let info = from_camera.iter().find_map(|m| match m {
+            MavMessage::CAMERA_INFORMATION(i) => Some(i),
+            _ => None,
+        });
+        let info = info.expect("CAMERA_INFORMATION from the camera");
+        assert_eq!((info.resolution_h, info.resolution_v), (16, 16));
+        assert!(info.vendor_name.starts_with(b"Reforest swarm"));
+    }
+    r.out.clear();
+    r.send(to_camera(MavCmd::MAV_CMD_NAV_TAKEOFF, 0.0));
+    assert!(
+        r.out.iter().any(|o| o.component == 100
+            && matches!(&o.msg, MavMessage::COMMAND_ACK(a) if a.result == MavResult::MAV_RESULT_UNSUPPORTED)),
+        "another command to the camera is acknowledged UNSUPPORTED: {:?}",
+        r.out
+    );
+    assert!(
+        !r.vehicle().armed() && r.env().drones()[0].flight.landed,
+        "and does nothing"
+    );
+}

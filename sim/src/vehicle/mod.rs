@@ -41,18 +41,19 @@
 use mavlink::{MavHeader, MessageData};
 use nalgebra::Vector3;
 use reforest_bridge::dialect::{
-    ATTITUDE_DATA, AUTOPILOT_VERSION_DATA, BATTERY_STATUS_DATA, COMMAND_ACK_DATA,
-    DISTANCE_SENSOR_DATA, EKF_STATUS_REPORT_DATA, EXTENDED_SYS_STATE_DATA, EkfStatusFlags,
-    GLOBAL_POSITION_INT_DATA, GPS_GLOBAL_ORIGIN_DATA, GPS_RAW_INT_DATA, GpsFixType, HEARTBEAT_DATA,
-    HOME_POSITION_DATA, LOCAL_POSITION_NED_DATA, MISSION_ACK_DATA, MISSION_COUNT_DATA,
-    MavAutopilot, MavBatteryFunction, MavBatteryType, MavCmd, MavDataStream, MavDistanceSensor,
-    MavLandedState, MavMessage, MavMissionResult, MavModeFlag, MavParamType, MavProtocolCapability,
-    MavResult, MavSensorOrientation, MavSeverity, MavState, MavSysStatusSensor, MavType,
-    MavVtolState, NAMED_VALUE_INT_DATA, PARAM_VALUE_DATA, STATUSTEXT_DATA, SYS_STATUS_DATA,
-    SYSTEM_TIME_DATA, TERRAIN_REPORT_DATA, TIMESYNC_DATA, VFR_HUD_DATA,
+    ATTITUDE_DATA, AUTOPILOT_VERSION_DATA, BATTERY_STATUS_DATA, CAMERA_INFORMATION_DATA,
+    COMMAND_ACK_DATA, CameraCapFlags, DISTANCE_SENSOR_DATA, EKF_STATUS_REPORT_DATA,
+    EXTENDED_SYS_STATE_DATA, EkfStatusFlags, GLOBAL_POSITION_INT_DATA, GPS_GLOBAL_ORIGIN_DATA,
+    GPS_RAW_INT_DATA, GpsFixType, HEARTBEAT_DATA, HOME_POSITION_DATA, LOCAL_POSITION_NED_DATA,
+    MISSION_ACK_DATA, MISSION_COUNT_DATA, MavAutopilot, MavBatteryFunction, MavBatteryType, MavCmd,
+    MavDataStream, MavDistanceSensor, MavLandedState, MavMessage, MavMissionResult, MavModeFlag,
+    MavParamType, MavProtocolCapability, MavResult, MavSensorOrientation, MavSeverity, MavState,
+    MavSysStatusSensor, MavType, MavVtolState, NAMED_VALUE_INT_DATA, PARAM_VALUE_DATA,
+    STATUSTEXT_DATA, SYS_STATUS_DATA, SYSTEM_TIME_DATA, TERRAIN_REPORT_DATA, TIMESYNC_DATA,
+    VFR_HUD_DATA,
 };
 use reforest_bridge::geo::{GeoOrigin, body_to_enu, enu_to_body, enu_to_ned, wrap_pi, yaw_of_enu};
-use reforest_bridge::image::{CAMERA_COMPONENT_ID, IMAGE_BYTES, encode_image, quantize};
+use reforest_bridge::image::{CAMERA_COMPONENT_ID, IMAGE_BYTES, IMAGE_PX, encode_image, quantize};
 use reforest_bridge::telemetry::NAME_SEED;
 use reforest_bridge::time::SimDuration;
 use reforest_bridge::vocab::{PositionFrame, Target, parse_target};
@@ -297,7 +298,8 @@ impl Vehicle {
         }
     }
 
-    /// Whether a message is for this vehicle's autopilot: addressed to its sysid or to all.
+    /// Whether a message is for this vehicle (its autopilot or its camera): addressed to its
+    /// sysid or to all.
     pub fn accepts(&self, msg: &MavMessage) -> bool {
         use mavlink::Message;
         let system_ok = match msg.target_system_id() {
@@ -306,7 +308,7 @@ impl Vehicle {
         };
         let component_ok = matches!(
             msg.target_component_id(),
-            None | Some(0) | Some(AUTOPILOT_COMPONENT_ID)
+            None | Some(0) | Some(AUTOPILOT_COMPONENT_ID) | Some(CAMERA_COMPONENT_ID)
         );
         system_ok && component_ok
     }

@@ -23,6 +23,10 @@ impl Vehicle {
         out: &mut Vec<Outgoing>,
     ) {
         self.stats.messages += 1;
+        if mavlink::Message::target_component_id(msg) == Some(CAMERA_COMPONENT_ID) {
+            self.camera_service(now, msg, out);
+            return;
+        }
         match msg {
             MavMessage::HEARTBEAT(h) => {
                 let is_controller = matches!(
@@ -157,6 +161,66 @@ impl Vehicle {
             }
             _ => self.stats.unhandled += 1,
         }
+    }
+
+    /// The camera component's services (MAVLink camera protocol): CAMERA_INFORMATION on
+    /// request, every command acknowledged from the camera.
+    fn camera_service(&mut self, now: SimTime, msg: &MavMessage, out: &mut Vec<Outgoing>) {
+        let command = match msg {
+            MavMessage::COMMAND_LONG(c) => Some((c.command, c.param1)),
+            MavMessage::COMMAND_INT(c) => Some((c.command, c.param1)),
+            _ => None,
+        };
+        let Some((command, param1)) = command else {
+            self.stats.unhandled += 1;
+            return;
+        };
+        let camera = |msg| Outgoing {
+            component: CAMERA_COMPONENT_ID,
+            msg,
+        };
+        let info = match command {
+            MavCmd::MAV_CMD_REQUEST_CAMERA_INFORMATION => true,
+            MavCmd::MAV_CMD_REQUEST_MESSAGE => param1 == CAMERA_INFORMATION_DATA::ID as f32,
+            _ => false,
+        };
+        let result = if info {
+            MavResult::MAV_RESULT_ACCEPTED
+        } else {
+            MavResult::MAV_RESULT_UNSUPPORTED
+        };
+        self.count_result(result);
+        out.push(camera(MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
+            command,
+            result,
+        })));
+        if info {
+            out.push(camera(self.camera_information(now)));
+        }
+    }
+
+    /// The downward camera: the paper's 16 x 16 grey frame, streamed as images (no video).
+    fn camera_information(&self, now: SimTime) -> MavMessage {
+        let text = |s: &str| {
+            let mut a = [0u8; 32];
+            a[..s.len()].copy_from_slice(s.as_bytes());
+            a
+        };
+        MavMessage::CAMERA_INFORMATION(CAMERA_INFORMATION_DATA {
+            time_boot_ms: now.as_boot_millis(),
+            firmware_version: 1,
+            focal_length: f32::NAN,
+            sensor_size_h: f32::NAN,
+            sensor_size_v: f32::NAN,
+            flags: CameraCapFlags::CAMERA_CAP_FLAGS_CAPTURE_IMAGE,
+            resolution_h: IMAGE_PX as u16,
+            resolution_v: IMAGE_PX as u16,
+            cam_definition_version: 0,
+            vendor_name: text("Reforest swarm"),
+            model_name: text("Downward 16x16 RAW8U"),
+            lens_id: 0,
+            ..Default::default()
+        })
     }
 
     /// A command, mode change or setpoint makes its sender the vehicle's controller. A new

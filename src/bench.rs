@@ -144,7 +144,7 @@ fn faults(steps: u64, drones: u32) -> Result<()> {
     ] {
         let dir = tempfile::tempdir()?;
         // Ports the OS has free now: a running `reforest sim` keeps the defaults.
-        let base = free_udp_base(drones as u16 + 1)?;
+        let base = reforest::free_udp_base(drones as u16 + 1)?;
         let t0 = Instant::now();
         let out = std::process::Command::new(&exe)
             .args(["sitl", "--model", "scripted", "--speedup", "10", "--json"])
@@ -181,21 +181,6 @@ fn faults(steps: u64, drones: u32) -> Result<()> {
         );
     }
     Ok(())
-}
-
-/// A base port with `n` consecutive UDP ports free on loopback now.
-fn free_udp_base(n: u16) -> Result<u16> {
-    for _ in 0..50 {
-        let base = std::net::UdpSocket::bind("127.0.0.1:0")?
-            .local_addr()?
-            .port();
-        if base < 60_000
-            && (0..n).all(|i| std::net::UdpSocket::bind(("127.0.0.1", base + i)).is_ok())
-        {
-            return Ok(base);
-        }
-    }
-    anyhow::bail!("no {n} consecutive free UDP ports on 127.0.0.1")
 }
 
 fn framing(repeats: usize) -> Result<()> {

@@ -112,33 +112,33 @@ fn watch_until(
 const GUIDED: u32 = 4;
 const RTL: u32 = 6;
 
-#[test]
-fn a_killed_agent_is_noticed_and_its_drone_returns_and_lands_at_the_station() {
+/// One drone flown by a scripted agent process: `reforest sim` (x5) and `reforest agent`,
+/// the sim's GCS traffic on the returned socket; (sim, agent, GCS socket, agent port).
+fn one_flying_drone() -> (Proc, Proc, UdpSocket, u16) {
     let gcs = UdpSocket::bind("127.0.0.1:0").expect("bind");
     gcs.set_read_timeout(Some(Duration::from_millis(200)))
         .expect("timeout");
     let gcs_addr = gcs.local_addr().expect("addr").to_string();
-    let port = free_base(1).to_string();
-    let _sim = Proc(
+    let port = free_base(1);
+    let sim = Proc(
         reforest()
             .args(["sim", "--drones", "1", "--speedup", "5", "--steps", "20000"])
-            .args([
-                "--tcp-port",
-                "0",
-                "--radio-port",
-                "0",
-                "--agent-port",
-                &port,
-            ])
-            .args(["--gcs", &gcs_addr])
+            .args(["--tcp-port", "0", "--radio-port", "0"])
+            .args(["--agent-port", &port.to_string(), "--gcs", &gcs_addr])
             .spawn_piped("sim starts"),
     );
-    let mut agent = Proc(
+    let agent = Proc(
         reforest()
             .args(["agent", "--model", "scripted", "--sysid", "1"])
             .arg(format!("--connect=udpin:127.0.0.1:{port}"))
             .spawn_piped("agent starts"),
     );
+    (sim, agent, gcs, port)
+}
+
+#[test]
+fn a_killed_agent_is_noticed_and_its_drone_returns_and_lands_at_the_station() {
+    let (_sim, mut agent, gcs, _) = one_flying_drone();
     let mut seen = Seen::default();
     let flying = watch_until(&gcs, &mut seen, Duration::from_secs(60), |s| {
         s.armed && s.mode == GUIDED && s.relative_alt_m > 15.0
@@ -457,24 +457,7 @@ fn sitl_names_a_taken_port_and_its_flag_before_creating_anything() {
 
 #[test]
 fn an_agent_ignores_forged_telemetry_and_floods_from_other_ports() {
-    let gcs = UdpSocket::bind("127.0.0.1:0").expect("bind");
-    gcs.set_read_timeout(Some(Duration::from_millis(200)))
-        .expect("timeout");
-    let gcs_addr = gcs.local_addr().expect("addr").to_string();
-    let port = free_base(1);
-    let _sim = Proc(
-        reforest()
-            .args(["sim", "--drones", "1", "--speedup", "5", "--steps", "20000"])
-            .args(["--tcp-port", "0", "--radio-port", "0"])
-            .args(["--agent-port", &port.to_string(), "--gcs", &gcs_addr])
-            .spawn_piped("sim starts"),
-    );
-    let mut agent = Proc(
-        reforest()
-            .args(["agent", "--model", "scripted", "--sysid", "1"])
-            .arg(format!("--connect=udpin:127.0.0.1:{port}"))
-            .spawn_piped("agent starts"),
-    );
+    let (_sim, mut agent, gcs, port) = one_flying_drone();
     let mut seen = Seen::default();
     assert!(
         watch_until(&gcs, &mut seen, Duration::from_secs(60), |s| {

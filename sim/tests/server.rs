@@ -11,7 +11,7 @@ use reforest_bridge::dialect::{
 use reforest_bridge::frame::{self, DecodeStats};
 use reforest_bridge::medium::{self, RADIO_COMPONENT_ID, RadioPayload};
 use reforest_bridge::vocab::{self, Setpoint};
-use reforest_sim::server::{Clock, RunSummary, Server, ServerConfig};
+use reforest_sim::server::{Clock, RunSummary, Server, ServerAddrs, ServerConfig};
 use reforest_sim::world::config::{ScenarioConfig, WorldConfig};
 use tokio::net::UdpSocket;
 use tokio::sync::oneshot;
@@ -29,8 +29,36 @@ struct Harness {
     server_agent: Vec<SocketAddr>,
     server_gcs: SocketAddr,
     server_radio: SocketAddr,
+    running: Running,
+}
+
+/// A server running on the test's runtime until [`Running::finish`].
+struct Running {
     stop: oneshot::Sender<()>,
     done: tokio::task::JoinHandle<std::io::Result<RunSummary>>,
+}
+
+/// Binds `cfg` and runs it: the bound addresses and the running server.
+async fn serve(cfg: ServerConfig) -> (ServerAddrs, Running) {
+    let server = Server::bind(cfg).await.expect("server binds");
+    let addrs = server.addrs().clone();
+    let (stop, stopped) = oneshot::channel::<()>();
+    let done = tokio::spawn(server.run(async move {
+        let _ = stopped.await;
+    }));
+    (addrs, Running { stop, done })
+}
+
+impl Running {
+    /// Stops the server and returns what it did.
+    async fn finish(self) -> RunSummary {
+        let _ = self.stop.send(());
+        timeout(Duration::from_secs(5), self.done)
+            .await
+            .expect("stops")
+            .expect("joins")
+            .expect("runs")
+    }
 }
 
 /// A lockstep clock that waits `d` for the controllers, also at start-up.
@@ -62,31 +90,20 @@ async fn start(drones: usize, clock: Clock, tlog: Option<std::path::PathBuf>) ->
     cfg.gcs_out = Some(gcs.local_addr().expect("addr"));
     cfg.radio_listen = Some(lo());
     cfg.tlog = tlog;
-    let server = Server::bind(cfg).await.expect("server binds");
-    let a = server.addrs().clone();
-    let (stop, stopped) = oneshot::channel::<()>();
-    let done = tokio::spawn(server.run(async move {
-        let _ = stopped.await;
-    }));
+    let (a, running) = serve(cfg).await;
     Harness {
         agents,
         gcs,
         server_agent: a.agent,
         server_gcs: a.gcs.expect("gcs"),
         server_radio: a.radio.expect("radio"),
-        stop,
-        done,
+        running,
     }
 }
 
 impl Harness {
     async fn finish(self) -> RunSummary {
-        let _ = self.stop.send(());
-        timeout(Duration::from_secs(5), self.done)
-            .await
-            .expect("stops")
-            .expect("joins")
-            .expect("runs")
+        self.running.finish().await
     }
 }
 
@@ -520,12 +537,8 @@ async fn a_tcp_client_that_never_reads_is_disconnected_and_a_reading_one_is_kept
     cfg.radio_listen = None;
     cfg.tcp_listen = vec![lo()];
     cfg.tcp_backlog_bytes = 16 * 1024;
-    let server = Server::bind(cfg).await.expect("binds");
-    let tcp = server.addrs().tcp[0];
-    let (stop, stopped) = oneshot::channel::<()>();
-    let run = tokio::spawn(server.run(async move {
-        let _ = stopped.await;
-    }));
+    let (addrs, running) = serve(cfg).await;
+    let tcp = addrs.tcp[0];
     // The silent client keeps its kernel buffer small, so the backlog fills quickly.
     let silent = tokio::net::TcpSocket::new_v4().expect("socket");
     silent.set_recv_buffer_size(4096).expect("rcvbuf");
@@ -574,12 +587,7 @@ async fn a_tcp_client_that_never_reads_is_disconnected_and_a_reading_one_is_kept
             _ => {}
         }
     }
-    let _ = stop.send(());
-    let s = timeout(Duration::from_secs(5), run)
-        .await
-        .expect("stops")
-        .expect("joins")
-        .expect("runs");
+    let s = running.finish().await;
     assert_eq!(s.links.tcp_slow_disconnects, 1, "{:?}", s.links);
     assert!(ended, "the silent client saw its connection end");
 }
@@ -596,19 +604,16 @@ async fn with_a_key_only_signed_frames_count_and_a_signed_setup_signing_changes_
     cfg.gcs_out = None;
     cfg.radio_listen = None;
     cfg.signing = Some(old.clone());
-    let server = Server::bind(cfg).await.expect("binds");
-    let to = server.addrs().agent[0];
-    let (stop, stopped) = oneshot::channel::<()>();
-    let run = tokio::spawn(server.run(async move {
-        let _ = stopped.await;
-    }));
+    let (addrs, running) = serve(cfg).await;
+    let to = addrs.agent[0];
     let mut stamp = 1_000u64;
-    let mut send_signed = |key: &SigningKey, msg: &MavMessage| {
+    let mut signed = |key: &SigningKey, msg: &MavMessage| {
         stamp += 10;
         let mut out = Vec::new();
         Signer::new(key.clone(), 3).encode(ME, msg, stamp, &mut out);
         out
     };
+    let send_raw = async |bytes: Vec<u8>| agent.send_to(&bytes, to).await.expect("send");
     // Waits for an ACK that verifies with `key`.
     async fn acked(sock: &UdpSocket, key: &SigningKey) -> Option<MavResult> {
         let mut v = Verifier::new(key.clone());
@@ -639,10 +644,7 @@ async fn with_a_key_only_signed_frames_count_and_a_signed_setup_signing_changes_
         "an unsigned command is dropped"
     );
     // Signed with the key: answered, signed.
-    agent
-        .send_to(&send_signed(&old, &cmd), to)
-        .await
-        .expect("send");
+    send_raw(signed(&old, &cmd)).await;
     assert_eq!(
         acked(&agent, &old).await,
         Some(MavResult::MAV_RESULT_ACCEPTED)
@@ -654,36 +656,22 @@ async fn with_a_key_only_signed_frames_count_and_a_signed_setup_signing_changes_
         target_component: 1,
         secret_key: new.0,
     });
-    agent
-        .send_to(&send_signed(&old, &setup), to)
-        .await
-        .expect("send");
+    send_raw(signed(&old, &setup)).await;
     tokio::time::sleep(Duration::from_millis(200)).await;
     drain(&agent);
-    agent
-        .send_to(&send_signed(&old, &cmd), to)
-        .await
-        .expect("send");
+    send_raw(signed(&old, &cmd)).await;
     assert_eq!(
         acked(&agent, &new).await,
         None,
         "the old key no longer counts"
     );
-    agent
-        .send_to(&send_signed(&new, &cmd), to)
-        .await
-        .expect("send");
+    send_raw(signed(&new, &cmd)).await;
     assert_eq!(
         acked(&agent, &new).await,
         Some(MavResult::MAV_RESULT_ACCEPTED),
         "the new key counts, and the vehicle signs with it"
     );
-    let _ = stop.send(());
-    let s = timeout(Duration::from_secs(5), run)
-        .await
-        .expect("stops")
-        .expect("joins")
-        .expect("runs");
+    let s = running.finish().await;
     assert!(s.links.signing.unsigned >= 1, "{:?}", s.links.signing);
     assert!(s.links.signing.bad_signature >= 1, "{:?}", s.links.signing);
 }

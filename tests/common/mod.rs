@@ -81,13 +81,7 @@ pub fn free_udp_port() -> u16 {
 
 /// A base port with `n` consecutive free UDP ports after it.
 pub fn free_base(n: u16) -> u16 {
-    for _ in 0..50 {
-        let base = free_udp_port();
-        if base < 60_000 && (0..n).all(|i| UdpSocket::bind(("127.0.0.1", base + i)).is_ok()) {
-            return base;
-        }
-    }
-    panic!("no {n} consecutive free ports");
+    reforest::free_udp_base(n).expect("free ports")
 }
 
 /// Starting a command with its stdout and stderr captured, for [`wait`].

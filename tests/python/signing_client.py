@@ -9,19 +9,15 @@ held. Usage: signing_client.py --connect udpin:127.0.0.1:PORT --passphrase WORDS
 import argparse
 import hashlib
 import os
-import sys
 import time
 
 os.environ["MAVLINK20"] = "1"  # Signing is MAVLink 2; pymavlink speaks 1 unless told.
 from pymavlink import mavutil  # noqa: E402
 
+from gcs import connect, fail  # noqa: E402
+
 mavlink = mavutil.mavlink
 PARAM = b"WPNAV_SPEED"
-
-
-def fail(msg):
-    print(f"FAIL: {msg}", flush=True)
-    sys.exit(1)
 
 
 def main():
@@ -32,7 +28,7 @@ def main():
     key = hashlib.sha256(args.passphrase.encode()).digest()
     wrong = hashlib.sha256(b"not the key").digest()
 
-    m = mavutil.mavlink_connection(args.connect, source_system=255, source_component=190, dialect="ardupilotmega")
+    m = connect(args.connect)
     m.setup_signing(key, sign_outgoing=True)
     hb = m.recv_match(type="HEARTBEAT", blocking=True, timeout=15)
     if hb is None:

@@ -9,17 +9,13 @@ reads a camera frame, and checks that a second drop FAILS. Every wait is bounded
 """
 import argparse
 import math
-import sys
 import time
 
 from pymavlink import mavutil
 
+from gcs import connect, fail
+
 mavlink = mavutil.mavlink
-
-
-def fail(msg):
-    print(f"FAIL: {msg}", flush=True)
-    sys.exit(1)
 
 
 def main():
@@ -29,7 +25,7 @@ def main():
     ap.add_argument("--timeout", type=float, default=60.0)
     args = ap.parse_args()
 
-    m = mavutil.mavlink_connection(args.connect, source_system=255, source_component=190, dialect="ardupilotmega")
+    m = connect(args.connect)
     deadline = time.time() + args.timeout
 
     def recv(types, cond=lambda msg: True, limit=15.0):

@@ -659,13 +659,14 @@ impl Outbox {
         }
     }
 
-    /// What is queued for every vehicle now (bytes, frame ends).
-    pub(super) fn snapshot(&self) -> Vec<(Vec<u8>, Vec<usize>)> {
-        self.bytes
-            .iter()
-            .cloned()
-            .zip(self.ends.iter().cloned())
-            .collect()
+    /// What is queued for every vehicle now (bytes, frame ends), copied into `into`, reusing
+    /// its buffers (it is taken every lockstep step).
+    pub(super) fn snapshot_into(&self, into: &mut Vec<(Vec<u8>, Vec<usize>)>) {
+        into.resize_with(self.bytes.len(), Default::default);
+        for ((bytes, ends), (b, e)) in into.iter_mut().zip(self.bytes.iter().zip(&self.ends)) {
+            bytes.clone_from(b);
+            ends.clone_from(e);
+        }
     }
 
     /// Queues for vehicle `i` exactly what a snapshot held (no new sequence numbers).

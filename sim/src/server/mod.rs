@@ -415,7 +415,7 @@ impl Server {
             self.fleet.report(i, &mut self.pending);
             self.queue_pending(i);
         }
-        self.last_frame = self.outbox.snapshot();
+        self.outbox.snapshot_into(&mut self.last_frame);
         self.flush_all();
     }
 
@@ -456,7 +456,7 @@ impl Server {
         self.links.expire_gcs_peers();
         if matches!(self.cfg.clock, Clock::Lockstep { .. }) {
             // Kept for re-sending to a controller that has not answered (a lost frame).
-            self.last_frame = self.outbox.snapshot();
+            self.outbox.snapshot_into(&mut self.last_frame);
         }
         self.flush_all();
         self.publish_progress();

@@ -155,6 +155,21 @@ impl GeoOrigin {
         (lat, lon, self.alt_m + enu_m[2])
     }
 
+    /// The local ENU point of a latitude and longitude (degrees) and an altitude AMSL (m):
+    /// the inverse of [`GeoOrigin::to_global`].
+    pub fn to_enu(&self, lat_deg: f64, lon_deg: f64, alt_m: f64) -> [f64; 3] {
+        let north = (lat_deg - self.lat_deg).to_radians() * EARTH_RADIUS_M;
+        let east = (lon_deg - self.lon_deg).to_radians()
+            * (EARTH_RADIUS_M * libm::cos(self.lat_deg.to_radians()));
+        [east, north, alt_m - self.alt_m]
+    }
+
+    /// The local ENU point of MAVLink's integer encoding (1e-7 degrees) and an altitude AMSL
+    /// in metres.
+    pub fn int_to_enu(&self, lat_e7: i32, lon_e7: i32, alt_m: f64) -> [f64; 3] {
+        self.to_enu(f64::from(lat_e7) * 1e-7, f64::from(lon_e7) * 1e-7, alt_m)
+    }
+
     /// MAVLink integer encoding: lat/lon in 1e-7 degrees, altitude in millimetres.
     pub fn to_global_int(&self, enu_m: [f64; 3]) -> (i32, i32, i32) {
         let (lat, lon, alt) = self.to_global(enu_m);
@@ -169,6 +184,26 @@ impl GeoOrigin {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn global_and_local_round_trip() {
+        let g = GeoOrigin::default();
+        for p in [
+            [0.0, 0.0, 0.0],
+            [-600.0, 425.5, 31.25],
+            [123.4, -987.6, -5.0],
+        ] {
+            let (lat, lon, alt) = g.to_global(p);
+            let back = g.to_enu(lat, lon, alt);
+            for k in 0..3 {
+                assert!((back[k] - p[k]).abs() < 1e-6, "{p:?} -> {back:?}");
+            }
+            let (la, lo, _) = g.to_global_int(p);
+            let back = g.int_to_enu(la, lo, alt);
+            // 1e-7 degrees is about 1.1 cm.
+            assert!((back[0] - p[0]).abs() < 0.02 && (back[1] - p[1]).abs() < 0.02);
+        }
+    }
 
     #[test]
     fn body_and_earth_frames_for_a_ned_yaw() {

@@ -19,8 +19,13 @@ pub const VELOCITY_YAW_RATE_MASK: u16 = 0x05C7;
 /// ArduCopter flight modes (`custom_mode` of HEARTBEAT and SET_MODE) this project uses.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum CopterMode {
-    /// 0: manual, self-levelling. Reported but refused as a target (no pilot here).
+    /// 0: manual, self-levelling; the boot mode, armable on the ground (no pilot here: it
+    /// idles on the ground and sinks in the air).
     Stabilize,
+    /// 2: holds altitude, no horizontal control (the sticks are centred).
+    AltHold,
+    /// 3: flies the uploaded mission.
+    Auto,
     /// 4: external control (companion computer or GCS).
     Guided,
     /// 5: hold position.
@@ -29,6 +34,8 @@ pub enum CopterMode {
     Rtl,
     /// 9: land where it is.
     Land,
+    /// 16: position hold (LOITER without the pilot's sticks).
+    PosHold,
     /// 17: stop and hold.
     Brake,
 }
@@ -38,10 +45,13 @@ impl CopterMode {
     pub const fn number(self) -> u32 {
         match self {
             CopterMode::Stabilize => 0,
+            CopterMode::AltHold => 2,
+            CopterMode::Auto => 3,
             CopterMode::Guided => 4,
             CopterMode::Loiter => 5,
             CopterMode::Rtl => 6,
             CopterMode::Land => 9,
+            CopterMode::PosHold => 16,
             CopterMode::Brake => 17,
         }
     }
@@ -49,10 +59,14 @@ impl CopterMode {
     /// A mode a controller may switch to, from its number; `None` for the rest.
     pub const fn settable(number: u32) -> Option<CopterMode> {
         match number {
+            0 => Some(CopterMode::Stabilize),
+            2 => Some(CopterMode::AltHold),
+            3 => Some(CopterMode::Auto),
             4 => Some(CopterMode::Guided),
             5 => Some(CopterMode::Loiter),
             6 => Some(CopterMode::Rtl),
             9 => Some(CopterMode::Land),
+            16 => Some(CopterMode::PosHold),
             17 => Some(CopterMode::Brake),
             _ => None,
         }
@@ -62,12 +76,28 @@ impl CopterMode {
     pub const fn name(self) -> &'static str {
         match self {
             CopterMode::Stabilize => "STABILIZE",
+            CopterMode::AltHold => "ALT_HOLD",
+            CopterMode::Auto => "AUTO",
             CopterMode::Guided => "GUIDED",
             CopterMode::Loiter => "LOITER",
             CopterMode::Rtl => "RTL",
             CopterMode::Land => "LAND",
+            CopterMode::PosHold => "POSHOLD",
             CopterMode::Brake => "BRAKE",
         }
+    }
+
+    /// Whether ArduCopter arms in this mode (`Mode::allows_arming`): the pilot's modes and
+    /// GUIDED do; AUTO (without AUTO_OPTIONS' arming bit), RTL, LAND and BRAKE do not.
+    pub const fn allows_arming(self) -> bool {
+        matches!(
+            self,
+            CopterMode::Stabilize
+                | CopterMode::AltHold
+                | CopterMode::Guided
+                | CopterMode::Loiter
+                | CopterMode::PosHold
+        )
     }
 }
 
@@ -568,11 +598,13 @@ mod tests {
     #[test]
     fn modes_and_autopilots() {
         assert_eq!(CopterMode::settable(4), Some(CopterMode::Guided));
-        assert_eq!(
-            CopterMode::settable(0),
-            None,
-            "no pilot: STABILIZE is refused"
-        );
+        // ArduCopter's numbers round-trip; ACRO (1) and the rest are not served.
+        for n in [0, 2, 3, 4, 5, 6, 9, 16, 17] {
+            assert_eq!(CopterMode::settable(n).map(CopterMode::number), Some(n));
+        }
+        assert_eq!(CopterMode::settable(1), None);
+        assert!(CopterMode::Stabilize.allows_arming());
+        assert!(!CopterMode::Auto.allows_arming() && !CopterMode::Rtl.allows_arming());
         assert_eq!(
             CopterMode::settable(17).map(CopterMode::name),
             Some("BRAKE")

@@ -1,5 +1,9 @@
 //! The vehicle core against the env, no sockets: ArduCopter behaviour, step by step.
 
+// ArduPilot still serves MISSION_ITEM, GET_HOME_POSITION and the _INT frames, and dronekit,
+// MAVProxy and older ground stations still send them.
+#![allow(deprecated)]
+
 use mavlink::MavHeader;
 use reforest_bridge::dialect::{
     COMMAND_ACK_DATA, HEARTBEAT_DATA, MISSION_REQUEST_LIST_DATA, MavCmd, MavMessage, MavResult,
@@ -166,7 +170,13 @@ fn takeoff_is_refused_unless_armed_landed_and_guided() {
         &mut r,
         &[
             (vocab::takeoff(1, 10.0), FAILED, "disarmed, in STABILIZE"),
-            (vocab::arm(1, true), FAILED, "STABILIZE cannot arm here"),
+            (
+                vocab::arm(1, true),
+                ACCEPTED,
+                "STABILIZE arms on the ground",
+            ),
+            (vocab::takeoff(1, 10.0), FAILED, "no take-off in STABILIZE"),
+            (vocab::arm(1, false), ACCEPTED, "disarm on the ground"),
             (
                 vocab::Autopilot::ArduPilot.set_external_control(1),
                 ACCEPTED,
@@ -276,8 +286,12 @@ fn modes_table() {
         (17, MavResult::MAV_RESULT_ACCEPTED),
         (9, MavResult::MAV_RESULT_ACCEPTED),
         (6, MavResult::MAV_RESULT_ACCEPTED),
-        (0, MavResult::MAV_RESULT_FAILED),
+        (0, MavResult::MAV_RESULT_ACCEPTED),
+        (2, MavResult::MAV_RESULT_ACCEPTED),
+        (16, MavResult::MAV_RESULT_ACCEPTED),
+        // AUTO without a mission is refused.
         (3, MavResult::MAV_RESULT_FAILED),
+        (1, MavResult::MAV_RESULT_FAILED),
         (99, MavResult::MAV_RESULT_FAILED),
     ];
     for (mode, want) in table {
@@ -474,7 +488,8 @@ fn parameters_list_set_and_take_effect() {
             target_component: 1,
         },
     ));
-    assert!(matches!(r.out[0].msg, MavMessage::MISSION_COUNT(ref c) if c.count == 0));
+    // An empty mission is home alone, item 0.
+    assert!(matches!(r.out[0].msg, MavMessage::MISSION_COUNT(ref c) if c.count == 1));
 }
 
 #[test]
@@ -840,5 +855,676 @@ fn the_camera_component_answers_camera_information_and_acknowledges_every_comman
     assert!(
         !r.vehicle().armed() && r.env().drones()[0].flight.landed,
         "and does nothing"
+    );
+}
+
+// ---- Autopilot parity (issue 18): modes and arming, go-to, home, missions and AUTO. ----
+
+use reforest_bridge::dialect::{
+    COMMAND_INT_DATA, MISSION_COUNT_DATA, MISSION_ITEM_DATA, MISSION_ITEM_INT_DATA,
+    MISSION_REQUEST_INT_DATA, MavFrame, MavMissionResult, SET_POSITION_TARGET_GLOBAL_INT_DATA,
+};
+use reforest_bridge::geo::GeoOrigin;
+
+impl Rig {
+    /// Latitude and longitude (1e-7 degrees) of a point `east`, `north` metres from the
+    /// drone.
+    fn lat_lon_from_drone(&self, east: f64, north: f64) -> (i32, i32) {
+        let p = self.env().drones()[0].flight.pos_enu_m;
+        let (lat, lon, _) = GeoOrigin::default().to_global_int([p.x + east, p.y + north, 0.0]);
+        (lat, lon)
+    }
+
+    fn horizontal_to(&self, east_north: (f64, f64)) -> f64 {
+        let p = self.env().drones()[0].flight.pos_enu_m;
+        (p.x - east_north.0).hypot(p.y - east_north.1)
+    }
+
+    fn command_int(&mut self, command: MavCmd, p: [f32; 4], at: (i32, i32, f32)) -> MavResult {
+        self.command(MavMessage::COMMAND_INT(COMMAND_INT_DATA {
+            param1: p[0],
+            param2: p[1],
+            param3: p[2],
+            param4: p[3],
+            x: at.0,
+            y: at.1,
+            z: at.2,
+            command,
+            target_system: 1,
+            target_component: 1,
+            frame: MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+            ..Default::default()
+        }))
+    }
+
+    fn mission_acks(&self) -> Vec<MavMissionResult> {
+        self.out
+            .iter()
+            .filter_map(|o| match &o.msg {
+                MavMessage::MISSION_ACK(a) => Some(a.mavtype),
+                _ => None,
+            })
+            .collect()
+    }
+
+    /// Uploads `items` (item 0 first, as a ground station sends home) through the protocol:
+    /// MISSION_COUNT, then each item the vehicle asks for. Returns the closing MISSION_ACK.
+    fn upload(&mut self, items: &[MISSION_ITEM_INT_DATA]) -> MavMissionResult {
+        self.out.clear();
+        self.send(MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
+            count: items.len() as u16,
+            target_system: 1,
+            target_component: 1,
+        }));
+        for _ in 0..=items.len() {
+            if let Some(ack) = self.mission_acks().first() {
+                return *ack;
+            }
+            let asked = self
+                .out
+                .iter()
+                .find_map(|o| match &o.msg {
+                    MavMessage::MISSION_REQUEST_INT(MISSION_REQUEST_INT_DATA { seq, .. }) => {
+                        Some(*seq)
+                    }
+                    _ => None,
+                })
+                .expect("the vehicle asks for the next item");
+            self.out.clear();
+            let mut item = items[usize::from(asked)].clone();
+            item.seq = asked;
+            self.send(MavMessage::MISSION_ITEM_INT(item));
+        }
+        panic!("upload did not finish");
+    }
+
+    fn recharge(&mut self) {
+        self.fleet.env_mut().drone_mut(0).battery_units =
+            reforest_sim::world::env::BATTERY_FULL_UNITS;
+    }
+
+    fn statustexts_contain(&self, needle: &str) -> bool {
+        self.texts().iter().any(|t| t.contains(needle))
+    }
+}
+
+fn item(command: MavCmd, params: [f32; 4], at: (i32, i32, f32)) -> MISSION_ITEM_INT_DATA {
+    MISSION_ITEM_INT_DATA {
+        param1: params[0],
+        param2: params[1],
+        param3: params[2],
+        param4: params[3],
+        x: at.0,
+        y: at.1,
+        z: at.2,
+        command,
+        target_system: 1,
+        target_component: 1,
+        frame: MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+        autocontinue: 1,
+        ..Default::default()
+    }
+}
+
+#[test]
+fn arming_follows_arducopter_mode_rules_and_says_why_it_refuses() {
+    use MavResult::{MAV_RESULT_ACCEPTED as ACCEPTED, MAV_RESULT_FAILED as FAILED};
+    let mut r = Rig::new();
+    let set = |mode: f32| {
+        vocab::command(
+            1,
+            MavCmd::MAV_CMD_DO_SET_MODE,
+            [1.0, mode, 0.0, 0.0, 0.0, 0.0, 0.0],
+        )
+    };
+    for (mode, name, armable) in [
+        (0.0, "STABILIZE", true),
+        (2.0, "ALT_HOLD", true),
+        (4.0, "GUIDED", true),
+        (5.0, "LOITER", true),
+        (16.0, "POSHOLD", true),
+        (6.0, "RTL", false),
+        (9.0, "LAND", false),
+        (17.0, "BRAKE", false),
+    ] {
+        assert_eq!(r.command(set(mode)), ACCEPTED, "{name}");
+        let got = r.command(vocab::arm(1, true));
+        if armable {
+            assert_eq!(got, ACCEPTED, "{name} arms on the ground");
+            assert_eq!(r.command(vocab::arm(1, false)), ACCEPTED);
+        } else {
+            assert_eq!(got, FAILED, "{name} does not arm");
+            let want = format!("Arm: {name} mode not armable");
+            assert!(r.statustexts_contain(&want), "{:?}", r.texts());
+        }
+    }
+    // The force code arms past the mode check, as ArduPilot's 2989.
+    let forced = vocab::command(
+        1,
+        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        [1.0, 2989.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(r.command(forced), ACCEPTED, "forced in BRAKE");
+    assert!(r.vehicle().armed());
+    assert_eq!(r.command(vocab::arm(1, false)), ACCEPTED);
+    // A flat battery is refused whatever the mode, with ArduPilot's PreArm text.
+    assert_eq!(r.command(set(0.0)), ACCEPTED);
+    r.fleet.env_mut().drone_mut(0).battery_units = 0;
+    assert_eq!(r.command(vocab::arm(1, true)), FAILED);
+    assert!(
+        r.statustexts_contain("PreArm: Battery 1"),
+        "{:?}",
+        r.texts()
+    );
+}
+
+#[test]
+fn alt_hold_and_poshold_hold_and_loiter_takes_off_on_command() {
+    let mut r = Rig::new();
+    r.airborne(12.0);
+    let set = |mode: f32| {
+        vocab::command(
+            1,
+            MavCmd::MAV_CMD_DO_SET_MODE,
+            [1.0, mode, 0.0, 0.0, 0.0, 0.0, 0.0],
+        )
+    };
+    for mode in [2.0, 16.0] {
+        assert_eq!(r.command(set(mode)), MavResult::MAV_RESULT_ACCEPTED);
+        let before = r.env().drones()[0].flight.pos_enu_m;
+        for _ in 0..40 {
+            r.heartbeat();
+            r.step();
+        }
+        let after = r.env().drones()[0].flight.pos_enu_m;
+        assert!(
+            (after - before).norm() < 0.5,
+            "mode {mode}: {before} -> {after}"
+        );
+    }
+    // LOITER takes off with NAV_TAKEOFF, as ArduCopter's user take-off.
+    let mut r = Rig::new();
+    assert_eq!(r.command(set(5.0)), MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(
+        r.command(vocab::arm(1, true)),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    assert_eq!(
+        r.command(vocab::takeoff(1, 8.0)),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    r.steps(200);
+    assert!((r.agl() - 8.0).abs() < 0.5, "agl {}", r.agl());
+}
+
+#[test]
+fn go_to_a_location_by_reposition_mission_item_and_global_setpoint() {
+    let mut r = Rig::new();
+    // Not in the air: refused.
+    let (lat, lon) = r.lat_lon_from_drone(40.0, 0.0);
+    assert_eq!(
+        r.command_int(
+            MavCmd::MAV_CMD_DO_REPOSITION,
+            [-1.0, 1.0, 0.0, f32::NAN],
+            (lat, lon, 10.0)
+        ),
+        MavResult::MAV_RESULT_FAILED
+    );
+    r.airborne(10.0);
+    let start = r.env().drones()[0].flight.pos_enu_m;
+    // Out of GUIDED without the change-mode flag: denied.
+    assert_eq!(
+        r.command(vocab::command(
+            1,
+            MavCmd::MAV_CMD_DO_SET_MODE,
+            [1.0, 5.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+        )),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    assert_eq!(
+        r.command_int(
+            MavCmd::MAV_CMD_DO_REPOSITION,
+            [-1.0, 0.0, 0.0, f32::NAN],
+            (lat, lon, 15.0)
+        ),
+        MavResult::MAV_RESULT_DENIED
+    );
+    // With it (MAVSDK's goto_location, QGroundControl's "go to location"): GUIDED, and there.
+    assert_eq!(
+        r.command_int(
+            MavCmd::MAV_CMD_DO_REPOSITION,
+            [-1.0, 1.0, 0.0, f32::NAN],
+            (lat, lon, 15.0)
+        ),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    assert_eq!(r.vehicle().mode(), CopterMode::Guided);
+    for _ in 0..300 {
+        r.heartbeat();
+        r.step();
+    }
+    let target = (start.x + 40.0, start.y);
+    assert!(
+        r.horizontal_to(target) < 2.0,
+        "{} m off",
+        r.horizontal_to(target)
+    );
+    let home_z = r.env().world().station.pos_enu_m.z;
+    let z = r.env().drones()[0].flight.pos_enu_m.z;
+    assert!(
+        (z - (home_z + 15.0)).abs() < 1.0,
+        "15 m above home: z {z}, home {home_z}"
+    );
+
+    // MISSION_ITEM current = 2 (dronekit's simple_goto), floats in degrees.
+    let (lat2, lon2) = r.lat_lon_from_drone(0.0, -30.0);
+    let p = r.env().drones()[0].flight.pos_enu_m;
+    r.out.clear();
+    r.send(MavMessage::MISSION_ITEM(MISSION_ITEM_DATA {
+        x: (f64::from(lat2) * 1e-7) as f32,
+        y: (f64::from(lon2) * 1e-7) as f32,
+        z: 15.0,
+        command: MavCmd::MAV_CMD_NAV_WAYPOINT,
+        target_system: 1,
+        target_component: 1,
+        frame: MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT,
+        current: 2,
+        ..Default::default()
+    }));
+    assert_eq!(
+        r.mission_acks(),
+        vec![MavMissionResult::MAV_MISSION_ACCEPTED]
+    );
+    for _ in 0..300 {
+        r.heartbeat();
+        r.step();
+    }
+    // A float latitude carries about a metre.
+    assert!(
+        r.horizontal_to((p.x, p.y - 30.0)) < 2.5,
+        "{} m off",
+        r.horizontal_to((p.x, p.y - 30.0))
+    );
+
+    // SET_POSITION_TARGET_GLOBAL_INT, position only (on a fresh battery: the low-battery
+    // RTL would come first).
+    r.recharge();
+    let (lat3, lon3) = r.lat_lon_from_drone(-25.0, 10.0);
+    let p = r.env().drones()[0].flight.pos_enu_m;
+    r.send(MavMessage::SET_POSITION_TARGET_GLOBAL_INT(
+        SET_POSITION_TARGET_GLOBAL_INT_DATA {
+            lat_int: lat3,
+            lon_int: lon3,
+            alt: 12.0,
+            type_mask: reforest_bridge::dialect::PositionTargetTypemask::from_bits_truncate(0x0DF8),
+            target_system: 1,
+            target_component: 1,
+            coordinate_frame: MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+            ..Default::default()
+        },
+    ));
+    for _ in 0..300 {
+        r.heartbeat();
+        r.step();
+    }
+    let off = r.horizontal_to((p.x - 25.0, p.y + 10.0));
+    assert!(off < 1.0, "{off} m off; {:?}", r.vehicle().stats);
+}
+
+#[test]
+fn change_speed_condition_yaw_and_home_commands() {
+    let mut r = Rig::new();
+    r.airborne(10.0);
+    // DO_CHANGE_SPEED to 3 m/s: a 60 m go-to never goes faster.
+    assert_eq!(
+        r.command(vocab::command(
+            1,
+            MavCmd::MAV_CMD_DO_CHANGE_SPEED,
+            [1.0, 3.0, -1.0, 0.0, 0.0, 0.0, 0.0]
+        )),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    let (lat, lon) = r.lat_lon_from_drone(60.0, 0.0);
+    assert_eq!(
+        r.command_int(
+            MavCmd::MAV_CMD_DO_REPOSITION,
+            [-1.0, 0.0, 0.0, f32::NAN],
+            (lat, lon, 10.0)
+        ),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    let mut top = 0.0f64;
+    for _ in 0..100 {
+        r.heartbeat();
+        r.step();
+        top = top.max(r.env().drones()[0].flight.vel_enu_m_s.xy().norm());
+    }
+    assert!(top > 2.5 && top < 3.2, "top speed {top}");
+    assert_eq!(
+        r.command(vocab::command(
+            1,
+            MavCmd::MAV_CMD_DO_CHANGE_SPEED,
+            [1.0, -7.0, -1.0, 0.0, 0.0, 0.0, 0.0]
+        )),
+        MavResult::MAV_RESULT_FAILED,
+        "a negative speed"
+    );
+    // CONDITION_YAW to 90 degrees (east), absolute.
+    for _ in 0..200 {
+        r.heartbeat();
+        r.step();
+    }
+    assert_eq!(
+        r.command(vocab::command(
+            1,
+            MavCmd::MAV_CMD_CONDITION_YAW,
+            [90.0, 30.0, 1.0, 0.0, 0.0, 0.0, 0.0]
+        )),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    for _ in 0..100 {
+        r.heartbeat();
+        r.step();
+    }
+    let yaw = r.env().drones()[0].flight.yaw_rad.to_degrees();
+    assert!((yaw - 90.0).abs() < 2.0, "heading {yaw}");
+    // GET_HOME_POSITION answers HOME_POSITION at the station.
+    assert_eq!(
+        r.command(vocab::command(
+            1,
+            MavCmd::MAV_CMD_GET_HOME_POSITION,
+            [0.0; 7]
+        )),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    r.step();
+    let station = r.env().world().station.pos_enu_m;
+    let (slat, slon, _) = GeoOrigin::default().to_global_int([station.x, station.y, station.z]);
+    let home = r
+        .out
+        .iter()
+        .find_map(|o| match &o.msg {
+            MavMessage::HOME_POSITION(h) => Some((h.latitude, h.longitude)),
+            _ => None,
+        })
+        .expect("HOME_POSITION");
+    assert_eq!(home, (slat, slon));
+    // DO_SET_HOME to here (param 1 = 1): RTL comes back here, not to the station.
+    let here = r.env().drones()[0].flight.pos_enu_m;
+    assert_eq!(
+        r.command(vocab::command(
+            1,
+            MavCmd::MAV_CMD_DO_SET_HOME,
+            [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+        )),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    let (lat, lon) = r.lat_lon_from_drone(0.0, 30.0);
+    assert_eq!(
+        r.command_int(
+            MavCmd::MAV_CMD_DO_REPOSITION,
+            [-1.0, 0.0, 0.0, f32::NAN],
+            (lat, lon, 10.0)
+        ),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    for _ in 0..150 {
+        r.heartbeat();
+        r.step();
+    }
+    assert_eq!(
+        r.command(vocab::command(
+            1,
+            MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH,
+            [0.0; 7]
+        )),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    for _ in 0..600 {
+        r.heartbeat();
+        r.step();
+        if !r.vehicle().armed() {
+            break;
+        }
+    }
+    assert!(!r.vehicle().armed(), "landed and disarmed");
+    assert!(
+        r.horizontal_to((here.x, here.y)) < 1.5,
+        "{} m from the new home",
+        r.horizontal_to((here.x, here.y))
+    );
+}
+
+#[test]
+fn a_mission_uploads_downloads_with_home_as_item_0_and_flies_in_auto() {
+    let mut r = Rig::new();
+    let home = (0, 0, 0.0);
+    let wp1 = r.lat_lon_from_drone(30.0, 0.0);
+    let wp2 = r.lat_lon_from_drone(30.0, 30.0);
+    let items = [
+        item(MavCmd::MAV_CMD_NAV_WAYPOINT, [0.0; 4], home),
+        item(MavCmd::MAV_CMD_NAV_TAKEOFF, [0.0; 4], (0, 0, 10.0)),
+        item(
+            MavCmd::MAV_CMD_NAV_WAYPOINT,
+            [2.0, 0.0, 0.0, 0.0],
+            (wp1.0, wp1.1, 12.0),
+        ),
+        item(
+            MavCmd::MAV_CMD_DO_GRIPPER,
+            [1.0, 0.0, 0.0, 0.0],
+            (0, 0, 0.0),
+        ),
+        item(MavCmd::MAV_CMD_NAV_WAYPOINT, [0.0; 4], (wp2.0, wp2.1, 12.0)),
+        item(MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH, [0.0; 4], (0, 0, 0.0)),
+    ];
+    assert_eq!(r.upload(&items), MavMissionResult::MAV_MISSION_ACCEPTED);
+
+    // Download: the count with home, item 0 at the station, the rest as sent.
+    r.out.clear();
+    r.send(MavMessage::MISSION_REQUEST_LIST(
+        MISSION_REQUEST_LIST_DATA {
+            target_system: 1,
+            target_component: 1,
+        },
+    ));
+    let count = r
+        .out
+        .iter()
+        .find_map(|o| match &o.msg {
+            MavMessage::MISSION_COUNT(c) => Some(c.count),
+            _ => None,
+        })
+        .expect("MISSION_COUNT");
+    assert_eq!(count, 6);
+    let station = r.env().world().station.pos_enu_m;
+    let (slat, slon, _) = GeoOrigin::default().to_global_int([station.x, station.y, station.z]);
+    for seq in 0..count {
+        r.out.clear();
+        r.send(MavMessage::MISSION_REQUEST_INT(MISSION_REQUEST_INT_DATA {
+            seq,
+            target_system: 1,
+            target_component: 1,
+        }));
+        let got = r
+            .out
+            .iter()
+            .find_map(|o| match &o.msg {
+                MavMessage::MISSION_ITEM_INT(m) => Some(m.clone()),
+                _ => None,
+            })
+            .expect("MISSION_ITEM_INT");
+        assert_eq!(got.seq, seq);
+        if seq == 0 {
+            assert_eq!((got.x, got.y), (slat, slon), "home is item 0");
+        } else {
+            let want = &items[usize::from(seq)];
+            assert_eq!(
+                (got.command, got.x, got.y, got.z),
+                (want.command, want.x, want.y, want.z)
+            );
+        }
+    }
+    r.out.clear();
+    r.send(MavMessage::MISSION_REQUEST_INT(MISSION_REQUEST_INT_DATA {
+        seq: 9,
+        target_system: 1,
+        target_component: 1,
+    }));
+    assert_eq!(
+        r.mission_acks(),
+        vec![MavMissionResult::MAV_MISSION_INVALID_SEQUENCE]
+    );
+
+    // Arm in GUIDED, then AUTO flies the mission from the ground.
+    assert_eq!(
+        r.command(vocab::Autopilot::ArduPilot.set_external_control(1)),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    assert_eq!(
+        r.command(vocab::arm(1, true)),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    let auto = vocab::command(
+        1,
+        MavCmd::MAV_CMD_DO_SET_MODE,
+        [1.0, 3.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(r.command(auto), MavResult::MAV_RESULT_ACCEPTED);
+    let start = r.env().drones()[0].flight.pos_enu_m;
+    let mut reached = Vec::new();
+    let mut currents = Vec::new();
+    let mut closest_wp2 = f64::INFINITY;
+    let mut dropped_near_wp1 = None;
+    for _ in 0..3000 {
+        r.out.clear();
+        r.heartbeat();
+        r.step();
+        for o in &r.out {
+            match &o.msg {
+                MavMessage::MISSION_ITEM_REACHED(m) => reached.push(m.seq),
+                MavMessage::MISSION_CURRENT(m) if currents.last() != Some(&m.seq) => {
+                    currents.push(m.seq)
+                }
+                _ => {}
+            }
+        }
+        if dropped_near_wp1.is_none() && !r.env().drones()[0].has_seed {
+            dropped_near_wp1 = Some(r.horizontal_to((start.x + 30.0, start.y)));
+        }
+        closest_wp2 = closest_wp2.min(r.horizontal_to((start.x + 30.0, start.y + 30.0)));
+        if !r.vehicle().armed() {
+            break;
+        }
+    }
+    assert!(!r.vehicle().armed(), "the mission ends landed and disarmed");
+    assert_eq!(reached, vec![1, 2, 4, 5], "every navigation item reached");
+    assert_eq!(
+        currents,
+        vec![1, 2, 3, 4, 5],
+        "MISSION_CURRENT follows the mission"
+    );
+    let d = dropped_near_wp1.expect("the gripper released the seed");
+    assert!(d < 2.5, "released {d} m from waypoint 1");
+    assert!(
+        closest_wp2 < 2.5,
+        "waypoint 2 passed within {closest_wp2} m"
+    );
+    assert!(r.horizontal_to((station.x, station.y)) < 1.5, "home again");
+    assert_eq!(r.env().drops().len(), 1);
+}
+
+#[test]
+fn bad_missions_are_refused_with_the_right_ack_and_keep_the_old_one() {
+    let mut r = Rig::new();
+    let wp = r.lat_lon_from_drone(10.0, 0.0);
+    let good = [
+        item(MavCmd::MAV_CMD_NAV_WAYPOINT, [0.0; 4], (0, 0, 0.0)),
+        item(MavCmd::MAV_CMD_NAV_TAKEOFF, [0.0; 4], (0, 0, 10.0)),
+        item(MavCmd::MAV_CMD_NAV_WAYPOINT, [0.0; 4], (wp.0, wp.1, 10.0)),
+    ];
+    assert_eq!(r.upload(&good), MavMissionResult::MAV_MISSION_ACCEPTED);
+    // A command AUTO cannot fly.
+    let mut bad = good.clone();
+    bad[2] = item(
+        MavCmd::MAV_CMD_DO_FLIGHTTERMINATION,
+        [1.0, 0.0, 0.0, 0.0],
+        (0, 0, 0.0),
+    );
+    assert_eq!(r.upload(&bad), MavMissionResult::MAV_MISSION_UNSUPPORTED);
+    // A waypoint in a local frame.
+    let mut bad = good.clone();
+    bad[2].frame = MavFrame::MAV_FRAME_LOCAL_NED;
+    assert_eq!(
+        r.upload(&bad),
+        MavMissionResult::MAV_MISSION_UNSUPPORTED_FRAME
+    );
+    // A latitude off the globe.
+    let mut bad = good.clone();
+    bad[2].x = 950_000_000;
+    assert_eq!(
+        r.upload(&bad),
+        MavMissionResult::MAV_MISSION_INVALID_PARAM5_X
+    );
+    // Too many items.
+    r.out.clear();
+    r.send(MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
+        count: 5000,
+        target_system: 1,
+        target_component: 1,
+    }));
+    assert_eq!(
+        r.mission_acks(),
+        vec![MavMissionResult::MAV_MISSION_NO_SPACE]
+    );
+    // The good mission is still there.
+    r.out.clear();
+    r.send(MavMessage::MISSION_REQUEST_LIST(
+        MISSION_REQUEST_LIST_DATA {
+            target_system: 1,
+            target_component: 1,
+        },
+    ));
+    assert!(
+        r.out
+            .iter()
+            .any(|o| matches!(&o.msg, MavMessage::MISSION_COUNT(c) if c.count == 3))
+    );
+    // AUTO armed on the ground needs a take-off first.
+    let no_takeoff = [good[0].clone(), good[2].clone()];
+    assert_eq!(
+        r.upload(&no_takeoff),
+        MavMissionResult::MAV_MISSION_ACCEPTED
+    );
+    assert_eq!(
+        r.command(vocab::Autopilot::ArduPilot.set_external_control(1)),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    assert_eq!(
+        r.command(vocab::arm(1, true)),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    let auto = vocab::command(
+        1,
+        MavCmd::MAV_CMD_DO_SET_MODE,
+        [1.0, 3.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(r.command(auto), MavResult::MAV_RESULT_FAILED);
+    assert!(
+        r.statustexts_contain("Auto: Missing Takeoff Cmd"),
+        "{:?}",
+        r.texts()
+    );
+    // An upload the sender abandons times out, and the vehicle says so.
+    r.out.clear();
+    r.send(MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
+        count: 3,
+        target_system: 1,
+        target_component: 1,
+    }));
+    r.steps(200);
+    assert!(
+        r.statustexts_contain("Mission upload timeout"),
+        "{:?}",
+        r.texts()
     );
 }

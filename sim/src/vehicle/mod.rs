@@ -9,20 +9,23 @@
 //! | behaviour | as in ArduCopter |
 //! |---|---|
 //! | HEARTBEAT 1 Hz | QUADROTOR, ARDUPILOTMEGA, base_mode CUSTOM_MODE_ENABLED (+ SAFETY_ARMED), custom_mode = mode, status STANDBY / ACTIVE / CRITICAL (failsafe) / EMERGENCY (depleted, crashed) |
-//! | modes | GUIDED 4, LOITER 5, RTL 6, LAND 9, BRAKE 17 via SET_MODE or MAV_CMD_DO_SET_MODE; others FAILED; boots in STABILIZE 0 |
-//! | arm / disarm | MAV_CMD_COMPONENT_ARM_DISARM; arming only on the ground in GUIDED, LOITER or BRAKE; disarm in the air only with the force code 21196; auto-disarm after DISARM_DELAY on the ground, and on landing in LAND / RTL |
-//! | take-off | MAV_CMD_NAV_TAKEOFF p7 = altitude above ground: FAILED unless armed, landed and GUIDED; climbs at WPNAV_SPEED_UP |
-//! | setpoints | SET_POSITION_TARGET_LOCAL_NED in LOCAL_NED, LOCAL_OFFSET_NED, BODY_NED, BODY_OFFSET_NED; velocity (+ yaw rate) or position (+ yaw); ignored unless GUIDED and airborne; after GUID_TIMEOUT without one: brake and hold |
+//! | modes | STABILIZE 0 (boot), ALT_HOLD 2, AUTO 3, GUIDED 4, LOITER 5, RTL 6, LAND 9, POSHOLD 16, BRAKE 17 via SET_MODE or MAV_CMD_DO_SET_MODE; others FAILED; AUTO needs a mission (and a take-off next when armed on the ground) |
+//! | arm / disarm | MAV_CMD_COMPONENT_ARM_DISARM; arming on the ground in the modes that allow it (STABILIZE, ALT_HOLD, GUIDED, LOITER, POSHOLD), refusals with ArduPilot's `Arm:` / `PreArm:` STATUSTEXT, 2989 forces; disarm in the air only with the force code 21196; auto-disarm after DISARM_DELAY on the ground, and on landing in LAND / RTL / AUTO |
+//! | take-off | MAV_CMD_NAV_TAKEOFF p7 = altitude above ground: FAILED unless armed, landed and in GUIDED, LOITER or POSHOLD (ALT_HOLD with p3 = 1); climbs at WPNAV_SPEED_UP |
+//! | setpoints | SET_POSITION_TARGET_LOCAL_NED in LOCAL_NED, LOCAL_OFFSET_NED, BODY_NED, BODY_OFFSET_NED, and SET_POSITION_TARGET_GLOBAL_INT; velocity (+ yaw rate) or position (+ yaw); ignored unless GUIDED and airborne; after GUID_TIMEOUT without a velocity one: brake and hold |
+//! | go-to | MAV_CMD_DO_REPOSITION, MISSION_ITEM(_INT) current = 2 / 3, DO_CHANGE_SPEED, CONDITION_YAW, GET_HOME_POSITION, DO_SET_HOME |
+//! | mission | upload / download / clear / set current ([`mission`](self::mission)), home as item 0; AUTO flies take-off, waypoints, loiters, gripper, speed, yaw, RTL, land |
 //! | seed | MAV_CMD_DO_GRIPPER p2 = 0 (release) drops the seed: ACCEPTED, or FAILED without one |
 //! | streams | defaults below; MAV_CMD_SET_MESSAGE_INTERVAL, MAV_CMD_REQUEST_MESSAGE, REQUEST_DATA_STREAM |
 //! | failsafes | the controller's heartbeats (the component that last sent a command, mode or setpoint: the agent's MAV_COMP_ID_ONBOARD_COMPUTER) lost for FS_GCS_TIMEOUT in the air: FS_GCS_ENABLE's action (RTL); BATT_LOW_MAH left: BATT_FS_LOW_ACT (RTL by default); depleted: forced landing (the world's) |
-//! | parameters, mission, time | PARAM_REQUEST_LIST / READ / SET over [`crate::vehicle::params`]; an empty mission; TIMESYNC |
+//! | parameters, time | PARAM_REQUEST_LIST / READ / SET over [`crate::vehicle::params`]; TIMESYNC |
 //! | camera | component 100 sends each decision step's frame ([`reforest_bridge::image`]) |
 //!
 //! Rooms:
 //! - this module — the [`Vehicle`] and what it reads ([`View`]) and emits ([`Outgoing`]);
-//! - [`services`](self::services) — the protocol: commands, parameters, mission, streams,
-//!   setpoints;
+//! - [`services`](self::services) — the protocol: commands, parameters, streams, setpoints,
+//!   go-to;
+//! - [`mission`](self::mission) — the mission protocol and AUTO;
 //! - [`modes`](self::modes) — the flight modes and failsafes, a state machine stepped by
 //!   [`Vehicle::control`];
 //! - [`nav`](self::nav) — the position controller the modes fly with;
@@ -45,10 +48,12 @@ use reforest_bridge::dialect::{
     COMMAND_ACK_DATA, CameraCapFlags, DISTANCE_SENSOR_DATA, EKF_STATUS_REPORT_DATA,
     EXTENDED_SYS_STATE_DATA, EkfStatusFlags, GLOBAL_POSITION_INT_DATA, GPS_GLOBAL_ORIGIN_DATA,
     GPS_RAW_INT_DATA, GpsFixType, HEARTBEAT_DATA, HOME_POSITION_DATA, LOCAL_POSITION_NED_DATA,
-    MISSION_ACK_DATA, MISSION_COUNT_DATA, MavAutopilot, MavBatteryFunction, MavBatteryType, MavCmd,
-    MavDataStream, MavDistanceSensor, MavLandedState, MavMessage, MavMissionResult, MavModeFlag,
-    MavParamType, MavProtocolCapability, MavResult, MavSensorOrientation, MavSeverity, MavState,
-    MavSysStatusSensor, MavType, MavVtolState, NAMED_VALUE_INT_DATA, PARAM_VALUE_DATA,
+    MISSION_ACK_DATA, MISSION_COUNT_DATA, MISSION_CURRENT_DATA, MISSION_ITEM_DATA,
+    MISSION_ITEM_INT_DATA, MISSION_ITEM_REACHED_DATA, MISSION_REQUEST_DATA,
+    MISSION_REQUEST_INT_DATA, MavAutopilot, MavBatteryFunction, MavBatteryType, MavCmd,
+    MavDataStream, MavDistanceSensor, MavFrame, MavLandedState, MavMessage, MavMissionResult,
+    MavModeFlag, MavParamType, MavProtocolCapability, MavResult, MavSensorOrientation, MavSeverity,
+    MavState, MavSysStatusSensor, MavType, MavVtolState, NAMED_VALUE_INT_DATA, PARAM_VALUE_DATA,
     STATUSTEXT_DATA, SYS_STATUS_DATA, SYSTEM_TIME_DATA, TERRAIN_REPORT_DATA, TIMESYNC_DATA,
     VFR_HUD_DATA,
 };
@@ -67,6 +72,7 @@ use crate::world::camera::Frame;
 use crate::world::env::{Control, Drone, DroneStep, Terminal};
 use crate::world::flight::{Command, FlightLimits, FlightState, Horizontal};
 
+mod mission;
 mod modes;
 mod nav;
 pub mod params;
@@ -92,6 +98,8 @@ const FTP_OPCODE_NAK: u8 = 129;
 const FTP_ERROR_UNKNOWN_COMMAND: u8 = 4;
 /// ArduPilot's magic number that forces a disarm in flight.
 const FORCE_DISARM: f32 = 21196.0;
+/// ArduPilot's magic number that arms past the pre-arm and mode checks.
+const FORCE_ARM: f32 = 2989.0;
 /// ArduCopter 4.5.0, official release: what AUTOPILOT_VERSION reports.
 const FLIGHT_SW_VERSION: u32 = (4 << 24) | (5 << 16) | 255;
 
@@ -113,6 +121,7 @@ const STREAMS: &[(u32, Option<u64>)] = &[
     (EKF_STATUS_REPORT_DATA::ID, Some(1_000_000)),
     // Sent once at boot (the EKF origin is set) and on request, as ArduCopter does.
     (GPS_GLOBAL_ORIGIN_DATA::ID, None),
+    (MISSION_CURRENT_DATA::ID, Some(1_000_000)),
 ];
 /// Message id of AUTOPILOT_VERSION (request only).
 const MSG_AUTOPILOT_VERSION: u32 = AUTOPILOT_VERSION_DATA::ID;
@@ -154,6 +163,10 @@ pub struct VehicleStats {
     pub setpoints_refused: u64,
     /// Messages of a kind the vehicle does not handle.
     pub unhandled: u64,
+    /// Missions stored (uploads completed and clears).
+    pub missions: u64,
+    /// Mission uploads refused for an item AUTO cannot fly.
+    pub mission_refused: u64,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -173,6 +186,13 @@ pub struct Vehicle {
     guided: Option<(Guided, SimTime)>,
     hold: Option<(Vector3<f64>, f64)>,
     rtl: RtlPhase,
+    /// DO_CHANGE_SPEED's horizontal, climb and descent speeds, m/s, until the next mode.
+    speed_override: [Option<f64>; 3],
+    /// CONDITION_YAW's heading, rad, until the next mode.
+    yaw_target: Option<f64>,
+    /// DO_SET_HOME's home, ENU; the station otherwise.
+    home_override: Option<Vector3<f64>>,
+    missions: mission::Missions,
     /// The component that commands the vehicle (system, component): the last one that sent
     /// a command, a mode change or a setpoint. The GCS failsafe watches its heartbeats.
     controller: Option<(u32, u8)>,
@@ -227,6 +247,10 @@ impl Vehicle {
             guided: None,
             hold: None,
             rtl: RtlPhase::Climb,
+            speed_override: [None; 3],
+            yaw_target: None,
+            home_override: None,
+            missions: mission::Missions::default(),
             controller: None,
             last_controller_heartbeat: None,
             gcs_failsafe: false,
@@ -270,6 +294,31 @@ impl Vehicle {
     /// The parameters.
     pub fn params(&self) -> &Params {
         &self.params
+    }
+
+    /// Home (RTL's destination, mission item 0), ENU: the station unless DO_SET_HOME moved it.
+    pub fn home(&self, view: &View<'_>) -> Vector3<f64> {
+        self.home_override.unwrap_or(view.world.station.pos_enu_m)
+    }
+
+    /// The height, ENU, of altitude `alt_m` in a global `frame` over the point (east,
+    /// north): above mean sea level, above home, or above the terrain there.
+    pub(crate) fn altitude_in_frame(
+        &self,
+        frame: MavFrame,
+        alt_m: f64,
+        east_m: f64,
+        north_m: f64,
+        view: &View<'_>,
+    ) -> f64 {
+        match frame {
+            MavFrame::MAV_FRAME_GLOBAL | MavFrame::MAV_FRAME_GLOBAL_INT => alt_m - self.geo.alt_m,
+            MavFrame::MAV_FRAME_GLOBAL_TERRAIN_ALT | MavFrame::MAV_FRAME_GLOBAL_TERRAIN_ALT_INT => {
+                view.world.terrain.height_at(east_m, north_m) + alt_m
+            }
+            // Relative-altitude frames, and any other: above home.
+            _ => self.home(view).z + alt_m,
+        }
     }
 
     /// `time_boot_ms` of the last setpoint received: a lockstep controller's answer.

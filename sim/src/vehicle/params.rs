@@ -107,7 +107,15 @@ pub const DEFAULTS: &[Param] = &[
         20.0,
         2000.0,
         false,
-        "horizontal speed of RTL and position targets, cm/s",
+        "horizontal speed of RTL, position targets and missions, cm/s",
+    ),
+    p(
+        "WPNAV_RADIUS",
+        200.0,
+        5.0,
+        1000.0,
+        false,
+        "a mission waypoint is reached within this distance, cm",
     ),
     p(
         "WPNAV_SPEED_UP",

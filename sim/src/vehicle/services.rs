@@ -5,6 +5,16 @@
 // The vehicle's vocabulary (messages, modes, the world's types) is imported once, in
 // `vehicle/mod.rs`.
 use super::*;
+use crate::world::terrain::HALF_MAP_M;
+
+/// A location as a command or a mission item carries it: latitude and longitude in 1e-7
+/// degrees, and the frame its altitude is in.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(super) struct Location {
+    pub lat_e7: i32,
+    pub lon_e7: i32,
+    pub frame: MavFrame,
+}
 
 /// A NED vector (f32, as MAVLink carries it) in ENU.
 fn ned_vec_to_enu(ned: [f32; 3]) -> Vector3<f64> {
@@ -52,7 +62,7 @@ impl Vehicle {
                 let p = [
                     c.param1, c.param2, c.param3, c.param4, c.param5, c.param6, c.param7,
                 ];
-                let r = self.command(now, c.command, p, view, out);
+                let r = self.command(now, c.command, p, None, view, out);
                 out.push(ack(c.command, r));
             }
             MavMessage::COMMAND_INT(c) => {
@@ -60,12 +70,17 @@ impl Vehicle {
                 let p = [
                     c.param1, c.param2, c.param3, c.param4, c.x as f32, c.y as f32, c.z,
                 ];
-                let r = self.command(now, c.command, p, view, out);
+                let at = Location {
+                    lat_e7: c.x,
+                    lon_e7: c.y,
+                    frame: c.frame,
+                };
+                let r = self.command(now, c.command, p, Some(at), view, out);
                 out.push(ack(c.command, r));
             }
             MavMessage::SET_MODE(m) => {
                 self.note_controller(from);
-                let r = self.set_mode(m.custom_mode, now, view);
+                let r = self.set_mode(m.custom_mode, now, view, out);
                 self.count_result(r);
                 out.push(ack(MavCmd::MAV_CMD_DO_SET_MODE, r));
             }
@@ -75,6 +90,31 @@ impl Vehicle {
                 self.last_answer_ms = Some(t.time_boot_ms);
                 self.setpoint(now, t, view);
             }
+            MavMessage::SET_POSITION_TARGET_GLOBAL_INT(t) => {
+                self.note_controller(from);
+                self.global_setpoint(now, t, view);
+            }
+            MavMessage::MISSION_ITEM_INT(m) if m.current >= 2 => {
+                self.note_controller(from);
+                let at = Location {
+                    lat_e7: m.x,
+                    lon_e7: m.y,
+                    frame: m.frame,
+                };
+                let r = self.guided_item(now, m.current, at, m.z, view);
+                out.push(self.mission_ack(from, r));
+            }
+            MavMessage::MISSION_ITEM(m) if m.current >= 2 => {
+                self.note_controller(from);
+                let at = Location {
+                    lat_e7: (f64::from(m.x) * 1e7).round() as i32,
+                    lon_e7: (f64::from(m.y) * 1e7).round() as i32,
+                    frame: m.frame,
+                };
+                let r = self.guided_item(now, m.current, at, m.z, view);
+                out.push(self.mission_ack(from, r));
+            }
+            m if self.mission_service(now, from, m, view, out) => {}
             MavMessage::PARAM_REQUEST_LIST(_) => {
                 for i in 0..self.params.all().len() {
                     out.push(self.param_value(i));
@@ -107,27 +147,6 @@ impl Vehicle {
                         }
                     }
                 }
-            }
-            MavMessage::MISSION_REQUEST_LIST(_) => {
-                out.push(autopilot(MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
-                    count: 0,
-                    target_system: from.system_id as u8,
-                    target_component: from.component_id,
-                })))
-            }
-            MavMessage::MISSION_COUNT(c) => {
-                let result = if c.count == 0 {
-                    MavMissionResult::MAV_MISSION_ACCEPTED
-                } else {
-                    MavMissionResult::MAV_MISSION_UNSUPPORTED
-                };
-                out.push(self.mission_ack(from, result));
-            }
-            MavMessage::MISSION_CLEAR_ALL(_) => {
-                out.push(self.mission_ack(from, MavMissionResult::MAV_MISSION_ACCEPTED))
-            }
-            MavMessage::MISSION_REQUEST_INT(_) | MavMessage::MISSION_REQUEST(_) => {
-                out.push(self.mission_ack(from, MavMissionResult::MAV_MISSION_INVALID_SEQUENCE))
             }
             MavMessage::TIMESYNC(t) if t.tc1 == 0 => {
                 let now_ns = now.as_micros() as i64 * 1000;
@@ -281,29 +300,27 @@ impl Vehicle {
         now: SimTime,
         cmd: MavCmd,
         p: [f32; 7],
+        at: Option<Location>,
         view: &View<'_>,
         out: &mut Vec<Outgoing>,
     ) -> MavResult {
         use MavResult::*;
         self.stats.commands += 1;
         let d = view.drone;
-        let landed = d.flight.landed;
+        let f = &d.flight;
+        let landed = f.landed;
+        let flying = self.armed && !landed && !self.down;
+        // COMMAND_LONG carries a location as degrees in param 5 and 6; COMMAND_INT exactly.
+        let location = |frame: MavFrame| {
+            at.unwrap_or(Location {
+                lat_e7: (f64::from(p[4]) * 1e7).round() as i32,
+                lon_e7: (f64::from(p[5]) * 1e7).round() as i32,
+                frame,
+            })
+        };
         let r = match cmd {
             MavCmd::MAV_CMD_COMPONENT_ARM_DISARM if p[0] == 1.0 => {
-                let armable = matches!(
-                    self.mode,
-                    CopterMode::Guided | CopterMode::Loiter | CopterMode::Brake
-                );
-                if self.armed {
-                    MAV_RESULT_ACCEPTED
-                } else if !landed || !armable || self.down || d.battery_units == 0 {
-                    MAV_RESULT_FAILED
-                } else {
-                    self.armed = true;
-                    self.on_ground_since = Some(now);
-                    out.push(status_text(MavSeverity::MAV_SEVERITY_INFO, "Arming motors"));
-                    MAV_RESULT_ACCEPTED
-                }
+                self.arm(now, p[1] == FORCE_ARM, view, out)
             }
             MavCmd::MAV_CMD_COMPONENT_ARM_DISARM if p[0] == 0.0 => {
                 if landed || p[1] == FORCE_DISARM {
@@ -315,33 +332,112 @@ impl Vehicle {
             }
             MavCmd::MAV_CMD_NAV_TAKEOFF => {
                 let alt = f64::from(p[6]);
-                if self.armed
-                    && landed
-                    && self.mode == CopterMode::Guided
-                    && alt.is_finite()
-                    && alt > 0.0
-                {
-                    let ground = d.flight.pos_enu_m.z - d.agl_m;
+                // ArduCopter's user take-off: modes that navigate, and ALT_HOLD when param 3
+                // says the pilot steers.
+                let mode_ok = match self.mode {
+                    CopterMode::Guided | CopterMode::Loiter | CopterMode::PosHold => true,
+                    CopterMode::AltHold => p[2] != 0.0,
+                    _ => false,
+                };
+                if self.armed && landed && mode_ok && alt.is_finite() && alt > 0.0 {
+                    let ground = f.pos_enu_m.z - d.agl_m;
                     self.takeoff_z = Some(ground + alt.min(view.limits.ceiling_agl_m));
-                    self.hold = Some((d.flight.pos_enu_m, d.flight.yaw_rad));
+                    self.hold = Some((f.pos_enu_m, f.yaw_rad));
                     self.guided = None;
                     MAV_RESULT_ACCEPTED
                 } else {
                     MAV_RESULT_FAILED
                 }
             }
-            MavCmd::MAV_CMD_NAV_LAND => self.set_mode(CopterMode::Land.number(), now, view),
+            MavCmd::MAV_CMD_NAV_LAND => self.set_mode(CopterMode::Land.number(), now, view, out),
             MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH => {
-                self.set_mode(CopterMode::Rtl.number(), now, view)
+                self.set_mode(CopterMode::Rtl.number(), now, view, out)
             }
             MavCmd::MAV_CMD_DO_SET_MODE => {
                 if p[0] as u8 & MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED.bits() != 0
                     && p[1].is_finite()
                     && p[1] >= 0.0
                 {
-                    self.set_mode(p[1] as u32, now, view)
+                    self.set_mode(p[1] as u32, now, view, out)
                 } else {
                     MAV_RESULT_FAILED
+                }
+            }
+            MavCmd::MAV_CMD_MISSION_START => {
+                // Param 1: the first item to fly (0 = where the mission stands).
+                let first_ok = p[0] < 1.0 || self.set_mission_current(p[0] as u16);
+                if !first_ok || !self.armed {
+                    MAV_RESULT_DENIED
+                } else {
+                    self.set_mode(CopterMode::Auto.number(), now, view, out)
+                }
+            }
+            MavCmd::MAV_CMD_DO_SET_MISSION_CURRENT => {
+                if p[0].is_finite() && p[0] >= 0.0 && self.set_mission_current(p[0] as u16) {
+                    out.push(self.mission_current());
+                    MAV_RESULT_ACCEPTED
+                } else {
+                    MAV_RESULT_DENIED
+                }
+            }
+            MavCmd::MAV_CMD_DO_REPOSITION => {
+                // Param 2 bit 0 (MAV_DO_REPOSITION_FLAGS_CHANGE_MODE) may switch to GUIDED.
+                let change_mode = p[1].is_finite() && (p[1] as u32) & 1 != 0;
+                if self.mode != CopterMode::Guided && !change_mode {
+                    MAV_RESULT_DENIED
+                } else if !flying {
+                    MAV_RESULT_FAILED
+                } else if let Some(target) = self.location_point(
+                    location(MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT),
+                    p[6],
+                    view,
+                ) {
+                    if self.mode != CopterMode::Guided {
+                        self.set_mode(CopterMode::Guided.number(), now, view, out);
+                    }
+                    if p[0] > 0.0 && p[0].is_finite() {
+                        self.speed_override[0] = Some(f64::from(p[0]));
+                    }
+                    let yaw = p[3].is_finite().then(|| f64::from(p[3]).to_radians());
+                    self.guided = Some((
+                        Guided::Position {
+                            enu_m: target,
+                            yaw_rad: yaw,
+                        },
+                        now,
+                    ));
+                    MAV_RESULT_ACCEPTED
+                } else {
+                    MAV_RESULT_FAILED
+                }
+            }
+            MavCmd::MAV_CMD_DO_CHANGE_SPEED => self.change_speed(p[0], p[1]),
+            MavCmd::MAV_CMD_CONDITION_YAW => {
+                if !flying {
+                    MAV_RESULT_FAILED
+                } else {
+                    self.condition_yaw([p[0], p[1], p[2], p[3]], f.yaw_rad)
+                }
+            }
+            MavCmd::MAV_CMD_GET_HOME_POSITION => {
+                self.once.push(HOME_POSITION_DATA::ID);
+                MAV_RESULT_ACCEPTED
+            }
+            MavCmd::MAV_CMD_DO_SET_HOME => {
+                let here = p[0] == 1.0;
+                let home = if here {
+                    Some(f.pos_enu_m)
+                } else {
+                    // An altitude above mean sea level, as ArduPilot reads DO_SET_HOME.
+                    self.location_point(location(MavFrame::MAV_FRAME_GLOBAL), p[6], view)
+                };
+                match home {
+                    Some(h) if h.x.abs() <= HALF_MAP_M && h.y.abs() <= HALF_MAP_M => {
+                        self.home_override = Some(h);
+                        self.once.push(HOME_POSITION_DATA::ID);
+                        MAV_RESULT_ACCEPTED
+                    }
+                    _ => MAV_RESULT_FAILED,
                 }
             }
             MavCmd::MAV_CMD_DO_GRIPPER => {
@@ -382,6 +478,206 @@ impl Vehicle {
         };
         self.count_result(r);
         r
+    }
+
+    /// Arming, with ArduCopter's rules and its STATUSTEXT on a refusal; `forced` (param 2 =
+    /// 2989) skips the mode and battery checks, not the physics.
+    fn arm(
+        &mut self,
+        now: SimTime,
+        forced: bool,
+        view: &View<'_>,
+        out: &mut Vec<Outgoing>,
+    ) -> MavResult {
+        let d = view.drone;
+        if self.armed {
+            return MavResult::MAV_RESULT_ACCEPTED;
+        }
+        let refusal = if self.down || d.battery_units == 0 {
+            Some("PreArm: Battery 1 below minimum arming capacity".to_string())
+        } else if !d.flight.landed {
+            Some("Arm: Vehicle not landed".to_string())
+        } else if forced {
+            None
+        } else if !self.mode.allows_arming() {
+            Some(format!("Arm: {} mode not armable", self.mode.name()))
+        } else if self.battery_low && self.params.get("ARMING_CHECK") != 0.0 {
+            Some("PreArm: Battery 1 low capacity failsafe".to_string())
+        } else {
+            None
+        };
+        if let Some(why) = refusal {
+            out.push(status_text(MavSeverity::MAV_SEVERITY_CRITICAL, &why));
+            return MavResult::MAV_RESULT_FAILED;
+        }
+        self.armed = true;
+        self.on_ground_since = Some(now);
+        out.push(status_text(MavSeverity::MAV_SEVERITY_INFO, "Arming motors"));
+        MavResult::MAV_RESULT_ACCEPTED
+    }
+
+    /// The ENU point of a location and its altitude (0, 0 = here); `None` for a frame that
+    /// is not a global one.
+    pub(super) fn location_point(
+        &self,
+        at: Location,
+        alt: f32,
+        view: &View<'_>,
+    ) -> Option<Vector3<f64>> {
+        use MavFrame::*;
+        if !matches!(
+            at.frame,
+            MAV_FRAME_GLOBAL
+                | MAV_FRAME_GLOBAL_INT
+                | MAV_FRAME_GLOBAL_RELATIVE_ALT
+                | MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+                | MAV_FRAME_GLOBAL_TERRAIN_ALT
+                | MAV_FRAME_GLOBAL_TERRAIN_ALT_INT
+        ) || !alt.is_finite()
+            || at.lat_e7.unsigned_abs() > 900_000_000
+            || at.lon_e7.unsigned_abs() > 1_800_000_000
+        {
+            return None;
+        }
+        let f = &view.drone.flight;
+        let (e, n) = if at.lat_e7 == 0 && at.lon_e7 == 0 {
+            (f.pos_enu_m.x, f.pos_enu_m.y)
+        } else {
+            let [e, n, _] = self.geo.int_to_enu(at.lat_e7, at.lon_e7, 0.0);
+            (e, n)
+        };
+        let z = self.altitude_in_frame(at.frame, f64::from(alt), e, n, view);
+        // Never above the flight model's ceiling over that point.
+        let ceiling = view.world.terrain.height_at(e, n) + view.limits.ceiling_agl_m;
+        Some(Vector3::new(e, n, z.min(ceiling)))
+    }
+
+    /// MISSION_ITEM(_INT) with current = 2 (go there) or 3 (change altitude only), in GUIDED.
+    fn guided_item(
+        &mut self,
+        now: SimTime,
+        current: u8,
+        at: Location,
+        alt: f32,
+        view: &View<'_>,
+    ) -> MavMissionResult {
+        let f = &view.drone.flight;
+        if self.mode != CopterMode::Guided || !self.armed || f.landed {
+            return MavMissionResult::MAV_MISSION_ERROR;
+        }
+        let Some(mut target) = self.location_point(at, alt, view) else {
+            return MavMissionResult::MAV_MISSION_UNSUPPORTED_FRAME;
+        };
+        if current == 3 {
+            let (x, y) = match self.guided {
+                Some((Guided::Position { enu_m, .. }, _)) => (enu_m.x, enu_m.y),
+                _ => self
+                    .hold
+                    .map_or((f.pos_enu_m.x, f.pos_enu_m.y), |(p, _)| (p.x, p.y)),
+            };
+            target.x = x;
+            target.y = y;
+        } else if current != 2 {
+            return MavMissionResult::MAV_MISSION_INVALID;
+        }
+        self.guided = Some((
+            Guided::Position {
+                enu_m: target,
+                yaw_rad: None,
+            },
+            now,
+        ));
+        self.stats.setpoints += 1;
+        MavMissionResult::MAV_MISSION_ACCEPTED
+    }
+
+    /// DO_CHANGE_SPEED: param 1 the kind (0, 1 horizontal; 2 climb; 3 descent), param 2 the
+    /// speed in m/s (-1 unchanged, -2 back to the parameter).
+    pub(super) fn change_speed(&mut self, kind: f32, speed: f32) -> MavResult {
+        let slot = match kind as i32 {
+            0 | 1 => 0,
+            2 => 1,
+            3 => 2,
+            _ => return MavResult::MAV_RESULT_FAILED,
+        };
+        if speed == -1.0 {
+        } else if speed == -2.0 {
+            self.speed_override[slot] = None;
+        } else if speed > 0.0 && speed.is_finite() {
+            self.speed_override[slot] = Some(f64::from(speed));
+        } else {
+            return MavResult::MAV_RESULT_FAILED;
+        }
+        MavResult::MAV_RESULT_ACCEPTED
+    }
+
+    /// CONDITION_YAW: param 1 the angle, degrees; param 3 the direction of a relative turn
+    /// (-1 counter-clockwise); param 4 relative (1) or absolute (0).
+    pub(super) fn condition_yaw(&mut self, p: [f32; 4], yaw_now: f64) -> MavResult {
+        if !(0.0..=360.0).contains(&p[0]) || !(p[3] == 0.0 || p[3] == 1.0) {
+            return MavResult::MAV_RESULT_FAILED;
+        }
+        let angle = f64::from(p[0]).to_radians();
+        let yaw = wrap_pi(if p[3] == 1.0 {
+            yaw_now + if p[2] < 0.0 { -angle } else { angle }
+        } else {
+            angle
+        });
+        self.yaw_target = Some(yaw);
+        if let Some((_, y)) = self.hold.as_mut() {
+            *y = yaw;
+        }
+        if let Some((Guided::Position { yaw_rad, .. }, _)) = self.guided.as_mut() {
+            *yaw_rad = Some(yaw);
+        }
+        MavResult::MAV_RESULT_ACCEPTED
+    }
+
+    /// SET_POSITION_TARGET_GLOBAL_INT: a position (latitude, longitude, altitude in the
+    /// frame) or an earth-frame velocity, under the same rules as the local setpoint.
+    pub(super) fn global_setpoint(
+        &mut self,
+        now: SimTime,
+        t: &reforest_bridge::dialect::SET_POSITION_TARGET_GLOBAL_INT_DATA,
+        view: &View<'_>,
+    ) {
+        // Resolved into a local NED setpoint, then parsed and flown as one.
+        let position = t.type_mask.bits() & 0x0007 == 0;
+        let at = Location {
+            lat_e7: t.lat_int,
+            lon_e7: t.lon_int,
+            frame: t.coordinate_frame,
+        };
+        let xyz = if position {
+            match self.location_point(at, t.alt, view) {
+                Some(p) => enu_to_ned([p.x, p.y, p.z]).map(|v| v as f32),
+                None => {
+                    self.stats.setpoints_refused += 1;
+                    return;
+                }
+            }
+        } else {
+            [0.0; 3]
+        };
+        let local = reforest_bridge::dialect::SET_POSITION_TARGET_LOCAL_NED_DATA {
+            time_boot_ms: t.time_boot_ms,
+            x: xyz[0],
+            y: xyz[1],
+            z: xyz[2],
+            vx: t.vx,
+            vy: t.vy,
+            vz: t.vz,
+            afx: t.afx,
+            afy: t.afy,
+            afz: t.afz,
+            yaw: t.yaw,
+            yaw_rate: t.yaw_rate,
+            type_mask: t.type_mask,
+            target_system: t.target_system,
+            target_component: t.target_component,
+            coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
+        };
+        self.setpoint(now, &local, view);
     }
 
     pub(super) fn setpoint(
@@ -477,6 +773,7 @@ impl Vehicle {
         rate_hz: u16,
         start: u8,
     ) {
+        // ArduCopter's stream groups (GCS_Mavlink.cpp's STREAM_* lists), of what it sends.
         let ids: &[u32] = match group {
             MavDataStream::MAV_DATA_STREAM_ALL => &[
                 SYS_STATUS_DATA::ID,
@@ -490,20 +787,29 @@ impl Vehicle {
                 HOME_POSITION_DATA::ID,
                 EXTENDED_SYS_STATE_DATA::ID,
                 NAMED_VALUE_INT_DATA::ID,
+                GPS_RAW_INT_DATA::ID,
+                VFR_HUD_DATA::ID,
+                EKF_STATUS_REPORT_DATA::ID,
+                MISSION_CURRENT_DATA::ID,
             ],
-            MavDataStream::MAV_DATA_STREAM_EXTENDED_STATUS => {
-                &[SYS_STATUS_DATA::ID, EXTENDED_SYS_STATE_DATA::ID]
-            }
+            MavDataStream::MAV_DATA_STREAM_EXTENDED_STATUS => &[
+                SYS_STATUS_DATA::ID,
+                EXTENDED_SYS_STATE_DATA::ID,
+                GPS_RAW_INT_DATA::ID,
+                MISSION_CURRENT_DATA::ID,
+            ],
             MavDataStream::MAV_DATA_STREAM_POSITION => {
                 &[LOCAL_POSITION_NED_DATA::ID, GLOBAL_POSITION_INT_DATA::ID]
             }
             MavDataStream::MAV_DATA_STREAM_EXTRA1 => &[ATTITUDE_DATA::ID],
+            MavDataStream::MAV_DATA_STREAM_EXTRA2 => &[VFR_HUD_DATA::ID],
             MavDataStream::MAV_DATA_STREAM_EXTRA3 => &[
                 SYSTEM_TIME_DATA::ID,
                 DISTANCE_SENSOR_DATA::ID,
                 TERRAIN_REPORT_DATA::ID,
                 BATTERY_STATUS_DATA::ID,
                 NAMED_VALUE_INT_DATA::ID,
+                EKF_STATUS_REPORT_DATA::ID,
             ],
             _ => &[],
         };

@@ -36,6 +36,7 @@ impl Vehicle {
             )),
             None => {}
         }
+        self.mission_tick(now, out);
         if now >= self.next_heartbeat {
             self.next_heartbeat = now + SimDuration::from_micros(1_000_000);
             out.push(autopilot(self.heartbeat()));
@@ -120,7 +121,7 @@ impl Vehicle {
         let p = f.pos_enu_m;
         let ned = enu_to_ned([p.x, p.y, p.z]);
         let v = enu_to_ned([f.vel_enu_m_s.x, f.vel_enu_m_s.y, f.vel_enu_m_s.z]);
-        let home = view.world.station.pos_enu_m;
+        let home = self.home(view);
         let ground = p.z - d.agl_m;
         let frac = d.battery_frac();
         let capacity = f64::from(self.params.get("BATT_CAPACITY"));
@@ -340,6 +341,7 @@ impl Vehicle {
                     altitude: alt,
                 })
             }
+            MISSION_CURRENT_DATA::ID => self.mission_current_msg(),
             MSG_AUTOPILOT_VERSION => MavMessage::AUTOPILOT_VERSION(AUTOPILOT_VERSION_DATA {
                 capabilities: MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_MAVLINK2
                     | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT

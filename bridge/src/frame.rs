@@ -40,6 +40,110 @@ pub enum Rejected {
     UnknownMessage(u32),
     /// A frame whose checksum or payload did not verify.
     BadFrame,
+    /// A well-formed COMMAND_LONG / COMMAND_INT of a command id the dialect does not know:
+    /// to be refused with MAV_RESULT_UNSUPPORTED, as every command is acknowledged.
+    UnknownCommand(UnknownCommand),
+}
+
+/// A COMMAND_LONG or COMMAND_INT whose command id the dialect lacks, read from its payload.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct UnknownCommand {
+    /// Sender's system id.
+    pub system_id: u8,
+    /// Sender's component id.
+    pub component_id: u8,
+    /// Addressed system (0 = all).
+    pub target_system: u8,
+    /// Addressed component (0 = all).
+    pub target_component: u8,
+    /// The command id.
+    pub command: u16,
+}
+
+/// Message ids of COMMAND_INT and COMMAND_LONG, and of COMMAND_ACK.
+const MSG_COMMAND_INT: u32 = 75;
+const MSG_COMMAND_LONG: u32 = 76;
+const MSG_COMMAND_ACK: u32 = 77;
+
+/// The unknown command a checksum-valid frame that did not decode carries, if it is a
+/// COMMAND_LONG or COMMAND_INT (both carry the command id at payload bytes 28-29 and the
+/// target at 30-31; MAVLink 2 may have cut trailing zeros).
+fn unknown_command(frame: &[u8]) -> Option<UnknownCommand> {
+    let (id, payload, system_id, component_id) = if frame[0] == STX_V2 {
+        let id = u32::from_le_bytes([frame[7], frame[8], frame[9], 0]);
+        (
+            id,
+            &frame[V2_HEADER..V2_HEADER + usize::from(frame[1])],
+            frame[5],
+            frame[6],
+        )
+    } else {
+        (
+            u32::from(frame[5]),
+            &frame[V1_HEADER..V1_HEADER + usize::from(frame[1])],
+            frame[3],
+            frame[4],
+        )
+    };
+    if id != MSG_COMMAND_INT && id != MSG_COMMAND_LONG {
+        return None;
+    }
+    let at = |i: usize| payload.get(i).copied().unwrap_or(0);
+    Some(UnknownCommand {
+        system_id,
+        component_id,
+        target_system: at(30),
+        target_component: at(31),
+        command: u16::from_le_bytes([at(28), at(29)]),
+    })
+}
+
+/// Rewrites payload bytes from `at` of the MAVLink 2 frame `frame` (unsigned, or signed and
+/// to be signed again) and its checksum: how a COMMAND_ACK for a command id the dialect lacks
+/// is made from one encoded with a stand-in id.
+pub fn patch_v2_payload(frame: &mut [u8], at: usize, bytes: &[u8]) {
+    let len = usize::from(frame[1]);
+    frame[V2_HEADER + at..V2_HEADER + at + bytes.len()].copy_from_slice(bytes);
+    let id = u32::from_le_bytes([frame[7], frame[8], frame[9], 0]);
+    let mut crc = 0xFFFFu16;
+    for &b in &frame[1..V2_HEADER + len] {
+        crc = crc_step(crc, b);
+    }
+    crc = crc_step(crc, MavMessage::extra_crc(id));
+    frame[V2_HEADER + len..V2_HEADER + len + 2].copy_from_slice(&crc.to_le_bytes());
+}
+
+/// The COMMAND_ACK of command id `command` (any id, known to the dialect or not) with
+/// `result`, as a MAVLink 2 frame appended to `out` by `encode` (which encodes a message, as
+/// [`encode`] or a signer does, and returns the frame's length); the id is patched in and
+/// the frame's range in `out` returned (a signed frame must be signed again, see
+/// `Signer::resign`).
+pub fn command_ack_of_id(
+    command: u16,
+    result: mavlink::dialects::ardupilotmega::MavResult,
+    out: &mut Vec<u8>,
+    encode: impl FnOnce(&MavMessage, &mut Vec<u8>) -> usize,
+) -> std::ops::Range<usize> {
+    use mavlink::dialects::ardupilotmega::{COMMAND_ACK_DATA, MavCmd};
+    // A refusal's result is not zero, so MAVLink 2 never cuts the three-byte payload short
+    // and the id's two bytes are there to patch.
+    debug_assert_ne!(
+        result,
+        mavlink::dialects::ardupilotmega::MavResult::MAV_RESULT_ACCEPTED
+    );
+    let msg = MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
+        command: MavCmd::MAV_CMD_DO_SET_MODE,
+        result,
+    });
+    let start = out.len();
+    let n = encode(&msg, out);
+    let frame = &mut out[start..start + n];
+    debug_assert_eq!(
+        u32::from_le_bytes([frame[7], frame[8], frame[9], 0]),
+        MSG_COMMAND_ACK
+    );
+    patch_v2_payload(frame, 0, &command.to_le_bytes());
+    start..start + n
 }
 
 /// Counts of what a decoder has seen: for the vehicle's link statistics.
@@ -53,6 +157,8 @@ pub struct DecodeStats {
     pub bad_frames: u64,
     /// Frames of unknown message ids.
     pub unknown_messages: u64,
+    /// COMMAND_LONG / COMMAND_INT frames of command ids the dialect lacks.
+    pub unknown_commands: u64,
     /// Bytes of candidate frames decoded after their checksum matched: with the bytes
     /// received, the work decoding took (a candidate is rejected in O(1), so hostile input
     /// cannot make this grow faster than the input).
@@ -182,7 +288,17 @@ impl FrameDecoder {
                 Scan::Candidate(total) => {
                     let result = if self.checksum_ok(total) {
                         self.stats.checked_bytes += total as u64;
-                        decode_exact(&self.buf[self.pos..self.pos + total])
+                        let frame = &self.buf[self.pos..self.pos + total];
+                        match decode_exact(frame) {
+                            Err(_) if unknown_command(frame).is_some() => {
+                                let u = unknown_command(frame).expect("checked");
+                                self.last = (self.pos, self.pos + total);
+                                self.pos += total;
+                                self.stats.unknown_commands += 1;
+                                return Some(Err(Rejected::UnknownCommand(u)));
+                            }
+                            r => r,
+                        }
                     } else {
                         Err(Rejected::BadFrame)
                     };
@@ -353,13 +469,25 @@ pub fn decode_datagram(
 pub fn decode_datagram_raw(
     bytes: &[u8],
     stats: &mut DecodeStats,
+    f: impl FnMut(MavHeader, MavMessage, &[u8]),
+) {
+    decode_datagram_all(bytes, stats, f, |_, _| {});
+}
+
+/// [`decode_datagram_raw`], also handing over the commands of ids the dialect lacks (with
+/// their frame's bytes) to `unknown`.
+pub fn decode_datagram_all(
+    bytes: &[u8],
+    stats: &mut DecodeStats,
     mut f: impl FnMut(MavHeader, MavMessage, &[u8]),
+    mut unknown: impl FnMut(UnknownCommand, &[u8]),
 ) {
     let mut d = FrameDecoder::new();
     d.push(bytes);
     loop {
         match d.next_frame() {
             Some(Ok((h, m))) => f(h, m, d.last_frame()),
+            Some(Err(Rejected::UnknownCommand(u))) => unknown(u, d.last_frame()),
             Some(Err(_)) => {}
             // A datagram holds whole frames: an unfinished candidate was a stray start
             // marker, so skip it and look again.
@@ -380,6 +508,7 @@ impl DecodeStats {
         self.garbage_bytes += other.garbage_bytes;
         self.bad_frames += other.bad_frames;
         self.unknown_messages += other.unknown_messages;
+        self.unknown_commands += other.unknown_commands;
         self.checked_bytes += other.checked_bytes;
     }
 }
@@ -774,6 +903,61 @@ mod tests {
             assert_eq!(got.len(), 1, "{name}");
             assert_eq!(got[0].0.sequence, 9, "{name}");
         }
+    }
+
+    #[test]
+    fn a_command_of_an_unknown_id_is_handed_over_and_its_ack_carries_the_id() {
+        use mavlink::dialects::ardupilotmega::{COMMAND_LONG_DATA, MavCmd, MavResult};
+        // A COMMAND_LONG whose id (0xBEEF) no dialect has: encoded with a known one, patched.
+        let msg = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+            param1: 1.0,
+            command: MavCmd::MAV_CMD_DO_SET_MODE,
+            target_system: 3,
+            target_component: 1,
+            ..Default::default()
+        });
+        let mut frame = to_bytes(header(7), &msg);
+        patch_v2_payload(&mut frame, 28, &0xBEEFu16.to_le_bytes());
+        let mut seen = Vec::new();
+        let mut stats = DecodeStats::default();
+        decode_datagram_all(
+            &frame,
+            &mut stats,
+            |_, m, _| panic!("decoded {m:?}"),
+            |u, raw| seen.push((u, raw.len())),
+        );
+        let want = UnknownCommand {
+            system_id: 3,
+            component_id: 1,
+            target_system: 3,
+            target_component: 1,
+            command: 0xBEEF,
+        };
+        assert_eq!(seen, vec![(want, frame.len())]);
+        assert_eq!((stats.unknown_commands, stats.bad_frames), (1, 0));
+        // Its ACK: the id patched in, the checksum right (patched back to a known id, the
+        // frame decodes).
+        let mut out = vec![0xAA];
+        let r = command_ack_of_id(
+            0xBEEF,
+            MavResult::MAV_RESULT_UNSUPPORTED,
+            &mut out,
+            |m, o| encode(header(1), m, o),
+        );
+        assert_eq!(r.start, 1);
+        assert_eq!(
+            &out[r.start + V2_HEADER..r.start + V2_HEADER + 3],
+            &[0xEF, 0xBE, 3]
+        );
+        let mut known = out[r].to_vec();
+        patch_v2_payload(&mut known, 0, &176u16.to_le_bytes());
+        let mut acks = Vec::new();
+        decode_datagram(&known, &mut stats, |_, m| acks.push(m));
+        assert!(matches!(
+            acks.as_slice(),
+            [MavMessage::COMMAND_ACK(a)] if a.command == MavCmd::MAV_CMD_DO_SET_MODE
+                && a.result == MavResult::MAV_RESULT_UNSUPPORTED
+        ));
     }
 
     #[test]

@@ -152,6 +152,16 @@ impl Signer {
     }
 }
 
+impl Signer {
+    /// Signs again a signed frame whose bytes were changed after [`Signer::encode`] (its
+    /// link id and timestamp stay).
+    pub fn resign(&self, frame: &mut [u8]) {
+        let n = frame.len();
+        let sig = self.key.signature(&frame[..n - 6]);
+        frame[n - 6..].copy_from_slice(&sig);
+    }
+}
+
 /// What [`Verifier::check`] made of a frame.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Verdict {

@@ -108,6 +108,16 @@ impl Fleet {
         self.env.drone_mut(i).memory_enu_m = Some(location_enu_m);
     }
 
+    /// Vehicle `i` refuses a command of an id the dialect lacks, if it is for it: the
+    /// component that answers (autopilot or camera), `None` if it is not for it.
+    pub fn refuse_unknown_command(
+        &mut self,
+        i: usize,
+        u: &reforest_bridge::frame::UnknownCommand,
+    ) -> Option<u8> {
+        self.vehicles[i].refuse_unknown_command(u)
+    }
+
     /// Whether vehicle `i`'s autopilot takes `msg` (addressed to its sysid or to all).
     pub fn accepts(&self, i: usize, msg: &MavMessage) -> bool {
         self.vehicles[i].accepts(msg)

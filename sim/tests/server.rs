@@ -798,3 +798,55 @@ async fn a_million_hostile_frames_at_one_vehicle_leave_the_other_flying() {
         );
     }
 }
+
+/// The sender's system id of a COMMAND_ACK frame (MAVLink 2) in `bytes` for command id
+/// `command` with `result`: read raw, since the dialect cannot decode an id it lacks.
+fn raw_ack_from(bytes: &[u8], command: u16, result: MavResult) -> Option<u8> {
+    let [lo, hi] = command.to_le_bytes();
+    bytes
+        .windows(13)
+        .find(|w| {
+            w[0] == 0xFD
+                && w[1] == 3
+                && w[7..10] == [77, 0, 0]
+                && w[10..13] == [lo, hi, result as u8]
+        })
+        .map(|w| w[5])
+}
+
+#[tokio::test]
+async fn a_command_of_an_id_no_dialect_has_is_answered_unsupported_with_its_id() {
+    let h = start(2, Clock::RealTime { speedup: 5.0 }, None).await;
+    let mut cmd = frame::to_bytes(ME, &vocab::arm(2, true));
+    frame::patch_v2_payload(&mut cmd, 28, &0xBEEFu16.to_le_bytes());
+    // From the ground station, addressed to vehicle 2: only vehicle 2 answers.
+    drain(&h.gcs);
+    h.gcs.send_to(&cmd, h.server_gcs).await.expect("send");
+    let mut buf = vec![0u8; 65_536];
+    let end = tokio::time::Instant::now() + Duration::from_secs(3);
+    let mut from = Vec::new();
+    while tokio::time::Instant::now() < end && from.is_empty() {
+        if let Ok(Ok((n, _))) = timeout(Duration::from_millis(200), h.gcs.recv_from(&mut buf)).await
+        {
+            from.extend(raw_ack_from(
+                &buf[..n],
+                0xBEEF,
+                MavResult::MAV_RESULT_UNSUPPORTED,
+            ));
+        }
+    }
+    assert_eq!(
+        from,
+        vec![2],
+        "vehicle 2 refused it, UNSUPPORTED with the id"
+    );
+    let s = h.finish().await;
+    assert_eq!(s.links.decode.unknown_commands, 1, "{:?}", s.links.decode);
+    assert_eq!(
+        (
+            s.vehicles[1].commands_refused,
+            s.vehicles[0].commands_refused
+        ),
+        (1, 0)
+    );
+}

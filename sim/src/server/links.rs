@@ -9,7 +9,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
 use mavlink::MavHeader;
-use reforest_bridge::dialect::MavMessage;
+use reforest_bridge::dialect::{MavMessage, MavResult};
 use reforest_bridge::frame::{self, FrameDecoder};
 use reforest_bridge::signing::{self, Signer, SigningKey, Verifier};
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
@@ -103,6 +103,8 @@ pub(super) struct Received {
     pub link: Link,
     pub from: SocketAddr,
     pub msgs: Vec<(MavHeader, MavMessage)>,
+    /// Commands of ids the dialect lacks, to be refused UNSUPPORTED.
+    pub unknown: Vec<frame::UnknownCommand>,
 }
 
 /// Every socket of the server.
@@ -403,31 +405,51 @@ impl Links {
                 };
                 let now = signing::timestamp_of_unix_us(now_us);
                 let mut new_key = None;
-                let mut take = |h: MavHeader, m: MavMessage, raw: &[u8]| {
-                    if let Some(v) = verifier.as_deref_mut() {
-                        if !v.check(raw, now).accepted() {
-                            return;
+                let mut unknown = Vec::new();
+                let mut take =
+                    |h: MavHeader, m: Result<MavMessage, frame::UnknownCommand>, raw: &[u8]| {
+                        if let Some(v) = verifier.as_deref_mut() {
+                            if !v.check(raw, now).accepted() {
+                                return;
+                            }
                         }
-                        // A signed SETUP_SIGNING changes the key from the next frame on.
-                        if let Some(k) = signing::setup_key(&m) {
-                            v.set_key(k.clone());
-                            new_key = Some(k);
+                        let m = match m {
+                            Ok(m) => m,
+                            Err(u) => return unknown.push(u),
+                        };
+                        if let Some(v) = verifier.as_deref_mut() {
+                            // A signed SETUP_SIGNING changes the key from the next frame on.
+                            if let Some(k) = signing::setup_key(&m) {
+                                v.set_key(k.clone());
+                                new_key = Some(k);
+                            }
                         }
-                    }
-                    msgs.push((h, m));
-                };
+                        msgs.push((h, m));
+                    };
                 match link {
                     Link::Tcp(v, c) => {
                         if let Some(d) = self.tcp_decoders.get_mut(&(v, c)) {
                             d.push(&bytes);
                             while let Some(r) = d.next_frame() {
-                                if let Ok((h, m)) = r {
-                                    take(h, m, d.last_frame());
+                                match r {
+                                    Ok((h, m)) => take(h, Ok(m), d.last_frame()),
+                                    Err(frame::Rejected::UnknownCommand(u)) => {
+                                        take(MavHeader::default(), Err(u), d.last_frame())
+                                    }
+                                    Err(_) => {}
                                 }
                             }
                         }
                     }
-                    _ => frame::decode_datagram_raw(&bytes, &mut self.stats.decode, take),
+                    _ => {
+                        let take = std::cell::RefCell::new(take);
+                        frame::decode_datagram_all(
+                            &bytes,
+                            &mut self.stats.decode,
+                            |h, m, raw| (take.borrow_mut())(h, Ok(m), raw),
+                            |u, raw| (take.borrow_mut())(MavHeader::default(), Err(u), raw),
+                        )
+                    }
                 }
                 if new_key.is_some() {
                     self.new_key = new_key;
@@ -439,7 +461,12 @@ impl Links {
                     Link::Gcs if Some(from) != self.gcs_out => self.note_gcs_peer(from),
                     _ => {}
                 }
-                Some(Received { link, from, msgs })
+                Some(Received {
+                    link,
+                    from,
+                    msgs,
+                    unknown,
+                })
             }
         }
     }
@@ -657,6 +684,46 @@ impl Outbox {
             self.sent += 1;
             tlog.entry(stamp_us, &self.bytes[i][start..]);
         }
+    }
+
+    /// Queues for vehicle `i` (system `sysid`, its `component`) the COMMAND_ACK refusing a
+    /// command id the dialect lacks: UNSUPPORTED, as ArduPilot answers any unknown command.
+    pub(super) fn queue_unknown_ack(
+        &mut self,
+        i: usize,
+        (sysid, component): (u8, u8),
+        command: u16,
+        stamp_us: u64,
+        tlog: &mut Tlog,
+    ) {
+        let seq = &mut self.seq[i][usize::from(component)];
+        let header = MavHeader {
+            system_id: u32::from(sysid),
+            component_id: component,
+            sequence: *seq,
+        };
+        *seq = seq.wrapping_add(1);
+        let start = self.bytes[i].len();
+        let now = signing::timestamp_of_unix_us(stamp_us);
+        let mut bytes = std::mem::take(&mut self.bytes[i]);
+        let unsupported = MavResult::MAV_RESULT_UNSUPPORTED;
+        match &mut self.signer {
+            Some(s) => {
+                let r = frame::command_ack_of_id(command, unsupported, &mut bytes, |m, out| {
+                    s.encode(header, m, now, out)
+                });
+                s.resign(&mut bytes[r]);
+            }
+            None => {
+                frame::command_ack_of_id(command, unsupported, &mut bytes, |m, out| {
+                    frame::encode(header, m, out)
+                });
+            }
+        }
+        self.bytes[i] = bytes;
+        self.ends[i].push(self.bytes[i].len());
+        self.sent += 1;
+        tlog.entry(stamp_us, &self.bytes[i][start..]);
     }
 
     /// What is queued for every vehicle now (bytes, frame ends), copied into `into`, reusing

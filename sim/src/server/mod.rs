@@ -510,7 +510,13 @@ impl Server {
 
     fn inbound(&mut self, inbound: Inbound) {
         let now_us = self.stamp(self.fleet.now());
-        let Some(Received { link, from, msgs }) = self.links.receive(inbound, now_us) else {
+        let Some(Received {
+            link,
+            from,
+            msgs,
+            unknown,
+        }) = self.links.receive(inbound, now_us)
+        else {
             return;
         };
         if let Some(key) = self.links.take_new_key() {
@@ -519,6 +525,29 @@ impl Server {
         for (h, m) in msgs {
             self.record(&h, &m);
             self.route(link, from, &h, &m);
+        }
+        for u in unknown {
+            self.refuse_unknown_command(link, &u);
+        }
+    }
+
+    /// A command of an id the dialect lacks: every vehicle it is for answers UNSUPPORTED
+    /// (from its autopilot or its camera, whichever it was sent to) and counts it.
+    fn refuse_unknown_command(&mut self, link: Link, u: &reforest_bridge::frame::UnknownCommand) {
+        let candidates: Vec<usize> = match link {
+            Link::Agent(i) | Link::Tcp(i, _) => vec![i],
+            Link::Gcs => (0..self.fleet.vehicles().len()).collect(),
+            Link::Radio => return,
+        };
+        for i in candidates {
+            let Some(component) = self.fleet.refuse_unknown_command(i, u) else {
+                continue;
+            };
+            let sysid = self.fleet.vehicles()[i].sysid();
+            let stamp = self.stamp(self.fleet.now());
+            self.outbox
+                .queue_unknown_ack(i, (sysid, component), u.command, stamp, &mut self.tlog);
+            self.links.flush(i, &mut self.outbox);
         }
     }
 

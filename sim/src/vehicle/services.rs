@@ -182,6 +182,27 @@ impl Vehicle {
         }
     }
 
+    /// A command of an id the dialect lacks: counted and refused if it is for this vehicle
+    /// (the answering component, autopilot or camera); `None` if it is not.
+    pub fn refuse_unknown_command(
+        &mut self,
+        u: &reforest_bridge::frame::UnknownCommand,
+    ) -> Option<u8> {
+        let system_ok = u.target_system == 0 || u.target_system == self.sysid();
+        let component = match u.target_component {
+            0 | AUTOPILOT_COMPONENT_ID => AUTOPILOT_COMPONENT_ID,
+            CAMERA_COMPONENT_ID => CAMERA_COMPONENT_ID,
+            _ => return None,
+        };
+        if !system_ok {
+            return None;
+        }
+        self.stats.messages += 1;
+        self.stats.commands += 1;
+        self.stats.commands_refused += 1;
+        Some(component)
+    }
+
     /// The camera component's services (MAVLink camera protocol): CAMERA_INFORMATION on
     /// request, every command acknowledged from the camera.
     fn camera_service(&mut self, now: SimTime, msg: &MavMessage, out: &mut Vec<Outgoing>) {

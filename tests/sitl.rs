@@ -1,5 +1,5 @@
 //! End-to-end: `reforest sim` as a user runs it, flown and watched by independent clients
-//! (pymavlink, MAVProxy), each installed into `target/tmp/pyenv` from PyPI by the first test
+//! (pymavlink, MAVProxy, MAVSDK-Python with its mavsdk_server, dronekit), each installed into `target/tmp/pyenv` from PyPI by the first test
 //! that needs it. Everything runs on loopback with bounded waits.
 
 mod common;
@@ -179,6 +179,76 @@ fn pymavlink_flies_a_vehicle_end_to_end() {
     ] {
         assert!(out.contains(check), "missing {check:?} in:\n{out}");
     }
+}
+
+/// Runs `tests/python/SCRIPT` against vehicle 1 of a one-drone `reforest sim` (at 3x real
+/// time) on a free agent port, with `extra` arguments after the port; asserts every `check`
+/// line is in what it printed.
+fn client_flies_vehicle_1(script: &str, extra: &[String], checks: &[&str]) {
+    let py = python();
+    let agents = free_base(1).to_string();
+    let gcs = format!("127.0.0.1:{}", free_udp_port());
+    let _sim = sim(&[
+        "--drones",
+        "1",
+        "--speedup",
+        "3",
+        "--gcs",
+        &gcs,
+        "--agent-port",
+        &agents,
+    ]);
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/python")
+        .join(script);
+    let mut client = Command::new(py)
+        .arg(path)
+        .arg(&agents)
+        .args(extra)
+        .spawn_piped("python client runs");
+    let out = succeeds_within(&mut client, Duration::from_secs(300), script);
+    for check in checks {
+        assert!(out.contains(check), "missing {check:?} in:\n{out}");
+    }
+}
+
+#[test]
+fn mavsdk_arms_takes_off_goes_to_a_location_flies_a_mission_and_returns() {
+    // A free port for mavsdk_server's gRPC (bound then released).
+    let grpc = std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .expect("a free port")
+        .port();
+    client_flies_vehicle_1(
+        "mavsdk_client.py",
+        &[grpc.to_string()],
+        &[
+            "ok: health_all_ok",
+            "ok: armed in the boot mode",
+            "ok: took off to 10 m",
+            "ok: goto_location arrived within",
+            "ok: mission downloaded (5 items, home first)",
+            "ok: mission flown to item 4 of 5",
+            "ok: the gripper released the seed on the way",
+            "ok: RTL landed",
+        ],
+    );
+}
+
+#[test]
+fn dronekit_waits_ready_takes_off_goes_to_and_downloads_the_mission() {
+    client_flies_vehicle_1(
+        "dronekit_client.py",
+        &[],
+        &[
+            "ok: wait_ready(True): mode STABILIZE, GPS fix 3",
+            "ok: is_armable and ekf_ok",
+            "ok: simple_takeoff",
+            "ok: simple_goto arrived within",
+            "ok: commands.download(): 0 items, home",
+            "ok: RTL landed",
+        ],
+    );
 }
 
 #[test]

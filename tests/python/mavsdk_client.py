@@ -1,0 +1,132 @@
+"""MAVSDK-Python (3.x, with its bundled mavsdk_server) flies vehicle 1 of `reforest sim` as
+it would fly an ArduCopter: connect, health, arm from the boot mode, take off, go to a
+location 40 m away, upload and fly a three-waypoint mission with a gripper release, RTL, land,
+disarm. Every wait is bounded; prints one "ok:" line per step, exits non-zero on a failure.
+
+Usage: mavsdk_client.py PORT [GRPC_PORT]   (the vehicle's UDP port, 14540 for vehicle 1; the
+port of the mavsdk_server this starts, 50051 by default: mavsdk_server binds it on every
+interface, it has no option to bind loopback only)
+"""
+
+import asyncio
+import math
+import sys
+
+from mavsdk import System
+from mavsdk.mission_raw import MissionItem
+
+# ArduPilot's MAV_CMD numbers and frames for the raw mission.
+NAV_WAYPOINT, NAV_RETURN_TO_LAUNCH, NAV_TAKEOFF, DO_GRIPPER = 16, 20, 22, 211
+FRAME_GLOBAL_RELATIVE_ALT_INT, FRAME_MISSION = 6, 2
+
+
+def fail(why):
+    print(f"FAIL: {why}", flush=True)
+    sys.exit(1)
+
+
+async def first(stream, pred, what, limit_s):
+    """The first item of `stream` for which `pred` holds, within `limit_s` seconds."""
+
+    async def scan():
+        async for x in stream:
+            if pred(x):
+                return x
+
+    try:
+        return await asyncio.wait_for(scan(), limit_s)
+    except asyncio.TimeoutError:
+        fail(f"{what}: nothing within {limit_s} s")
+
+
+def metres(a_lat, a_lon, b_lat, b_lon):
+    north = math.radians(b_lat - a_lat) * 6_371_000.0
+    east = math.radians(b_lon - a_lon) * 6_371_000.0 * math.cos(math.radians(a_lat))
+    return math.hypot(north, east)
+
+
+def offset(lat, lon, north_m, east_m):
+    return (lat + math.degrees(north_m / 6_371_000.0),
+            lon + math.degrees(east_m / (6_371_000.0 * math.cos(math.radians(lat)))))
+
+
+async def main(port, grpc_port):
+    drone = System(port=grpc_port)
+    await drone.connect(system_address=f"udpin://127.0.0.1:{port}")
+    await first(drone.core.connection_state(), lambda s: s.is_connected, "connection", 30)
+    print("ok: connected", flush=True)
+    texts = []
+
+    async def collect():
+        async for t in drone.telemetry.status_text():
+            texts.append(t.text)
+
+    collector = asyncio.ensure_future(collect())
+    await first(drone.telemetry.health_all_ok(), bool, "health_all_ok", 30)
+    print("ok: health_all_ok", flush=True)
+    mode = await first(drone.telemetry.flight_mode(), lambda m: True, "flight mode", 10)
+    await drone.action.arm()
+    print(f"ok: armed in the boot mode ({mode})", flush=True)
+
+    await drone.action.set_takeoff_altitude(10.0)
+    await drone.action.takeoff()
+    await first(drone.telemetry.position(), lambda p: p.relative_altitude_m > 9.5, "take-off to 10 m", 60)
+    print("ok: took off to 10 m", flush=True)
+
+    here = await first(drone.telemetry.position(), lambda p: True, "position", 10)
+    home = await first(drone.telemetry.home(), lambda p: True, "home", 10)
+    lat, lon = offset(here.latitude_deg, here.longitude_deg, 0.0, 40.0)
+    await drone.action.goto_location(lat, lon, home.absolute_altitude_m + 10.0, float("nan"))
+    at = await first(drone.telemetry.position(),
+                     lambda p: metres(p.latitude_deg, p.longitude_deg, lat, lon) < 2.0,
+                     "goto_location 40 m east", 90)
+    print(f"ok: goto_location arrived within {metres(at.latitude_deg, at.longitude_deg, lat, lon):.2f} m", flush=True)
+
+    # A mission, the ArduPilot way: item 0 is home, then waypoints and a gripper release.
+    def item(seq, command, frame, params, lat_lon_alt):
+        la, lo, alt = lat_lon_alt
+        # MAVSDK wants exactly one item marked current: the first.
+        return MissionItem(seq, frame, command, int(seq == 0), 1, *params,
+                           int(round(la * 1e7)), int(round(lo * 1e7)), alt, 0)
+
+    wps = [offset(lat, lon, 30.0, 0.0), offset(lat, lon, 30.0, -30.0), offset(lat, lon, 0.0, -30.0)]
+    items = [
+        item(0, NAV_WAYPOINT, FRAME_GLOBAL_RELATIVE_ALT_INT, (0, 0, 0, 0),
+             (home.latitude_deg, home.longitude_deg, 0.0)),
+        item(1, NAV_WAYPOINT, FRAME_GLOBAL_RELATIVE_ALT_INT, (0, 0, 0, 0), (*wps[0], 12.0)),
+        item(2, DO_GRIPPER, FRAME_MISSION, (1, 0, 0, 0), (0.0, 0.0, 0.0)),
+        item(3, NAV_WAYPOINT, FRAME_GLOBAL_RELATIVE_ALT_INT, (0, 0, 0, 0), (*wps[1], 12.0)),
+        item(4, NAV_WAYPOINT, FRAME_GLOBAL_RELATIVE_ALT_INT, (0, 0, 0, 0), (*wps[2], 12.0)),
+    ]
+    await drone.mission_raw.upload_mission(items)
+    print("ok: mission uploaded", flush=True)
+    got = await drone.mission_raw.download_mission()
+    if len(got) != len(items) or [i.command for i in got[1:]] != [i.command for i in items[1:]]:
+        fail(f"download gave {[(i.seq, i.command) for i in got]}")
+    print(f"ok: mission downloaded ({len(got)} items, home first)", flush=True)
+
+    await drone.mission_raw.start_mission()
+    progress = await first(drone.mission_raw.mission_progress(),
+                           lambda p: p.current >= 4, "mission progress", 120)
+    last = await first(drone.telemetry.position(),
+                       lambda p: metres(p.latitude_deg, p.longitude_deg, *wps[2]) < 2.5,
+                       "the last waypoint", 90)
+    print(f"ok: mission flown to item {progress.current} of {progress.total}", flush=True)
+    if not any("Seed released" in t for t in texts):
+        fail(f"the mission's DO_GRIPPER released no seed: {texts}")
+    print("ok: the gripper released the seed on the way", flush=True)
+
+    await drone.action.return_to_launch()
+    await first(drone.telemetry.armed(), lambda a: not a, "RTL, land and disarm", 180)
+    end = await first(drone.telemetry.position(), lambda p: True, "position", 10)
+    off = metres(end.latitude_deg, end.longitude_deg, home.latitude_deg, home.longitude_deg)
+    if off > 3.0:
+        fail(f"landed {off:.1f} m from home")
+    print(f"ok: RTL landed {off:.1f} m from home and disarmed", flush=True)
+    collector.cancel()
+
+
+if __name__ == "__main__":
+    asyncio.run(main(int(sys.argv[1]) if len(sys.argv) > 1 else 14540,
+                     int(sys.argv[2]) if len(sys.argv) > 2 else 50051))
+    sys.exit(0)

@@ -251,6 +251,144 @@ fn dronekit_waits_ready_takes_off_goes_to_and_downloads_the_mission() {
     );
 }
 
+/// MAVProxy flies the industry's way of seeding beside the swarm: `wp load` of a QGC WPL 110
+/// plan (take-off, a waypoint, a gripper release, another waypoint, RTL), `wp list`, then
+/// GUIDED, arm, take-off, `guided LAT LON ALT`, and `mode auto`; the vehicle's tlog shows the
+/// go-to reached, every navigation item reached, the seed released and the landing.
+#[test]
+fn mavproxy_loads_a_qgc_plan_goes_where_guided_says_and_flies_the_plan_in_auto() {
+    use std::io::BufRead;
+    let py = python();
+    let dir = tempfile::tempdir().expect("tempdir");
+    let (mut s, gcs, tlog) = recorded_sim(dir.path(), "sim.tlog", 1, "2", "1700");
+    // The first line names the station (home), in metres east and north of the map centre.
+    let mut sim_out = std::io::BufReader::new(s.0.stdout.take().expect("stdout"));
+    let mut first = String::new();
+    sim_out.read_line(&mut first).expect("the sim's first line");
+    let station = first
+        .split_once("station at (")
+        .and_then(|(_, r)| r.split_once(')'))
+        .map(|(xy, _)| {
+            let v: Vec<f64> = xy
+                .split(',')
+                .map(|p| {
+                    p.trim()
+                        .split(' ')
+                        .next()
+                        .unwrap_or("")
+                        .parse()
+                        .expect("a number")
+                })
+                .collect();
+            (v[0], v[1])
+        })
+        .unwrap_or_else(|| panic!("no station in {first:?}"));
+    let geo = reforest_bridge::geo::GeoOrigin::default();
+    let at = |east: f64, north: f64| {
+        let (lat, lon, _) = geo.to_global([station.0 + east, station.1 + north, 0.0]);
+        (lat, lon)
+    };
+    let (home, wp1, wp2, guided) = (at(0.0, 0.0), at(30.0, 0.0), at(30.0, 30.0), at(0.0, 30.0));
+    let plan = dir.path().join("plan.txt");
+    let row = |seq: u8, frame: u8, cmd: u16, p1: f32, (lat, lon): (f64, f64), alt: f32| {
+        let current = u8::from(seq == 0);
+        format!("{seq}\t{current}\t{frame}\t{cmd}\t{p1}\t0\t0\t0\t{lat:.7}\t{lon:.7}\t{alt}\t1")
+    };
+    let rows = [
+        "QGC WPL 110".to_string(),
+        row(0, 0, 16, 0.0, home, 0.0),
+        row(1, 3, 22, 0.0, (0.0, 0.0), 10.0),
+        row(2, 3, 16, 0.0, wp1, 12.0),
+        row(3, 3, 211, 1.0, (0.0, 0.0), 0.0),
+        row(4, 3, 16, 0.0, wp2, 12.0),
+        row(5, 3, 20, 0.0, (0.0, 0.0), 0.0),
+    ];
+    std::fs::write(&plan, rows.join("\n") + "\n").expect("plan");
+    let mavproxy = py.parent().expect("bin").join("mavproxy.py");
+    let mut mp = Command::new(py)
+        .arg(&mavproxy)
+        .arg(format!("--master=udpin:{gcs}"))
+        .arg("--state-basedir")
+        .arg(dir.path())
+        .stdin(Stdio::piped())
+        .spawn_piped("mavproxy starts");
+    let mut stdin = mp.stdin.take().expect("stdin");
+    let load = format!("wp load {}", plan.display());
+    let go = format!("guided {:.7} {:.7} 15", guided.0, guided.1);
+    let script = std::thread::spawn(move || {
+        // The low-battery RTL would cut the flight short: warn only (the battery drains from
+        // power-up here).
+        let steps = [
+            (4, "param set BATT_FS_LOW_ACT 0"),
+            (1, load.as_str()),
+            (3, "wp list"),
+            (2, "mode guided"),
+            (1, "arm throttle"),
+            (1, "takeoff 10"),
+            (5, go.as_str()),
+            (6, "mode auto"),
+            (30, "exit"),
+        ];
+        for (wait_s, cmd) in steps {
+            std::thread::sleep(Duration::from_secs(wait_s));
+            if writeln!(stdin, "{cmd}").is_err() {
+                return;
+            }
+        }
+    });
+    let (_, mp_out) = wait(&mut mp, Duration::from_secs(80));
+    let _ = script.join();
+    let (_, _) = wait(&mut s.0, Duration::from_secs(60));
+    drop(sim_out);
+    for said in [
+        "Sent all 6 waypoints",
+        "Got MISSION_ACK: TYPE_MISSION: ACCEPTED",
+        "NAV_TAKEOFF: ACCEPTED",
+        "DO_REPOSITION: ACCEPTED",
+        "Mode AUTO",
+    ] {
+        assert!(
+            mp_out.contains(said),
+            "MAVProxy did not say {said:?}:\n{mp_out}"
+        );
+    }
+    assert!(!mp_out.contains("Traceback"), "{mp_out}");
+    let probe = succeeds(
+        Command::new(py)
+            .arg(concat!(
+                env!("CARGO_MANIFEST_DIR"),
+                "/tests/python/mission_probe.py"
+            ))
+            .arg(&tlog)
+            .args([guided, wp1, wp2].map(|(lat, lon)| format!("{lat:.7},{lon:.7}"))),
+    );
+    let v: serde_json::Value = serde_json::from_str(text(&probe.stdout).trim()).expect("json");
+    let closest: Vec<f64> = v["closest_m"]
+        .as_array()
+        .expect("closest")
+        .iter()
+        .map(|c| c.as_f64().unwrap_or(f64::INFINITY))
+        .collect();
+    assert!(
+        closest.iter().all(|&c| c < 2.5),
+        "guided, wp1, wp2 within 2.5 m: {v}"
+    );
+    let reached: Vec<u64> = v["reached"]
+        .as_array()
+        .expect("reached")
+        .iter()
+        .filter_map(serde_json::Value::as_u64)
+        .collect();
+    assert_eq!(reached, vec![1, 2, 4, 5], "{v}");
+    assert!(v["texts"].to_string().contains("Seed released"), "{v}");
+    assert!(v["modes"].to_string().contains('3'), "AUTO flown: {v}");
+    assert_eq!(
+        v["armed_at_end"],
+        serde_json::json!(false),
+        "landed and disarmed: {v}"
+    );
+}
+
 #[test]
 fn tlog_round_trips_through_pymavlink() {
     let py = python();

@@ -389,6 +389,86 @@ fn mavproxy_loads_a_qgc_plan_goes_where_guided_says_and_flies_the_plan_in_auto()
     );
 }
 
+/// The scripts in `examples/` against a two-drone sim: one flies vehicle 1 by hand while the
+/// other flies a seeding mission on vehicle 2, a third watches both from the GCS port, and the
+/// run's tlog becomes a CSV with both drops.
+#[test]
+fn the_examples_fly_watch_and_convert_a_run() {
+    let py = python();
+    let dir = tempfile::tempdir().expect("tempdir");
+    let agents = free_base(2);
+    let base = agents.to_string();
+    let tlog = dir.path().join("run.tlog");
+    let gcs = format!("127.0.0.1:{}", free_udp_port());
+    let mut s = sim(&[
+        "--drones",
+        "2",
+        "--speedup",
+        "3",
+        "--steps",
+        "1500",
+        "--gcs",
+        &gcs,
+        "--agent-port",
+        &base,
+        "--tlog",
+        tlog.to_str().expect("utf-8"),
+    ]);
+    let example = |name: &str| {
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("examples")
+            .join(name)
+    };
+    let run = |name: &str, args: &[String]| {
+        Command::new(py)
+            .arg(example(name))
+            .args(args)
+            .spawn_piped(name)
+    };
+    let link = |i: u16| format!("udpin:127.0.0.1:{}", agents + i);
+    let mut watch = run(
+        "watch_swarm.py",
+        &[format!("--connect=udpin:{gcs}"), "--seconds=8".into()],
+    );
+    let mut by_hand = run("fly_by_hand.py", &[format!("--connect={}", link(0))]);
+    let mut mission = run("seeding_mission.py", &[format!("--connect={}", link(1))]);
+    let watched = succeeds_within(&mut watch, Duration::from_secs(30), "watch_swarm.py");
+    let flown = succeeds_within(&mut by_hand, Duration::from_secs(150), "fly_by_hand.py");
+    let seeded = succeeds_within(&mut mission, Duration::from_secs(200), "seeding_mission.py");
+    stops_after(&mut s, 1500, Duration::from_secs(90));
+    for (out, line) in [
+        (&watched, "drone   1"),
+        (&watched, "drone   2"),
+        (&watched, "seed yes"),
+        (&flown, "airborne at 10 m"),
+        (&flown, "MAV_CMD_DO_GRIPPER: MAV_RESULT_ACCEPTED"),
+        (&flown, "landed and disarmed"),
+        (&seeded, "mission of 6 items accepted"),
+        (&seeded, "vehicle: Seed released"),
+        (&seeded, "reached item 4: MAV_CMD_NAV_WAYPOINT"),
+        (&seeded, "mission flown: landed and disarmed"),
+    ] {
+        assert!(out.contains(line), "missing {line:?} in:\n{out}");
+    }
+    let csv = dir.path().join("run.csv");
+    let said = succeeds(
+        Command::new(py)
+            .arg(example("tlog_to_csv.py"))
+            .arg(&tlog)
+            .arg(&csv),
+    );
+    let table = std::fs::read_to_string(&csv).expect("the CSV");
+    let drops: Vec<&str> = table.lines().filter(|l| l.contains(",drop,")).collect();
+    assert_eq!(drops.len(), 2, "a drop by each drone:\n{drops:?}");
+    assert!(drops.iter().any(|l| l.split(',').nth(1) == Some("1")));
+    assert!(drops.iter().any(|l| l.split(',').nth(1) == Some("2")));
+    assert!(
+        text(&said.stderr).contains("2 drops from 2 drones"),
+        "{}",
+        text(&said.stderr)
+    );
+}
+
 #[test]
 fn tlog_round_trips_through_pymavlink() {
     let py = python();

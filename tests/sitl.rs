@@ -316,11 +316,8 @@ fn mavproxy_loads_a_qgc_plan_goes_where_guided_says_and_flies_the_plan_in_auto()
     let load = format!("wp load {}", plan.display());
     let go = format!("guided {:.7} {:.7} 15", guided.0, guided.1);
     let script = std::thread::spawn(move || {
-        // The low-battery RTL would cut the flight short: warn only (the battery drains from
-        // power-up here).
         let steps = [
-            (4, "param set BATT_FS_LOW_ACT 0"),
-            (1, load.as_str()),
+            (5, load.as_str()),
             (3, "wp list"),
             (2, "mode guided"),
             (1, "arm throttle"),

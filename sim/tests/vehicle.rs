@@ -1528,3 +1528,22 @@ fn bad_missions_are_refused_with_the_right_ack_and_keep_the_old_one() {
         r.texts()
     );
 }
+
+#[test]
+fn the_battery_drains_only_while_armed() {
+    let mut r = Rig::new();
+    let battery = |r: &Rig| r.env().drones()[0].battery_units;
+    let full = battery(&r);
+    // Disarmed on the ground for longer than a full battery lasts in flight.
+    r.steps(2500);
+    assert_eq!(battery(&r), full, "disarmed: no drain");
+    assert!(!r.statustexts_contain("Battery low"));
+    // Armed on the ground the motors spin: two units a step with a seed.
+    r.set_param("DISARM_DELAY", 0.0);
+    assert_eq!(r.command(vocab::arm(1, true)), MavResult::MAV_RESULT_ACCEPTED);
+    r.steps(10);
+    assert_eq!(battery(&r), full - 20);
+    assert_eq!(r.command(vocab::arm(1, false)), MavResult::MAV_RESULT_ACCEPTED);
+    r.steps(10);
+    assert_eq!(battery(&r), full - 20, "disarmed again: the drain stops");
+}

@@ -86,7 +86,10 @@ impl Vehicle {
                 self.down = true;
                 self.armed = false;
             }
-            return Control::default();
+            return Control {
+                disarmed: true,
+                ..Control::default()
+            };
         }
 
         // Failsafes.
@@ -156,6 +159,7 @@ impl Vehicle {
             command,
             drop_seed,
             save_location: false,
+            disarmed: !self.armed,
         }
     }
 

@@ -66,6 +66,9 @@ pub struct Control {
     pub drop_seed: bool,
     /// Store the current position in the memory slot.
     pub save_location: bool,
+    /// The motors are off (a disarmed autopilot): the battery does not drain (a disarmed
+    /// copter's idle draw is negligible next to flight). The RL path always flies.
+    pub disarmed: bool,
 }
 
 /// Why a drone's agent episode ended this step.
@@ -402,6 +405,7 @@ impl Env {
             command: limits.command(a.forward, a.yaw, a.climb),
             drop_seed: a.drop_seed,
             save_location: a.save_location,
+            disarmed: false,
         }));
         self.advance()
     }
@@ -549,9 +553,9 @@ impl Env {
         out.fence_hit = f.fence_hit;
         c.fence_hits += u64::from(f.fence_hit);
 
-        // Battery.
+        // Battery: drained while the motors run.
         let mut terminal = None;
-        if !d.depleted {
+        if !d.depleted && !self.controls[i].disarmed {
             let (units, drain) = if d.has_seed {
                 (2, DRAIN_WITH_SEED)
             } else {

@@ -60,10 +60,9 @@ pub struct UnknownCommand {
     pub command: u16,
 }
 
-/// Message ids of COMMAND_INT and COMMAND_LONG, and of COMMAND_ACK.
+/// Message ids of COMMAND_INT and COMMAND_LONG.
 const MSG_COMMAND_INT: u32 = 75;
 const MSG_COMMAND_LONG: u32 = 76;
-const MSG_COMMAND_ACK: u32 = 77;
 
 /// The unknown command a checksum-valid frame that did not decode carries, if it is a
 /// COMMAND_LONG or COMMAND_INT (both carry the command id at payload bytes 28-29 and the
@@ -113,37 +112,63 @@ pub fn patch_v2_payload(frame: &mut [u8], at: usize, bytes: &[u8]) {
     frame[V2_HEADER + len..V2_HEADER + len + 2].copy_from_slice(&crc.to_le_bytes());
 }
 
-/// The COMMAND_ACK of command id `command` (any id, known to the dialect or not) with
-/// `result`, as a MAVLink 2 frame appended to `out` by `encode` (which encodes a message, as
-/// [`encode`] or a signer does, and returns the frame's length); the id is patched in and
-/// the frame's range in `out` returned (a signed frame must be signed again, see
-/// `Signer::resign`).
-pub fn command_ack_of_id(
-    command: u16,
-    result: mavlink::dialects::ardupilotmega::MavResult,
-    out: &mut Vec<u8>,
-    encode: impl FnOnce(&MavMessage, &mut Vec<u8>) -> usize,
-) -> std::ops::Range<usize> {
-    use mavlink::dialects::ardupilotmega::{COMMAND_ACK_DATA, MavCmd};
-    // A refusal's result is not zero, so MAVLink 2 never cuts the three-byte payload short
-    // and the id's two bytes are there to patch.
-    debug_assert_ne!(
-        result,
-        mavlink::dialects::ardupilotmega::MavResult::MAV_RESULT_ACCEPTED
-    );
-    let msg = MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
-        command: MavCmd::MAV_CMD_DO_SET_MODE,
-        result,
-    });
-    let start = out.len();
-    let n = encode(&msg, out);
-    let frame = &mut out[start..start + n];
-    debug_assert_eq!(
-        u32::from_le_bytes([frame[7], frame[8], frame[9], 0]),
-        MSG_COMMAND_ACK
-    );
-    patch_v2_payload(frame, 0, &command.to_le_bytes());
-    start..start + n
+/// The MAVLink 2 frame `frame` (unsigned, or signed and to be signed again) with `bytes`
+/// written at payload offset `at`, the payload first grown with zeros to reach them (MAVLink 2
+/// cuts trailing zeros, and the dialect drops extension fields): how an extension the
+/// dialect lacks (a mission message's `mission_type`) is sent. The checksum is recomputed; a
+/// signature block is kept as it was, to be signed again (`Signer::resign`).
+pub fn with_v2_payload_bytes(frame: &[u8], at: usize, bytes: &[u8]) -> Vec<u8> {
+    let len = usize::from(frame[1]);
+    let new_len = len.max(at + bytes.len());
+    let signed = frame[2] & IFLAG_SIGNED != 0;
+    let mut out = Vec::with_capacity(V2_HEADER + new_len + CHECKSUM + SIGNATURE);
+    out.extend_from_slice(&frame[..V2_HEADER]);
+    out[1] = u8::try_from(new_len).unwrap_or(u8::MAX);
+    out.extend_from_slice(&frame[V2_HEADER..V2_HEADER + len]);
+    out.resize(V2_HEADER + new_len + CHECKSUM, 0);
+    if signed {
+        let sig = V2_HEADER + len + CHECKSUM;
+        out.extend_from_slice(&frame[sig..sig + SIGNATURE]);
+    }
+    patch_v2_payload(&mut out, at, bytes);
+    out
+}
+
+/// Message ids of the mission protocol's messages that carry `mission_type`, with its
+/// payload offset (the dialect drops the field, a MAVLink 2 extension).
+const MISSION_TYPE_AT: [(u32, usize); 8] = [
+    (39, 37), // MISSION_ITEM
+    (40, 4),  // MISSION_REQUEST
+    (43, 2),  // MISSION_REQUEST_LIST
+    (44, 4),  // MISSION_COUNT
+    (45, 2),  // MISSION_CLEAR_ALL
+    (47, 3),  // MISSION_ACK
+    (51, 4),  // MISSION_REQUEST_INT
+    (73, 37), // MISSION_ITEM_INT
+];
+
+/// Where message `id` carries `mission_type` in its payload, if it does.
+pub fn mission_type_offset(id: u32) -> Option<usize> {
+    MISSION_TYPE_AT
+        .iter()
+        .find(|&&(m, _)| m == id)
+        .map(|&(_, at)| at)
+}
+
+/// The `mission_type` (MAV_MISSION_TYPE: 0 mission, 1 fence, 2 rally, 255 all) of a
+/// mission-protocol frame as received: `None` for a message without the field, 0 for a
+/// MAVLink 1 frame or one that leaves it out.
+pub fn mission_type_of(frame: &[u8]) -> Option<u8> {
+    let (id, payload) = match frame.first() {
+        Some(&STX_V2) if frame.len() >= V2_HEADER => {
+            let id = u32::from_le_bytes([frame[7], frame[8], frame[9], 0]);
+            (id, frame.get(V2_HEADER..V2_HEADER + usize::from(frame[1]))?)
+        }
+        Some(_) if frame.len() >= V1_HEADER => (u32::from(frame[5]), &[][..]),
+        _ => return None,
+    };
+    let at = mission_type_offset(id)?;
+    Some(payload.get(at).copied().unwrap_or(0))
 }
 
 /// Counts of what a decoder has seen: for the vehicle's link statistics.
@@ -937,20 +962,18 @@ mod tests {
         assert_eq!((stats.unknown_commands, stats.bad_frames), (1, 0));
         // Its ACK: the id patched in, the checksum right (patched back to a known id, the
         // frame decodes).
-        let mut out = vec![0xAA];
-        let r = command_ack_of_id(
-            0xBEEF,
-            MavResult::MAV_RESULT_UNSUPPORTED,
-            &mut out,
-            |m, o| encode(header(1), m, o),
-        );
-        assert_eq!(r.start, 1);
-        assert_eq!(
-            &out[r.start + V2_HEADER..r.start + V2_HEADER + 3],
-            &[0xEF, 0xBE, 3]
-        );
-        let mut known = out[r].to_vec();
+        let mut plain = Vec::new();
+        let stand_in =
+            MavMessage::COMMAND_ACK(mavlink::dialects::ardupilotmega::COMMAND_ACK_DATA {
+                command: MavCmd::MAV_CMD_DO_SET_MODE,
+                result: MavResult::MAV_RESULT_UNSUPPORTED,
+            });
+        encode(header(1), &stand_in, &mut plain);
+        let acked = with_v2_payload_bytes(&plain, 0, &0xBEEFu16.to_le_bytes());
+        assert_eq!(&acked[V2_HEADER..V2_HEADER + 3], &[0xEF, 0xBE, 3]);
+        let mut known = acked.clone();
         patch_v2_payload(&mut known, 0, &176u16.to_le_bytes());
+        assert_eq!(known, plain, "patched back: the frame as encoded");
         let mut acks = Vec::new();
         decode_datagram(&known, &mut stats, |_, m| acks.push(m));
         assert!(matches!(
@@ -958,6 +981,38 @@ mod tests {
             [MavMessage::COMMAND_ACK(a)] if a.command == MavCmd::MAV_CMD_DO_SET_MODE
                 && a.result == MavResult::MAV_RESULT_UNSUPPORTED
         ));
+    }
+
+    #[test]
+    fn mission_type_is_read_off_and_written_into_frames() {
+        use mavlink::dialects::ardupilotmega::MISSION_COUNT_DATA;
+        let count = MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
+            count: 0,
+            target_system: 255,
+            target_component: 190,
+        });
+        let plain = to_bytes(header(1), &count);
+        assert_eq!(mission_type_of(&plain), Some(0), "the mission, by omission");
+        assert_eq!(mission_type_of(&to_bytes(header(1), &heartbeat(4))), None);
+        // The fence list: the extension byte appended, the payload one longer.
+        let fence = with_v2_payload_bytes(&plain, 4, &[1]);
+        assert_eq!(usize::from(fence[1]), usize::from(plain[1]) + 1);
+        assert_eq!(mission_type_of(&fence), Some(1));
+        let mut got = Vec::new();
+        decode_datagram(&fence, &mut DecodeStats::default(), |_, m| got.push(m));
+        assert_eq!(got, vec![count.clone()], "the dialect still reads the rest");
+        // Zeros MAVLink 2 cut are restored before a byte past them.
+        let zeros = to_bytes(
+            header(1),
+            &MavMessage::MISSION_COUNT(MISSION_COUNT_DATA::default()),
+        );
+        assert_eq!(zeros[1], 1, "all-zero payloads keep one byte");
+        let rally = with_v2_payload_bytes(&zeros, 4, &[2]);
+        assert_eq!(&rally[V2_HEADER..V2_HEADER + 5], &[0, 0, 0, 0, 2]);
+        assert_eq!(mission_type_of(&rally), Some(2));
+        let mut v1 = Vec::new();
+        mavlink::write_v1_msg(&mut v1, header(1), &count).expect("v1");
+        assert_eq!(mission_type_of(&v1), Some(0), "MAVLink 1 has no extensions");
     }
 
     #[test]

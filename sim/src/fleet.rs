@@ -118,6 +118,20 @@ impl Fleet {
         self.vehicles[i].refuse_unknown_command(u)
     }
 
+    /// Vehicle `i`'s answer to a fence or rally list message, if it is for it (see
+    /// [`Vehicle::other_mission_list`]); to be sent with the message's `mission_type`.
+    pub fn other_mission_list(
+        &mut self,
+        i: usize,
+        from: &MavHeader,
+        msg: &MavMessage,
+    ) -> Option<MavMessage> {
+        if !self.vehicles[i].accepts(msg) {
+            return None;
+        }
+        self.vehicles[i].other_mission_list(from, msg)
+    }
+
     /// Whether vehicle `i`'s autopilot takes `msg` (addressed to its sysid or to all).
     pub fn accepts(&self, i: usize, msg: &MavMessage) -> bool {
         self.vehicles[i].accepts(msg)

@@ -850,3 +850,85 @@ async fn a_command_of_an_id_no_dialect_has_is_answered_unsupported_with_its_id()
         (1, 0)
     );
 }
+
+/// The mission-protocol replies (the frame's `mission_type`, the message) vehicle 1 sends
+/// the ground station within `window`.
+async fn mission_replies(gcs: &UdpSocket, window: Duration) -> Vec<(u8, MavMessage)> {
+    let mut got = Vec::new();
+    let mut buf = vec![0u8; 65_536];
+    let end = tokio::time::Instant::now() + window;
+    while tokio::time::Instant::now() < end {
+        if let Ok(Ok((n, _))) = timeout(Duration::from_millis(100), gcs.recv_from(&mut buf)).await {
+            frame::decode_datagram_raw(&buf[..n], &mut Default::default(), |h, m, raw| {
+                if h.system_id == 1
+                    && matches!(m, MavMessage::MISSION_COUNT(_) | MavMessage::MISSION_ACK(_))
+                {
+                    got.push((frame::mission_type_of(raw).unwrap_or(0), m));
+                }
+            });
+        }
+    }
+    got
+}
+
+#[tokio::test]
+async fn fence_and_rally_lists_are_empty_and_answered_in_their_own_mission_type() {
+    use reforest_bridge::dialect::{
+        MISSION_CLEAR_ALL_DATA, MISSION_COUNT_DATA, MISSION_REQUEST_LIST_DATA, MavMissionResult,
+    };
+    let h = start(1, Clock::RealTime { speedup: 5.0 }, None).await;
+    // `mission_type` written into the frame, as pymavlink or MAVSDK send it.
+    let send_typed = |msg: MavMessage, mission_type: u8| {
+        let plain = frame::to_bytes(ME, &msg);
+        let at = frame::mission_type_offset(mavlink::Message::message_id(&msg)).expect("typed");
+        frame::with_v2_payload_bytes(&plain, at, &[mission_type])
+    };
+    let (ts, tc) = (1, 1);
+    let list = MavMessage::MISSION_REQUEST_LIST(MISSION_REQUEST_LIST_DATA {
+        target_system: ts,
+        target_component: tc,
+    });
+    let upload = MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
+        count: 3,
+        target_system: ts,
+        target_component: tc,
+    });
+    let clear = MavMessage::MISSION_CLEAR_ALL(MISSION_CLEAR_ALL_DATA {
+        target_system: ts,
+        target_component: tc,
+    });
+    drain(&h.gcs);
+    for (msg, t) in [(list.clone(), 1), (upload, 1), (clear, 2), (list, 0)] {
+        h.gcs
+            .send_to(&send_typed(msg, t), h.server_gcs)
+            .await
+            .expect("send");
+    }
+    let got = mission_replies(&h.gcs, Duration::from_secs(2)).await;
+    let summary: Vec<String> = got
+        .iter()
+        .map(|(t, m)| match m {
+            MavMessage::MISSION_COUNT(c) => format!("type {t}: COUNT {}", c.count),
+            MavMessage::MISSION_ACK(a) => format!("type {t}: ACK {:?}", a.mavtype),
+            _ => unreachable!(),
+        })
+        .collect();
+    assert_eq!(
+        summary,
+        [
+            "type 1: COUNT 0".to_string(),
+            format!(
+                "type 1: ACK {:?}",
+                MavMissionResult::MAV_MISSION_UNSUPPORTED
+            ),
+            format!("type 2: ACK {:?}", MavMissionResult::MAV_MISSION_ACCEPTED),
+            "type 0: COUNT 1".to_string(), // the mission: home only, untouched
+        ]
+    );
+    let s = h.finish().await;
+    assert_eq!(s.vehicles[0].other_mission_lists, 3);
+    assert_eq!(
+        s.vehicles[0].missions, 0,
+        "the fence upload did not touch the mission"
+    );
+}

@@ -105,6 +105,8 @@ pub(super) struct Received {
     pub msgs: Vec<(MavHeader, MavMessage)>,
     /// Commands of ids the dialect lacks, to be refused UNSUPPORTED.
     pub unknown: Vec<frame::UnknownCommand>,
+    /// Mission-protocol messages for the fence or rally list, with their `mission_type`.
+    pub other_lists: Vec<(MavHeader, MavMessage, u8)>,
 }
 
 /// Every socket of the server.
@@ -406,6 +408,7 @@ impl Links {
                 let now = signing::timestamp_of_unix_us(now_us);
                 let mut new_key = None;
                 let mut unknown = Vec::new();
+                let mut other_lists = Vec::new();
                 let mut take =
                     |h: MavHeader, m: Result<MavMessage, frame::UnknownCommand>, raw: &[u8]| {
                         if let Some(v) = verifier.as_deref_mut() {
@@ -424,7 +427,11 @@ impl Links {
                                 new_key = Some(k);
                             }
                         }
-                        msgs.push((h, m));
+                        // The fence or rally list: the dialect lost `mission_type`.
+                        match frame::mission_type_of(raw) {
+                            Some(t) if t != 0 => other_lists.push((h, m, t)),
+                            _ => msgs.push((h, m)),
+                        }
                     };
                 match link {
                     Link::Tcp(v, c) => {
@@ -466,6 +473,7 @@ impl Links {
                     from,
                     msgs,
                     unknown,
+                    other_lists,
                 })
             }
         }
@@ -696,6 +704,28 @@ impl Outbox {
         stamp_us: u64,
         tlog: &mut Tlog,
     ) {
+        // A stand-in id, patched: a refusal's result is not zero, so MAVLink 2 never cuts the
+        // three-byte payload short.
+        let stand_in = MavMessage::COMMAND_ACK(reforest_bridge::dialect::COMMAND_ACK_DATA {
+            command: reforest_bridge::dialect::MavCmd::MAV_CMD_DO_SET_MODE,
+            result: MavResult::MAV_RESULT_UNSUPPORTED,
+        });
+        let id = command.to_le_bytes();
+        self.queue_patched(i, (sysid, component), &stand_in, (0, &id), stamp_us, tlog);
+    }
+
+    /// Queues `msg` from vehicle `i`'s `component` with payload bytes patched in at an
+    /// offset (a field the dialect lacks: an unknown command's id, a `mission_type`), signed
+    /// when the link is.
+    pub(super) fn queue_patched(
+        &mut self,
+        i: usize,
+        (sysid, component): (u8, u8),
+        msg: &MavMessage,
+        (at, patch): (usize, &[u8]),
+        stamp_us: u64,
+        tlog: &mut Tlog,
+    ) {
         let seq = &mut self.seq[i][usize::from(component)];
         let header = MavHeader {
             system_id: u32::from(sysid),
@@ -703,24 +733,22 @@ impl Outbox {
             sequence: *seq,
         };
         *seq = seq.wrapping_add(1);
-        let start = self.bytes[i].len();
         let now = signing::timestamp_of_unix_us(stamp_us);
-        let mut bytes = std::mem::take(&mut self.bytes[i]);
-        let unsupported = MavResult::MAV_RESULT_UNSUPPORTED;
+        let mut plain = Vec::new();
         match &mut self.signer {
             Some(s) => {
-                let r = frame::command_ack_of_id(command, unsupported, &mut bytes, |m, out| {
-                    s.encode(header, m, now, out)
-                });
-                s.resign(&mut bytes[r]);
+                s.encode(header, msg, now, &mut plain);
             }
             None => {
-                frame::command_ack_of_id(command, unsupported, &mut bytes, |m, out| {
-                    frame::encode(header, m, out)
-                });
+                frame::encode(header, msg, &mut plain);
             }
         }
-        self.bytes[i] = bytes;
+        let mut patched = frame::with_v2_payload_bytes(&plain, at, patch);
+        if let Some(s) = &self.signer {
+            s.resign(&mut patched);
+        }
+        let start = self.bytes[i].len();
+        self.bytes[i].extend_from_slice(&patched);
         self.ends[i].push(self.bytes[i].len());
         self.sent += 1;
         tlog.entry(stamp_us, &self.bytes[i][start..]);

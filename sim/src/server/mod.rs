@@ -515,6 +515,7 @@ impl Server {
             from,
             msgs,
             unknown,
+            other_lists,
         }) = self.links.receive(inbound, now_us)
         else {
             return;
@@ -528,6 +529,41 @@ impl Server {
         }
         for u in unknown {
             self.refuse_unknown_command(link, &u);
+        }
+        for (h, m, mission_type) in other_lists {
+            self.record(&h, &m);
+            self.answer_other_list(link, &h, &m, mission_type);
+        }
+    }
+
+    /// A fence or rally list message: every vehicle it is for answers (those lists are empty
+    /// here), its reply carrying the same `mission_type`.
+    fn answer_other_list(&mut self, link: Link, h: &MavHeader, m: &MavMessage, mission_type: u8) {
+        let candidates: Vec<usize> = match link {
+            Link::Agent(i) | Link::Tcp(i, _) => vec![i],
+            Link::Gcs => (0..self.fleet.vehicles().len()).collect(),
+            Link::Radio => return,
+        };
+        for i in candidates {
+            let Some(reply) = self.fleet.other_mission_list(i, h, m) else {
+                continue;
+            };
+            let Some(at) =
+                reforest_bridge::frame::mission_type_offset(mavlink::Message::message_id(&reply))
+            else {
+                continue;
+            };
+            let sysid = self.fleet.vehicles()[i].sysid();
+            let stamp = self.stamp(self.fleet.now());
+            self.outbox.queue_patched(
+                i,
+                (sysid, reforest_bridge::AUTOPILOT_COMPONENT_ID),
+                &reply,
+                (at, &[mission_type]),
+                stamp,
+                &mut self.tlog,
+            );
+            self.links.flush(i, &mut self.outbox);
         }
     }
 

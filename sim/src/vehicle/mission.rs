@@ -4,9 +4,12 @@
 //! item 0, as ArduPilot's `MissionItemProtocol` serves them; and AUTO flying the stored
 //! mission with MISSION_CURRENT and MISSION_ITEM_REACHED.
 //!
-//! Only the mission type MISSION exists here. The `mavlink` crate's dialect drops MAVLink 2
-//! extension fields, `mission_type` among them, so a request for the fence or rally list
-//! reads as one for the mission (a known limitation, see `docs/flight-stack.md`).
+//! Only the mission type MISSION is stored. The `mavlink` crate's dialect drops MAVLink 2
+//! extension fields, `mission_type` among them, so the server reads it off the frame and
+//! hands a fence or rally message to [`Vehicle::other_mission_list`] instead: those lists are
+//! empty here (the world has its own geofence, RTL goes home), clearing them succeeds, and an
+//! upload is refused MAV_MISSION_UNSUPPORTED; the answer goes out with the same
+//! `mission_type`, so the client's transfer of that list ends, and the mission is untouched.
 
 // The vehicle's vocabulary (messages, modes, the world's types) is imported once, in
 // `vehicle/mod.rs`.
@@ -324,6 +327,34 @@ impl Vehicle {
             }
         }
         true
+    }
+
+    /// A mission-protocol message for a list other than the mission (`mission_type` fence,
+    /// rally or all, as the server read it off the frame): the reply, to be sent with the
+    /// same `mission_type`; `None` for what needs none (an item nobody asked for, an ACK).
+    pub fn other_mission_list(&mut self, from: &MavHeader, msg: &MavMessage) -> Option<MavMessage> {
+        use MavMissionResult::*;
+        self.stats.other_mission_lists += 1;
+        let ack = |r| match self.mission_ack(from, r).msg {
+            m @ MavMessage::MISSION_ACK(_) => Some(m),
+            _ => None,
+        };
+        match msg {
+            MavMessage::MISSION_REQUEST_LIST(_) => {
+                Some(MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
+                    count: 0,
+                    target_system: from.system_id as u8,
+                    target_component: from.component_id,
+                }))
+            }
+            MavMessage::MISSION_REQUEST_INT(_) | MavMessage::MISSION_REQUEST(_) => {
+                ack(MAV_MISSION_INVALID_SEQUENCE)
+            }
+            MavMessage::MISSION_COUNT(c) if c.count == 0 => ack(MAV_MISSION_ACCEPTED),
+            MavMessage::MISSION_COUNT(_) => ack(MAV_MISSION_UNSUPPORTED),
+            MavMessage::MISSION_CLEAR_ALL(_) => ack(MAV_MISSION_ACCEPTED),
+            _ => None,
+        }
     }
 
     fn download_item(&self, seq: u16, view: &View<'_>) -> Option<Item> {

@@ -167,6 +167,8 @@ pub struct VehicleStats {
     pub missions: u64,
     /// Mission uploads refused for an item AUTO cannot fly.
     pub mission_refused: u64,
+    /// Fence and rally list messages answered (those lists are empty here).
+    pub other_mission_lists: u64,
 }
 
 #[derive(Debug, Clone, Copy)]

@@ -50,6 +50,8 @@ pub struct AgentArgs {
     /// takes): sign everything sent, accept only frames signed with the key.
     #[arg(long, value_name = "FILE")]
     signing_key: Option<std::path::PathBuf>,
+    #[command(flatten)]
+    area: crate::sim_cmd::AreaArgs,
 }
 
 /// Runs `reforest agent`.
@@ -70,6 +72,7 @@ pub fn run(args: &AgentArgs) -> Result<()> {
         AutopilotArg::Px4 => Autopilot::Px4,
     };
     core.takeoff_alt_m = args.takeoff_alt;
+    core.area_centre = args.area.origin()?;
     // An MA policy was trained with an empty inbox: it flies without the radio.
     let radio = match (&args.radio, args.policy.communicates()?) {
         (Some(url), false) => {

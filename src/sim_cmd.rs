@@ -61,15 +61,59 @@ pub struct SimArgs {
     /// Stop after this many decision steps (default: run until Ctrl-C).
     #[arg(long)]
     steps: Option<u64>,
-    /// Geodetic origin of the map centre: latitude, degrees.
+    /// A drone whose battery runs flat stays down for good, as in `reforest sitl` and `eval`.
+    /// By default, once it is landed and disarmed on the station's pad (within its service
+    /// radius), it is recharged and loaded there and can fly again.
+    #[arg(long)]
+    flat_stays_flat: bool,
+    #[command(flatten)]
+    area: AreaArgs,
+}
+
+/// Where the operating area (the simulator's map) lies on the globe: its centre at height 0.
+/// `reforest sim` places the world there; `reforest agent` takes the same numbers to express
+/// the vehicle's positions in the area's frame, as a real deployment sets its area.
+#[derive(Debug, Clone, Copy, Args)]
+pub struct AreaArgs {
+    /// The operating area's centre (the map centre): latitude, degrees.
     #[arg(long, default_value_t = GeoOrigin::default().lat_deg, allow_negative_numbers = true)]
-    lat: f64,
-    /// Geodetic origin: longitude, degrees.
+    pub lat: f64,
+    /// The area's centre: longitude, degrees.
     #[arg(long, default_value_t = GeoOrigin::default().lon_deg, allow_negative_numbers = true)]
-    lon: f64,
-    /// Geodetic origin: altitude of the map's lowest point above sea level, m.
+    pub lon: f64,
+    /// The area's height 0 (the map's lowest point) above mean sea level, m.
     #[arg(long, default_value_t = GeoOrigin::default().alt_m, allow_negative_numbers = true)]
-    alt: f64,
+    pub alt: f64,
+}
+
+impl AreaArgs {
+    /// As a geodetic origin; an error for a latitude or longitude off the globe.
+    pub fn origin(&self) -> Result<GeoOrigin> {
+        if !(-90.0..=90.0).contains(&self.lat) || !(-180.0..=180.0).contains(&self.lon) {
+            bail!(
+                "--lat {} / --lon {}: expected a latitude in -90..90 and a longitude in -180..180",
+                self.lat,
+                self.lon
+            );
+        }
+        if !self.alt.is_finite() {
+            bail!("--alt {}: expected a finite altitude in metres", self.alt);
+        }
+        Ok(GeoOrigin {
+            lat_deg: self.lat,
+            lon_deg: self.lon,
+            alt_m: self.alt,
+        })
+    }
+
+    /// The same, as `reforest agent` arguments.
+    pub fn of(geo: &GeoOrigin) -> Vec<String> {
+        vec![
+            format!("--lat={}", geo.lat_deg),
+            format!("--lon={}", geo.lon_deg),
+            format!("--alt={}", geo.alt_m),
+        ]
+    }
 }
 
 /// Runs `reforest sim`.
@@ -80,17 +124,12 @@ pub fn run(args: &SimArgs) -> Result<()> {
             args.speedup
         );
     }
-    if !(-90.0..=90.0).contains(&args.lat) || !(-180.0..=180.0).contains(&args.lon) {
-        bail!(
-            "--lat {} / --lon {}: expected a latitude in -90..90 and a longitude in -180..180",
-            args.lat,
-            args.lon
-        );
-    }
+    let geo = args.area.origin()?;
     let mut scenario = crate::load_scenario(args.config.as_ref())?;
     scenario.world.seed = args.seed;
     scenario.world.difficulty = args.difficulty;
     scenario.drones.count = args.drones as usize;
+    scenario.episode.recharge_flat = !args.flat_stays_flat;
     scenario.validate()?;
     let clock = if args.lockstep {
         Clock::Lockstep {
@@ -140,11 +179,7 @@ pub fn run(args: &SimArgs) -> Result<()> {
             args.bind
         );
     }
-    cfg.geo = GeoOrigin {
-        lat_deg: args.lat,
-        lon_deg: args.lon,
-        alt_m: args.alt,
-    };
+    cfg.geo = geo;
     cfg.unix_epoch_us = SystemTime::now()
         .duration_since(UNIX_EPOCH)
         .map(|d| d.as_micros() as u64)

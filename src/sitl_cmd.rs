@@ -164,6 +164,7 @@ pub fn run(args: &SitlArgs) -> Result<()> {
                 format!("--sysid={}", i + 1),
                 format!("--seed={}", args.seed),
             ];
+            agent_args.extend(crate::sim_cmd::AreaArgs::of(&cfg.geo));
             agent_args.extend(args.policy.to_args()?);
             if comms {
                 agent_args.push(format!("--radio=sim:127.0.0.1:{}", args.radio_port));

@@ -15,17 +15,17 @@
 
 use mavlink::MavHeader;
 use reforest_bridge::dialect::{
-    ATTITUDE_DATA, BATTERY_STATUS_DATA, EXTENDED_SYS_STATE_DATA, HOME_POSITION_DATA,
-    LOCAL_POSITION_NED_DATA, NAMED_VALUE_INT_DATA, TERRAIN_REPORT_DATA,
+    ATTITUDE_DATA, BATTERY_STATUS_DATA, EXTENDED_SYS_STATE_DATA, GPS_GLOBAL_ORIGIN_DATA,
+    HOME_POSITION_DATA, LOCAL_POSITION_NED_DATA, NAMED_VALUE_INT_DATA, TERRAIN_REPORT_DATA,
 };
 use reforest_bridge::dialect::{MavCmd, MavLandedState, MavMessage, MavResult};
-use reforest_bridge::geo::ned_to_enu;
+use reforest_bridge::geo::GeoOrigin;
 use reforest_bridge::mavlink::MessageData;
 use reforest_bridge::medium::RadioPayload;
 use reforest_bridge::vocab::{self, CommandScale, DropSeed, Setpoint};
 use reforest_bridge::{Autopilot, Telemetry};
 
-use crate::observation::{NotReady, Observation, ObservationBuilder};
+use crate::observation::{NotReady, Observation, ObservationBuilder, position_in_area};
 use crate::policy::PolicyAction;
 
 /// Messages the agent needs at the decision rate, by id.
@@ -59,10 +59,14 @@ pub struct AgentConfig {
     pub scale: CommandScale,
     /// Decision period, ms (the stream interval requested).
     pub decision_ms: u32,
+    /// The operating area's centre: the frame the policy's positions and the radio's
+    /// memories are in (the simulator's map centre, `reforest sim --lat --lon --alt`).
+    pub area_centre: GeoOrigin,
 }
 
 impl AgentConfig {
-    /// Defaults for vehicle `sysid`: ArduPilot, 20 m take-off, the paper's scale, 10 Hz.
+    /// Defaults for vehicle `sysid`: ArduPilot, 20 m take-off, the paper's scale, 10 Hz, the
+    /// simulator's default area.
     pub fn new(sysid: u8) -> Self {
         AgentConfig {
             sysid,
@@ -70,6 +74,7 @@ impl AgentConfig {
             takeoff_alt_m: 20.0,
             scale: CommandScale::PAPER,
             decision_ms: 100,
+            area_centre: GeoOrigin::default(),
         }
     }
 }
@@ -136,7 +141,7 @@ impl AgentCore {
         AgentCore {
             telemetry: Telemetry::new(cfg.sysid),
             cfg,
-            builder: ObservationBuilder::new(),
+            builder: ObservationBuilder::new(cfg.area_centre),
             phase: Phase::Connecting,
             configured: false,
             last_try_ms: None,
@@ -206,12 +211,12 @@ impl AgentCore {
         self.stats.link_losses += 1;
     }
 
-    /// The vehicle's position in the local ENU frame, m, once it has reported one.
+    /// The vehicle's position in the area's ENU frame, m, once it has reported one and its
+    /// EKF origin.
     pub fn position_enu(&self) -> Option<[f32; 3]> {
-        self.telemetry.pos_ned_m.map(|p| {
-            let e = ned_to_enu([f64::from(p[0]), f64::from(p[1]), f64::from(p[2])]);
-            [e[0] as f32, e[1] as f32, e[2] as f32]
-        })
+        position_in_area(&self.telemetry, &self.cfg.area_centre)
+            .ok()
+            .map(|e| e.map(|v| v as f32))
     }
 
     /// Replaces the radio inbox with what the radio heard this step (neighbour memories).
@@ -269,7 +274,9 @@ impl AgentCore {
         // Phase changes.
         match self.phase {
             Phase::Connecting => {}
-            Phase::BringUp if flying && in_mode && t.armed && self.configured => {
+            Phase::BringUp
+                if flying && in_mode && t.armed && self.configured && t.ekf_origin.is_some() =>
+            {
                 self.phase = Phase::Flying;
                 self.builder.reset();
             }
@@ -316,6 +323,10 @@ impl AgentCore {
                     MSG_HOME_POSITION,
                     HOME_INTERVAL_US as f32,
                 ));
+            }
+            if t.ekf_origin.is_none() {
+                // Announced once, at power-up: an agent that came later asks.
+                out.push(vocab::request_message(sys, GPS_GLOBAL_ORIGIN_DATA::ID));
             }
             if !in_mode {
                 out.push(self.cfg.autopilot.set_external_control(sys));
@@ -374,6 +385,19 @@ mod tests {
         );
     }
 
+    /// GPS_GLOBAL_ORIGIN at the area's centre.
+    fn origin(core: &mut AgentCore) {
+        let (latitude, longitude, altitude) = GeoOrigin::default().to_global_int([0.0; 3]);
+        core.on_message(
+            &VEHICLE,
+            &MavMessage::GPS_GLOBAL_ORIGIN(GPS_GLOBAL_ORIGIN_DATA {
+                latitude,
+                longitude,
+                altitude,
+            }),
+        );
+    }
+
     fn landed(core: &mut AgentCore, state: MavLandedState) {
         core.on_message(
             &VEHICLE,
@@ -415,6 +439,7 @@ mod tests {
         );
         heartbeat(&mut core, 0, false);
         landed(&mut core, MavLandedState::MAV_LANDED_STATE_ON_GROUND);
+        origin(&mut core);
         out.clear();
         frame(&mut core, 200);
         core.step(None, &mut out, &mut radio);
@@ -500,6 +525,7 @@ mod tests {
         // Flying: GUIDED, armed, in the air, streams configured.
         heartbeat(&mut core, 4, true);
         landed(&mut core, MavLandedState::MAV_LANDED_STATE_IN_AIR);
+        origin(&mut core);
         core.on_message(
             &VEHICLE,
             &MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
@@ -537,6 +563,10 @@ mod tests {
             "streams are requested again: {cmds:?}"
         );
         assert!(
+            cmds.contains(&MavCmd::MAV_CMD_REQUEST_MESSAGE),
+            "the EKF origin, forgotten with the rest, is asked for again: {cmds:?}"
+        );
+        assert!(
             !cmds.contains(&MavCmd::MAV_CMD_NAV_TAKEOFF),
             "no take-off in the air"
         );
@@ -556,6 +586,7 @@ mod tests {
                 result: MavResult::MAV_RESULT_ACCEPTED,
             }),
         );
+        origin(&mut core);
         out.clear();
         frame(&mut core, 5100);
         core.step(None, &mut out, &mut radio);

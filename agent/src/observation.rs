@@ -6,12 +6,17 @@
 //! | index | feature | source | normalisation |
 //! |---|---|---|---|
 //! | 0 | height above ground | `Telemetry::agl_m` | / 100 m |
-//! | 1..3 | position east, north, up | LOCAL_POSITION_NED | / 600 m |
+//! | 1..3 | position east, north, up | LOCAL_POSITION_NED + GPS_GLOBAL_ORIGIN, in the area's frame | / 600 m |
 //! | 4..6 | heading unit vector east, north, up | ATTITUDE yaw | as is |
 //! | 7..9 | vector drone -> station east, north, up | HOME_POSITION - position | / 600 m |
 //! | 10 | holding a seed | NAMED_VALUE_INT `SEED` | 0 or 1 |
 //! | 11 | battery | BATTERY_STATUS | 0..1 |
 //! | 12..14 | mean of the neighbours' memory locations (east, north, up) | radio inbox | / 600 m, zeros when empty |
+//!
+//! Positions are in the operating area's frame (ENU from the area's centre, the map frame of
+//! the simulator): the vehicle reports them from its EKF origin (where it powered up), and
+//! the agent adds where that origin lies in the area (GPS_GLOBAL_ORIGIN against the area's
+//! centre, which the agent is configured with, as a real deployment would be).
 //!
 //! Two frames are stacked oldest first (`[t-1 | t]`), the older zero-filled after a reset: 30
 //! values. The camera is the 16 x 16 frame as received, `byte / 255`, row 0 = image top.
@@ -27,7 +32,7 @@
 //! its vector input's width ([`Layout::of_vector_len`]).
 
 use reforest_bridge::Telemetry;
-use reforest_bridge::geo::ned_to_enu;
+use reforest_bridge::geo::{GeoOrigin, ned_to_enu};
 use reforest_bridge::image::{IMAGE_BYTES, dequantize};
 use thiserror::Error;
 
@@ -297,6 +302,9 @@ pub enum NotReady {
     /// No HOME_POSITION yet.
     #[error("no home position yet (HOME_POSITION)")]
     Home,
+    /// No EKF origin yet: local positions cannot be placed in the area.
+    #[error("no EKF origin yet (GPS_GLOBAL_ORIGIN)")]
+    Origin,
     /// No height above ground yet.
     #[error("no height above ground yet (TERRAIN_REPORT or DISTANCE_SENSOR)")]
     Height,
@@ -308,24 +316,39 @@ pub enum NotReady {
     Camera,
 }
 
-/// A reported NED position (f32, m) in the map's ENU frame, in f64.
-fn enu_of(ned: [f32; 3]) -> [f64; 3] {
-    ned_to_enu(ned.map(f64::from))
+/// A reported local NED position (f32, m) in the area's ENU frame, in f64, given where the
+/// EKF origin lies in the area (`origin_enu_m`).
+pub fn area_enu_of(ned: [f32; 3], origin_enu_m: [f64; 3]) -> [f64; 3] {
+    let e = ned_to_enu(ned.map(f64::from));
+    [
+        e[0] + origin_enu_m[0],
+        e[1] + origin_enu_m[1],
+        e[2] + origin_enu_m[2],
+    ]
 }
 
-/// The current frame's 15 features from a telemetry snapshot and the inbox locations
-/// (ENU, m). `has_seed` falls back to `seed_fallback` when the vehicle does not report it.
+/// The vehicle's position in the area's ENU frame (`area`: its centre), m.
+pub fn position_in_area(t: &Telemetry, area: &GeoOrigin) -> Result<[f64; 3], NotReady> {
+    let ned = t.pos_ned_m.ok_or(NotReady::Position)?;
+    let origin = t.ekf_origin_in(area).ok_or(NotReady::Origin)?;
+    Ok(area_enu_of(ned, origin))
+}
+
+/// The current frame's 15 features from a telemetry snapshot and the inbox locations (ENU
+/// in the area whose centre is `area`, m). `has_seed` falls back to `seed_fallback` when the
+/// vehicle does not report it.
 pub fn frame_features(
     t: &Telemetry,
+    area: &GeoOrigin,
     inbox_enu_m: &[[f32; 3]],
     seed_fallback: bool,
 ) -> Result<[f32; FRAME_FEATURES], NotReady> {
-    let ned = t.pos_ned_m.ok_or(NotReady::Position)?;
+    let pos = position_in_area(t, area)?;
     let yaw = t.yaw_rad.ok_or(NotReady::Heading)?;
     let home_ned = t.home_ned_m.ok_or(NotReady::Home)?;
     let agl = t.agl_m.ok_or(NotReady::Height)?;
     let battery = t.battery_frac.ok_or(NotReady::Battery)?;
-    let (pos, home) = (enu_of(ned), enu_of(home_ned));
+    let home = area_enu_of(home_ned, t.ekf_origin_in(area).ok_or(NotReady::Origin)?);
     let (s, c) = reforest_bridge::geo::heading_enu(yaw);
     let p = POSITION_SCALE_M;
     let mut f = [0.0f32; FRAME_FEATURES];
@@ -353,13 +376,16 @@ pub fn frame_features(
 }
 
 /// The current frame's `paper-v2` message block from a telemetry snapshot and the inbox
-/// locations (ENU, m): each location relative to the drone, in its body frame (forward,
-/// right, up), / 600 m, with a presence flag, nearest first (ties in inbox order); at most
-/// [`v2::MESSAGES`], the rest zeros.
-pub fn message_features(t: &Telemetry, inbox_enu_m: &[[f32; 3]]) -> Result<Messages, NotReady> {
-    let ned = t.pos_ned_m.ok_or(NotReady::Position)?;
+/// locations (ENU in the area whose centre is `area`, m): each location relative to the
+/// drone, in its body frame (forward, right, up), / 600 m, with a presence flag, nearest
+/// first (ties in inbox order); at most [`v2::MESSAGES`], the rest zeros.
+pub fn message_features(
+    t: &Telemetry,
+    area: &GeoOrigin,
+    inbox_enu_m: &[[f32; 3]],
+) -> Result<Messages, NotReady> {
+    let pos = position_in_area(t, area)?;
     let yaw = t.yaw_rad.ok_or(NotReady::Heading)?;
-    let pos = enu_of(ned);
     let mut rel: Vec<[f64; 3]> = inbox_enu_m
         .iter()
         .map(|m| {
@@ -389,13 +415,18 @@ pub fn message_features(t: &Telemetry, inbox_enu_m: &[[f32; 3]]) -> Result<Messa
 /// Builds stacked observations, remembering the previous frame.
 #[derive(Debug, Clone, Default)]
 pub struct ObservationBuilder {
+    area: GeoOrigin,
     previous: Option<([f32; FRAME_FEATURES], Messages)>,
 }
 
 impl ObservationBuilder {
-    /// A builder whose first observation has a zero-filled older frame.
-    pub fn new() -> Self {
-        Self::default()
+    /// A builder for positions in the area whose centre is `area`; its first observation has
+    /// a zero-filled older frame.
+    pub fn new(area: GeoOrigin) -> Self {
+        ObservationBuilder {
+            area,
+            previous: None,
+        }
     }
 
     /// Forgets the previous frame (a new episode: respawn, new take-off).
@@ -411,8 +442,8 @@ impl ObservationBuilder {
         seed_fallback: bool,
     ) -> Result<Observation, NotReady> {
         let image = t.image.ok_or(NotReady::Camera)?;
-        let now = frame_features(t, inbox_enu_m, seed_fallback)?;
-        let heard = message_features(t, inbox_enu_m)?;
+        let now = frame_features(t, &self.area, inbox_enu_m, seed_fallback)?;
+        let heard = message_features(t, &self.area, inbox_enu_m)?;
         let mut o = Observation::default();
         if let Some((prev, prev_heard)) = self.previous {
             o.vector[..FRAME_FEATURES].copy_from_slice(&prev);
@@ -432,11 +463,25 @@ impl ObservationBuilder {
 mod tests {
     use super::*;
 
+    /// The area's centre.
+    const AREA: GeoOrigin = GeoOrigin {
+        lat_deg: -35.363_261,
+        lon_deg: 149.165_230,
+        alt_m: 584.0,
+    };
+
+    /// The drone 120 m north, 60 m west and 30 m up from the area's centre, home 10 m up
+    /// over the centre, as reported from an EKF origin 20 m north, 30 m east and 10 m up.
     fn telemetry() -> Telemetry {
         let mut t = Telemetry::new(1);
-        t.pos_ned_m = Some([120.0, -60.0, -30.0]); // 120 m north, 60 m west, 30 m up
+        let (lat, lon, alt_mm) = AREA.to_global_int([30.0, 20.0, 10.0]);
+        t.ekf_origin = Some([lat, lon, alt_mm]);
+        let o = t.ekf_origin_in(&AREA).expect("origin");
+        let local =
+            |e: f64, n: f64, u: f64| [(n - o[1]) as f32, (e - o[0]) as f32, (o[2] - u) as f32];
+        t.pos_ned_m = Some(local(-60.0, 120.0, 30.0));
         t.yaw_rad = Some(std::f32::consts::FRAC_PI_2); // facing east
-        t.home_ned_m = Some([0.0, 0.0, -10.0]);
+        t.home_ned_m = Some(local(0.0, 0.0, 10.0));
         t.agl_m = Some(25.0);
         t.battery_frac = Some(0.75);
         t.has_seed = Some(true);
@@ -451,6 +496,7 @@ mod tests {
     fn hand_computed_frame() {
         let f = frame_features(
             &telemetry(),
+            &AREA,
             &[[60.0, 0.0, 30.0], [0.0, 120.0, 30.0]],
             false,
         )
@@ -479,7 +525,7 @@ mod tests {
 
     #[test]
     fn stacking_is_oldest_first_and_zero_after_reset() {
-        let mut b = ObservationBuilder::new();
+        let mut b = ObservationBuilder::new(AREA);
         let mut t = telemetry();
         let o1 = b.build(&t, &[], false).expect("ready");
         assert!(
@@ -521,7 +567,7 @@ mod tests {
             );
         }
         assert_eq!(CURRENT_FRAME + FRAME_FEATURES, VECTOR_LEN);
-        let f = frame_features(&telemetry(), &[], false).expect("ready");
+        let f = frame_features(&telemetry(), &AREA, &[], false).expect("ready");
         assert_eq!(f[feature::AGL], 0.25);
         assert_eq!((f[feature::HAS_SEED], f[feature::BATTERY]), (1.0, 0.75));
         assert_eq!(f[feature::HEADING_EAST], 1.0, "facing east");
@@ -531,8 +577,12 @@ mod tests {
     fn messages_are_kept_apart_in_the_body_frame_nearest_first() {
         // The drone at east -60, north 120, up 30, facing east; memories at (60, 0, 30)
         // (120 m ahead, 120 m to the right: south) and (0, 120, 30) (60 m ahead).
-        let m = message_features(&telemetry(), &[[60.0, 0.0, 30.0], [0.0, 120.0, 30.0]])
-            .expect("ready");
+        let m = message_features(
+            &telemetry(),
+            &AREA,
+            &[[60.0, 0.0, 30.0], [0.0, 120.0, 30.0]],
+        )
+        .expect("ready");
         let want = [
             1.0, 0.1, 0.0, 0.0, // the nearer first: 60 m ahead
             1.0, 0.2, 0.2, 0.0, // then 120 ahead, 120 right
@@ -548,7 +598,7 @@ mod tests {
             [-60.0, 121.0, 30.0],
             [60.0, 0.0, 30.0],
         ];
-        let m = message_features(&telemetry(), &four).expect("ready");
+        let m = message_features(&telemetry(), &AREA, &four).expect("ready");
         let present: Vec<f32> = m
             .chunks(v2::MESSAGE_FEATURES)
             .map(|s| s[v2::PRESENT])
@@ -565,11 +615,11 @@ mod tests {
         );
         // An empty inbox, or a non-finite memory: nothing present.
         assert_eq!(
-            message_features(&telemetry(), &[]).expect("ready"),
+            message_features(&telemetry(), &AREA, &[]).expect("ready"),
             [0.0; 12]
         );
         assert_eq!(
-            message_features(&telemetry(), &[[f32::NAN, 0.0, 0.0]]).expect("ready"),
+            message_features(&telemetry(), &AREA, &[[f32::NAN, 0.0, 0.0]]).expect("ready"),
             [0.0; 12]
         );
     }
@@ -585,7 +635,7 @@ mod tests {
             assert_eq!(Layout::parse(layout.name()), Some(layout));
         }
         assert_eq!(Layout::of_vector_len(31), None);
-        let mut b = ObservationBuilder::new();
+        let mut b = ObservationBuilder::new(AREA);
         let t = telemetry();
         let o1 = b.build(&t, &[[0.0, 120.0, 30.0]], false).expect("ready");
         let o2 = b.build(&t, &[], false).expect("ready");
@@ -620,17 +670,24 @@ mod tests {
     fn missing_telemetry_says_what() {
         let mut t = telemetry();
         t.home_ned_m = None;
-        assert_eq!(frame_features(&t, &[], false), Err(NotReady::Home));
+        assert_eq!(frame_features(&t, &AREA, &[], false), Err(NotReady::Home));
+        t = telemetry();
+        t.ekf_origin = None;
+        assert_eq!(
+            frame_features(&t, &AREA, &[], false),
+            Err(NotReady::Origin),
+            "a local position means nothing without its origin"
+        );
         t = telemetry();
         t.image = None;
         assert_eq!(
-            ObservationBuilder::new().build(&t, &[], false),
+            ObservationBuilder::new(AREA).build(&t, &[], false),
             Err(NotReady::Camera)
         );
         t = telemetry();
         t.has_seed = None;
         assert_eq!(
-            frame_features(&t, &[], true).expect("ready")[feature::HAS_SEED],
+            frame_features(&t, &AREA, &[], true).expect("ready")[feature::HAS_SEED],
             1.0,
             "falls back to the agent's own belief"
         );

@@ -25,10 +25,12 @@ use reforest_agent::policy::PolicyAction;
 use reforest_bridge::Autopilot;
 use reforest_bridge::dialect::{
     ATTITUDE_DATA, BATTERY_STATUS_DATA, COMMAND_ACK_DATA, DISTANCE_SENSOR_DATA,
-    EXTENDED_SYS_STATE_DATA, HEARTBEAT_DATA, HOME_POSITION_DATA, LOCAL_POSITION_NED_DATA,
-    MavAutopilot, MavCmd, MavFrame, MavLandedState, MavMessage, MavModeFlag, MavResult, MavState,
-    MavType, MavVtolState, NAMED_VALUE_INT_DATA, SYS_STATUS_DATA, TERRAIN_REPORT_DATA,
+    EXTENDED_SYS_STATE_DATA, GPS_GLOBAL_ORIGIN_DATA, HEARTBEAT_DATA, HOME_POSITION_DATA,
+    LOCAL_POSITION_NED_DATA, MavAutopilot, MavCmd, MavFrame, MavLandedState, MavMessage,
+    MavModeFlag, MavResult, MavState, MavType, MavVtolState, NAMED_VALUE_INT_DATA, SYS_STATUS_DATA,
+    TERRAIN_REPORT_DATA,
 };
+use reforest_bridge::geo::GeoOrigin;
 use reforest_bridge::image::{CAMERA_COMPONENT_ID, IMAGE_BYTES, encode_image};
 use reforest_bridge::mavlink::MavHeader;
 use reforest_bridge::medium::RadioPayload;
@@ -213,6 +215,17 @@ fn attitude(yaw_rad: f32) -> In {
     }))
 }
 
+/// GPS_GLOBAL_ORIGIN: the EKF origin at the area's centre (the agent's default), so local
+/// positions are area positions.
+fn origin() -> In {
+    let (lat, lon, alt) = GeoOrigin::default().to_global_int([0.0, 0.0, 0.0]);
+    ap(MavMessage::GPS_GLOBAL_ORIGIN(GPS_GLOBAL_ORIGIN_DATA {
+        latitude: lat,
+        longitude: lon,
+        altitude: alt,
+    }))
+}
+
 fn home() -> In {
     ap(MavMessage::HOME_POSITION(HOME_POSITION_DATA {
         x: 0.0,
@@ -238,17 +251,30 @@ struct Sensors {
     seed: Option<bool>,
     terrain: bool,
     battery_status: bool,
+    /// GPS_GLOBAL_ORIGIN heard (announced at power-up: an agent started later misses it).
+    origin: bool,
 }
+
+/// Everything but the EKF origin.
+const NO_ORIGIN: Sensors = Sensors {
+    origin: false,
+    ..ALL_SENSORS
+};
 
 const ALL_SENSORS: Sensors = Sensors {
     seed: Some(true),
     terrain: true,
     battery_status: true,
+    origin: true,
 };
 
-/// The streams that make an observation: heading, home, height, battery, seed, camera.
+/// The streams that make an observation: heading, home, origin, height, battery, seed,
+/// camera.
 fn sensors(s: Sensors) -> Vec<In> {
     let mut v = vec![attitude(0.5), home()];
+    if s.origin {
+        v.push(origin());
+    }
     if s.terrain {
         v.push(terrain(20.0));
     }
@@ -475,6 +501,8 @@ fn back_in_the_air() -> Vec<In> {
         silent(),
         vec![heartbeat(GUIDED, true), landed(IN_AIR), frame(9000)],
         stream_acks(ACCEPTED),
+        // The answer to the agent's REQUEST_MESSAGE: the origin was forgotten with the rest.
+        vec![origin()],
     ]
     .concat()
 }
@@ -505,6 +533,8 @@ enum Sent {
     Takeoff(f32),
     /// DO_GRIPPER gripper 1, GRIPPER_ACTION_RELEASE.
     GripperRelease,
+    /// REQUEST_MESSAGE of this message id.
+    RequestMessage(u32),
     /// SET_POSITION_TARGET_LOCAL_NED, BODY_NED, velocity + yaw rate: the frame it answers,
     /// forward m/s, yaw rate rad/s, down m/s.
     Setpoint(u32, f32, f32, f32),
@@ -551,6 +581,12 @@ impl Sent {
                         if unused(&[c.param1, c.param2, c.param3, c.param5, c.param6]) =>
                     {
                         Sent::Takeoff(c.param7)
+                    }
+                    MavCmd::MAV_CMD_REQUEST_MESSAGE
+                        if unused(&[c.param2, c.param3, c.param4, c.param5, c.param6])
+                            && c.param7 == 0.0 =>
+                    {
+                        Sent::RequestMessage(c.param1 as u32)
                     }
                     MavCmd::MAV_CMD_DO_GRIPPER
                         if c.param1 == 1.0
@@ -887,6 +923,43 @@ fn rows() -> Vec<Row> {
         .sent(with(streams(), [Sent::SetMode(GUIDED, 0), still(1000)]))
         .observed(vec![Obs::Nothing])
         .stats(frames(1)),
+        Row::new(
+            "started after the vehicle announced its EKF origin: it is asked for with the streams",
+            booted_with(NO_ORIGIN),
+            vec![frame(1000)],
+        )
+        .phase(BringUp)
+        .sent(with(
+            streams(),
+            [
+                Sent::RequestMessage(49),
+                Sent::SetMode(GUIDED, 0),
+                still(1000),
+            ],
+        ))
+        .observed(vec![Obs::Nothing])
+        .stats(frames(1)),
+        Row::new(
+            "airborne in GUIDED without the EKF origin: not flying yet, asked again each second",
+            [taking_off_with(NO_ORIGIN), vec![landed(IN_AIR)]].concat(),
+            vec![frame(3200), frame(4200)],
+        )
+        .phase(BringUp)
+        .sent(vec![still(3200), Sent::RequestMessage(49), still(4200)])
+        .observed(vec![Obs::Nothing, Obs::Nothing])
+        .stats(frames(2)),
+        Row::new(
+            "the origin arrives: flying, the next frame decides",
+            [taking_off_with(NO_ORIGIN), vec![landed(IN_AIR), origin()]].concat(),
+            vec![frame(3200), act(3300, CRUISE)],
+        )
+        .phase(Flying)
+        .sent(vec![still(3200), cruise(3300)])
+        .observed(vec![Obs::Nothing, Obs::Ready])
+        .stats(AgentStats {
+            decisions: 1,
+            ..frames(2)
+        }),
         Row::new(
             "nothing acknowledged: nothing asked again within the retry second",
             asked_streams(),
@@ -1403,12 +1476,12 @@ fn rows() -> Vec<Row> {
         .observed(vec![Obs::Nothing])
         .stats(frames(1)),
         Row::new(
-            "talks again, flying in GUIDED, armed: streams again; no mode, arm, take-off",
+            "talks again, flying in GUIDED, armed: streams and the origin again; no mode, arm, take-off",
             silent(),
             vec![heartbeat(GUIDED, true), landed(IN_AIR), act(9000, DROP)],
         )
         .phase(BringUp)
-        .sent(with(streams(), [still(9000)]))
+        .sent(with(streams(), [Sent::RequestMessage(49), still(9000)]))
         .observed(vec![Obs::Nothing])
         .stats(frames(1)),
         Row::new(
@@ -1438,7 +1511,10 @@ fn rows() -> Vec<Row> {
             vec![heartbeat(STABILIZE, false), landed(ON_GROUND), frame(500)],
         )
         .phase(BringUp)
-        .sent(with(streams(), [Sent::SetMode(GUIDED, 0), still(500)]))
+        .sent(with(
+            streams(),
+            [Sent::RequestMessage(49), Sent::SetMode(GUIDED, 0), still(500)],
+        ))
         .observed(vec![Obs::Nothing])
         .stats(frames(1)),
         Row::new(
@@ -1447,7 +1523,10 @@ fn rows() -> Vec<Row> {
             vec![heartbeat(RTL, true), landed(IN_AIR), frame(9000)],
         )
         .phase(BringUp)
-        .sent(with(streams(), [Sent::SetMode(GUIDED, 0), still(9000)]))
+        .sent(with(
+            streams(),
+            [Sent::RequestMessage(49), Sent::SetMode(GUIDED, 0), still(9000)],
+        ))
         .observed(vec![Obs::Nothing])
         .stats(frames(1)),
     ]

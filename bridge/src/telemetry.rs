@@ -3,7 +3,8 @@
 //! | snapshot field | message (component) | note |
 //! |---|---|---|
 //! | `armed`, `custom_mode`, `system_status` | HEARTBEAT (1) | base_mode SAFETY_ARMED |
-//! | `pos_ned_m`, `vel_ned_m_s`, `time_boot_ms` | LOCAL_POSITION_NED (1) | f32, lossless |
+//! | `pos_ned_m`, `vel_ned_m_s`, `time_boot_ms` | LOCAL_POSITION_NED (1) | f32, lossless; from the EKF origin |
+//! | `ekf_origin` | GPS_GLOBAL_ORIGIN (1) | the local frame's zero on the globe |
 //! | `yaw_rad` | ATTITUDE (1) | NED yaw, f32 |
 //! | `home_ned_m` | HOME_POSITION (1) | the drone station |
 //! | `agl_m` | TERRAIN_REPORT.current_height (1), else DISTANCE_SENSOR (cm) | |
@@ -16,6 +17,7 @@ use mavlink::MavHeader;
 use mavlink::dialects::ardupilotmega::{MavLandedState, MavMessage, MavModeFlag, MavState};
 
 use crate::AUTOPILOT_COMPONENT_ID;
+use crate::geo::GeoOrigin;
 use crate::image::{CAMERA_COMPONENT_ID, IMAGE_BYTES, ImageAssembler};
 
 /// NAMED_VALUE_INT name carrying "holding a seed" (0 or 1).
@@ -36,7 +38,7 @@ pub struct Telemetry {
     pub system_status: Option<MavState>,
     /// `time_boot_ms` of the last LOCAL_POSITION_NED: the telemetry frame's time.
     pub time_boot_ms: u32,
-    /// Position, m, local NED from the map centre.
+    /// Position, m, local NED from the EKF origin ([`Self::ekf_origin`]).
     pub pos_ned_m: Option<[f32; 3]>,
     /// Velocity, m/s, NED.
     pub vel_ned_m_s: [f32; 3],
@@ -44,6 +46,9 @@ pub struct Telemetry {
     pub yaw_rad: Option<f32>,
     /// Home (the station), m, local NED.
     pub home_ned_m: Option<[f32; 3]>,
+    /// The EKF origin, the local frame's zero: latitude and longitude (1e-7 degrees) and
+    /// altitude (mm above mean sea level), as GPS_GLOBAL_ORIGIN carries them.
+    pub ekf_origin: Option<[i32; 3]>,
     /// Height above ground, m.
     pub agl_m: Option<f32>,
     agl_from_terrain: bool,
@@ -117,6 +122,9 @@ impl Telemetry {
             }
             MavMessage::ATTITUDE(a) => self.yaw_rad = Some(a.yaw),
             MavMessage::HOME_POSITION(h) => self.home_ned_m = Some([h.x, h.y, h.z]),
+            MavMessage::GPS_GLOBAL_ORIGIN(o) => {
+                self.ekf_origin = Some([o.latitude, o.longitude, o.altitude]);
+            }
             MavMessage::TERRAIN_REPORT(t) => {
                 self.agl_m = Some(t.current_height);
                 self.agl_from_terrain = true;
@@ -136,6 +144,14 @@ impl Telemetry {
             _ => {}
         }
         changed
+    }
+
+    /// The EKF origin in the local ENU frame of `area` (m): what is added to a local
+    /// position to place it in that frame. Latitude and longitude come in 1e-7 degrees, so
+    /// this is good to about a centimetre.
+    pub fn ekf_origin_in(&self, area: &GeoOrigin) -> Option<[f64; 3]> {
+        self.ekf_origin
+            .map(|[lat, lon, alt_mm]| area.int_to_enu(lat, lon, f64::from(alt_mm) / 1000.0))
     }
 }
 

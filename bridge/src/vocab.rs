@@ -213,6 +213,15 @@ pub fn set_message_interval(target_system: u8, message_id: u32, interval_us: f32
     )
 }
 
+/// Ask for `message_id` once (MAV_CMD_REQUEST_MESSAGE).
+pub fn request_message(target_system: u8, message_id: u32) -> MavMessage {
+    command(
+        target_system,
+        MavCmd::MAV_CMD_REQUEST_MESSAGE,
+        [message_id as f32, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    )
+}
+
 /// The seed drop: MAV_CMD_DO_GRIPPER, gripper 1, action 0 (GRIPPER_ACTION_RELEASE).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct DropSeed;

@@ -28,8 +28,14 @@ const GCS: MavHeader = vocab::GROUND_STATION;
 
 impl Rig {
     fn new() -> Rig {
+        Rig::with(|_| {})
+    }
+
+    /// A rig whose scenario `change` edits (respawn stays off).
+    fn with(change: impl FnOnce(&mut ScenarioConfig)) -> Rig {
         let mut cfg = ScenarioConfig::of(WorldConfig::new(4, 3, 2.0), 1);
         cfg.episode.respawn = false;
+        change(&mut cfg);
         let env = Env::new(cfg).expect("env");
         Rig {
             fleet: Fleet::powered_up(env, Default::default(), 0),
@@ -1540,10 +1546,122 @@ fn the_battery_drains_only_while_armed() {
     assert!(!r.statustexts_contain("Battery low"));
     // Armed on the ground the motors spin: two units a step with a seed.
     r.set_param("DISARM_DELAY", 0.0);
-    assert_eq!(r.command(vocab::arm(1, true)), MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(
+        r.command(vocab::arm(1, true)),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
     r.steps(10);
     assert_eq!(battery(&r), full - 20);
-    assert_eq!(r.command(vocab::arm(1, false)), MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(
+        r.command(vocab::arm(1, false)),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
     r.steps(10);
     assert_eq!(battery(&r), full - 20, "disarmed again: the drain stops");
+}
+
+#[test]
+fn the_local_frame_starts_at_the_ekf_origin_where_the_vehicle_powered_up() {
+    use reforest_bridge::dialect::{
+        MavFrame, PositionTargetTypemask, SET_POSITION_TARGET_LOCAL_NED_DATA,
+    };
+    let mut r = Rig::new();
+    r.steps(12);
+    let station = r.env().world().station.pos_enu_m;
+    let (mut origin, mut local, mut home) = (None, None, None);
+    for o in &r.out {
+        match &o.msg {
+            MavMessage::GPS_GLOBAL_ORIGIN(g) => origin = Some(g.clone()),
+            MavMessage::LOCAL_POSITION_NED(p) => local = Some(p.clone()),
+            MavMessage::HOME_POSITION(h) => home = Some(h.clone()),
+            _ => {}
+        }
+    }
+    let origin = origin.expect("GPS_GLOBAL_ORIGIN at power-up");
+    let (lat, lon, alt) = GeoOrigin::default().to_global_int([station.x, station.y, station.z]);
+    assert_eq!(
+        (origin.latitude, origin.longitude, origin.altitude),
+        (lat, lon, alt),
+        "the origin is the station"
+    );
+    let p = r.env().drones()[0].flight.pos_enu_m - station;
+    let local = local.expect("LOCAL_POSITION_NED");
+    assert_eq!(
+        [local.x, local.y, local.z],
+        [p.y as f32, p.x as f32, -p.z as f32],
+        "from the origin, NED"
+    );
+    if let Some(h) = home {
+        assert_eq!([h.x, h.y, h.z], [0.0; 3], "home at the origin");
+    }
+    // A LOCAL_NED target 10 m above the origin is 10 m above the station, not the map centre.
+    r.airborne(12.0);
+    for _ in 0..300 {
+        r.heartbeat();
+        r.send(MavMessage::SET_POSITION_TARGET_LOCAL_NED(
+            SET_POSITION_TARGET_LOCAL_NED_DATA {
+                x: 15.0,
+                z: -10.0,
+                target_system: 1,
+                target_component: 1,
+                type_mask: PositionTargetTypemask::from_bits_truncate(0x0DF8),
+                coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
+                ..Default::default()
+            },
+        ));
+        r.step();
+    }
+    let d = r.env().drones()[0].flight.pos_enu_m - station;
+    assert!(
+        (d - nalgebra::Vector3::new(0.0, 15.0, 10.0)).norm() < 2.0,
+        "15 m north of the station and 10 m above it: {d:?}"
+    );
+}
+
+#[test]
+fn a_flat_drone_landed_and_disarmed_on_the_pad_is_recharged_when_the_sim_allows_it() {
+    // The battery runs flat in the air; 20 s on, the drone is down.
+    let go_flat = |r: &mut Rig| {
+        r.fleet.env_mut().drone_mut(0).battery_units = 1;
+        for _ in 0..200 {
+            r.heartbeat();
+            r.step();
+        }
+    };
+    let fly_flat = |r: &mut Rig| {
+        r.airborne(8.0);
+        go_flat(r);
+    };
+    // reforest sitl and eval: flat is out for good.
+    let mut r = Rig::new();
+    fly_flat(&mut r);
+    assert!(r.env().drones()[0].depleted && r.env().drones()[0].flight.landed);
+    assert!(!r.statustexts_contain("Battery recharged"));
+    // reforest sim: forced down on the pad, disarmed, recharged and loaded; it flies again.
+    let mut r = Rig::with(|c| c.episode.recharge_flat = true);
+    fly_flat(&mut r);
+    let d = &r.env().drones()[0];
+    assert!(!d.depleted, "recharged");
+    assert_eq!(
+        d.battery_units,
+        reforest_sim::world::env::BATTERY_FULL_UNITS
+    );
+    assert!(d.has_seed);
+    assert!(
+        r.statustexts_contain("Battery recharged"),
+        "{:?}",
+        r.texts()
+    );
+    assert_eq!(r.env().counters()[0].recharges, 1);
+    r.take_off(8.0, true);
+    assert!(r.vehicle().armed() && r.agl() > 6.0, "flies again");
+    // Flat away from the pad: it stays down.
+    let mut r = Rig::with(|c| c.episode.recharge_flat = true);
+    r.airborne(8.0);
+    r.fleet.env_mut().drone_mut(0).flight.pos_enu_m.x += 40.0;
+    go_flat(&mut r);
+    assert!(
+        r.env().drones()[0].depleted,
+        "40 m from the pad: not serviced"
+    );
 }

@@ -12,9 +12,10 @@
 //! | modes | STABILIZE 0 (boot), ALT_HOLD 2, AUTO 3, GUIDED 4, LOITER 5, RTL 6, LAND 9, POSHOLD 16, BRAKE 17 via SET_MODE or MAV_CMD_DO_SET_MODE; others FAILED; AUTO needs a mission (and a take-off next when armed on the ground) |
 //! | arm / disarm | MAV_CMD_COMPONENT_ARM_DISARM; arming on the ground in the modes that allow it (STABILIZE, ALT_HOLD, GUIDED, LOITER, POSHOLD), refusals with ArduPilot's `Arm:` / `PreArm:` STATUSTEXT, 2989 forces; disarm in the air only with the force code 21196; auto-disarm after DISARM_DELAY on the ground, and on landing in LAND / RTL / AUTO |
 //! | take-off | MAV_CMD_NAV_TAKEOFF p7 = altitude above ground: FAILED unless armed, landed and in GUIDED, LOITER or POSHOLD (ALT_HOLD with p3 = 1); climbs at WPNAV_SPEED_UP |
+//! | local frame | LOCAL_POSITION_NED, HOME_POSITION x y z and LOCAL_NED targets from the EKF origin: where the vehicle powered up (the station), announced at boot and on request as GPS_GLOBAL_ORIGIN; DO_SET_HOME does not move it |
 //! | setpoints | SET_POSITION_TARGET_LOCAL_NED in LOCAL_NED, LOCAL_OFFSET_NED, BODY_NED, BODY_OFFSET_NED, and SET_POSITION_TARGET_GLOBAL_INT; velocity (+ yaw rate) or position (+ yaw); ignored unless GUIDED and airborne; after GUID_TIMEOUT without a velocity one: brake and hold |
 //! | go-to | MAV_CMD_DO_REPOSITION, MISSION_ITEM(_INT) current = 2 / 3, DO_CHANGE_SPEED, CONDITION_YAW, GET_HOME_POSITION, DO_SET_HOME |
-//! | mission | upload / download / clear / set current ([`mission`](self::mission)), home as item 0; AUTO flies take-off, waypoints, loiters, gripper, speed, yaw, RTL, land |
+//! | mission | upload / download / clear / set current ([`mission`](self::mission)), home as item 0; fence and rally lists empty (uploads UNSUPPORTED); AUTO flies take-off, waypoints, loiters, gripper, speed, yaw, RTL, land |
 //! | seed | MAV_CMD_DO_GRIPPER p2 = 0 (release) drops the seed: ACCEPTED, or FAILED without one |
 //! | streams | defaults below; MAV_CMD_SET_MESSAGE_INTERVAL, MAV_CMD_REQUEST_MESSAGE, REQUEST_DATA_STREAM |
 //! | failsafes | the controller's heartbeats (the component that last sent a command, mode or setpoint: the agent's MAV_COMP_ID_ONBOARD_COMPUTER) lost for FS_GCS_TIMEOUT in the air: FS_GCS_ENABLE's action (RTL); BATT_LOW_MAH left: BATT_FS_LOW_ACT (RTL by default); depleted: forced landing (the world's) |
@@ -301,6 +302,19 @@ impl Vehicle {
     /// Home (RTL's destination, mission item 0), ENU: the station unless DO_SET_HOME moved it.
     pub fn home(&self, view: &View<'_>) -> Vector3<f64> {
         self.home_override.unwrap_or(view.world.station.pos_enu_m)
+    }
+
+    /// The EKF origin, ENU: LOCAL_POSITION_NED's zero, announced as GPS_GLOBAL_ORIGIN. Set
+    /// where the vehicle powers up (the station) and never moved, as on a real vehicle
+    /// (DO_SET_HOME moves home, not the origin).
+    pub fn ekf_origin(&self, view: &View<'_>) -> Vector3<f64> {
+        view.world.station.pos_enu_m
+    }
+
+    /// A point, ENU, in the local NED frame (from the EKF origin), as MAVLink carries it.
+    pub(crate) fn to_local_ned(&self, enu: Vector3<f64>, view: &View<'_>) -> [f32; 3] {
+        let d = enu - self.ekf_origin(view);
+        enu_to_ned([d.x, d.y, d.z]).map(|v| v as f32)
     }
 
     /// The height, ENU, of altitude `alt_m` in a global `frame` over the point (east,

@@ -91,6 +91,15 @@ impl Vehicle {
                 ..Control::default()
             };
         }
+        if self.down {
+            // Recharged on the pad (`recharge_flat`): an autopilot powered up afresh.
+            self.down = false;
+            self.battery_low = false;
+            out.push(status_text(
+                MavSeverity::MAV_SEVERITY_INFO,
+                "Battery recharged",
+            ));
+        }
 
         // Failsafes.
         if self.armed && !f.landed {

@@ -671,7 +671,7 @@ impl Vehicle {
         };
         let xyz = if position {
             match self.location_point(at, t.alt, view) {
-                Some(p) => enu_to_ned([p.x, p.y, p.z]).map(|v| v as f32),
+                Some(p) => self.to_local_ned(p, view),
                 None => {
                     self.stats.setpoints_refused += 1;
                     return;
@@ -740,7 +740,7 @@ impl Vehicle {
             } => {
                 let v = ned_vec_to_enu(xyz_m);
                 let enu = match frame {
-                    PositionFrame::LocalNed => v,
+                    PositionFrame::LocalNed => self.ekf_origin(view) + v,
                     PositionFrame::OffsetNed => f.pos_enu_m + v,
                     PositionFrame::OffsetBody => {
                         // v is (right, forward, up) after the NED->ENU swap.

@@ -119,7 +119,7 @@ impl Vehicle {
         let f = &d.flight;
         let ms = now.as_boot_millis();
         let p = f.pos_enu_m;
-        let ned = enu_to_ned([p.x, p.y, p.z]);
+        let ned = self.to_local_ned(p, view);
         let v = enu_to_ned([f.vel_enu_m_s.x, f.vel_enu_m_s.y, f.vel_enu_m_s.z]);
         let home = self.home(view);
         let ground = p.z - d.agl_m;
@@ -181,9 +181,9 @@ impl Vehicle {
             LOCAL_POSITION_NED_DATA::ID => {
                 MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
                     time_boot_ms: ms,
-                    x: ned[0] as f32,
-                    y: ned[1] as f32,
-                    z: ned[2] as f32,
+                    x: ned[0],
+                    y: ned[1],
+                    z: ned[2],
                     vx: v[0] as f32,
                     vy: v[1] as f32,
                     vz: v[2] as f32,
@@ -245,14 +245,14 @@ impl Vehicle {
             }
             HOME_POSITION_DATA::ID => {
                 let (lat, lon, alt) = self.geo.to_global_int([home.x, home.y, home.z]);
-                let h = enu_to_ned([home.x, home.y, home.z]);
+                let h = self.to_local_ned(home, view);
                 MavMessage::HOME_POSITION(HOME_POSITION_DATA {
                     latitude: lat,
                     longitude: lon,
                     altitude: alt,
-                    x: h[0] as f32,
-                    y: h[1] as f32,
-                    z: h[2] as f32,
+                    x: h[0],
+                    y: h[1],
+                    z: h[2],
                     q: [1.0, 0.0, 0.0, 0.0],
                     ..Default::default()
                 })
@@ -333,8 +333,9 @@ impl Vehicle {
                     | EkfStatusFlags::EKF_PRED_POS_HORIZ_ABS,
             }),
             GPS_GLOBAL_ORIGIN_DATA::ID => {
-                // LOCAL_POSITION_NED's origin: the map centre at the origin's altitude.
-                let (lat, lon, alt) = self.geo.to_global_int([0.0, 0.0, 0.0]);
+                // LOCAL_POSITION_NED's origin: where the vehicle powered up.
+                let o = self.ekf_origin(view);
+                let (lat, lon, alt) = self.geo.to_global_int([o.x, o.y, o.z]);
                 MavMessage::GPS_GLOBAL_ORIGIN(GPS_GLOBAL_ORIGIN_DATA {
                     latitude: lat,
                     longitude: lon,

@@ -156,6 +156,11 @@ pub struct EpisodeConfig {
     /// episode and respawns at the station. Off (the SITL behaviour), a depleted drone is
     /// forced down and stays down, and a crashed one stays where it fell.
     pub respawn: bool,
+    /// Without respawn: a depleted drone that is landed and disarmed within the station's
+    /// service radius is recharged and loaded there, and flies again (`reforest sim`'s
+    /// default, for clients that fly a drone flat; off in evaluation and `reforest sitl`,
+    /// where flat is out for good).
+    pub recharge_flat: bool,
 }
 
 impl Default for EpisodeConfig {
@@ -163,6 +168,7 @@ impl Default for EpisodeConfig {
         EpisodeConfig {
             steps: 5000,
             respawn: true,
+            recharge_flat: false,
         }
     }
 }

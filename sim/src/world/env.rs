@@ -574,12 +574,23 @@ impl Env {
 
         // Return progress and station service.
         let station_m = (p.xy() - station.xy()).norm();
-        let mut ret = d.ret.progress(station_m);
-        if terminal.is_none()
-            && !d.has_seed
-            && station_m <= STATION_SERVICE_RADIUS_M
-            && d.agl_m <= STATION_SERVICE_MAX_AGL_M
+        let at_station =
+            station_m <= STATION_SERVICE_RADIUS_M && d.agl_m <= STATION_SERVICE_MAX_AGL_M;
+        if d.depleted
+            && self.cfg.episode.recharge_flat
+            && at_station
+            && d.flight.landed
+            && self.controls[i].disarmed
         {
+            // A flat drone on the pad, motors off: recharged and loaded, back in service.
+            d.depleted = false;
+            d.battery_units = BATTERY_FULL_UNITS;
+            d.has_seed = true;
+            out.serviced = true;
+            c.recharges += 1;
+        }
+        let mut ret = d.ret.progress(station_m);
+        if terminal.is_none() && !d.has_seed && at_station {
             ret += d.ret.arrive();
             d.battery_units = BATTERY_FULL_UNITS;
             d.has_seed = true;

@@ -228,6 +228,8 @@ fn mavsdk_arms_takes_off_goes_to_a_location_flies_a_mission_and_returns() {
             "ok: took off to 10 m",
             "ok: goto_location arrived within",
             "ok: mission downloaded (5 items, home first)",
+            "ok: a geofence upload is refused (ERROR)",
+            "ok: geofence cleared, the mission untouched",
             "ok: mission flown to item 4 of 5",
             "ok: the gripper released the seed on the way",
             "ok: RTL landed",

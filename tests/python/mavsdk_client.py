@@ -1,7 +1,7 @@
 """MAVSDK-Python (3.x, with its bundled mavsdk_server) flies vehicle 1 of `reforest sim` as
 it would fly an ArduCopter: connect, health, arm from the boot mode, take off, go to a
-location 40 m away, upload and fly a three-waypoint mission with a gripper release, RTL, land,
-disarm. Every wait is bounded; prints one "ok:" line per step, exits non-zero on a failure.
+location 40 m away, upload and fly a three-waypoint mission with a gripper release (a geofence
+upload refused on the way: the vehicle keeps none), RTL, land, disarm. Every wait is bounded; prints one "ok:" line per step, exits non-zero on a failure.
 
 Usage: mavsdk_client.py PORT [GRPC_PORT]   (the vehicle's UDP port, 14540 for vehicle 1; the
 port of the mavsdk_server this starts, 50051 by default: mavsdk_server binds it on every
@@ -14,6 +14,7 @@ import sys
 
 from mavsdk import System
 from mavsdk.mission_raw import MissionItem
+from mavsdk.geofence import FenceType, GeofenceData, GeofenceError, Point, Polygon
 
 # ArduPilot's MAV_CMD numbers and frames for the raw mission.
 NAV_WAYPOINT, NAV_RETURN_TO_LAUNCH, NAV_TAKEOFF, DO_GRIPPER = 16, 20, 22, 211
@@ -104,6 +105,24 @@ async def main(port, grpc_port):
     if len(got) != len(items) or [i.command for i in got[1:]] != [i.command for i in items[1:]]:
         fail(f"download gave {[(i.seq, i.command) for i in got]}")
     print(f"ok: mission downloaded ({len(got)} items, home first)", flush=True)
+
+    # The fence is another mission type: this vehicle keeps none, so an upload is refused
+    # (not left to time out), clearing succeeds, and the mission stays as it was.
+    corners = [offset(home.latitude_deg, home.longitude_deg, n, e)
+               for n, e in ((-150, -150), (150, -150), (150, 150), (-150, 150))]
+    polygon = Polygon([Point(la, lo) for la, lo in corners], FenceType.INCLUSION)
+    try:
+        await drone.geofence.upload_geofence(GeofenceData([polygon], []))
+        fail("a geofence upload was accepted, but the vehicle keeps no fences")
+    except GeofenceError as e:
+        if e._result.result.name == "TIMEOUT":
+            fail(f"the geofence upload timed out instead of being refused: {e}")
+        print(f"ok: a geofence upload is refused ({e._result.result.name})", flush=True)
+    await drone.geofence.clear_geofence()
+    again = await drone.mission_raw.download_mission()
+    if [i.command for i in again] != [i.command for i in got]:
+        fail(f"the fence traffic changed the mission: {[(i.seq, i.command) for i in again]}")
+    print("ok: geofence cleared, the mission untouched", flush=True)
 
     await drone.mission_raw.start_mission()
     progress = await first(drone.mission_raw.mission_progress(),

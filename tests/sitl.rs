@@ -257,6 +257,35 @@ fn dronekit_waits_ready_takes_off_goes_to_and_downloads_the_mission() {
 /// plan (take-off, a waypoint, a gripper release, another waypoint, RTL), `wp list`, then
 /// GUIDED, arm, take-off, `guided LAT LON ALT`, and `mode auto`; the vehicle's tlog shows the
 /// go-to reached, every navigation item reached, the seed released and the landing.
+/// MAVProxy on the ground-station link `gcs`, its state in `dir`, its console on stdin.
+fn mavproxy(py: &Path, gcs: &str, dir: &Path) -> Child {
+    Command::new(py)
+        .arg(py.parent().expect("bin").join("mavproxy.py"))
+        .arg(format!("--master=udpin:{gcs}"))
+        .arg("--state-basedir")
+        .arg(dir)
+        .stdin(Stdio::piped())
+        .spawn_piped("mavproxy starts")
+}
+
+/// Types `steps` into `mp`'s console on a thread, each after its wait in seconds; stops at
+/// the first write that fails (MAVProxy gone).
+fn type_into<'a>(
+    mp: &mut Child,
+    steps: impl IntoIterator<Item = (u64, &'a str)>,
+) -> std::thread::JoinHandle<()> {
+    let mut stdin = mp.stdin.take().expect("stdin");
+    let steps: Vec<(u64, String)> = steps.into_iter().map(|(w, c)| (w, c.to_string())).collect();
+    std::thread::spawn(move || {
+        for (wait_s, cmd) in steps {
+            std::thread::sleep(Duration::from_secs(wait_s));
+            if writeln!(stdin, "{cmd}").is_err() {
+                return;
+            }
+        }
+    })
+}
+
 #[test]
 fn mavproxy_loads_a_qgc_plan_goes_where_guided_says_and_flies_the_plan_in_auto() {
     use std::io::BufRead;
@@ -306,19 +335,12 @@ fn mavproxy_loads_a_qgc_plan_goes_where_guided_says_and_flies_the_plan_in_auto()
         row(5, 3, 20, 0.0, (0.0, 0.0), 0.0),
     ];
     std::fs::write(&plan, rows.join("\n") + "\n").expect("plan");
-    let mavproxy = py.parent().expect("bin").join("mavproxy.py");
-    let mut mp = Command::new(py)
-        .arg(&mavproxy)
-        .arg(format!("--master=udpin:{gcs}"))
-        .arg("--state-basedir")
-        .arg(dir.path())
-        .stdin(Stdio::piped())
-        .spawn_piped("mavproxy starts");
-    let mut stdin = mp.stdin.take().expect("stdin");
+    let mut mp = mavproxy(py, &gcs, dir.path());
     let load = format!("wp load {}", plan.display());
     let go = format!("guided {:.7} {:.7} 15", guided.0, guided.1);
-    let script = std::thread::spawn(move || {
-        let steps = [
+    let script = type_into(
+        &mut mp,
+        [
             (5, load.as_str()),
             (3, "wp list"),
             (2, "mode guided"),
@@ -327,14 +349,8 @@ fn mavproxy_loads_a_qgc_plan_goes_where_guided_says_and_flies_the_plan_in_auto()
             (5, go.as_str()),
             (6, "mode auto"),
             (30, "exit"),
-        ];
-        for (wait_s, cmd) in steps {
-            std::thread::sleep(Duration::from_secs(wait_s));
-            if writeln!(stdin, "{cmd}").is_err() {
-                return;
-            }
-        }
-    });
+        ],
+    );
     let (_, mp_out) = wait(&mut mp, Duration::from_secs(80));
     let _ = script.join();
     let (_, _) = wait(&mut s.0, Duration::from_secs(60));
@@ -509,36 +525,21 @@ fn mavproxy_takes_off(passphrase: Option<&str>) {
     }
     let (mut s, gcs, tlog) = recorded_sim_with(dir.path(), "sim.tlog", 1, "2", "460", &extra);
     let setup = passphrase.map(|p| format!("signing setup {p}"));
-    let mavproxy = py.parent().expect("bin").join("mavproxy.py");
-    let mut mp = Command::new(py)
-        .arg(&mavproxy)
-        .arg(format!("--master=udpin:{gcs}"))
-        .arg("--state-basedir")
-        .arg(dir.path())
-        .stdin(Stdio::piped())
-        .spawn_piped("mavproxy starts");
-    let mut stdin = mp.stdin.take().expect("stdin");
+    let mut mp = mavproxy(py, &gcs, dir.path());
     // MAVProxy reads console commands from stdin. A slow start (a loaded CI machine) may
     // miss the first round before it has seen the vehicle, so the sequence goes three times;
     // repeats are harmless (the same mode, already armed, already flying).
-    let script = std::thread::spawn(move || {
-        if let Some(cmd) = setup {
-            std::thread::sleep(Duration::from_secs(2));
-            let _ = writeln!(stdin, "{cmd}");
-        }
-        let round = [(1, "mode guided"), (1, "arm throttle"), (1, "takeoff 10")];
-        let steps = std::iter::once((3, ""))
-            .chain(round)
-            .chain(round)
-            .chain(round)
-            .chain([(8, "exit")]);
-        for (wait_s, cmd) in steps {
-            std::thread::sleep(Duration::from_secs(wait_s));
-            if writeln!(stdin, "{cmd}").is_err() {
-                return;
-            }
-        }
-    });
+    let round = [(1, "mode guided"), (1, "arm throttle"), (1, "takeoff 10")];
+    let steps = setup
+        .as_deref()
+        .map(|cmd| (2, cmd))
+        .into_iter()
+        .chain([(3, "")])
+        .chain(round)
+        .chain(round)
+        .chain(round)
+        .chain([(8, "exit")]);
+    let script = type_into(&mut mp, steps);
     let (_, mp_out) = wait(&mut mp, Duration::from_secs(40));
     let _ = script.join();
     let (_, _) = wait(&mut s.0, Duration::from_secs(30));

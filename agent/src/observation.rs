@@ -343,12 +343,13 @@ pub fn frame_features(
     inbox_enu_m: &[[f32; 3]],
     seed_fallback: bool,
 ) -> Result<[f32; FRAME_FEATURES], NotReady> {
-    let pos = position_in_area(t, area)?;
+    let ned = t.pos_ned_m.ok_or(NotReady::Position)?;
+    let origin = t.ekf_origin_in(area).ok_or(NotReady::Origin)?;
     let yaw = t.yaw_rad.ok_or(NotReady::Heading)?;
     let home_ned = t.home_ned_m.ok_or(NotReady::Home)?;
     let agl = t.agl_m.ok_or(NotReady::Height)?;
     let battery = t.battery_frac.ok_or(NotReady::Battery)?;
-    let home = area_enu_of(home_ned, t.ekf_origin_in(area).ok_or(NotReady::Origin)?);
+    let (pos, home) = (area_enu_of(ned, origin), area_enu_of(home_ned, origin));
     let (s, c) = reforest_bridge::geo::heading_enu(yaw);
     let p = POSITION_SCALE_M;
     let mut f = [0.0f32; FRAME_FEATURES];

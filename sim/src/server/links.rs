@@ -9,7 +9,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
 use mavlink::MavHeader;
-use reforest_bridge::dialect::{MavMessage, MavResult};
+use reforest_bridge::dialect::MavMessage;
 use reforest_bridge::frame::{self, FrameDecoder};
 use reforest_bridge::signing::{self, Signer, SigningKey, Verifier};
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
@@ -692,26 +692,6 @@ impl Outbox {
             self.sent += 1;
             tlog.entry(stamp_us, &self.bytes[i][start..]);
         }
-    }
-
-    /// Queues for vehicle `i` (system `sysid`, its `component`) the COMMAND_ACK refusing a
-    /// command id the dialect lacks: UNSUPPORTED, as ArduPilot answers any unknown command.
-    pub(super) fn queue_unknown_ack(
-        &mut self,
-        i: usize,
-        (sysid, component): (u8, u8),
-        command: u16,
-        stamp_us: u64,
-        tlog: &mut Tlog,
-    ) {
-        // A stand-in id, patched: a refusal's result is not zero, so MAVLink 2 never cuts the
-        // three-byte payload short.
-        let stand_in = MavMessage::COMMAND_ACK(reforest_bridge::dialect::COMMAND_ACK_DATA {
-            command: reforest_bridge::dialect::MavCmd::MAV_CMD_DO_SET_MODE,
-            result: MavResult::MAV_RESULT_UNSUPPORTED,
-        });
-        let id = command.to_le_bytes();
-        self.queue_patched(i, (sysid, component), &stand_in, (0, &id), stamp_us, tlog);
     }
 
     /// Queues `msg` from vehicle `i`'s `component` with payload bytes patched in at an

@@ -536,54 +536,67 @@ impl Server {
         }
     }
 
+    /// The vehicles a message received on `link` may be for: the link's own, or every one
+    /// for the ground station's.
+    fn vehicles_on(&self, link: Link) -> Vec<usize> {
+        match link {
+            Link::Agent(i) | Link::Tcp(i, _) => vec![i],
+            Link::Gcs => (0..self.fleet.vehicles().len()).collect(),
+            Link::Radio => Vec::new(),
+        }
+    }
+
+    /// Sends `msg` from vehicle `i`'s `component` at once, with `bytes` patched in at payload
+    /// offset `at` (a field the dialect lacks).
+    fn send_patched(
+        &mut self,
+        i: usize,
+        component: u8,
+        msg: &MavMessage,
+        (at, bytes): (usize, &[u8]),
+    ) {
+        let sysid = self.fleet.vehicles()[i].sysid();
+        let stamp = self.stamp(self.fleet.now());
+        self.outbox.queue_patched(
+            i,
+            (sysid, component),
+            msg,
+            (at, bytes),
+            stamp,
+            &mut self.tlog,
+        );
+        self.links.flush(i, &mut self.outbox);
+    }
+
     /// A fence or rally list message: every vehicle it is for answers (those lists are empty
     /// here), its reply carrying the same `mission_type`.
     fn answer_other_list(&mut self, link: Link, h: &MavHeader, m: &MavMessage, mission_type: u8) {
-        let candidates: Vec<usize> = match link {
-            Link::Agent(i) | Link::Tcp(i, _) => vec![i],
-            Link::Gcs => (0..self.fleet.vehicles().len()).collect(),
-            Link::Radio => return,
-        };
-        for i in candidates {
+        for i in self.vehicles_on(link) {
             let Some(reply) = self.fleet.other_mission_list(i, h, m) else {
                 continue;
             };
-            let Some(at) =
-                reforest_bridge::frame::mission_type_offset(mavlink::Message::message_id(&reply))
-            else {
-                continue;
-            };
-            let sysid = self.fleet.vehicles()[i].sysid();
-            let stamp = self.stamp(self.fleet.now());
-            self.outbox.queue_patched(
-                i,
-                (sysid, reforest_bridge::AUTOPILOT_COMPONENT_ID),
-                &reply,
-                (at, &[mission_type]),
-                stamp,
-                &mut self.tlog,
-            );
-            self.links.flush(i, &mut self.outbox);
+            let id = mavlink::Message::message_id(&reply);
+            if let Some(at) = reforest_bridge::frame::mission_type_offset(id) {
+                let autopilot = reforest_bridge::AUTOPILOT_COMPONENT_ID;
+                self.send_patched(i, autopilot, &reply, (at, &[mission_type]));
+            }
         }
     }
 
     /// A command of an id the dialect lacks: every vehicle it is for answers UNSUPPORTED
     /// (from its autopilot or its camera, whichever it was sent to) and counts it.
     fn refuse_unknown_command(&mut self, link: Link, u: &reforest_bridge::frame::UnknownCommand) {
-        let candidates: Vec<usize> = match link {
-            Link::Agent(i) | Link::Tcp(i, _) => vec![i],
-            Link::Gcs => (0..self.fleet.vehicles().len()).collect(),
-            Link::Radio => return,
-        };
-        for i in candidates {
-            let Some(component) = self.fleet.refuse_unknown_command(i, u) else {
-                continue;
-            };
-            let sysid = self.fleet.vehicles()[i].sysid();
-            let stamp = self.stamp(self.fleet.now());
-            self.outbox
-                .queue_unknown_ack(i, (sysid, component), u.command, stamp, &mut self.tlog);
-            self.links.flush(i, &mut self.outbox);
+        use reforest_bridge::dialect::{COMMAND_ACK_DATA, MavCmd, MavResult};
+        // A stand-in id, the real one patched over it: a refusal's result is not zero, so
+        // MAVLink 2 never cuts the three-byte payload short.
+        let stand_in = MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
+            command: MavCmd::MAV_CMD_DO_SET_MODE,
+            result: MavResult::MAV_RESULT_UNSUPPORTED,
+        });
+        for i in self.vehicles_on(link) {
+            if let Some(component) = self.fleet.refuse_unknown_command(i, u) {
+                self.send_patched(i, component, &stand_in, (0, &u.command.to_le_bytes()));
+            }
         }
     }
 

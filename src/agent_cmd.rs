@@ -1,19 +1,11 @@
 //! `reforest agent`: one drone's agent process.
 
 use anyhow::{Result, bail};
-use clap::{Args, ValueEnum};
+use clap::Args;
 use reforest_agent::core::AgentConfig;
 use reforest_agent::runtime::{self, Link, RuntimeConfig};
-use reforest_bridge::Autopilot;
 
-/// Which autopilot the link talks to.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-enum AutopilotArg {
-    /// ArduPilot Copter: external control in GUIDED.
-    Ardupilot,
-    /// PX4: external control in OFFBOARD.
-    Px4,
-}
+use crate::sim_cmd::AutopilotArg;
 
 /// Arguments of `reforest agent`.
 #[derive(Debug, Args)]
@@ -32,7 +24,8 @@ pub struct AgentArgs {
     /// that gates by range at the receiver (e.g. mesh:239.255.76.67:14700). None by default.
     #[arg(long)]
     radio: Option<reforest_agent::radio::RadioUrl>,
-    /// Autopilot flavour.
+    /// The vehicle's autopilot: ArduPilot Copter (GUIDED, NAV_TAKEOFF) or PX4 (setpoints
+    /// stream first, then OFFBOARD, arm, and a climb in OFFBOARD for the take-off).
     #[arg(long, value_enum, default_value_t = AutopilotArg::Ardupilot)]
     autopilot: AutopilotArg,
     /// Take-off height above ground, m.
@@ -67,10 +60,7 @@ pub fn run(args: &AgentArgs) -> Result<()> {
     }
     let policy = args.policy.load(args.seed, args.seed)?;
     let mut core = AgentConfig::new(args.sysid);
-    core.autopilot = match args.autopilot {
-        AutopilotArg::Ardupilot => Autopilot::ArduPilot,
-        AutopilotArg::Px4 => Autopilot::Px4,
-    };
+    core.autopilot = args.autopilot.into();
     core.takeoff_alt_m = args.takeoff_alt;
     core.area_centre = args.area.origin()?;
     // An MA policy was trained with an empty inbox: it flies without the radio.

@@ -5,9 +5,38 @@ use std::path::PathBuf;
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use anyhow::{Context, Result, bail};
-use clap::Args;
+use clap::{Args, ValueEnum};
+use reforest_bridge::Autopilot;
 use reforest_bridge::geo::GeoOrigin;
 use reforest_sim::server::{Clock, Server, ServerConfig};
+
+/// Which autopilot the vehicles are (`sim`, `sitl`) or the link talks to (`agent`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum AutopilotArg {
+    /// ArduPilot Copter: boots in STABILIZE; external control in GUIDED.
+    Ardupilot,
+    /// PX4 multicopter: boots in Hold; external control in OFFBOARD.
+    Px4,
+}
+
+impl From<AutopilotArg> for Autopilot {
+    fn from(a: AutopilotArg) -> Autopilot {
+        match a {
+            AutopilotArg::Ardupilot => Autopilot::ArduPilot,
+            AutopilotArg::Px4 => Autopilot::Px4,
+        }
+    }
+}
+
+impl AutopilotArg {
+    /// As a `reforest agent` argument.
+    pub fn to_arg(self) -> String {
+        match self {
+            AutopilotArg::Ardupilot => "--autopilot=ardupilot".into(),
+            AutopilotArg::Px4 => "--autopilot=px4".into(),
+        }
+    }
+}
 
 /// Arguments of `reforest sim`.
 #[derive(Debug, Args)]
@@ -15,6 +44,11 @@ pub struct SimArgs {
     /// Number of drones (vehicles), sysids 1..=N.
     #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u32).range(1..=250))]
     drones: u32,
+    /// What every vehicle presents itself as: ArduPilot Copter, or a PX4 multicopter as PX4
+    /// SITL (HEARTBEAT autopilot PX4, its custom modes, OFFBOARD rules, parameter names;
+    /// docs/px4.md).
+    #[arg(long, value_enum, default_value_t = AutopilotArg::Ardupilot)]
+    autopilot: AutopilotArg,
     /// Scenario seed.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -180,6 +214,7 @@ pub fn run(args: &SimArgs) -> Result<()> {
         );
     }
     cfg.geo = geo;
+    cfg.autopilot = args.autopilot.into();
     cfg.unix_epoch_us = SystemTime::now()
         .duration_since(UNIX_EPOCH)
         .map(|d| d.as_micros() as u64)
@@ -193,7 +228,11 @@ pub fn run(args: &SimArgs) -> Result<()> {
         let a = server.addrs();
         let st = server.env().world().station.pos_enu_m;
         say!(
-            "reforest sim: {n} vehicles (sysid 1..={n}), seed {}, difficulty {}, station at ({:.0} E, {:.0} N), {}",
+            "reforest sim: {n} {} vehicles (sysid 1..={n}), seed {}, difficulty {}, station at ({:.0} E, {:.0} N), {}",
+            match args.autopilot {
+                AutopilotArg::Ardupilot => "ArduCopter",
+                AutopilotArg::Px4 => "PX4",
+            },
             args.seed,
             args.difficulty,
             st.x,

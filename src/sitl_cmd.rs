@@ -21,6 +21,9 @@ pub struct SitlArgs {
     /// Drones, one agent process each.
     #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u32).range(1..=100))]
     drones: u32,
+    /// The vehicles' autopilot (see `reforest sim --autopilot`); the agents fly it as such.
+    #[arg(long, value_enum, default_value_t = crate::sim_cmd::AutopilotArg::Ardupilot)]
+    autopilot: crate::sim_cmd::AutopilotArg,
     #[command(flatten)]
     policy: crate::model_cmd::PolicyArgs,
     /// Decision steps to run (0.1 s each).
@@ -121,6 +124,7 @@ pub fn run(args: &SitlArgs) -> Result<()> {
         .map(|i| lo(u32::from(args.agent_port) + i))
         .collect::<Result<_>>()?;
     cfg.tcp_listen = Vec::new();
+    cfg.autopilot = args.autopilot.into();
     cfg.gcs_out = match args.gcs.as_str() {
         "none" => None,
         s => Some(
@@ -163,6 +167,7 @@ pub fn run(args: &SitlArgs) -> Result<()> {
                 format!("--connect=udpin:{}", cfg.agent_out[i]),
                 format!("--sysid={}", i + 1),
                 format!("--seed={}", args.seed),
+                args.autopilot.to_arg(),
             ];
             agent_args.extend(crate::sim_cmd::AreaArgs::of(&cfg.geo));
             agent_args.extend(args.policy.to_args()?);

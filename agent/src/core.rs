@@ -4,7 +4,10 @@
 //!
 //! Per telemetry frame (a LOCAL_POSITION_NED, 10 Hz once configured):
 //! 1. bring-up, retried once a second until it holds: request the streams it needs at the
-//!    decision rate, switch to the external-control mode (GUIDED / OFFBOARD), arm, take off;
+//!    decision rate, switch to the external-control mode (GUIDED / OFFBOARD), arm, take off
+//!    (ArduPilot: NAV_TAKEOFF; PX4: a climb setpoint in OFFBOARD to the take-off height, as a
+//!    PX4 offboard controller does: the setpoints stream from the first frame, so OFFBOARD
+//!    and arming find the signal they need);
 //! 2. flying: build the observation, let the policy decide (outside, batched over drones),
 //!    then send the setpoint stamped with the frame's `time_boot_ms` (the lockstep answer),
 //!    a DO_GRIPPER release for a drop, and the memory on the radio for "save location";
@@ -45,6 +48,11 @@ pub const HOME_INTERVAL_US: u32 = 1_000_000;
 const HEARTBEAT_EVERY_FRAMES: u32 = 10;
 /// Bring-up commands are re-sent at most this often, ms of vehicle time.
 const RETRY_MS: u32 = 1000;
+/// PX4 take-off: the climb rate the agent commands in OFFBOARD, m/s (ArduCopter's take-off
+/// climbs at its WPNAV_SPEED_UP, 2.5 m/s, here).
+pub const PX4_TAKEOFF_CLIMB_M_S: f32 = 2.5;
+/// PX4 take-off: the policy flies from this close to the take-off height, m.
+const TAKEOFF_DONE_M: f32 = 0.3;
 
 /// How one agent flies its vehicle.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -131,6 +139,8 @@ pub struct AgentCore {
     pub memory_enu_m: Option<[f32; 3]>,
     /// Frames until the next companion heartbeat.
     heartbeat_in: u32,
+    /// PX4: climbing to the take-off height in OFFBOARD.
+    climbing: bool,
     /// What it did.
     pub stats: AgentStats,
 }
@@ -151,6 +161,7 @@ impl AgentCore {
             inbox: Vec::new(),
             memory_enu_m: None,
             heartbeat_in: 0,
+            climbing: false,
             stats: AgentStats::default(),
         }
     }
@@ -270,12 +281,22 @@ impl AgentCore {
         let taking_off = t.landed == Some(MavLandedState::MAV_LANDED_STATE_TAKEOFF);
         let flying = t.landed == Some(MavLandedState::MAV_LANDED_STATE_IN_AIR);
         let in_mode = self.cfg.autopilot.is_external_control(t.custom_mode);
+        let px4 = self.cfg.autopilot == Autopilot::Px4;
+        // PX4 has no take-off in OFFBOARD: the agent climbs to the height itself.
+        let at_height = !px4
+            || t.agl_m
+                .is_some_and(|h| h >= self.cfg.takeoff_alt_m - TAKEOFF_DONE_M);
 
         // Phase changes.
         match self.phase {
             Phase::Connecting => {}
             Phase::BringUp
-                if flying && in_mode && t.armed && self.configured && t.ekf_origin.is_some() =>
+                if flying
+                    && in_mode
+                    && t.armed
+                    && at_height
+                    && self.configured
+                    && t.ekf_origin.is_some() =>
             {
                 self.phase = Phase::Flying;
                 self.builder.reset();
@@ -288,6 +309,9 @@ impl AgentCore {
         }
 
         let mut setpoint = Setpoint::default();
+        if self.phase != Phase::BringUp || !t.armed {
+            self.climbing = false;
+        }
         if self.phase == Phase::Flying {
             if let Some(a) = action {
                 self.stats.decisions += 1;
@@ -307,6 +331,14 @@ impl AgentCore {
                     }
                 }
             }
+        } else if self.phase == Phase::BringUp && px4 && in_mode && t.armed && !at_height {
+            // PX4's take-off: climb in OFFBOARD, straight up, every frame.
+            if landed && !self.climbing {
+                self.stats.takeoffs += 1;
+                self.seed_belief = t.has_seed.unwrap_or(true);
+            }
+            self.climbing = true;
+            setpoint.climb_m_s = PX4_TAKEOFF_CLIMB_M_S;
         } else if self.phase == Phase::BringUp
             && self
                 .last_try_ms
@@ -332,7 +364,7 @@ impl AgentCore {
                 out.push(self.cfg.autopilot.set_external_control(sys));
             } else if !t.armed && landed {
                 out.push(vocab::arm(sys, true));
-            } else if t.armed && landed && !taking_off {
+            } else if t.armed && landed && !taking_off && !px4 {
                 out.push(vocab::takeoff(sys, self.cfg.takeoff_alt_m));
                 self.seed_belief = t.has_seed.unwrap_or(true);
             }

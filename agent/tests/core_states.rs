@@ -514,6 +514,17 @@ fn px4_booted() -> Vec<In> {
     v
 }
 
+/// A PX4 vehicle in OFFBOARD, armed on the ground, streams acked, frame 1000 answered.
+fn px4_armed_on_the_ground() -> Vec<In> {
+    [
+        px4_booted(),
+        vec![frame(1000)],
+        stream_acks(ACCEPTED),
+        vec![px4_heartbeat(PX4_OFFBOARD, true)],
+    ]
+    .concat()
+}
+
 // ---------------------------------------------------------------------------------------
 // What the core sends.
 
@@ -632,6 +643,11 @@ fn streams() -> Vec<Sent> {
 /// The lockstep answer with no decision: zero velocity, stamped `ms`.
 fn still(ms: u32) -> Sent {
     Sent::Setpoint(ms, 0.0, 0.0, 0.0)
+}
+
+/// PX4's take-off in OFFBOARD: straight up at the agent's climb rate (NED down negative).
+fn climb(ms: u32) -> Sent {
+    Sent::Setpoint(ms, 0.0, 0.0, -reforest_agent::core::PX4_TAKEOFF_CLIMB_M_S)
 }
 
 /// [`CRUISE`] at the paper's scale: 5 m/s forward, full yaw rate left, 2.5 m/s up.
@@ -1172,6 +1188,36 @@ fn rows() -> Vec<Row> {
         .sent(vec![Sent::Arm, still(2000)])
         .observed(vec![Obs::Nothing])
         .stats(frames(1)),
+        Row::new(
+            "PX4 in OFFBOARD, armed on the ground: no NAV_TAKEOFF, a climb setpoint every frame",
+            [px4_armed_on_the_ground(), vec![terrain(0.0)]].concat(),
+            vec![frame(2000), terrain(8.0), frame(2100)],
+        )
+        .phase(BringUp)
+        .px4()
+        .sent(vec![climb(2000), climb(2100)])
+        .observed(vec![Obs::Nothing, Obs::Nothing])
+        .stats(AgentStats {
+            takeoffs: 1,
+            ..frames(2)
+        }),
+        Row::new(
+            "PX4 climbing in OFFBOARD: the policy flies from the take-off height, not before",
+            [
+                px4_armed_on_the_ground(),
+                vec![terrain(0.0), frame(2000), landed(IN_AIR), terrain(19.0)],
+            ]
+            .concat(),
+            vec![frame(2100), terrain(19.8), act(2200, CRUISE), act(2300, CRUISE)],
+        )
+        .phase(Flying)
+        .px4()
+        .sent(vec![climb(2100), still(2200), cruise(2300)])
+        .observed(vec![Obs::Nothing, Obs::Nothing, Obs::Ready])
+        .stats(AgentStats {
+            decisions: 1,
+            ..frames(3)
+        }),
         // One decision per frame.
         Row::new(
             "flying: a new frame is decided, the setpoint stamped and scaled",

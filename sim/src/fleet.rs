@@ -17,9 +17,9 @@ use std::time::Duration;
 
 use mavlink::MavHeader;
 use nalgebra::Vector3;
-use reforest_bridge::SimTime;
 use reforest_bridge::dialect::{MavMessage, PARAM_REQUEST_READ_DATA};
 use reforest_bridge::geo::GeoOrigin;
+use reforest_bridge::{Autopilot, SimTime};
 
 use crate::vehicle::{Outgoing, Vehicle, View};
 use crate::world::env::{Control, DroneStep, Env, Tracks};
@@ -58,8 +58,18 @@ impl Fleet {
     /// `env` with freshly powered-up vehicles (drone `i` is sysid `i + 1`), WGS84 positions
     /// from `geo`, SYSTEM_TIME counted from `unix_epoch_us`.
     pub fn powered_up(env: Env, geo: GeoOrigin, unix_epoch_us: u64) -> Fleet {
+        Fleet::powered_up_as(Autopilot::ArduPilot, env, geo, unix_epoch_us)
+    }
+
+    /// [`Fleet::powered_up`] with vehicles that present themselves as `autopilot`.
+    pub fn powered_up_as(
+        autopilot: Autopilot,
+        env: Env,
+        geo: GeoOrigin,
+        unix_epoch_us: u64,
+    ) -> Fleet {
         let vehicles = (0..env.drones().len())
-            .map(|i| Vehicle::new(i, geo, unix_epoch_us))
+            .map(|i| Vehicle::new_as(autopilot, i, geo, unix_epoch_us))
             .collect();
         Fleet::new(env, vehicles)
     }

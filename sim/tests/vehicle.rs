@@ -9,8 +9,9 @@ use reforest_bridge::dialect::{
     COMMAND_ACK_DATA, HEARTBEAT_DATA, MISSION_REQUEST_LIST_DATA, MavCmd, MavMessage, MavResult,
     MavType, PARAM_REQUEST_LIST_DATA, PARAM_SET_DATA,
 };
+use reforest_bridge::vocab::px4_custom_mode;
 use reforest_bridge::vocab::{self, DropSeed, Setpoint};
-use reforest_bridge::{CopterMode, SimTime};
+use reforest_bridge::{Autopilot, CopterMode, SimTime};
 use reforest_sim::fleet::Fleet;
 use reforest_sim::vehicle::{Outgoing, Vehicle};
 use reforest_sim::world::config::{ScenarioConfig, WorldConfig};
@@ -33,12 +34,21 @@ impl Rig {
 
     /// A rig whose scenario `change` edits (respawn stays off).
     fn with(change: impl FnOnce(&mut ScenarioConfig)) -> Rig {
+        Rig::as_autopilot(Autopilot::ArduPilot, change)
+    }
+
+    /// A rig whose vehicle presents itself as PX4.
+    fn px4() -> Rig {
+        Rig::as_autopilot(Autopilot::Px4, |_| {})
+    }
+
+    fn as_autopilot(autopilot: Autopilot, change: impl FnOnce(&mut ScenarioConfig)) -> Rig {
         let mut cfg = ScenarioConfig::of(WorldConfig::new(4, 3, 2.0), 1);
         cfg.episode.respawn = false;
         change(&mut cfg);
         let env = Env::new(cfg).expect("env");
         Rig {
-            fleet: Fleet::powered_up(env, Default::default(), 0),
+            fleet: Fleet::powered_up_as(autopilot, env, Default::default(), 0),
             out: Vec::new(),
             from: GCS,
         }
@@ -1663,5 +1673,369 @@ fn a_flat_drone_landed_and_disarmed_on_the_pad_is_recharged_when_the_sim_allows_
     assert!(
         r.env().drones()[0].depleted,
         "40 m from the pad: not serviced"
+    );
+}
+
+// ---------------------------------------------------------------------------------------
+// The PX4 personality (`reforest sim --autopilot px4`).
+
+use mavlink::MessageData;
+use reforest_bridge::dialect::{
+    AUTOPILOT_VERSION_DATA, MavAutopilot, MavModeFlag, MavParamType, MavProtocolCapability,
+};
+
+/// MAV_CMD_DO_SET_MODE to PX4's (main, sub) mode.
+fn px4_mode(main: u32, sub: u32) -> MavMessage {
+    vocab::command(
+        1,
+        MavCmd::MAV_CMD_DO_SET_MODE,
+        [1.0, main as f32, sub as f32, 0.0, 0.0, 0.0, 0.0],
+    )
+}
+
+const PX4_HOLD: u32 = px4_custom_mode(4, 3);
+const PX4_OFFBOARD: u32 = px4_custom_mode(6, 0);
+
+impl Rig {
+    /// One setpoint (body velocity, the agent's kind), stamped now.
+    fn setpoint(&mut self, sp: Setpoint) {
+        let ms = self.now().as_boot_millis();
+        self.send(sp.to_message(1, ms));
+    }
+
+    /// `n` steps with a setpoint before each (a 10 Hz stream).
+    fn streaming(&mut self, sp: Setpoint, n: usize) {
+        for _ in 0..n {
+            self.setpoint(sp);
+            self.step();
+        }
+    }
+
+    /// Steps until `done` (at most `n`), gathering every STATUSTEXT on the way.
+    fn steps_until(&mut self, n: usize, done: impl Fn(&Rig) -> bool) -> Vec<String> {
+        let mut texts = Vec::new();
+        for _ in 0..n {
+            self.out.clear();
+            self.step();
+            texts.extend(self.texts());
+            if done(self) {
+                return texts;
+            }
+        }
+        panic!("not done in {n} steps; texts: {texts:?}");
+    }
+
+    /// PX4 in OFFBOARD, armed, climbed to `agl` m by a setpoint stream, as the agent does.
+    fn px4_offboard_at(&mut self, agl: f64) {
+        self.step();
+        assert_eq!(self.command(px4_mode(6, 0)), MavResult::MAV_RESULT_ACCEPTED);
+        self.streaming(Setpoint::default(), 3);
+        assert_eq!(
+            self.command(vocab::arm(1, true)),
+            MavResult::MAV_RESULT_ACCEPTED
+        );
+        let up = Setpoint {
+            climb_m_s: 2.5,
+            ..Setpoint::default()
+        };
+        for _ in 0..300 {
+            if self.agl() >= agl {
+                return;
+            }
+            self.streaming(up, 1);
+        }
+        panic!("the OFFBOARD climb did not reach {agl} m: {}", self.agl());
+    }
+}
+
+#[test]
+fn px4_presents_itself_as_px4_sitl_with_its_parameters_bytewise() {
+    let mut r = Rig::px4();
+    r.step();
+    let hb = r
+        .out
+        .iter()
+        .find_map(|o| match &o.msg {
+            MavMessage::HEARTBEAT(h) if o.component == 1 => Some(h.clone()),
+            _ => None,
+        })
+        .expect("a heartbeat");
+    assert_eq!(hb.autopilot, MavAutopilot::MAV_AUTOPILOT_PX4);
+    assert_eq!(hb.custom_mode, PX4_HOLD, "PX4 boots in Hold (AUTO.LOITER)");
+    assert!(
+        hb.base_mode
+            .contains(MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
+    );
+
+    // PX4's names; an INT32's bits sit in the float (MAVSDK decodes PX4's bytewise).
+    r.out.clear();
+    r.send(MavMessage::PARAM_REQUEST_LIST(PARAM_REQUEST_LIST_DATA {
+        target_system: 1,
+        target_component: 1,
+    }));
+    let params: std::collections::HashMap<String, (f32, MavParamType)> = r
+        .out
+        .iter()
+        .filter_map(|o| match &o.msg {
+            MavMessage::PARAM_VALUE(v) => Some((
+                v.param_id
+                    .to_str()
+                    .unwrap_or("")
+                    .trim_end_matches('\0')
+                    .to_string(),
+                (v.param_value, v.param_type),
+            )),
+            _ => None,
+        })
+        .collect();
+    let (sysid, ty) = params["MAV_SYS_ID"];
+    assert_eq!(
+        (sysid.to_bits(), ty),
+        (1, MavParamType::MAV_PARAM_TYPE_INT32)
+    );
+    assert_eq!(
+        params["COM_OF_LOSS_T"],
+        (1.0, MavParamType::MAV_PARAM_TYPE_REAL32)
+    );
+    assert_eq!(params["MIS_TAKEOFF_ALT"].0, 2.5);
+    assert!(!params.contains_key("SYSID_THISMAV") && !params.contains_key("WPNAV_SPEED"));
+
+    // A bytewise INT32 set is read as PX4 reads it and echoed the same way.
+    r.out.clear();
+    r.set_param("COM_OBL_RC_ACT", f32::from_bits(4));
+    let echo = r
+        .out
+        .iter()
+        .find_map(|o| match &o.msg {
+            MavMessage::PARAM_VALUE(v) => Some((v.param_value.to_bits(), v.param_type)),
+            _ => None,
+        })
+        .expect("the set is echoed");
+    assert_eq!(echo, (4, MavParamType::MAV_PARAM_TYPE_INT32));
+    assert_eq!(r.vehicle().params().get("COM_OBL_RC_ACT"), 4.0);
+
+    assert_eq!(
+        r.command(vocab::request_message(1, AUTOPILOT_VERSION_DATA::ID)),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    r.step();
+    let v = r
+        .out
+        .iter()
+        .find_map(|o| match &o.msg {
+            MavMessage::AUTOPILOT_VERSION(v) => Some(v.clone()),
+            _ => None,
+        })
+        .expect("AUTOPILOT_VERSION");
+    assert!(
+        v.capabilities
+            .contains(MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE)
+    );
+    assert_eq!(v.flight_sw_version >> 24, 1, "PX4 1.x");
+}
+
+#[test]
+fn px4_offboard_needs_a_setpoint_stream_above_2_hz_once_armed_and_a_climb_takes_off() {
+    let mut r = Rig::px4();
+    r.step();
+    // Disarmed, every mode is accepted: OFFBOARD too, with no setpoint yet.
+    assert_eq!(r.command(px4_mode(6, 0)), MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(r.vehicle().custom_mode(), PX4_OFFBOARD);
+    // Arming in OFFBOARD needs the signal.
+    assert_eq!(
+        r.command(vocab::arm(1, true)),
+        MavResult::MAV_RESULT_TEMPORARILY_REJECTED
+    );
+    assert!(
+        r.texts()
+            .contains(&"Preflight Fail: No offboard signal".into())
+    );
+    // One setpoint a second is not a stream.
+    for _ in 0..3 {
+        r.setpoint(Setpoint::default());
+        r.steps(10);
+    }
+    r.setpoint(Setpoint::default());
+    assert_eq!(
+        r.command(vocab::arm(1, true)),
+        MavResult::MAV_RESULT_TEMPORARILY_REJECTED
+    );
+    // Ten a second is.
+    r.streaming(Setpoint::default(), 3);
+    assert_eq!(
+        r.command(vocab::arm(1, true)),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    assert!(r.texts().contains(&"Armed by external command".into()));
+    // In OFFBOARD a climb setpoint takes off from the ground (no NAV_TAKEOFF needed).
+    let up = Setpoint {
+        climb_m_s: 2.5,
+        ..Setpoint::default()
+    };
+    r.streaming(up, 60);
+    assert!(r.agl() > 5.0, "climbed: {} m", r.agl());
+    // Armed: OFFBOARD only while setpoints stream.
+    assert_eq!(r.command(px4_mode(4, 3)), MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(r.vehicle().custom_mode(), PX4_HOLD);
+    r.steps(15);
+    assert_eq!(
+        r.command(px4_mode(6, 0)),
+        MavResult::MAV_RESULT_TEMPORARILY_REJECTED
+    );
+    assert!(
+        r.texts()
+            .contains(&"Switching to Offboard is currently not available".into())
+    );
+    r.streaming(Setpoint::default(), 3);
+    assert_eq!(r.command(px4_mode(6, 0)), MavResult::MAV_RESULT_ACCEPTED);
+    // Modes that need RC cannot be entered armed; unknown ones never.
+    assert_eq!(
+        r.command(px4_mode(3, 0)),
+        MavResult::MAV_RESULT_TEMPORARILY_REJECTED
+    );
+    assert_eq!(
+        r.command(px4_mode(1, 0)),
+        MavResult::MAV_RESULT_TEMPORARILY_REJECTED
+    );
+    assert_eq!(r.vehicle().custom_mode(), PX4_OFFBOARD);
+}
+
+#[test]
+fn px4_offboard_loss_returns_home_lands_and_auto_disarms_into_hold() {
+    let mut r = Rig::px4();
+    r.px4_offboard_at(10.0);
+    // The setpoints stop (a dead agent): after COM_OF_LOSS_T, no RC here, so NAV_RCL_ACT's
+    // Return.
+    let texts = r.steps_until(20, |r| r.vehicle().custom_mode() != PX4_OFFBOARD);
+    assert!(
+        texts.contains(&"Failsafe activated: no offboard signal, Return".into()),
+        "{texts:?}"
+    );
+    assert_eq!(r.vehicle().custom_mode(), px4_custom_mode(4, 5));
+    let station = r.env().world().station.pos_enu_m;
+    let texts = r.steps_until(3000, |r| !r.vehicle().armed());
+    assert!(texts.contains(&"Disarmed by landing".into()), "{texts:?}");
+    assert!(r.horizontal_to((station.x, station.y)) < 2.0);
+    assert_eq!(
+        r.vehicle().custom_mode(),
+        PX4_HOLD,
+        "Hold after the landing"
+    );
+
+    // COM_OBL_RC_ACT 4: Land where it is.
+    let mut r = Rig::px4();
+    r.set_param("COM_OBL_RC_ACT", f32::from_bits(4));
+    r.px4_offboard_at(8.0);
+    r.steps_until(20, |r| r.vehicle().custom_mode() != PX4_OFFBOARD);
+    assert_eq!(r.vehicle().custom_mode(), px4_custom_mode(4, 6));
+}
+
+#[test]
+fn px4_takes_off_to_mis_takeoff_alt_or_param7_amsl_repositions_in_hold_and_auto_disarms() {
+    let mut r = Rig::px4();
+    r.step();
+    // Armable in Hold; never taking off, it disarms after COM_DISARM_PRFLT (10 s).
+    assert_eq!(
+        r.command(vocab::arm(1, true)),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    let texts = r.steps_until(110, |r| !r.vehicle().armed());
+    assert!(
+        texts.contains(&"Disarmed by auto preflight disarming".into()),
+        "{texts:?}"
+    );
+    assert!(r.now().as_secs_f64() >= 10.0);
+
+    // NAV_TAKEOFF as MAVSDK sends it to PX4 (every param NaN): MIS_TAKEOFF_ALT, then Hold.
+    assert_eq!(
+        r.command(vocab::arm(1, true)),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    assert_eq!(
+        r.command(vocab::command(
+            1,
+            MavCmd::MAV_CMD_NAV_TAKEOFF,
+            [f32::NAN; 7]
+        )),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    assert!(
+        r.texts()
+            .contains(&"Using default takeoff altitude: 2.5 m".into())
+    );
+    r.step();
+    assert_eq!(r.vehicle().custom_mode(), px4_custom_mode(4, 2), "Takeoff");
+    r.steps_until(200, |r| r.vehicle().custom_mode() == PX4_HOLD);
+    r.steps(20);
+    assert!((r.agl() - 2.5).abs() < 0.4, "agl {}", r.agl());
+
+    // Param 7 is an altitude above mean sea level.
+    let p = r.env().drones()[0].flight.pos_enu_m;
+    let ground_amsl = p.z - r.agl() + GeoOrigin::default().alt_m;
+    let mut to = [f32::NAN; 7];
+    to[6] = (ground_amsl + 20.0) as f32;
+    assert_eq!(
+        r.command(vocab::command(1, MavCmd::MAV_CMD_NAV_TAKEOFF, to)),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    r.steps_until(300, |r| r.vehicle().custom_mode() == PX4_HOLD);
+    r.steps(20);
+    assert!((r.agl() - 20.0).abs() < 0.5, "agl {}", r.agl());
+
+    // DO_REPOSITION: param 2 must be exactly the change-mode flag; then Hold flies there.
+    let (lat, lon) = r.lat_lon_from_drone(0.0, 30.0);
+    assert_eq!(
+        r.command_int(
+            MavCmd::MAV_CMD_DO_REPOSITION,
+            [-1.0, 0.0, 0.0, f32::NAN],
+            (lat, lon, 25.0)
+        ),
+        MavResult::MAV_RESULT_UNSUPPORTED
+    );
+    assert_eq!(
+        r.command_int(
+            MavCmd::MAV_CMD_DO_REPOSITION,
+            [-1.0, 1.0, 0.0, f32::NAN],
+            (lat, lon, 25.0)
+        ),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    let target = (p.x, p.y + 30.0);
+    r.steps(150);
+    assert!(
+        r.horizontal_to(target) < 1.5,
+        "{} m off",
+        r.horizontal_to(target)
+    );
+    assert_eq!(r.vehicle().custom_mode(), PX4_HOLD);
+
+    // No disarm in the air; Land, then the auto-disarm COM_DISARM_LAND after touch-down.
+    assert_eq!(
+        r.command(vocab::arm(1, false)),
+        MavResult::MAV_RESULT_TEMPORARILY_REJECTED
+    );
+    assert!(r.texts().contains(&"Disarming denied: not landed".into()));
+    assert_eq!(
+        r.command(vocab::command(1, MavCmd::MAV_CMD_NAV_LAND, [0.0; 7])),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    r.steps_until(2000, |r| r.env().drones()[0].flight.landed);
+    let landed_at = r.now();
+    let texts = r.steps_until(100, |r| !r.vehicle().armed());
+    assert!(texts.contains(&"Disarmed by landing".into()));
+    let after = r.now().saturating_since(landed_at).as_secs_f64();
+    assert!(
+        (1.9..=2.3).contains(&after),
+        "disarmed {after} s after touch-down"
+    );
+    // Arming refused with a reason in a mode that needs RC.
+    assert_eq!(r.command(px4_mode(3, 0)), MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(
+        r.command(vocab::arm(1, true)),
+        MavResult::MAV_RESULT_TEMPORARILY_REJECTED
+    );
+    assert!(
+        r.texts()
+            .contains(&"Preflight Fail: No manual control input".into())
     );
 }

@@ -87,6 +87,8 @@ pub struct ServerConfig {
     pub max_steps: Option<u64>,
     /// Geodetic origin of the map centre.
     pub geo: GeoOrigin,
+    /// What every vehicle presents itself as: ArduCopter or PX4.
+    pub autopilot: reforest_bridge::Autopilot,
     /// Unix time at simulated time zero, microseconds (SYSTEM_TIME, tlog stamps).
     pub unix_epoch_us: u64,
     /// Publish swarm totals here after every step (for a progress display).
@@ -139,6 +141,7 @@ impl ServerConfig {
             tlog: None,
             max_steps: None,
             geo: GeoOrigin::default(),
+            autopilot: reforest_bridge::Autopilot::ArduPilot,
             unix_epoch_us: 0,
             progress: None,
             path_every_steps: None,
@@ -247,7 +250,7 @@ impl Server {
         let n = env.drones().len();
         let links = Links::bind(&cfg, n).await?;
         let tlog = Tlog::create(cfg.tlog.as_deref())?;
-        let mut fleet = Fleet::powered_up(env, cfg.geo, cfg.unix_epoch_us);
+        let mut fleet = Fleet::powered_up_as(cfg.autopilot, env, cfg.geo, cfg.unix_epoch_us);
         if let Some(every) = cfg.path_every_steps {
             fleet.record_tracks(every);
         }

@@ -33,10 +33,11 @@
 //! - [`telemetry`](self::telemetry) — HEARTBEAT and the streamed messages of a step;
 //! - [`params`] — the parameter table.
 //!
-//! The autopilot's personality is the ArduCopter one: its mode numbers and rules
-//! ([`modes`](self::modes)), its command set ([`services`](self::services)) and its
-//! HEARTBEAT ([`telemetry`](self::telemetry)). Another autopilot (PX4) plugs in at those three
-//! rooms; navigation, streams and the world view are shared.
+//! The autopilot's personality is chosen at power-up ([`Vehicle::new_as`]): ArduCopter, as
+//! the table above, or PX4 ([`px4`](self::px4): PX4's HEARTBEAT, custom modes, OFFBOARD
+//! rules, take-off, failsafes, auto-disarm and parameter names with bytewise INT32s). It
+//! changes the mode numbers and rules, the command answers, the HEARTBEAT and the parameter
+//! table; navigation, streams and the world view are shared.
 
 // ArduPilot still serves SET_MODE, REQUEST_DATA_STREAM, MISSION_REQUEST and
 // REQUEST_AUTOPILOT_CAPABILITIES, and MAVProxy and older GCSs still send them.
@@ -63,7 +64,7 @@ use reforest_bridge::image::{CAMERA_COMPONENT_ID, IMAGE_BYTES, IMAGE_PX, encode_
 use reforest_bridge::telemetry::NAME_SEED;
 use reforest_bridge::time::SimDuration;
 use reforest_bridge::vocab::{PositionFrame, Target, parse_target};
-use reforest_bridge::{CopterMode, SimTime};
+use reforest_bridge::{Autopilot, CopterMode, SimTime};
 
 use self::modes::RtlPhase;
 use self::nav::{Guided, Speeds};
@@ -77,6 +78,7 @@ mod mission;
 mod modes;
 mod nav;
 pub mod params;
+mod px4;
 mod services;
 mod telemetry;
 
@@ -179,9 +181,10 @@ struct Stream {
     next_due: SimTime,
 }
 
-/// One simulated ArduCopter.
+/// One simulated multicopter autopilot: ArduCopter or PX4.
 #[derive(Debug, Clone)]
 pub struct Vehicle {
+    autopilot: Autopilot,
     params: Params,
     mode: CopterMode,
     armed: bool,
@@ -202,6 +205,12 @@ pub struct Vehicle {
     last_controller_heartbeat: Option<SimTime>,
     gcs_failsafe: bool,
     battery_low: bool,
+    /// PX4's battery warning reached: 0 none, 1 low, 2 critical, 3 emergency.
+    battery_level: u8,
+    /// PX4's offboard signal: when the last two valid setpoints arrived (last first).
+    offboard_setpoints: [Option<SimTime>; 2],
+    /// Airborne since it was armed (PX4's auto-disarm tells a landing from a preflight).
+    took_off: bool,
     down: bool,
     on_ground_since: Option<SimTime>,
     drop_requested: bool,
@@ -238,13 +247,29 @@ pub fn status_text(severity: MavSeverity, text: &str) -> Outgoing {
 }
 
 impl Vehicle {
-    /// The vehicle of drone `index` (sysid `index + 1`), with WGS84 positions from `geo` and
-    /// SYSTEM_TIME counted from `unix_epoch_us`.
+    /// The ArduCopter of drone `index` (sysid `index + 1`), with WGS84 positions from `geo`
+    /// and SYSTEM_TIME counted from `unix_epoch_us`.
     pub fn new(index: usize, geo: GeoOrigin, unix_epoch_us: u64) -> Vehicle {
+        Vehicle::new_as(Autopilot::ArduPilot, index, geo, unix_epoch_us)
+    }
+
+    /// The vehicle of drone `index` as `autopilot` presents itself: ArduCopter (boots in
+    /// STABILIZE) or PX4 (boots in Hold, AUTO.LOITER).
+    pub fn new_as(
+        autopilot: Autopilot,
+        index: usize,
+        geo: GeoOrigin,
+        unix_epoch_us: u64,
+    ) -> Vehicle {
         let sysid = u8::try_from(index + 1).unwrap_or(u8::MAX);
+        let (params, mode) = match autopilot {
+            Autopilot::ArduPilot => (Params::new(sysid), CopterMode::Stabilize),
+            Autopilot::Px4 => (Params::of(params::PX4_DEFAULTS, sysid), CopterMode::Loiter),
+        };
         Vehicle {
-            params: Params::new(sysid),
-            mode: CopterMode::Stabilize,
+            autopilot,
+            params,
+            mode,
             armed: false,
             takeoff_z: None,
             guided: None,
@@ -258,6 +283,9 @@ impl Vehicle {
             last_controller_heartbeat: None,
             gcs_failsafe: false,
             battery_low: false,
+            battery_level: 0,
+            offboard_setpoints: [None; 2],
+            took_off: false,
             down: false,
             on_ground_since: None,
             drop_requested: false,
@@ -284,7 +312,20 @@ impl Vehicle {
         self.params.get("SYSID_THISMAV") as u8
     }
 
-    /// Flight mode.
+    /// The autopilot it presents itself as.
+    pub fn autopilot(&self) -> Autopilot {
+        self.autopilot
+    }
+
+    /// The HEARTBEAT's `custom_mode`: the ArduCopter mode number, or PX4's main and sub mode.
+    pub fn custom_mode(&self) -> u32 {
+        match self.autopilot {
+            Autopilot::ArduPilot => self.mode.number(),
+            Autopilot::Px4 => self.px4_custom_mode(),
+        }
+    }
+
+    /// The internal flight behaviour (the ArduCopter mode a PX4 mode flies as).
     pub fn mode(&self) -> CopterMode {
         self.mode
     }

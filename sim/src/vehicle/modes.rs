@@ -14,9 +14,11 @@ pub(super) enum RtlPhase {
 }
 
 impl Vehicle {
-    pub(super) fn disarm(&mut self, out: &mut Vec<Outgoing>) {
+    /// Disarms; `reason` is PX4's ("external command", "landing", …) for its STATUSTEXT.
+    pub(super) fn disarm(&mut self, reason: &str, out: &mut Vec<Outgoing>) {
         if self.armed {
             self.armed = false;
+            self.took_off = false;
             self.takeoff_z = None;
             self.guided = None;
             if self.auto_landing() {
@@ -28,10 +30,11 @@ impl Vehicle {
                 )));
                 self.missions.run.complete = true;
             }
-            out.push(status_text(
-                MavSeverity::MAV_SEVERITY_INFO,
-                "Disarming motors",
-            ));
+            let text = match self.autopilot {
+                Autopilot::ArduPilot => "Disarming motors".to_string(),
+                Autopilot::Px4 => format!("Disarmed by {reason}"),
+            };
+            out.push(status_text(MavSeverity::MAV_SEVERITY_INFO, &text));
         }
     }
 
@@ -101,7 +104,52 @@ impl Vehicle {
             ));
         }
 
-        // Failsafes.
+        match self.autopilot {
+            Autopilot::ArduPilot => self.ardupilot_failsafes(now, view, out),
+            Autopilot::Px4 => self.px4_failsafes(now, view, out),
+        }
+        if self.armed && !f.landed {
+            self.took_off = true;
+        }
+
+        // On the ground: auto-disarm, and the end of a landing.
+        if self.armed && f.landed && self.takeoff_z.is_none() && self.autopilot == Autopilot::Px4 {
+            self.px4_auto_disarm(now, out);
+        } else if self.armed && f.landed && self.takeoff_z.is_none() {
+            let landing = self.mode == CopterMode::Land
+                || (self.mode == CopterMode::Rtl && self.rtl == RtlPhase::Land)
+                || self.auto_landing();
+            let since = *self.on_ground_since.get_or_insert(now);
+            let delay = f64::from(self.params.get("DISARM_DELAY"));
+            if landing || (delay > 0.0 && now.saturating_since(since).as_secs_f64() >= delay) {
+                self.disarm("landing", out);
+            }
+        } else if !f.landed {
+            self.on_ground_since = None;
+        }
+
+        let drop_seed = std::mem::take(&mut self.drop_requested);
+        let command = if self.armed {
+            self.flight_command(now, view, out)
+        } else {
+            Command {
+                climb_m_s: -1.0,
+                ..Command::default()
+            }
+        };
+        Control {
+            command,
+            drop_seed,
+            save_location: false,
+            disarmed: !self.armed,
+        }
+    }
+
+    /// ArduCopter's failsafes, before the step's control: the GCS failsafe (the controller's
+    /// heartbeats lost for FS_GCS_TIMEOUT in the air) and the battery (BATT_LOW_MAH left).
+    fn ardupilot_failsafes(&mut self, now: SimTime, view: &View<'_>, out: &mut Vec<Outgoing>) {
+        let d = view.drone;
+        let f = &d.flight;
         if self.armed && !f.landed {
             let fs_timeout =
                 SimDuration::from_secs_f64(f64::from(self.params.get("FS_GCS_TIMEOUT")));
@@ -139,36 +187,6 @@ impl Vehicle {
             }
         } else if self.battery_low && remaining_mah > f64::from(self.params.get("BATT_LOW_MAH")) {
             self.battery_low = false; // Recharged at the station.
-        }
-
-        // On the ground: auto-disarm, and the end of a landing.
-        if self.armed && f.landed && self.takeoff_z.is_none() {
-            let landing = self.mode == CopterMode::Land
-                || (self.mode == CopterMode::Rtl && self.rtl == RtlPhase::Land)
-                || self.auto_landing();
-            let since = *self.on_ground_since.get_or_insert(now);
-            let delay = f64::from(self.params.get("DISARM_DELAY"));
-            if landing || (delay > 0.0 && now.saturating_since(since).as_secs_f64() >= delay) {
-                self.disarm(out);
-            }
-        } else if !f.landed {
-            self.on_ground_since = None;
-        }
-
-        let drop_seed = std::mem::take(&mut self.drop_requested);
-        let command = if self.armed {
-            self.flight_command(now, view, out)
-        } else {
-            Command {
-                climb_m_s: -1.0,
-                ..Command::default()
-            }
-        };
-        Control {
-            command,
-            drop_seed,
-            save_location: false,
-            disarmed: !self.armed,
         }
     }
 

@@ -1,4 +1,9 @@
-//! The vehicle's parameter table: ArduPilot names, units and ranges, values that take effect.
+//! The vehicle's parameter tables: ArduPilot names, units and ranges (the ArduCopter
+//! personality), and PX4 names for the PX4 one, each a value that takes effect.
+//!
+//! The flight stack reads its settings by their ArduPilot names. A PX4 parameter that is the
+//! same setting in other units says so ([`Param::setting`]): `MPC_XY_CRUISE` (m/s) is read
+//! as `WPNAV_SPEED` (cm/s), so one flight stack flies both tables.
 
 /// One parameter.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -15,6 +20,10 @@ pub struct Param {
     pub integer: bool,
     /// What it does, for the docs.
     pub doc: &'static str,
+    /// The flight stack's setting this parameter is, by its ArduPilot name, and the factor
+    /// from this parameter's units to that setting's (PX4 names; `None` in the ArduCopter
+    /// table, where the name is the setting).
+    pub setting: Option<(&'static str, f32)>,
 }
 
 const fn p(
@@ -32,6 +41,27 @@ const fn p(
         max,
         integer,
         doc,
+        setting: None,
+    }
+}
+
+/// A PX4 parameter that is the flight stack's setting `setting` times `factor`.
+const fn px(
+    name: &'static str,
+    value: f32,
+    (min, max): (f32, f32),
+    integer: bool,
+    setting: Option<(&'static str, f32)>,
+    doc: &'static str,
+) -> Param {
+    Param {
+        name,
+        value,
+        min,
+        max,
+        integer,
+        doc,
+        setting,
     }
 }
 
@@ -191,6 +221,189 @@ pub const DEFAULTS: &[Param] = &[
     ),
 ];
 
+/// The PX4 personality's table (MAV_SYS_ID is set per vehicle): PX4's names, units and
+/// defaults (v1.14-1.15 multicopter), except those marked "swarm", which are configured as
+/// the ArduCopter table's so both personalities fly the same mission (PX4's own default in
+/// the text).
+pub const PX4_DEFAULTS: &[Param] = &[
+    px(
+        "MAV_SYS_ID",
+        1.0,
+        (1.0, 250.0),
+        true,
+        Some(("SYSID_THISMAV", 1.0)),
+        "MAVLink system id of this vehicle; takes effect at once",
+    ),
+    px(
+        "SYS_AUTOSTART",
+        10015.0,
+        (10015.0, 10015.0),
+        true,
+        None,
+        "airframe: 10015, the SITL quadrotor (read only)",
+    ),
+    px(
+        "COM_OF_LOSS_T",
+        1.0,
+        (0.1, 60.0),
+        false,
+        Some(("GUID_TIMEOUT", 1.0)),
+        "s without a setpoint before OFFBOARD is lost (the failsafe, COM_OBL_RC_ACT)",
+    ),
+    px(
+        "COM_OBL_RC_ACT",
+        0.0,
+        (0.0, 5.0),
+        true,
+        None,
+        "offboard loss: 0 Position, 1 Altitude, 2 Stabilized (without RC all three fall back to NAV_RCL_ACT), 3 Return, 4 Land, 5 Hold",
+    ),
+    px(
+        "NAV_RCL_ACT",
+        2.0,
+        (0.0, 3.0),
+        true,
+        None,
+        "with no RC (always here): 0 disabled (Hold), 1 Hold, 2 Return, 3 Land",
+    ),
+    px(
+        "COM_DISARM_LAND",
+        2.0,
+        (-1.0, 20.0),
+        false,
+        None,
+        "s landed after a take-off before auto-disarm; <= 0 disables",
+    ),
+    px(
+        "COM_DISARM_PRFLT",
+        10.0,
+        (-1.0, 60.0),
+        false,
+        None,
+        "s armed without taking off before auto-disarm; <= 0 disables",
+    ),
+    px(
+        "COM_LOW_BAT_ACT",
+        3.0,
+        (0.0, 3.0),
+        true,
+        None,
+        "swarm (PX4: 0): battery action, 0 warn, 1 Return at critical, 2 Land at critical, 3 Return at critical and Land at emergency",
+    ),
+    px(
+        "BAT_LOW_THR",
+        0.25,
+        (0.12, 0.5),
+        false,
+        None,
+        "swarm (PX4: 0.15): low-battery warning, fraction of capacity left",
+    ),
+    px(
+        "BAT_CRIT_THR",
+        0.2,
+        (0.05, 0.25),
+        false,
+        None,
+        "swarm (PX4: 0.07): critical battery (COM_LOW_BAT_ACT), fraction left; as BATT_LOW_MAH / BATT_CAPACITY",
+    ),
+    px(
+        "BAT_EMERGEN_THR",
+        0.05,
+        (0.03, 0.1),
+        false,
+        None,
+        "emergency battery (Land with COM_LOW_BAT_ACT 3), fraction left",
+    ),
+    px(
+        "BAT1_CAPACITY",
+        4000.0,
+        (100.0, 100000.0),
+        false,
+        Some(("BATT_CAPACITY", 1.0)),
+        "swarm (PX4: -1, unset): battery capacity, mAh (a full 1.0 of the world's battery)",
+    ),
+    px(
+        "MIS_TAKEOFF_ALT",
+        2.5,
+        (0.0, 80.0),
+        false,
+        None,
+        "take-off height above ground when NAV_TAKEOFF gives no altitude, m",
+    ),
+    px(
+        "RTL_RETURN_ALT",
+        30.0,
+        (0.0, 150.0),
+        false,
+        Some(("RTL_ALT", 100.0)),
+        "Return climbs to at least this height above home, m",
+    ),
+    px(
+        "MPC_XY_CRUISE",
+        10.0,
+        (3.0, 20.0),
+        false,
+        Some(("WPNAV_SPEED", 100.0)),
+        "swarm (PX4: 5): horizontal speed of Return, Hold's reposition and missions, m/s",
+    ),
+    px(
+        "MPC_Z_V_AUTO_UP",
+        3.0,
+        (0.5, 8.0),
+        false,
+        Some(("WPNAV_SPEED_UP", 100.0)),
+        "climb speed of take-off and Return, m/s",
+    ),
+    px(
+        "MPC_Z_V_AUTO_DN",
+        1.5,
+        (0.5, 4.0),
+        false,
+        Some(("WPNAV_SPEED_DN", 100.0)),
+        "descent speed of Land above 10 m, m/s",
+    ),
+    px(
+        "MPC_LAND_SPEED",
+        0.7,
+        (0.6, 3.0),
+        false,
+        Some(("LAND_SPEED", 100.0)),
+        "final descent speed of Land below 10 m, m/s",
+    ),
+    px(
+        "NAV_ACC_RAD",
+        2.0,
+        (0.05, 200.0),
+        false,
+        Some(("WPNAV_RADIUS", 100.0)),
+        "a mission waypoint is reached within this distance, m",
+    ),
+    px(
+        "PD_GRIPPER_EN",
+        1.0,
+        (0.0, 1.0),
+        true,
+        Some(("GRIPPER_ENABLE", 1.0)),
+        "swarm (PX4: 0): 1, the seed gripper answers MAV_CMD_DO_GRIPPER",
+    ),
+    px(
+        "SIM_SPEEDUP",
+        1.0,
+        (0.0, 1000.0),
+        false,
+        None,
+        "simulator speed-up (0 = lockstep); informative, set on the command line",
+    ),
+    px(
+        "SIM_CAM_ENABLE",
+        1.0,
+        (0.0, 1.0),
+        true,
+        None,
+        "1: stream the 16x16 camera from component 100 every decision step",
+    ),
+];
+
 /// Why a parameter was not set.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum SetError {
@@ -207,9 +420,14 @@ pub struct Params {
 }
 
 impl Params {
-    /// The defaults with `SYSID_THISMAV = sysid`.
+    /// The ArduCopter defaults with `SYSID_THISMAV = sysid`.
     pub fn new(sysid: u8) -> Self {
-        let mut table = DEFAULTS.to_vec();
+        Params::of(DEFAULTS, sysid)
+    }
+
+    /// A table (its first parameter is the system id) with the system id `sysid`.
+    pub fn of(defaults: &[Param], sysid: u8) -> Self {
+        let mut table = defaults.to_vec();
         table[0].value = f32::from(sysid);
         Params { table }
     }
@@ -224,10 +442,20 @@ impl Params {
         self.table.iter().enumerate().find(|(_, p)| p.name == name)
     }
 
-    /// Value by name; the table is fixed, so a missing name is a programming error caught by
-    /// the tests, and reads as 0.
+    /// Value by name, or of the parameter that is this setting ([`Param::setting`]) in the
+    /// setting's units. The tables are fixed: a setting a table lacks reads as 0 (off), which
+    /// the tests pin for every setting the flight stack reads.
     pub fn get(&self, name: &str) -> f32 {
-        self.find(name).map(|(_, p)| p.value).unwrap_or(0.0)
+        if let Some((_, p)) = self.find(name) {
+            return p.value;
+        }
+        self.table
+            .iter()
+            .find_map(|p| match p.setting {
+                Some((s, factor)) if s == name => Some(p.value * factor),
+                _ => None,
+            })
+            .unwrap_or(0.0)
     }
 
     /// Sets a value, rounding integer parameters.
@@ -253,7 +481,7 @@ mod tests {
 
     #[test]
     fn names_fit_mavlink_and_defaults_are_in_range() {
-        for p in DEFAULTS {
+        for p in DEFAULTS.iter().chain(PX4_DEFAULTS) {
             assert!(p.name.len() <= 16, "{}", p.name);
             assert!(p.min <= p.value && p.value <= p.max, "{}", p.name);
         }
@@ -280,5 +508,40 @@ mod tests {
             Ok(1.0),
             "integers round"
         );
+    }
+
+    #[test]
+    fn px4_names_read_as_the_flight_stacks_settings_in_its_units() {
+        let px4 = Params::of(PX4_DEFAULTS, 3);
+        assert_eq!(px4.get("SYSID_THISMAV"), 3.0);
+        assert_eq!(px4.get("MAV_SYS_ID"), 3.0);
+        assert_eq!(
+            px4.get("WPNAV_SPEED"),
+            1000.0,
+            "MPC_XY_CRUISE 10 m/s in cm/s"
+        );
+        assert_eq!(px4.get("RTL_ALT"), 3000.0, "RTL_RETURN_ALT 30 m in cm");
+        assert_eq!(px4.get("GUID_TIMEOUT"), 1.0, "COM_OF_LOSS_T");
+        assert_eq!(px4.get("GRIPPER_ENABLE"), 1.0);
+        // ArduPilot-only failsafes are off on PX4 (NAV_DLL_ACT 0, its default).
+        assert_eq!(px4.get("FS_GCS_ENABLE"), 0.0);
+        // Every setting the flight stack reads has a PX4 parameter, except those the PX4
+        // personality replaces with its own (failsafes, auto-disarm, arming checks).
+        for s in [
+            "SYSID_THISMAV",
+            "GUID_TIMEOUT",
+            "BATT_CAPACITY",
+            "GRIPPER_ENABLE",
+            "WPNAV_SPEED",
+            "WPNAV_SPEED_UP",
+            "WPNAV_SPEED_DN",
+            "WPNAV_RADIUS",
+            "LAND_SPEED",
+            "RTL_ALT",
+            "SIM_CAM_ENABLE",
+        ] {
+            assert!(px4.get(s) > 0.0, "{s}");
+            assert!(Params::new(1).get(s) > 0.0, "{s}");
+        }
     }
 }

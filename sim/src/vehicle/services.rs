@@ -80,7 +80,17 @@ impl Vehicle {
             }
             MavMessage::SET_MODE(m) => {
                 self.note_controller(from);
-                let r = self.set_mode(m.custom_mode, now, view, out);
+                let r = match self.autopilot {
+                    Autopilot::ArduPilot => self.set_mode(m.custom_mode, now, view, out),
+                    // PX4 reads the main and sub mode bytes of custom_mode.
+                    Autopilot::Px4 => self.px4_set_mode(
+                        now,
+                        (m.custom_mode >> 16) & 0xFF,
+                        m.custom_mode >> 24,
+                        view,
+                        out,
+                    ),
+                };
                 self.count_result(r);
                 out.push(ack(MavCmd::MAV_CMD_DO_SET_MODE, r));
             }
@@ -138,7 +148,11 @@ impl Vehicle {
                     .unwrap_or("")
                     .trim_end_matches('\0')
                     .to_string();
-                match self.params.set(&name, s.param_value) {
+                let value = match self.params.find(&name) {
+                    Some((_, p)) => self.param_from_wire(p, s.param_value),
+                    None => s.param_value,
+                };
+                match self.params.set(&name, value) {
                     Ok((i, _)) => out.push(self.param_value(i)),
                     Err(_) => {
                         // ArduPilot answers a refused set with the unchanged value.
@@ -304,7 +318,7 @@ impl Vehicle {
         let all = self.params.all();
         let p = &all[i];
         autopilot(MavMessage::PARAM_VALUE(PARAM_VALUE_DATA {
-            param_value: p.value,
+            param_value: self.param_to_wire(p),
             param_count: all.len() as u16,
             param_index: i as u16,
             param_id: p.name.into(),
@@ -339,18 +353,50 @@ impl Vehicle {
                 frame,
             })
         };
+        let px4 = self.autopilot == Autopilot::Px4;
         let r = match cmd {
             MavCmd::MAV_CMD_COMPONENT_ARM_DISARM if p[0] == 1.0 => {
                 self.arm(now, p[1] == FORCE_ARM, view, out)
             }
             MavCmd::MAV_CMD_COMPONENT_ARM_DISARM if p[0] == 0.0 => {
                 if landed || p[1] == FORCE_DISARM {
-                    self.disarm(out);
+                    self.disarm("external command", out);
                     MAV_RESULT_ACCEPTED
+                } else if px4 {
+                    out.push(status_text(
+                        MavSeverity::MAV_SEVERITY_CRITICAL,
+                        "Disarming denied: not landed",
+                    ));
+                    MAV_RESULT_TEMPORARILY_REJECTED
                 } else {
                     MAV_RESULT_FAILED
                 }
             }
+            MavCmd::MAV_CMD_NAV_TAKEOFF if px4 => {
+                let alt = p[6].is_finite().then(|| f64::from(p[6]));
+                self.px4_takeoff(now, alt, view, out)
+            }
+            MavCmd::MAV_CMD_NAV_LAND | MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH if px4 => {
+                let sub = if cmd == MavCmd::MAV_CMD_NAV_LAND {
+                    6
+                } else {
+                    5
+                };
+                self.px4_set_mode(now, 4, sub, view, out)
+            }
+            MavCmd::MAV_CMD_DO_SET_MODE if px4 => {
+                if p[0] as u8 & MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED.bits() != 0
+                    && p[1].is_finite()
+                    && p[1] >= 0.0
+                    && p[2].is_finite()
+                    && p[2] >= 0.0
+                {
+                    self.px4_set_mode(now, p[1] as u32, p[2] as u32, view, out)
+                } else {
+                    MAV_RESULT_UNSUPPORTED
+                }
+            }
+            MavCmd::MAV_CMD_DO_REPOSITION if px4 => self.px4_reposition(now, p, at, view, out),
             MavCmd::MAV_CMD_NAV_TAKEOFF => {
                 let alt = f64::from(p[6]);
                 // ArduCopter's user take-off: modes that navigate, and ALT_HOLD when param 3
@@ -514,7 +560,9 @@ impl Vehicle {
         if self.armed {
             return MavResult::MAV_RESULT_ACCEPTED;
         }
-        let refusal = if self.down || d.battery_units == 0 {
+        let refusal = if self.autopilot == Autopilot::Px4 {
+            self.px4_arm_refusal(now, view)
+        } else if self.down || d.battery_units == 0 {
             Some("PreArm: Battery 1 below minimum arming capacity".to_string())
         } else if !d.flight.landed {
             Some("Arm: Vehicle not landed".to_string())
@@ -527,13 +575,21 @@ impl Vehicle {
         } else {
             None
         };
+        let (refused, armed_text) = match self.autopilot {
+            Autopilot::ArduPilot => (MavResult::MAV_RESULT_FAILED, "Arming motors"),
+            Autopilot::Px4 => (
+                MavResult::MAV_RESULT_TEMPORARILY_REJECTED,
+                "Armed by external command",
+            ),
+        };
         if let Some(why) = refusal {
             out.push(status_text(MavSeverity::MAV_SEVERITY_CRITICAL, &why));
-            return MavResult::MAV_RESULT_FAILED;
+            return refused;
         }
         self.armed = true;
+        self.took_off = false;
         self.on_ground_since = Some(now);
-        out.push(status_text(MavSeverity::MAV_SEVERITY_INFO, "Arming motors"));
+        out.push(status_text(MavSeverity::MAV_SEVERITY_INFO, armed_text));
         MavResult::MAV_RESULT_ACCEPTED
     }
 
@@ -708,14 +764,24 @@ impl Vehicle {
         view: &View<'_>,
     ) {
         let f = &view.drone.flight;
-        if self.mode != CopterMode::Guided || f.landed || self.takeoff_z.is_some() || !self.armed {
-            self.stats.setpoints_refused += 1;
-            return;
-        }
         let Ok(target) = parse_target(t) else {
             self.stats.setpoints_refused += 1;
             return;
         };
+        // PX4: every valid setpoint, in any mode, is the offboard signal; in OFFBOARD it
+        // flies on the ground too (a climb takes off). ArduCopter flies them only airborne.
+        let px4 = self.autopilot == Autopilot::Px4;
+        if px4 {
+            self.note_offboard_setpoint(now);
+        }
+        if self.mode != CopterMode::Guided
+            || (f.landed && !px4)
+            || self.takeoff_z.is_some()
+            || !self.armed
+        {
+            self.stats.setpoints_refused += 1;
+            return;
+        }
         let g = match target {
             Target::VelocityBody {
                 frd_m_s,

@@ -83,14 +83,20 @@ impl Vehicle {
     }
 
     pub(super) fn heartbeat(&self) -> MavMessage {
-        let mut base = MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-            | MavModeFlag::MAV_MODE_FLAG_STABILIZE_ENABLED;
-        if matches!(
-            self.mode,
-            CopterMode::Guided | CopterMode::Rtl | CopterMode::Land
-        ) {
-            base |= MavModeFlag::MAV_MODE_FLAG_GUIDED_ENABLED;
-        }
+        let mut base = match self.autopilot {
+            Autopilot::ArduPilot => {
+                let mut base = MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+                    | MavModeFlag::MAV_MODE_FLAG_STABILIZE_ENABLED;
+                if matches!(
+                    self.mode,
+                    CopterMode::Guided | CopterMode::Rtl | CopterMode::Land
+                ) {
+                    base |= MavModeFlag::MAV_MODE_FLAG_GUIDED_ENABLED;
+                }
+                base
+            }
+            Autopilot::Px4 => self.px4_base_mode(),
+        };
         if self.armed {
             base |= MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED;
         }
@@ -104,9 +110,12 @@ impl Vehicle {
             MavState::MAV_STATE_STANDBY
         };
         MavMessage::HEARTBEAT(HEARTBEAT_DATA {
-            custom_mode: self.mode.number(),
+            custom_mode: self.custom_mode(),
             mavtype: MavType::MAV_TYPE_QUADROTOR,
-            autopilot: MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
+            autopilot: match self.autopilot {
+                Autopilot::ArduPilot => MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
+                Autopilot::Px4 => MavAutopilot::MAV_AUTOPILOT_PX4,
+            },
             base_mode: base,
             system_status: status,
             mavlink_version: 3,
@@ -343,17 +352,29 @@ impl Vehicle {
                 })
             }
             MISSION_CURRENT_DATA::ID => self.mission_current_msg(),
-            MSG_AUTOPILOT_VERSION => MavMessage::AUTOPILOT_VERSION(AUTOPILOT_VERSION_DATA {
-                capabilities: MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_MAVLINK2
-                    | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
-                    | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-                    | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
-                    | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_MISSION_INT
-                    | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_GRIPPER,
-                uid: u64::from(self.sysid()),
-                flight_sw_version: FLIGHT_SW_VERSION,
-                ..Default::default()
-            }),
+            MSG_AUTOPILOT_VERSION => {
+                use MavProtocolCapability as Cap;
+                let shared = Cap::MAV_PROTOCOL_CAPABILITY_MAVLINK2
+                    | Cap::MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+                    | Cap::MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                    | Cap::MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+                    | Cap::MAV_PROTOCOL_CAPABILITY_MISSION_INT;
+                let (own, version) = match self.autopilot {
+                    Autopilot::ArduPilot => {
+                        (Cap::MAV_PROTOCOL_CAPABILITY_GRIPPER, FLIGHT_SW_VERSION)
+                    }
+                    Autopilot::Px4 => (
+                        Cap::MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE,
+                        px4::PX4_FLIGHT_SW_VERSION,
+                    ),
+                };
+                MavMessage::AUTOPILOT_VERSION(AUTOPILOT_VERSION_DATA {
+                    capabilities: shared | own,
+                    uid: u64::from(self.sysid()),
+                    flight_sw_version: version,
+                    ..Default::default()
+                })
+            }
             _ => return None,
         })
     }

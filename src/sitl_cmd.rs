@@ -253,6 +253,10 @@ pub fn run(args: &SitlArgs) -> Result<()> {
     metrics["agent_peak_rss_mb"] = serde_json::json!(agents.peak_mb());
     metrics["agents"] = agents.report();
     metrics["interrupted"] = serde_json::json!(interrupted.is_some());
+    metrics["autopilot"] = serde_json::json!(match args.autopilot {
+        crate::sim_cmd::AutopilotArg::Ardupilot => "ardupilot",
+        crate::sim_cmd::AutopilotArg::Px4 => "px4",
+    });
     drop(agents);
     let json = serde_json::to_string_pretty(&metrics)?;
     write(&args.out.join("metrics.json"), json.as_bytes())?;

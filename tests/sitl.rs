@@ -185,10 +185,17 @@ fn pymavlink_flies_a_vehicle_end_to_end() {
 /// time) on a free agent port, with `extra` arguments after the port; asserts every `check`
 /// line is in what it printed.
 fn client_flies_vehicle_1(script: &str, extra: &[String], checks: &[&str]) {
+    client_flies_vehicle_1_of("ardupilot", script, extra, checks);
+}
+
+/// [`client_flies_vehicle_1`] with the vehicle presenting itself as `autopilot`.
+fn client_flies_vehicle_1_of(autopilot: &str, script: &str, extra: &[String], checks: &[&str]) {
     let py = python();
     let agents = free_base(1).to_string();
     let gcs = format!("127.0.0.1:{}", free_udp_port());
     let _sim = sim(&[
+        "--autopilot",
+        autopilot,
         "--drones",
         "1",
         "--speedup",
@@ -212,16 +219,20 @@ fn client_flies_vehicle_1(script: &str, extra: &[String], checks: &[&str]) {
     }
 }
 
-#[test]
-fn mavsdk_arms_takes_off_goes_to_a_location_flies_a_mission_and_returns() {
-    // A free port for mavsdk_server's gRPC (bound then released).
-    let grpc = std::net::TcpListener::bind("127.0.0.1:0")
+/// A free TCP port for mavsdk_server's gRPC (bound then released).
+fn free_grpc_port() -> String {
+    std::net::TcpListener::bind("127.0.0.1:0")
         .and_then(|l| l.local_addr())
         .expect("a free port")
-        .port();
+        .port()
+        .to_string()
+}
+
+#[test]
+fn mavsdk_arms_takes_off_goes_to_a_location_flies_a_mission_and_returns() {
     client_flies_vehicle_1(
         "mavsdk_client.py",
-        &[grpc.to_string()],
+        &[free_grpc_port()],
         &[
             "ok: health_all_ok",
             "ok: armed in the boot mode",
@@ -232,6 +243,29 @@ fn mavsdk_arms_takes_off_goes_to_a_location_flies_a_mission_and_returns() {
             "ok: geofence cleared, the mission untouched",
             "ok: mission flown to item 4 of 5",
             "ok: the gripper released the seed on the way",
+            "ok: RTL landed",
+        ],
+    );
+}
+
+/// MAVSDK on `reforest sim --autopilot px4`, as on PX4 SITL: Hold at boot, bytewise INT32
+/// parameters, take-off to MIS_TAKEOFF_ALT, go-to, offboard body velocity at MAVSDK's 20 Hz,
+/// offboard stop into Hold, Return and the auto-disarm.
+#[test]
+fn mavsdk_flies_the_px4_personality_offboard_included() {
+    client_flies_vehicle_1_of(
+        "px4",
+        "mavsdk_px4_client.py",
+        &[free_grpc_port()],
+        &[
+            "ok: health_all_ok",
+            "ok: boots in HOLD",
+            "ok: params MAV_SYS_ID 1, COM_OBL_RC_ACT set 5 and back",
+            "ok: armed in HOLD",
+            "ok: took off to MIS_TAKEOFF_ALT 10 m, then HOLD",
+            "ok: goto_location arrived within",
+            "ok: offboard body velocity moved",
+            "ok: offboard stop: HOLD",
             "ok: RTL landed",
         ],
     );
@@ -679,6 +713,28 @@ fn sitl_writes_a_complete_run_folder_and_the_scripted_swarm_plants() {
         .read_info()
         .expect("decodes");
     assert_eq!(info.info().width, 900);
+    for i in 1..=3 {
+        let log = std::fs::read_to_string(dir.path().join(format!("agent_{i}.log"))).expect("log");
+        assert!(log.contains("vehicle link up"), "agent {i}: {log}");
+    }
+}
+
+/// `sitl --autopilot px4`: the same agents fly PX4 vehicles end to end (OFFBOARD, arm, a
+/// climb in OFFBOARD) with the bundled policy, and plant; the run says which autopilot flew.
+#[test]
+fn sitl_flies_the_px4_personality_end_to_end() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let m = sitl_metrics(
+        dir.path(),
+        &["--autopilot", "px4", "--drones", "3", "--steps", "600"],
+    );
+    assert_eq!(m["autopilot"], "px4");
+    let drops = m["totals"]["drops"].as_u64().unwrap_or(0);
+    assert!(drops >= 1, "the PX4 swarm planted nothing: {m}");
+    assert!(
+        m["totals"]["distance_flown_m"].as_f64().unwrap_or(0.0) > 300.0,
+        "the PX4 swarm hardly flew: {m}"
+    );
     for i in 1..=3 {
         let log = std::fs::read_to_string(dir.path().join(format!("agent_{i}.log"))).expect("log");
         assert!(log.contains("vehicle link up"), "agent {i}: {log}");

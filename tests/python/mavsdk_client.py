@@ -9,10 +9,9 @@ interface, it has no option to bind loopback only)
 """
 
 import asyncio
-import math
 import sys
 
-from mavsdk import System
+from mavsdk_common import connected, fail, first, metres, offset
 from mavsdk.mission_raw import MissionItem
 from mavsdk.geofence import FenceType, GeofenceData, GeofenceError, Point, Polygon
 
@@ -21,50 +20,8 @@ NAV_WAYPOINT, NAV_RETURN_TO_LAUNCH, NAV_TAKEOFF, DO_GRIPPER = 16, 20, 22, 211
 FRAME_GLOBAL_RELATIVE_ALT_INT, FRAME_MISSION = 6, 2
 
 
-def fail(why):
-    print(f"FAIL: {why}", flush=True)
-    sys.exit(1)
-
-
-async def first(stream, pred, what, limit_s):
-    """The first item of `stream` for which `pred` holds, within `limit_s` seconds."""
-
-    async def scan():
-        async for x in stream:
-            if pred(x):
-                return x
-
-    try:
-        return await asyncio.wait_for(scan(), limit_s)
-    except asyncio.TimeoutError:
-        fail(f"{what}: nothing within {limit_s} s")
-
-
-def metres(a_lat, a_lon, b_lat, b_lon):
-    north = math.radians(b_lat - a_lat) * 6_371_000.0
-    east = math.radians(b_lon - a_lon) * 6_371_000.0 * math.cos(math.radians(a_lat))
-    return math.hypot(north, east)
-
-
-def offset(lat, lon, north_m, east_m):
-    return (lat + math.degrees(north_m / 6_371_000.0),
-            lon + math.degrees(east_m / (6_371_000.0 * math.cos(math.radians(lat)))))
-
-
 async def main(port, grpc_port):
-    drone = System(port=grpc_port)
-    await drone.connect(system_address=f"udpin://127.0.0.1:{port}")
-    await first(drone.core.connection_state(), lambda s: s.is_connected, "connection", 30)
-    print("ok: connected", flush=True)
-    texts = []
-
-    async def collect():
-        async for t in drone.telemetry.status_text():
-            texts.append(t.text)
-
-    collector = asyncio.ensure_future(collect())
-    await first(drone.telemetry.health_all_ok(), bool, "health_all_ok", 30)
-    print("ok: health_all_ok", flush=True)
+    drone, texts, collector = await connected(port, grpc_port)
     mode = await first(drone.telemetry.flight_mode(), lambda m: True, "flight mode", 10)
     await drone.action.arm()
     print(f"ok: armed in the boot mode ({mode})", flush=True)

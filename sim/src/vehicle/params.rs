@@ -332,11 +332,11 @@ pub const PX4_DEFAULTS: &[Param] = &[
     ),
     px(
         "RTL_RETURN_ALT",
-        30.0,
+        15.0,
         (0.0, 150.0),
         false,
         Some(("RTL_ALT", 100.0)),
-        "Return climbs to at least this height above home, m",
+        "swarm (PX4: 30, as ArduCopter's RTL_ALT here): Return climbs to at least this height above home, m",
     ),
     px(
         "MPC_XY_CRUISE",
@@ -520,7 +520,7 @@ mod tests {
             1000.0,
             "MPC_XY_CRUISE 10 m/s in cm/s"
         );
-        assert_eq!(px4.get("RTL_ALT"), 3000.0, "RTL_RETURN_ALT 30 m in cm");
+        assert_eq!(px4.get("RTL_ALT"), 1500.0, "RTL_RETURN_ALT 15 m in cm");
         assert_eq!(px4.get("GUID_TIMEOUT"), 1.0, "COM_OF_LOSS_T");
         assert_eq!(px4.get("GRIPPER_ENABLE"), 1.0);
         // ArduPilot-only failsafes are off on PX4 (NAV_DLL_ACT 0, its default).

@@ -12,7 +12,7 @@
 //! | AUTO.MISSION (4, 4) | AUTO | needs a mission |
 //! | AUTO.RTL "Return" (4, 5) | RTL | RTL_RETURN_ALT |
 //! | AUTO.LAND (4, 6) | LAND | |
-//! | OFFBOARD (6) | GUIDED | armed: only while setpoints stream (> 2 Hz, the last within COM_OF_LOSS_T); setpoints fly on the ground too (a climb takes off) |
+//! | OFFBOARD (6) | GUIDED | armed: only while setpoints stream (the last within COM_OF_LOSS_T, none slower than 2 Hz); setpoints fly on the ground too (a climb takes off) |
 //! | POSCTL (3), ALTCTL (2), STABILIZED (7) | POSHOLD, ALT_HOLD, STABILIZE | need manual control (RC), which SITL here has not: set while disarmed only, never armable |
 //! | MANUAL, ACRO, AUTO.READY, FOLLOW, PRECLAND, RTGS | — | refused |
 //!
@@ -40,6 +40,9 @@ pub(super) const PX4_FLIGHT_SW_VERSION: u32 = (1 << 24) | (15 << 16) | 255;
 /// OFFBOARD needs setpoints faster than this (PX4's documented rule), Hz.
 const OFFBOARD_MIN_RATE_HZ: f64 =
     reforest_bridge::Autopilot::Px4.min_setpoint_rate_before_mode_hz() as f64;
+
+/// How far back the setpoint rate is judged, s.
+const STREAM_WINDOW_S: f64 = 2.0;
 
 /// What a PX4 (main, sub) mode is here.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -130,7 +133,8 @@ impl Vehicle {
                 base |= MavModeFlag::MAV_MODE_FLAG_AUTO_ENABLED
                     | MavModeFlag::MAV_MODE_FLAG_GUIDED_ENABLED;
             }
-            MAIN_OFFBOARD => base |= MavModeFlag::MAV_MODE_FLAG_AUTO_ENABLED,
+            // PX4's OFFBOARD with velocity setpoints reports base mode 17: no AUTO flag.
+            MAIN_OFFBOARD => {}
             _ => base |= MavModeFlag::MAV_MODE_FLAG_MANUAL_INPUT_ENABLED,
         }
         base
@@ -185,16 +189,20 @@ impl Vehicle {
         self.offboard_setpoints = [Some(now), self.offboard_setpoints[0]];
     }
 
-    /// Whether setpoints stream: the last within COM_OF_LOSS_T, and faster than 2 Hz.
+    /// Whether setpoints stream: the last within COM_OF_LOSS_T (PX4's check), and not
+    /// slower than 2 Hz (PX4's documented rule): the one before it, if it came within the last
+    /// two seconds, less than 0.5 s before it. One fresh setpoint starts a stream (MAVSDK sends
+    /// one, then asks for OFFBOARD).
     pub(super) fn offboard_signal(&self, now: SimTime) -> bool {
         let loss = f64::from(self.params.get("COM_OF_LOSS_T"));
-        match self.offboard_setpoints {
-            [Some(last), Some(before)] => {
-                now.saturating_since(last).as_secs_f64() <= loss
-                    && last.saturating_since(before).as_secs_f64() < 1.0 / OFFBOARD_MIN_RATE_HZ
-            }
-            _ => false,
-        }
+        let [Some(last), before] = self.offboard_setpoints else {
+            return false;
+        };
+        let slow = before.is_some_and(|b| {
+            now.saturating_since(b).as_secs_f64() <= STREAM_WINDOW_S
+                && last.saturating_since(b).as_secs_f64() >= 1.0 / OFFBOARD_MIN_RATE_HZ
+        });
+        now.saturating_since(last).as_secs_f64() <= loss && !slow
     }
 
     /// Why PX4 would not arm now (its preflight checks; the force code changes nothing for

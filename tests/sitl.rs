@@ -250,9 +250,10 @@ fn mavsdk_arms_takes_off_goes_to_a_location_flies_a_mission_and_returns() {
 
 /// MAVSDK on `reforest sim --autopilot px4`, as on PX4 SITL: Hold at boot, bytewise INT32
 /// parameters, take-off to MIS_TAKEOFF_ALT, go-to, offboard body velocity at MAVSDK's 20 Hz,
-/// offboard stop into Hold, Return and the auto-disarm.
+/// offboard stop into Hold, a three-waypoint mission with a gripper release numbered from 0
+/// (no home item), Return and the auto-disarm.
 #[test]
-fn mavsdk_flies_the_px4_personality_offboard_included() {
+fn mavsdk_flies_the_px4_personality_offboard_and_mission_included() {
     client_flies_vehicle_1_of(
         "px4",
         "mavsdk_px4_client.py",
@@ -266,6 +267,9 @@ fn mavsdk_flies_the_px4_personality_offboard_included() {
             "ok: goto_location arrived within",
             "ok: offboard body velocity moved",
             "ok: offboard stop: HOLD",
+            "ok: mission uploaded and downloaded (4 items from 0, no home item)",
+            "ok: mission flown to item 3 of 4",
+            "ok: the gripper released the seed on the way",
             "ok: RTL landed",
         ],
     );

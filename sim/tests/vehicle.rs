@@ -878,7 +878,8 @@ fn the_camera_component_answers_camera_information_and_acknowledges_every_comman
 
 use reforest_bridge::dialect::{
     COMMAND_INT_DATA, MISSION_COUNT_DATA, MISSION_ITEM_DATA, MISSION_ITEM_INT_DATA,
-    MISSION_REQUEST_INT_DATA, MavFrame, MavMissionResult, SET_POSITION_TARGET_GLOBAL_INT_DATA,
+    MISSION_REQUEST_INT_DATA, MISSION_SET_CURRENT_DATA, MavFrame, MavMissionResult,
+    SET_POSITION_TARGET_GLOBAL_INT_DATA,
 };
 use reforest_bridge::geo::GeoOrigin;
 
@@ -952,6 +953,71 @@ impl Rig {
             self.send(MavMessage::MISSION_ITEM_INT(item));
         }
         panic!("upload did not finish");
+    }
+
+    /// Downloads the mission (MISSION_REQUEST_LIST, then every item by MISSION_REQUEST_INT),
+    /// in sequence order.
+    fn download(&mut self) -> Vec<MISSION_ITEM_INT_DATA> {
+        self.out.clear();
+        self.send(MavMessage::MISSION_REQUEST_LIST(
+            MISSION_REQUEST_LIST_DATA {
+                target_system: 1,
+                target_component: 1,
+            },
+        ));
+        let count = self
+            .out
+            .iter()
+            .find_map(|o| match &o.msg {
+                MavMessage::MISSION_COUNT(c) => Some(c.count),
+                _ => None,
+            })
+            .expect("MISSION_COUNT");
+        (0..count)
+            .map(|seq| {
+                self.out.clear();
+                self.send(MavMessage::MISSION_REQUEST_INT(MISSION_REQUEST_INT_DATA {
+                    seq,
+                    target_system: 1,
+                    target_component: 1,
+                }));
+                let got = self
+                    .out
+                    .iter()
+                    .find_map(|o| match &o.msg {
+                        MavMessage::MISSION_ITEM_INT(m) => Some(m.clone()),
+                        _ => None,
+                    })
+                    .expect("MISSION_ITEM_INT");
+                assert_eq!(got.seq, seq);
+                got
+            })
+            .collect()
+    }
+
+    /// Steps until the vehicle disarms or `n` steps have passed, with the GCS's heartbeat, and
+    /// returns the MISSION_ITEM_REACHED and the changes of MISSION_CURRENT on the way.
+    fn fly_mission(&mut self, n: usize, mut each: impl FnMut(&Rig)) -> (Vec<u16>, Vec<u16>) {
+        let (mut reached, mut currents) = (Vec::new(), Vec::new());
+        for _ in 0..n {
+            self.out.clear();
+            self.heartbeat();
+            self.step();
+            for o in &self.out {
+                match &o.msg {
+                    MavMessage::MISSION_ITEM_REACHED(m) => reached.push(m.seq),
+                    MavMessage::MISSION_CURRENT(m) if currents.last() != Some(&m.seq) => {
+                        currents.push(m.seq)
+                    }
+                    _ => {}
+                }
+            }
+            each(self);
+            if !self.vehicle().armed() {
+                break;
+            }
+        }
+        (reached, currents)
     }
 
     fn recharge(&mut self) {
@@ -1336,49 +1402,16 @@ fn a_mission_uploads_downloads_with_home_as_item_0_and_flies_in_auto() {
     assert_eq!(r.upload(&items), MavMissionResult::MAV_MISSION_ACCEPTED);
 
     // Download: the count with home, item 0 at the station, the rest as sent.
-    r.out.clear();
-    r.send(MavMessage::MISSION_REQUEST_LIST(
-        MISSION_REQUEST_LIST_DATA {
-            target_system: 1,
-            target_component: 1,
-        },
-    ));
-    let count = r
-        .out
-        .iter()
-        .find_map(|o| match &o.msg {
-            MavMessage::MISSION_COUNT(c) => Some(c.count),
-            _ => None,
-        })
-        .expect("MISSION_COUNT");
-    assert_eq!(count, 6);
+    let got = r.download();
+    assert_eq!(got.len(), 6);
     let station = r.env().world().station.pos_enu_m;
     let (slat, slon, _) = GeoOrigin::default().to_global_int([station.x, station.y, station.z]);
-    for seq in 0..count {
-        r.out.clear();
-        r.send(MavMessage::MISSION_REQUEST_INT(MISSION_REQUEST_INT_DATA {
-            seq,
-            target_system: 1,
-            target_component: 1,
-        }));
-        let got = r
-            .out
-            .iter()
-            .find_map(|o| match &o.msg {
-                MavMessage::MISSION_ITEM_INT(m) => Some(m.clone()),
-                _ => None,
-            })
-            .expect("MISSION_ITEM_INT");
-        assert_eq!(got.seq, seq);
-        if seq == 0 {
-            assert_eq!((got.x, got.y), (slat, slon), "home is item 0");
-        } else {
-            let want = &items[usize::from(seq)];
-            assert_eq!(
-                (got.command, got.x, got.y, got.z),
-                (want.command, want.x, want.y, want.z)
-            );
-        }
+    assert_eq!((got[0].x, got[0].y), (slat, slon), "home is item 0");
+    for (got, want) in got.iter().zip(&items).skip(1) {
+        assert_eq!(
+            (got.command, got.x, got.y, got.z),
+            (want.command, want.x, want.y, want.z)
+        );
     }
     r.out.clear();
     r.send(MavMessage::MISSION_REQUEST_INT(MISSION_REQUEST_INT_DATA {
@@ -1407,31 +1440,14 @@ fn a_mission_uploads_downloads_with_home_as_item_0_and_flies_in_auto() {
     );
     assert_eq!(r.command(auto), MavResult::MAV_RESULT_ACCEPTED);
     let start = r.env().drones()[0].flight.pos_enu_m;
-    let mut reached = Vec::new();
-    let mut currents = Vec::new();
     let mut closest_wp2 = f64::INFINITY;
     let mut dropped_near_wp1 = None;
-    for _ in 0..3000 {
-        r.out.clear();
-        r.heartbeat();
-        r.step();
-        for o in &r.out {
-            match &o.msg {
-                MavMessage::MISSION_ITEM_REACHED(m) => reached.push(m.seq),
-                MavMessage::MISSION_CURRENT(m) if currents.last() != Some(&m.seq) => {
-                    currents.push(m.seq)
-                }
-                _ => {}
-            }
-        }
+    let (reached, currents) = r.fly_mission(3000, |r| {
         if dropped_near_wp1.is_none() && !r.env().drones()[0].has_seed {
             dropped_near_wp1 = Some(r.horizontal_to((start.x + 30.0, start.y)));
         }
         closest_wp2 = closest_wp2.min(r.horizontal_to((start.x + 30.0, start.y + 30.0)));
-        if !r.vehicle().armed() {
-            break;
-        }
-    }
+    });
     assert!(!r.vehicle().armed(), "the mission ends landed and disarmed");
     assert_eq!(reached, vec![1, 2, 4, 5], "every navigation item reached");
     assert_eq!(
@@ -2038,4 +2054,85 @@ fn px4_takes_off_to_mis_takeoff_alt_or_param7_amsl_repositions_in_hold_and_auto_
         r.texts()
             .contains(&"Preflight Fail: No manual control input".into())
     );
+}
+
+#[test]
+fn px4_numbers_the_mission_from_0_without_home_and_flies_it_in_mission_mode() {
+    let mut r = Rig::px4();
+    r.step();
+    let wp1 = r.lat_lon_from_drone(30.0, 0.0);
+    let wp2 = r.lat_lon_from_drone(30.0, 30.0);
+    let wp3 = r.lat_lon_from_drone(0.0, 30.0);
+    // As PX4 takes a mission: item 0 is the first waypoint (home is not a mission item).
+    let items = [
+        item(MavCmd::MAV_CMD_NAV_WAYPOINT, [0.0; 4], (wp1.0, wp1.1, 12.0)),
+        item(
+            MavCmd::MAV_CMD_DO_GRIPPER,
+            [1.0, 0.0, 0.0, 0.0],
+            (0, 0, 0.0),
+        ),
+        item(MavCmd::MAV_CMD_NAV_WAYPOINT, [0.0; 4], (wp2.0, wp2.1, 12.0)),
+        item(MavCmd::MAV_CMD_NAV_WAYPOINT, [0.0; 4], (wp3.0, wp3.1, 12.0)),
+    ];
+    assert_eq!(r.upload(&items), MavMissionResult::MAV_MISSION_ACCEPTED);
+    let got = r.download();
+    assert_eq!(got.len(), 4, "no home item");
+    for (got, want) in got.iter().zip(&items) {
+        assert_eq!(
+            (got.command, got.x, got.y, got.z),
+            (want.command, want.x, want.y, want.z)
+        );
+    }
+    assert_eq!(got[0].current, 1, "item 0 is current");
+
+    // Set-current counts from 0 too: 3 is the last item, 4 is past the end.
+    for (seq, current) in [(3, 3), (4, 3), (0, 0)] {
+        r.out.clear();
+        r.send(MavMessage::MISSION_SET_CURRENT(MISSION_SET_CURRENT_DATA {
+            seq,
+            target_system: 1,
+            target_component: 1,
+        }));
+        let announced = r.out.iter().find_map(|o| match &o.msg {
+            MavMessage::MISSION_CURRENT(m) => Some(m.seq),
+            _ => None,
+        });
+        assert_eq!(announced, Some(current), "set current {seq}");
+    }
+
+    // Take off, then Mission mode flies it, reports PX4's numbers and holds at the end.
+    assert_eq!(
+        r.command(vocab::arm(1, true)),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    assert_eq!(
+        r.command(vocab::command(
+            1,
+            MavCmd::MAV_CMD_NAV_TAKEOFF,
+            [f32::NAN; 7]
+        )),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    r.steps_until(200, |r| r.vehicle().custom_mode() == PX4_HOLD);
+    assert_eq!(r.command(px4_mode(4, 4)), MavResult::MAV_RESULT_ACCEPTED);
+    let start = r.env().drones()[0].flight.pos_enu_m;
+    let mut dropped_near_wp1 = None;
+    let mut n = 0;
+    let (reached, currents) = r.fly_mission(800, |r| {
+        if dropped_near_wp1.is_none() && !r.env().drones()[0].has_seed {
+            dropped_near_wp1 = Some(r.horizontal_to((start.x + 30.0, start.y)));
+        }
+        n += 1;
+    });
+    assert_eq!(n, 800, "still armed in the air at the end");
+    assert_eq!(reached, vec![0, 2, 3], "every waypoint reached");
+    assert_eq!(currents, vec![0, 1, 2, 3], "MISSION_CURRENT from 0");
+    let d = dropped_near_wp1.expect("the gripper released the seed");
+    assert!(d < 2.5, "released {d} m from waypoint 1");
+    assert!(
+        r.horizontal_to((start.x, start.y + 30.0)) < 1.5,
+        "holds at the last: {} m off",
+        r.horizontal_to((start.x, start.y + 30.0))
+    );
+    assert_eq!(r.vehicle().custom_mode(), px4_custom_mode(4, 4), "Mission");
 }

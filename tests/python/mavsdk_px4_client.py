@@ -2,8 +2,10 @@
 `reforest sim --autopilot px4` as it would fly PX4 SITL: connect, health, Hold at boot, INT32
 and float parameters (PX4's bytewise encoding), arm, take off to MIS_TAKEOFF_ALT (set by
 `set_takeoff_altitude`), go to a location, offboard body velocity (forward and yaw rate, at
-MAVSDK's 20 Hz), offboard stop into Hold, return to launch, land and the auto-disarm. Every
-wait is bounded; prints one "ok:" line per step, exits non-zero on a failure.
+MAVSDK's 20 Hz), offboard stop into Hold, upload and fly a three-waypoint mission with a
+gripper release (PX4's numbering: item 0 is the first waypoint, home is no mission item),
+return to launch, land and the auto-disarm. Every wait is bounded; prints one "ok:" line per
+step, exits non-zero on a failure.
 
 Usage: mavsdk_px4_client.py PORT [GRPC_PORT]   (the vehicle's UDP port, 14540 for vehicle 1,
 as PX4 SITL's offboard port; the port of the mavsdk_server this starts, 50051 by default)
@@ -13,8 +15,13 @@ import asyncio
 import sys
 
 from mavsdk_common import connected, fail, first, metres, offset
+from mavsdk.mission_raw import MissionItem
 from mavsdk.offboard import VelocityBodyYawspeed
 from mavsdk.telemetry import FlightMode
+
+# MAV_CMD numbers and frames for the raw mission (PX4 flies DO_GRIPPER in missions).
+NAV_WAYPOINT, DO_GRIPPER = 16, 211
+FRAME_GLOBAL_RELATIVE_ALT_INT, FRAME_MISSION = 6, 2
 
 
 async def main(port, grpc_port):
@@ -72,6 +79,38 @@ async def main(port, grpc_port):
     await drone.offboard.stop()
     await first(drone.telemetry.flight_mode(), lambda m: m == FlightMode.HOLD, "Hold after offboard stop", 10)
     print("ok: offboard stop: HOLD", flush=True)
+
+    # A mission, the PX4 way: no home item, the first waypoint is item 0.
+    def item(seq, command, frame, params, lat_lon_alt):
+        la, lo, alt = lat_lon_alt
+        return MissionItem(seq, frame, command, int(seq == 0), 1, *params,
+                           int(round(la * 1e7)), int(round(lo * 1e7)), alt, 0)
+
+    here = await first(drone.telemetry.position(), lambda p: True, "position", 10)
+    base = (here.latitude_deg, here.longitude_deg)
+    wps = [offset(*base, 30.0, 0.0), offset(*base, 30.0, -30.0), offset(*base, 0.0, -30.0)]
+    items = [
+        item(0, NAV_WAYPOINT, FRAME_GLOBAL_RELATIVE_ALT_INT, (0, 0, 0, 0), (*wps[0], 12.0)),
+        item(1, DO_GRIPPER, FRAME_MISSION, (1, 0, 0, 0), (0.0, 0.0, 0.0)),
+        item(2, NAV_WAYPOINT, FRAME_GLOBAL_RELATIVE_ALT_INT, (0, 0, 0, 0), (*wps[1], 12.0)),
+        item(3, NAV_WAYPOINT, FRAME_GLOBAL_RELATIVE_ALT_INT, (0, 0, 0, 0), (*wps[2], 12.0)),
+    ]
+    await drone.mission_raw.upload_mission(items)
+    got = await drone.mission_raw.download_mission()
+    if [(i.seq, i.command, i.x, i.y) for i in got] != [(i.seq, i.command, i.x, i.y) for i in items]:
+        fail(f"download gave {[(i.seq, i.command) for i in got]}")
+    print(f"ok: mission uploaded and downloaded ({len(got)} items from 0, no home item)", flush=True)
+    await drone.mission_raw.start_mission()
+    await first(drone.telemetry.flight_mode(), lambda m: m == FlightMode.MISSION, "Mission mode", 10)
+    progress = await first(drone.mission_raw.mission_progress(),
+                           lambda p: p.current >= 3, "mission progress", 120)
+    await first(drone.telemetry.position(),
+                lambda p: metres(p.latitude_deg, p.longitude_deg, *wps[2]) < 2.5,
+                "the last waypoint", 90)
+    print(f"ok: mission flown to item {progress.current} of {progress.total}", flush=True)
+    if not any("Seed released" in t for t in texts):
+        fail(f"the mission's DO_GRIPPER released no seed: {texts}")
+    print("ok: the gripper released the seed on the way", flush=True)
 
     await drone.action.return_to_launch()
     await first(drone.telemetry.flight_mode(), lambda m: m == FlightMode.RETURN_TO_LAUNCH, "Return", 10)

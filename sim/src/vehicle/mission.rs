@@ -4,6 +4,12 @@
 //! item 0, as ArduPilot's `MissionItemProtocol` serves them; and AUTO flying the stored
 //! mission with MISSION_CURRENT and MISSION_ITEM_REACHED.
 //!
+//! The two personalities number the same stored items differently on the wire. ArduPilot
+//! puts home at sequence 0 (written by the vehicle, ignored on upload), so the first stored
+//! item is 1; PX4 keeps home out of the mission (it is HOME_POSITION only), so the first
+//! stored item is 0, and MISSION_COUNT, MISSION_CURRENT, MISSION_ITEM_REACHED and set-current
+//! count from there ([`Vehicle::first_seq`]). Inside, [`AutoRun::current`] is 1-based either way.
+//!
 //! Only the mission type MISSION is stored. The `mavlink` crate's dialect drops MAVLink 2
 //! extension fields, `mission_type` among them, so the server reads it off the frame and
 //! hands a fence or rally message to [`Vehicle::other_mission_list`] instead: those lists are
@@ -51,12 +57,14 @@ struct Upload {
 /// Where AUTO is in the mission.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(super) struct AutoRun {
-    /// The item being flown (1-based: item 0 is home).
+    /// The item being flown, 1-based (ArduPilot's sequence; see [`Vehicle::wire_seq`]).
     pub current: u16,
     /// The current item's target, resolved when it started.
     pub target: Option<Vector3<f64>>,
     /// When the current navigation item's target was reached.
     pub reached_at: Option<SimTime>,
+    /// The target of the last item done that had one: where a finished mission holds.
+    pub last_target: Option<Vector3<f64>>,
     /// Every item done.
     pub complete: bool,
     /// Whether MISSION_CURRENT must be sent for a change.
@@ -69,6 +77,7 @@ impl Default for AutoRun {
             current: 1,
             target: None,
             reached_at: None,
+            last_target: None,
             complete: false,
             announce: true,
         }
@@ -78,7 +87,7 @@ impl Default for AutoRun {
 /// The stored mission and the protocol's state.
 #[derive(Debug, Clone, Default)]
 pub(super) struct Missions {
-    /// Items 1.. (item 0, home, is made on download).
+    /// The stored items, home not among them (ArduPilot's item 0 is made on download).
     pub items: Vec<Item>,
     upload: Option<Upload>,
     pub run: AutoRun,
@@ -234,6 +243,27 @@ fn to_of(from: &MavHeader) -> (u8, u8) {
 }
 
 impl Vehicle {
+    /// The sequence number of the first stored item: 1 on ArduPilot (home is item 0), 0 on
+    /// PX4 (home is not a mission item).
+    pub(super) fn first_seq(&self) -> u16 {
+        match self.autopilot {
+            Autopilot::ArduPilot => 1,
+            Autopilot::Px4 => 0,
+        }
+    }
+
+    /// The wire's sequence number of the 1-based stored item `current`.
+    pub(super) fn wire_seq(&self, current: u16) -> u16 {
+        (current + self.first_seq()).saturating_sub(1)
+    }
+
+    /// The 1-based stored item a wire sequence number names; `None` for ArduPilot's home.
+    fn stored_index(&self, seq: u16) -> Option<u16> {
+        (seq.checked_add(1)?)
+            .checked_sub(self.first_seq())
+            .filter(|&i| i > 0)
+    }
+
     /// Home as mission item 0: a waypoint at home, altitude above mean sea level.
     fn home_item(&self, view: &View<'_>) -> Item {
         let h = self.home(view);
@@ -262,7 +292,7 @@ impl Vehicle {
         match msg {
             MavMessage::MISSION_REQUEST_LIST(r) => {
                 let _ = r;
-                let count = self.missions.items.len() as u16 + 1;
+                let count = self.missions.items.len() as u16 + self.first_seq();
                 out.push(autopilot(MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
                     count,
                     target_system: from.system_id as u8,
@@ -273,7 +303,7 @@ impl Vehicle {
                 Some(item) => out.push(autopilot(MavMessage::MISSION_ITEM_INT(item.to_int(
                     r.seq,
                     to_of(from),
-                    r.seq == self.missions.run.current,
+                    r.seq == self.wire_seq(self.missions.run.current),
                 )))),
                 None => out.push(self.mission_ack(from, MAV_MISSION_INVALID_SEQUENCE)),
             },
@@ -281,7 +311,7 @@ impl Vehicle {
                 Some(item) => out.push(autopilot(MavMessage::MISSION_ITEM(item.to_float(
                     r.seq,
                     to_of(from),
-                    r.seq == self.missions.run.current,
+                    r.seq == self.wire_seq(self.missions.run.current),
                 )))),
                 None => out.push(self.mission_ack(from, MAV_MISSION_INVALID_SEQUENCE)),
             },
@@ -358,9 +388,9 @@ impl Vehicle {
     }
 
     fn download_item(&self, seq: u16, view: &View<'_>) -> Option<Item> {
-        match seq {
-            0 => Some(self.home_item(view)),
-            s => self.missions.items.get(usize::from(s) - 1).copied(),
+        match self.stored_index(seq) {
+            None => Some(self.home_item(view)),
+            Some(i) => self.missions.items.get(usize::from(i) - 1).copied(),
         }
     }
 
@@ -398,6 +428,7 @@ impl Vehicle {
         use MavMissionResult::*;
         let who = (from.system_id, from.component_id);
         let placeholder = self.home_placeholder();
+        let home_first = self.first_seq() == 1;
         let Some(u) = self.missions.upload.as_mut() else {
             out.push(self.mission_ack(from, MAV_MISSION_DENIED));
             return;
@@ -411,10 +442,10 @@ impl Vehicle {
             out.push(self.request_next(who.0, who.1));
             return;
         }
-        // Item 0 is home: its content is not stored (ArduPilot keeps its own home).
+        // ArduPilot's item 0 is home: its content is not stored (it keeps its own home).
         let item = match item {
             Ok(i) => i,
-            Err(_) if seq == 0 => placeholder,
+            Err(_) if seq == 0 && home_first => placeholder,
             Err(e) => {
                 self.missions.upload = None;
                 self.stats.mission_refused += 1;
@@ -427,7 +458,9 @@ impl Vehicle {
         u.tries = 0;
         if u.items.len() == usize::from(u.count) {
             let mut items = self.missions.upload.take().expect("upload").items;
-            items.remove(0);
+            if home_first {
+                items.remove(0);
+            }
             self.replace_mission(items);
             out.push(self.mission_ack(from, MAV_MISSION_ACCEPTED));
         } else {
@@ -476,19 +509,20 @@ impl Vehicle {
         out.push(self.request_next(system, component));
     }
 
+    /// Makes the item of wire sequence `seq` the current one; false if there is none.
     pub(super) fn set_mission_current(&mut self, seq: u16) -> bool {
         let n = self.missions.items.len() as u16;
-        if seq == 0 || seq > n {
+        let Some(current) = self.stored_index(seq).filter(|&i| i <= n) else {
             return false;
-        }
+        };
         self.missions.run = AutoRun {
-            current: seq,
+            current,
             ..AutoRun::default()
         };
         true
     }
 
-    /// MISSION_CURRENT as ArduPilot sends it (home excluded from the total).
+    /// MISSION_CURRENT in the personality's numbering.
     pub(super) fn mission_current(&self) -> Outgoing {
         autopilot(self.mission_current_msg())
     }
@@ -498,7 +532,7 @@ impl Vehicle {
         // dropped by the `mavlink` crate).
         let total = self.missions.items.len() as u16;
         MavMessage::MISSION_CURRENT(MISSION_CURRENT_DATA {
-            seq: self.missions.run.current.min(total.max(1)),
+            seq: self.wire_seq(self.missions.run.current.min(total.max(1))),
         })
     }
 
@@ -568,21 +602,24 @@ impl Vehicle {
                 out.push(self.mission_current());
             }
             let run = self.missions.run;
-            let Some(item) = self
-                .missions
-                .items
-                .get(usize::from(run.current) - 1)
-                .copied()
-            else {
+            // A complete mission holds at its end (its current item stays the last, and is
+            // not flown again).
+            let next = (!run.complete)
+                .then(|| self.missions.items.get(usize::from(run.current) - 1))
+                .flatten();
+            let Some(&item) = next else {
                 if !run.complete {
                     self.missions.run.complete = true;
                     self.missions.run.current = self.missions.items.len() as u16;
                     out.push(self.mission_current());
-                    out.push(status_text(
-                        MavSeverity::MAV_SEVERITY_INFO,
-                        "Mission complete",
-                    ));
-                    self.hold = Some((nav::stopping_point(f), f.yaw_rad));
+                    let done = match self.autopilot {
+                        Autopilot::ArduPilot => "Mission complete",
+                        Autopilot::Px4 => "Mission finished, loitering",
+                    };
+                    out.push(status_text(MavSeverity::MAV_SEVERITY_INFO, done));
+                    // At the last waypoint, as ArduCopter's and PX4's loiter there.
+                    let at = run.last_target.unwrap_or_else(|| nav::stopping_point(f));
+                    self.hold = Some((at, f.yaw_rad));
                 }
                 let (p, yaw) = *self.hold.get_or_insert((nav::stopping_point(f), f.yaw_rad));
                 return goto(view.drone, p, Some(yaw), speeds, lim);
@@ -711,15 +748,19 @@ impl Vehicle {
             self.missions.run = AutoRun {
                 current: run.current + 1,
                 announce: true,
+                last_target: self.missions.run.target.or(run.last_target),
                 ..AutoRun::default()
             };
         }
         Command::default()
     }
 
-    fn item_reached(&self, seq: u16) -> Outgoing {
+    /// MISSION_ITEM_REACHED for the 1-based stored item `current`.
+    pub(super) fn item_reached(&self, current: u16) -> Outgoing {
         autopilot(MavMessage::MISSION_ITEM_REACHED(
-            MISSION_ITEM_REACHED_DATA { seq },
+            MISSION_ITEM_REACHED_DATA {
+                seq: self.wire_seq(current),
+            },
         ))
     }
 }

@@ -23,11 +23,7 @@ impl Vehicle {
             self.guided = None;
             if self.auto_landing() {
                 // A mission's landing ends with the disarm: its last item is reached.
-                out.push(autopilot(MavMessage::MISSION_ITEM_REACHED(
-                    MISSION_ITEM_REACHED_DATA {
-                        seq: self.missions.run.current,
-                    },
-                )));
+                out.push(self.item_reached(self.missions.run.current));
                 self.missions.run.complete = true;
             }
             let text = match self.autopilot {

@@ -431,8 +431,10 @@ impl Vehicle {
                 }
             }
             MavCmd::MAV_CMD_MISSION_START => {
-                // Param 1: the first item to fly (0 = where the mission stands).
-                let first_ok = p[0] < 1.0 || self.set_mission_current(p[0] as u16);
+                // Param 1: the first item to fly; one below the first stored item's sequence
+                // (ArduPilot's 0, PX4's -1) flies on from where the mission stands.
+                let from_here = p[0] < f32::from(self.first_seq()) - 0.5;
+                let first_ok = from_here || self.set_mission_current(p[0] as u16);
                 if !first_ok || !self.armed {
                     MAV_RESULT_DENIED
                 } else {

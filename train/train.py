@@ -115,6 +115,11 @@ def main():
                     help="potential-based shaping K (gamma phi(s') - phi(s)) with the planting "
                          "potential phi (1 next to a tree, falling to 0 at 200 m): leaves the "
                          "best policy unchanged (Ng et al. 1999); 0 = off")
+    ap.add_argument("--homing", type=float, default=0.0, metavar="H",
+                    help="add H times the homing potential to phi (0 with a seed; without one "
+                         "1 on the station, falling to 0 at 300 m): points a drone that has "
+                         "dropped its seed home for the next; 0 = off (tried at 1 on "
+                         "2026-12-22: the policy dropped at once and hovered, train/runs/README.md)")
     ap.add_argument("--checkpoint-every", type=int, default=0, metavar="STEPS",
                     help="also export the policy every this many agent-steps, as "
                          "OUT-STEM.STEPS.onnx beside OUT, and the state to go on from, as "
@@ -137,7 +142,7 @@ def main():
                      curriculum_clearance=args.curriculum_clearance,
                      curriculum_difficulty=args.curriculum_difficulty,
                      curriculum_until=args.curriculum_until, shaping=args.shaping,
-                     **EXPERIMENTS[args.experiment])
+                     homing=args.homing, **EXPERIMENTS[args.experiment])
     # The code this run trains with, taken before it starts: the trainer and the crates the
     # binding is built from. "-dirty" when those have uncommitted changes (documents aside).
     git = lambda *a: subprocess.run(["git", *a], capture_output=True, text=True,
@@ -170,6 +175,7 @@ def main():
         mine = {k: v for k, v in asdict(cfg).items() if k != "total_steps"}
         theirs = {k: v for k, v in saved["config"].items() if k != "total_steps"}
         theirs.setdefault("layout", "paper-v1")  # saved before there was a choice
+        theirs.setdefault("homing", 0.0)  # saved before the homing potential
         if mine != theirs:
             diff = sorted(k for k in mine if mine[k] != theirs.get(k))
             sys.exit(f"train.py: {args.resume} was saved by a run with other settings ({', '.join(diff)})")

@@ -191,6 +191,12 @@ impl PyVecEnv {
         write(py, &into, &self.out.potential, "potential")
     }
 
+    /// The homing potential of every agent's current state: writes N f32 (0 with a seed,
+    /// rising toward the station without one; `reforest_sim`'s `homing_potential`).
+    fn homing_potential(&self, py: Python<'_>, into: PyBuffer<f32>) -> PyResult<()> {
+        write(py, &into, &self.out.homing, "homing_potential")
+    }
+
     /// The scripted baseline's actions for the current observations (the last `reset` or
     /// `step`): writes continuous (N*3 f32, -1..1) and discrete (N*2 i64). A teacher for
     /// behaviour cloning.

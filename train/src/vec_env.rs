@@ -136,6 +136,9 @@ pub struct Buffers {
     /// The planting potential of the state the observation describes
     /// (`reforest_sim::world::reward::planting_potential`), for potential-based shaping.
     pub potential: Vec<f32>,
+    /// The homing potential of the same state (`reforest_sim::world::reward::homing_potential`:
+    /// 0 with a seed, rising toward the station without one).
+    pub homing: Vec<f32>,
 }
 
 impl Buffers {
@@ -155,6 +158,7 @@ impl Buffers {
             terminated: vec![false; agents],
             truncated: vec![false; agents],
             potential: vec![0.0; agents],
+            homing: vec![0.0; agents],
         }
     }
 
@@ -198,10 +202,11 @@ impl Buffers {
             .zip(self.terminated.chunks_mut(drones))
             .zip(self.truncated.chunks_mut(drones))
             .zip(self.potential.chunks_mut(drones))
+            .zip(self.homing.chunks_mut(drones))
             .map(
                 move |(
-                    (((((camera, vector), active), reward), terminated), truncated),
-                    potential,
+                    ((((((camera, vector), active), reward), terminated), truncated), potential),
+                    homing,
                 )| {
                     Out {
                         camera,
@@ -211,6 +216,7 @@ impl Buffers {
                         terminated,
                         truncated,
                         potential,
+                        homing,
                         layout,
                     }
                 },
@@ -228,6 +234,7 @@ struct Out<'a> {
     terminated: &'a mut [bool],
     truncated: &'a mut [bool],
     potential: &'a mut [f32],
+    homing: &'a mut [f32],
     layout: Layout,
 }
 
@@ -309,6 +316,7 @@ impl Slot {
             self.asked[i] = o.is_some();
             out.active[i] = o.is_some();
             out.potential[i] = self.stacks.env().planting_potential(i) as f32;
+            out.homing[i] = self.stacks.env().homing_potential(i) as f32;
             write_obs(&o.unwrap_or_default(), i, out);
         }
     }
@@ -502,7 +510,8 @@ impl VecEnv {
                 .iter()
                 .all(|b| b.len() == n)
                 && out.reward.len() == n
-                && out.potential.len() == n,
+                && out.potential.len() == n
+                && out.homing.len() == n,
             "one flag and reward per agent"
         );
     }
@@ -994,6 +1003,35 @@ mod tests {
         assert!(
             best > at_pad + 0.3,
             "the pilot never neared the forest: {best}"
+        );
+    }
+
+    #[test]
+    fn the_homing_potential_points_a_seedless_drone_home() {
+        use reforest_sim::world::reward::homing_potential;
+        let (mut env, mut b, mut cont, mut disc) = long_episode(4, Layout::PaperV1);
+        // Every drone starts with a seed: no homing potential.
+        assert!(b.homing.iter().all(|&h| h == 0.0), "{:?}", b.homing);
+        let (mut seedless, mut near_home) = (0, 0);
+        for _ in 0..3000 {
+            b.scripted_actions(&mut cont, &mut disc);
+            b.step(&mut env, &cont, &disc);
+            let e = env.slots[0].stacks.env();
+            let s = e.world().station.pos_enu_m;
+            for (i, d) in e.drones().iter().enumerate() {
+                let want = if d.has_seed || d.depleted || d.wrecked {
+                    0.0
+                } else {
+                    seedless += 1;
+                    homing_potential((d.flight.pos_enu_m.xy() - s.xy()).norm()) as f32
+                };
+                assert_eq!(b.homing[i], want, "drone {i}");
+                near_home += usize::from(want > 0.9);
+            }
+        }
+        assert!(
+            seedless > 100 && near_home > 0,
+            "the pilot never flew home without a seed: {seedless} seedless, {near_home} near home"
         );
     }
 

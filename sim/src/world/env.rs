@@ -671,6 +671,17 @@ impl Env {
         ))
     }
 
+    /// Drone `i`'s homing potential ([`reward::homing_potential`]): 0 while it carries a seed
+    /// or is down for good, else from its horizontal distance to the station.
+    pub fn homing_potential(&self, i: usize) -> f64 {
+        let d = &self.drones[i];
+        if d.depleted || d.wrecked || d.has_seed {
+            return 0.0;
+        }
+        let s = (d.flight.pos_enu_m.xy() - self.world.station.pos_enu_m.xy()).norm();
+        reward::homing_potential(s)
+    }
+
     /// Drone `i`'s state, writable: for tools and tests that stage a scenario (put a drone
     /// somewhere, drain its battery). Camera frames catch up at the next step.
     pub fn drone_mut(&mut self, i: usize) -> &mut Drone {

@@ -66,6 +66,25 @@ pub fn planting_potential(tree_distance_m: f64) -> f64 {
     (1.0 - (tree_distance_m - VALUE_NEAR_M).max(0.0) / reach).clamp(0.0, 1.0)
 }
 
+/// How far from the station the homing potential reaches, metres: it is 1 on the station
+/// and falls linearly to 0 here.
+pub const HOMING_POTENTIAL_REACH_M: f64 = 300.0;
+
+/// The homing potential of a drone without a seed `station_distance_m` from the station
+/// (horizontally): `1 - s / 300`, clamped to 0..1, for training's potential-based shaping
+/// beside [`planting_potential`]. Held only while the drone carries no seed, so a drop gains
+/// it and the service that loads the next seed gives it back: over a whole cycle it
+/// telescopes, and in between it points a seedless drone home, where the next seed is.
+/// Evaluation never sees it. Tried once (`train.py --homing 1`, 2026-12-22,
+/// `train/runs/README.md`) and harmful: with truncated training episodes the gain at a drop
+/// next to the pad is never given back, and the policy learned to drop at once and hover.
+pub fn homing_potential(station_distance_m: f64) -> f64 {
+    if station_distance_m.is_nan() {
+        return 0.0;
+    }
+    (1.0 - station_distance_m / HOMING_POTENTIAL_REACH_M).clamp(0.0, 1.0)
+}
+
 /// A drop closer than this to the station (horizontally) plants nothing, metres: the paper's
 /// clearance between the station and the forest less the reach of `f`, so that in the
 /// paper's world the rule changes no reward.

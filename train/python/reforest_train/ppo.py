@@ -57,11 +57,22 @@ class Config:
     shaping: float = 0.0               # potential-based shaping k * (gamma phi(s') - phi(s)) with
                                        # the planting potential phi (VecEnv.potential), in the
                                        # paper's reward units; 0 = off
+    homing: float = 0.0                # weight of the homing potential (VecEnv.homing_potential)
+                                       # added to phi: points a seedless drone home; 0 = off
     curriculum_clearance: float | None = None  # the station's distance to the forest at the
                                        # start, m, rising to the paper's 100 ...
     curriculum_difficulty: int | None = None   # ... and the terrain difficulty at the start,
                                        # rising to `difficulty` ...
     curriculum_until: float = 0.5      # ... by this fraction of the run; None: the paper's world
+
+
+def shaping_potential(cfg: Config, env):
+    """phi of every agent's state: the planting potential, plus `homing` times the homing
+    potential (0 with a seed)."""
+    phi = env.potential()
+    if cfg.homing:
+        phi = phi + cfg.homing * env.homing_potential()
+    return phi
 
 
 def curriculum(cfg: Config, steps: int):
@@ -252,7 +263,7 @@ def train(cfg: Config, log=print, checkpoint=None, checkpoint_every=0, resume=No
     world = curriculum(cfg, 0 if resume is None else int(resume["steps"]))
     env.set_curriculum(*world)
     camera, vector = env.reset()
-    phi = env.potential()
+    phi = shaping_potential(cfg, env)
     from .curiosity import Curiosity
     from .curiosity import features as curiosity_features
     key, k = jax.random.split(key)
@@ -326,7 +337,7 @@ def train(cfg: Config, log=print, checkpoint=None, checkpoint_every=0, resume=No
             if cfg.shaping > 0:
                 # Potential-based shaping (Ng et al., 1999): k (gamma phi(s') - phi(s)), with
                 # phi of an ended episode's last state 0, so it telescopes over every episode.
-                phi_next = env.potential()
+                phi_next = shaping_potential(cfg, env)
                 reward = reward + cfg.shaping * (cfg.gamma * (1.0 - done) * phi_next - phi)
                 phi = phi_next
             buf["reward"][t] = reward * cfg.reward_scale

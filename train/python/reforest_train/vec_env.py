@@ -48,6 +48,7 @@ class VecEnv:
         self.terminated = np.zeros(n, np.uint8)
         self.truncated = np.zeros(n, np.uint8)
         self._potential = np.zeros(n, np.float32)
+        self._homing = np.zeros(n, np.float32)
 
     def reset(self):
         """Starts every world's next episode; returns (camera, vector) copies."""
@@ -76,6 +77,14 @@ class VecEnv:
         potential-based shaping; the env's reward never includes it."""
         self._env.potential(self._potential)
         return self._potential.copy()
+
+    def homing_potential(self):
+        """The homing potential [N] of the same states: 0 for a drone with a seed, else 1 on
+        the station falling linearly to 0 at 300 m
+        (``reforest_sim::world::reward::homing_potential``). For shaping beside
+        ``potential``; the env's reward never includes it."""
+        self._env.homing_potential(self._homing)
+        return self._homing.copy()
 
     def scripted_actions(self):
         """The scripted baseline's (continuous [N,3], discrete [N,2]) for the current observations."""

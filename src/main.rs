@@ -22,6 +22,7 @@ mod render_cmd;
 mod sim_cmd;
 mod sitl_cmd;
 mod supervise;
+mod view;
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -79,6 +80,11 @@ enum Command {
     /// Policy files: check one against the ML-Agents interface (`inspect`), or write a
     /// reference model to try the runtime with (`reference`).
     Model(model_cmd::ModelArgs),
+    /// Show a generated world in the browser: the live view's page (terrain, forest,
+    /// reforestation heat map, height map) with a seed box and a difficulty slider that
+    /// generate it again. A running swarm has the same page: `reforest sim --view` or
+    /// `reforest sitl --view`.
+    View(view::ViewCmdArgs),
 }
 
 fn main() -> ExitCode {
@@ -98,6 +104,7 @@ fn main() -> ExitCode {
         Command::Bench(args) => bench::run(&args),
         Command::Eval(args) => eval_cmd::run(&args),
         Command::Model(args) => model_cmd::run(&args),
+        Command::View(args) => view::run(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

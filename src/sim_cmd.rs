@@ -102,6 +102,8 @@ pub struct SimArgs {
     flat_stays_flat: bool,
     #[command(flatten)]
     area: AreaArgs,
+    #[command(flatten)]
+    view: crate::view::ViewArg,
 }
 
 /// Where the operating area (the simulator's map) lies on the globe: its centre at height 0.
@@ -224,7 +226,13 @@ pub fn run(args: &SimArgs) -> Result<()> {
         .enable_all()
         .build()?;
     rt.block_on(async move {
-        let server = Server::bind(cfg.clone()).await.context("binding the simulator's sockets (is another `reforest sim` running?)")?;
+        let mut server_cfg = cfg.clone();
+        let view = crate::view::listen_for(&args.view, &mut server_cfg, args.speedup, args.lockstep).await?;
+        let server = Server::bind(server_cfg).await.context("binding the simulator's sockets (is another `reforest sim` running?)")?;
+        let view = match view {
+            Some(v) => Some(v.serve(server.env())?),
+            None => None,
+        };
         let a = server.addrs();
         let st = server.env().world().station.pos_enu_m;
         say!(
@@ -257,6 +265,9 @@ pub fn run(args: &SimArgs) -> Result<()> {
         if let Some(t) = &cfg.tlog {
             say!("  tlog:        {}", t.display());
         }
+        if let Some(v) = view {
+            say!("  view:        http://{v}/");
+        }
         say!("Ctrl-C stops.");
         let stop = std::cell::Cell::new(None);
         let summary = server
@@ -272,6 +283,10 @@ pub fn run(args: &SimArgs) -> Result<()> {
             summary.links.decode.bad_frames,
             summary.late_ticks
         );
+        if view.is_some() {
+            // Time for the page to hear that the run ended.
+            tokio::time::sleep(crate::view::END_GRACE).await;
+        }
         let l = &summary.links;
         if l.dropped_datagrams + l.tcp_slow_disconnects > 0 {
             say!(

@@ -66,6 +66,8 @@ pub struct SitlArgs {
     signing_key: Option<PathBuf>,
     #[command(flatten)]
     faults: crate::sim_cmd::LinkFaultArgs,
+    #[command(flatten)]
+    view: crate::view::ViewArg,
 }
 
 /// A memory line (`VmRSS:`, `VmHWM:`) of `/proc/PROC/status` (`PROC` a pid or `self`), MB.
@@ -159,8 +161,17 @@ pub fn run(args: &SitlArgs) -> Result<()> {
         .build()?;
     let stop = std::cell::Cell::new(None::<crate::sim_cmd::Stop>);
     let result = rt.block_on(async {
-        let server = Server::bind(cfg.clone()).await.context("binding the simulator's sockets (is another sim running? try --agent-port / --radio-port)")?;
+        let mut server_cfg = cfg.clone();
+        let view = crate::view::listen_for(&args.view, &mut server_cfg, args.speedup, args.lockstep).await?;
+        let server = Server::bind(server_cfg).await.context("binding the simulator's sockets (is another sim running? try --agent-port / --radio-port)")?;
         let world = server.env().world().clone();
+        let view = match view {
+            Some(v) => Some(v.serve(server.env())?),
+            None => None,
+        };
+        if let Some(v) = view {
+            eprintln!("reforest sitl: view at http://{v}/");
+        }
         let mut agents = Supervisor::new(exe, args.restart_agents);
         for i in 0..n {
             let mut agent_args = vec![
@@ -230,6 +241,10 @@ pub fn run(args: &SitlArgs) -> Result<()> {
             _ = watch => run.await,
         };
         bar.finish_and_clear();
+        if view.is_some() {
+            // Time for the page to hear that the run ended.
+            tokio::time::sleep(crate::view::END_GRACE).await;
+        }
         // Whatever happened, the agents are stopped (SIGTERM first) before the files are
         // written, so their logs end with their final stats line.
         for line in agents.poll(summary.as_ref().map_or(0, |s| s.steps), false) {

@@ -23,12 +23,14 @@
 //!   in-process evaluator, the training binding and the tests all drive it.
 //! - [`server`] (feature `server`) — the tokio layer: sockets, clocks, tlog, radio relay.
 //! - [`render`] — the paper's pictures: drawing primitives apart from the figures.
+//! - [`view`] — what a live view shows of the fleet, one frame per step, as plain values.
 
 pub mod fleet;
 pub mod render;
 #[cfg(feature = "server")]
 pub mod server;
 pub mod vehicle;
+pub mod view;
 pub mod world;
 
 pub use world::World;

@@ -174,6 +174,33 @@ pub fn heightmap(world: &World, px: usize) -> Image {
     let px = px.max(1);
     let scale = text_scale(px);
     let top = world.terrain.max_height_m().max(1e-9);
+    let mut img = height_layer(world, px);
+    draw_station(&mut img, world, px, true);
+    height_legend(&mut img, top, scale);
+    let contours = format!("CONTOURS {} M", CONTOUR_STEP_M as i64);
+    finished(
+        img,
+        px,
+        scale,
+        &world_titles(world, "HEIGHT MAP", "HEIGHT", &contours),
+    )
+}
+
+/// The map layers of a live view, bare (no station, legend or title), `px` square, north up,
+/// the whole map: hill-shaded terrain with the forest, the reforestation heat map, the height
+/// map with contours.
+pub fn view_layers(world: &World, px: usize) -> [Image; 3] {
+    let px = px.max(1);
+    [
+        terrain_base(world, px),
+        reforestation_base(world, px),
+        height_layer(world, px),
+    ]
+}
+
+/// The height map's picture without its annotations.
+fn height_layer(world: &World, px: usize) -> Image {
+    let top = world.terrain.max_height_m().max(1e-9);
     let step = shade_step(world, px);
     let mut heights = Vec::with_capacity(px * px);
     let mut img = Image::new(px, px, INK);
@@ -223,15 +250,7 @@ pub fn heightmap(world: &World, px: usize) -> Image {
             }
         }
     }
-    draw_station(&mut img, world, px, true);
-    height_legend(&mut img, top, scale);
-    let contours = format!("CONTOURS {} M", CONTOUR_STEP_M as i64);
-    finished(
-        img,
-        px,
-        scale,
-        &world_titles(world, "HEIGHT MAP", "HEIGHT", &contours),
-    )
+    img
 }
 
 /// The communication network over faded terrain: each drone a dot, its radio range

@@ -28,6 +28,7 @@ mod widgets;
 
 pub use figures::{
     flight_paths, forest, heightmap, matrix, network, reforestation, sample_positions, terrain,
+    view_layers,
 };
 pub use map::{map_to_px, px_to_map};
 pub use raster::Image;

@@ -33,6 +33,7 @@ use tokio::time::Instant;
 use crate::World;
 use crate::fleet::{Fleet, Lockstep, Verdict};
 use crate::vehicle::{Outgoing, VehicleStats};
+use crate::view::ViewFrame;
 use crate::world::config::ScenarioConfig;
 use crate::world::env::{DroneCounters, DropRecord, Env, Tracks};
 
@@ -93,6 +94,8 @@ pub struct ServerConfig {
     pub unix_epoch_us: u64,
     /// Publish swarm totals here after every step (for a progress display).
     pub progress: Option<tokio::sync::watch::Sender<Progress>>,
+    /// A live view: frames published, its time-scale and pause read.
+    pub view: Option<ViewTap>,
     /// Record every drone's position every this many steps (for flight-path pictures).
     pub path_every_steps: Option<u64>,
     /// Most bytes queued for one TCP client before it is disconnected as not reading.
@@ -105,6 +108,32 @@ pub struct ServerConfig {
     /// drawn from the scenario seed.
     pub link_faults: faults::LinkFaults,
 }
+
+/// The live view's side of a run: the latest [`ViewFrame`] is published to `frames` at most
+/// every [`VIEW_PERIOD`] of wall time (and after the last step), so a slow or stalled viewer
+/// costs the simulation nothing, it only misses frames; `control` sets the speed-up of a
+/// real-time run and pauses either clock.
+#[derive(Debug, Clone)]
+pub struct ViewTap {
+    /// Where frames go.
+    pub frames: Arc<tokio::sync::watch::Sender<Arc<ViewFrame>>>,
+    /// What the viewer asks.
+    pub control: tokio::sync::watch::Receiver<ViewControl>,
+}
+
+/// What a viewer may change while a run goes.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ViewControl {
+    /// Speed-up factor of a real-time run (ignored in lockstep).
+    pub speedup: f64,
+    /// Hold the clock: no step is taken until unpaused.
+    pub paused: bool,
+}
+
+/// Frames go to the view at most this often (10 Hz).
+pub const VIEW_PERIOD: Duration = Duration::from_millis(100);
+/// A frame is due once this share of [`VIEW_PERIOD`] has passed since the last.
+const VIEW_PERIOD_TOLERANCE: f64 = 0.8;
 
 /// Swarm totals after a step, for progress displays.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -144,6 +173,7 @@ impl ServerConfig {
             autopilot: reforest_bridge::Autopilot::ArduPilot,
             unix_epoch_us: 0,
             progress: None,
+            view: None,
             path_every_steps: None,
             tcp_backlog_bytes: links::TCP_BACKLOG,
             signing: None,
@@ -218,6 +248,9 @@ pub struct RunSummary {
 /// with IP and UDP headers, so real radios and tunnels carry it unfragmented.
 pub const MAX_DATAGRAM: usize = 1400;
 
+/// A paused run looks again this often whether it may go on.
+const PAUSE_POLL: Duration = Duration::from_millis(50);
+
 /// In lockstep, while no controller has answered, the current frame is sent again this often.
 const RESEND_UNANSWERED: Duration = Duration::from_millis(100);
 
@@ -235,6 +268,8 @@ pub struct Server {
     /// controller answers: a late agent sees exactly what an early one saw, and a frame or
     /// an answer lost on the way costs a resend, not the step's timeout.
     last_frame: Vec<(Vec<u8>, Vec<usize>)>,
+    /// The last frame published to the view, and when.
+    last_view: Option<(Instant, Arc<ViewFrame>)>,
 }
 
 impl Server {
@@ -262,6 +297,7 @@ impl Server {
             pending: Vec::new(),
             radio_seq: 0,
             last_frame: Vec::new(),
+            last_view: None,
             cfg,
         })
     }
@@ -281,13 +317,14 @@ impl Server {
         tokio::pin!(shutdown);
         // Initial telemetry so controllers see every vehicle at once.
         self.report_all_initial();
+        self.publish_view(true);
 
         let dt = Duration::from_secs_f64(self.fleet.env().config().drones.decision_dt_s);
         let mut late_ticks = 0u64;
         let mut tick_time = TickTime::default();
         match self.cfg.clock {
-            Clock::RealTime { speedup } => {
-                let period = dt.div_f64(speedup.max(1e-3));
+            Clock::RealTime { mut speedup } => {
+                let mut period = dt.div_f64(speedup.max(1e-3));
                 let mut next_tick = Instant::now() + period;
                 loop {
                     if self.done() {
@@ -299,6 +336,17 @@ impl Server {
                         biased;
                         _ = &mut shutdown => break,
                         _ = tokio::time::sleep_until(next_tick) => {
+                            if let Some(c) = self.view_control() {
+                                if c.speedup != speedup && c.speedup > 0.0 {
+                                    speedup = c.speedup;
+                                    period = dt.div_f64(speedup.max(1e-3));
+                                }
+                                if c.paused {
+                                    self.drain_inbound();
+                                    next_tick = Instant::now() + PAUSE_POLL.min(period);
+                                    continue;
+                                }
+                            }
                             let now = Instant::now();
                             if now > next_tick + period / 2 {
                                 late_ticks += 1;
@@ -351,6 +399,18 @@ impl Server {
                             },
                         }
                     }
+                    // A paused view holds the step (the agents wait on their frame).
+                    while self.view_control().is_some_and(|c| c.paused) {
+                        tokio::select! {
+                            biased;
+                            _ = &mut shutdown => break 'run,
+                            _ = tokio::time::sleep(PAUSE_POLL) => {}
+                            inbound = self.links.rx.recv() => match inbound {
+                                Some(i) => { self.inbound(i); self.drain_inbound(); }
+                                None => break 'run,
+                            },
+                        }
+                    }
                     // An agent sends its radio message before its answer: take every datagram
                     // already queued on the radio socket, so this step sees it, as in-process.
                     self.drain_radio_now();
@@ -361,6 +421,7 @@ impl Server {
             }
         }
 
+        self.publish_view(true);
         self.tlog.flush()?;
         let n = self.fleet.vehicles().len();
         let env = self.fleet.env();
@@ -463,6 +524,34 @@ impl Server {
         }
         self.flush_all();
         self.publish_progress();
+        self.publish_view(false);
+    }
+
+    /// What the view asks, if there is one.
+    fn view_control(&self) -> Option<ViewControl> {
+        self.cfg.view.as_ref().map(|v| *v.control.borrow())
+    }
+
+    /// Publishes the view's frame if [`VIEW_PERIOD`] has passed since the last (or `force`).
+    fn publish_view(&mut self, force: bool) {
+        let Some(tap) = &self.cfg.view else {
+            return;
+        };
+        let now = Instant::now();
+        // Due a period after the last, less a little: ticks exactly a period apart (real
+        // time x1) arrive a hair early or late, and each must still be shown.
+        let due = self.last_view.as_ref().is_none_or(|(at, _)| {
+            now.duration_since(*at) >= VIEW_PERIOD.mul_f64(VIEW_PERIOD_TOLERANCE)
+        });
+        if !(due || force) {
+            return;
+        }
+        let frame = Arc::new(ViewFrame::of(
+            &self.fleet,
+            self.last_view.as_ref().map(|(_, f)| f.as_ref()),
+        ));
+        let _ = tap.frames.send(Arc::clone(&frame));
+        self.last_view = Some((now, frame));
     }
 
     fn publish_progress(&self) {

@@ -325,6 +325,15 @@ impl Vehicle {
         }
     }
 
+    /// The flight mode's name as the autopilot reports it: ArduCopter's (`GUIDED`) or PX4's
+    /// (`Offboard`).
+    pub fn mode_name(&self) -> &'static str {
+        match self.autopilot {
+            Autopilot::ArduPilot => self.mode.name(),
+            Autopilot::Px4 => self.px4_mode_name(),
+        }
+    }
+
     /// The internal flight behaviour (the ArduCopter mode a PX4 mode flies as).
     pub fn mode(&self) -> CopterMode {
         self.mode

@@ -123,6 +123,11 @@ impl Vehicle {
         reforest_bridge::vocab::px4_custom_mode(main, sub)
     }
 
+    /// PX4's name of the current mode (Hold, Takeoff, Offboard, …).
+    pub(super) fn px4_mode_name(&self) -> &'static str {
+        name(self.mode, self.takeoff_z.is_some())
+    }
+
     /// The PX4 HEARTBEAT's base mode flags of the current mode (MAVSDK reads only the custom
     /// mode; a ground station shows these).
     pub(super) fn px4_base_mode(&self) -> MavModeFlag {

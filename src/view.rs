@@ -106,7 +106,7 @@ pub async fn listen(addr: SocketAddr, speedup: f64, lockstep: bool) -> Result<Li
 /// changes with the world (the page's layer URLs carry it).
 struct Shown {
     static_json: String,
-    layers: [Arc<Vec<u8>>; 3],
+    layers: [axum::body::Bytes; 3],
     version: u64,
 }
 
@@ -114,7 +114,7 @@ impl Shown {
     fn of(env: &Env, version: u64) -> Result<Shown> {
         Ok(Shown {
             static_json: serde_json::to_string(&ViewStatic::of(env))?,
-            layers: render::view_layers(env.world(), LAYER_PX).map(|i| Arc::new(i.encode_png())),
+            layers: render::view_layers(env.world(), LAYER_PX).map(|i| i.encode_png().into()),
             version,
         })
     }
@@ -212,7 +212,7 @@ async fn layer(State(s): State<Arc<Shared>>, Path(name): Path<String>) -> Respon
             (header::CONTENT_TYPE, "image/png"),
             (header::CACHE_CONTROL, "max-age=3600"),
         ],
-        Vec::clone(&s.shown().layers[i]),
+        s.shown().layers[i].clone(),
     )
         .into_response()
 }

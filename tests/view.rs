@@ -53,9 +53,11 @@ fn chromium() -> Option<PathBuf> {
         .arg("-u")
         .output()
         .is_ok_and(|o| o.stdout.starts_with(b"0\n"));
-    if root && on_path("apt-get").is_some() {
+    if root && on_path("apt-get").is_some() && on_path("timeout").is_some() {
+        // Bounded: at most ten minutes an apt-get (coreutils' `timeout`).
         let apt = |args: &[&str]| {
-            Command::new("apt-get")
+            Command::new("timeout")
+                .args(["600", "apt-get"])
                 .args(args)
                 .env("DEBIAN_FRONTEND", "noninteractive")
                 .stdout(Stdio::null())

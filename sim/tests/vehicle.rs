@@ -1741,6 +1741,22 @@ impl Rig {
         panic!("not done in {n} steps; texts: {texts:?}");
     }
 
+    /// Arms, then NAV_TAKEOFF as MAVSDK sends it to PX4 (every param NaN); both accepted.
+    fn px4_arm_and_take_off(&mut self) {
+        assert_eq!(
+            self.command(vocab::arm(1, true)),
+            MavResult::MAV_RESULT_ACCEPTED
+        );
+        assert_eq!(
+            self.command(vocab::command(
+                1,
+                MavCmd::MAV_CMD_NAV_TAKEOFF,
+                [f32::NAN; 7]
+            )),
+            MavResult::MAV_RESULT_ACCEPTED
+        );
+    }
+
     /// PX4 in OFFBOARD, armed, climbed to `agl` m by a setpoint stream, as the agent does.
     fn px4_offboard_at(&mut self, agl: f64) {
         self.step();
@@ -1963,18 +1979,7 @@ fn px4_takes_off_to_mis_takeoff_alt_or_param7_amsl_repositions_in_hold_and_auto_
     assert!(r.now().as_secs_f64() >= 10.0);
 
     // NAV_TAKEOFF as MAVSDK sends it to PX4 (every param NaN): MIS_TAKEOFF_ALT, then Hold.
-    assert_eq!(
-        r.command(vocab::arm(1, true)),
-        MavResult::MAV_RESULT_ACCEPTED
-    );
-    assert_eq!(
-        r.command(vocab::command(
-            1,
-            MavCmd::MAV_CMD_NAV_TAKEOFF,
-            [f32::NAN; 7]
-        )),
-        MavResult::MAV_RESULT_ACCEPTED
-    );
+    r.px4_arm_and_take_off();
     assert!(
         r.texts()
             .contains(&"Using default takeoff altitude: 2.5 m".into())
@@ -2101,18 +2106,7 @@ fn px4_numbers_the_mission_from_0_without_home_and_flies_it_in_mission_mode() {
     }
 
     // Take off, then Mission mode flies it, reports PX4's numbers and holds at the end.
-    assert_eq!(
-        r.command(vocab::arm(1, true)),
-        MavResult::MAV_RESULT_ACCEPTED
-    );
-    assert_eq!(
-        r.command(vocab::command(
-            1,
-            MavCmd::MAV_CMD_NAV_TAKEOFF,
-            [f32::NAN; 7]
-        )),
-        MavResult::MAV_RESULT_ACCEPTED
-    );
+    r.px4_arm_and_take_off();
     r.steps_until(200, |r| r.vehicle().custom_mode() == PX4_HOLD);
     assert_eq!(r.command(px4_mode(4, 4)), MavResult::MAV_RESULT_ACCEPTED);
     let start = r.env().drones()[0].flight.pos_enu_m;

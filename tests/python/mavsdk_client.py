@@ -11,13 +11,10 @@ interface, it has no option to bind loopback only)
 import asyncio
 import sys
 
-from mavsdk_common import connected, fail, first, metres, offset
-from mavsdk.mission_raw import MissionItem
+from mavsdk_common import (DO_GRIPPER, FRAME_GLOBAL_RELATIVE_ALT_INT, FRAME_MISSION,
+                           NAV_WAYPOINT, connected, fail, first, flown_with_a_release, metres,
+                           offset, raw_item as item)
 from mavsdk.geofence import FenceType, GeofenceData, GeofenceError, Point, Polygon
-
-# ArduPilot's MAV_CMD numbers and frames for the raw mission.
-NAV_WAYPOINT, NAV_RETURN_TO_LAUNCH, NAV_TAKEOFF, DO_GRIPPER = 16, 20, 22, 211
-FRAME_GLOBAL_RELATIVE_ALT_INT, FRAME_MISSION = 6, 2
 
 
 async def main(port, grpc_port):
@@ -41,12 +38,6 @@ async def main(port, grpc_port):
     print(f"ok: goto_location arrived within {metres(at.latitude_deg, at.longitude_deg, lat, lon):.2f} m", flush=True)
 
     # A mission, the ArduPilot way: item 0 is home, then waypoints and a gripper release.
-    def item(seq, command, frame, params, lat_lon_alt):
-        la, lo, alt = lat_lon_alt
-        # MAVSDK wants exactly one item marked current: the first.
-        return MissionItem(seq, frame, command, int(seq == 0), 1, *params,
-                           int(round(la * 1e7)), int(round(lo * 1e7)), alt, 0)
-
     wps = [offset(lat, lon, 30.0, 0.0), offset(lat, lon, 30.0, -30.0), offset(lat, lon, 0.0, -30.0)]
     items = [
         item(0, NAV_WAYPOINT, FRAME_GLOBAL_RELATIVE_ALT_INT, (0, 0, 0, 0),
@@ -82,15 +73,7 @@ async def main(port, grpc_port):
     print("ok: geofence cleared, the mission untouched", flush=True)
 
     await drone.mission_raw.start_mission()
-    progress = await first(drone.mission_raw.mission_progress(),
-                           lambda p: p.current >= 4, "mission progress", 120)
-    last = await first(drone.telemetry.position(),
-                       lambda p: metres(p.latitude_deg, p.longitude_deg, *wps[2]) < 2.5,
-                       "the last waypoint", 90)
-    print(f"ok: mission flown to item {progress.current} of {progress.total}", flush=True)
-    if not any("Seed released" in t for t in texts):
-        fail(f"the mission's DO_GRIPPER released no seed: {texts}")
-    print("ok: the gripper released the seed on the way", flush=True)
+    await flown_with_a_release(drone, texts, 4, wps[2])
 
     await drone.action.return_to_launch()
     await first(drone.telemetry.armed(), lambda a: not a, "RTL, land and disarm", 180)

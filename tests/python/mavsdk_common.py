@@ -1,11 +1,38 @@
-"""What the MAVSDK-Python test clients share: bounded waits, distances on the globe, and the
-connection up to health_all_ok with every STATUSTEXT collected."""
+"""What the MAVSDK-Python test clients share: bounded waits, distances on the globe, the
+connection up to health_all_ok with every STATUSTEXT collected, and raw mission items with the
+check that a mission with a gripper release was flown."""
 
 import asyncio
 import math
 import sys
 
 from mavsdk import System
+from mavsdk.mission_raw import MissionItem
+
+# MAV_CMD numbers and frames for raw missions (both autopilots fly DO_GRIPPER in missions).
+NAV_WAYPOINT, NAV_RETURN_TO_LAUNCH, NAV_TAKEOFF, DO_GRIPPER = 16, 20, 22, 211
+FRAME_GLOBAL_RELATIVE_ALT_INT, FRAME_MISSION = 6, 2
+
+
+def raw_item(seq, command, frame, params, lat_lon_alt):
+    """A mission_raw item; MAVSDK wants exactly one marked current: the first."""
+    la, lo, alt = lat_lon_alt
+    return MissionItem(seq, frame, command, int(seq == 0), 1, *params,
+                       int(round(la * 1e7)), int(round(lo * 1e7)), alt, 0)
+
+
+async def flown_with_a_release(drone, texts, last_seq, last_wp):
+    """Waits for mission progress to reach `last_seq` and the drone to be within 2.5 m of
+    `last_wp` (lat, lon), and checks a seed was released on the way; prints "ok:" lines."""
+    progress = await first(drone.mission_raw.mission_progress(),
+                           lambda p: p.current >= last_seq, "mission progress", 120)
+    await first(drone.telemetry.position(),
+                lambda p: metres(p.latitude_deg, p.longitude_deg, *last_wp) < 2.5,
+                "the last waypoint", 90)
+    print(f"ok: mission flown to item {progress.current} of {progress.total}", flush=True)
+    if not any("Seed released" in t for t in texts):
+        fail(f"the mission's DO_GRIPPER released no seed: {texts}")
+    print("ok: the gripper released the seed on the way", flush=True)
 
 
 def fail(why):

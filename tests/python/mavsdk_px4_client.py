@@ -14,14 +14,11 @@ as PX4 SITL's offboard port; the port of the mavsdk_server this starts, 50051 by
 import asyncio
 import sys
 
-from mavsdk_common import connected, fail, first, metres, offset
-from mavsdk.mission_raw import MissionItem
+from mavsdk_common import (DO_GRIPPER, FRAME_GLOBAL_RELATIVE_ALT_INT, FRAME_MISSION,
+                           NAV_WAYPOINT, connected, fail, first, flown_with_a_release, metres,
+                           offset, raw_item as item)
 from mavsdk.offboard import VelocityBodyYawspeed
 from mavsdk.telemetry import FlightMode
-
-# MAV_CMD numbers and frames for the raw mission (PX4 flies DO_GRIPPER in missions).
-NAV_WAYPOINT, DO_GRIPPER = 16, 211
-FRAME_GLOBAL_RELATIVE_ALT_INT, FRAME_MISSION = 6, 2
 
 
 async def main(port, grpc_port):
@@ -81,11 +78,6 @@ async def main(port, grpc_port):
     print("ok: offboard stop: HOLD", flush=True)
 
     # A mission, the PX4 way: no home item, the first waypoint is item 0.
-    def item(seq, command, frame, params, lat_lon_alt):
-        la, lo, alt = lat_lon_alt
-        return MissionItem(seq, frame, command, int(seq == 0), 1, *params,
-                           int(round(la * 1e7)), int(round(lo * 1e7)), alt, 0)
-
     here = await first(drone.telemetry.position(), lambda p: True, "position", 10)
     base = (here.latitude_deg, here.longitude_deg)
     wps = [offset(*base, 30.0, 0.0), offset(*base, 30.0, -30.0), offset(*base, 0.0, -30.0)]
@@ -102,15 +94,7 @@ async def main(port, grpc_port):
     print(f"ok: mission uploaded and downloaded ({len(got)} items from 0, no home item)", flush=True)
     await drone.mission_raw.start_mission()
     await first(drone.telemetry.flight_mode(), lambda m: m == FlightMode.MISSION, "Mission mode", 10)
-    progress = await first(drone.mission_raw.mission_progress(),
-                           lambda p: p.current >= 3, "mission progress", 120)
-    await first(drone.telemetry.position(),
-                lambda p: metres(p.latitude_deg, p.longitude_deg, *wps[2]) < 2.5,
-                "the last waypoint", 90)
-    print(f"ok: mission flown to item {progress.current} of {progress.total}", flush=True)
-    if not any("Seed released" in t for t in texts):
-        fail(f"the mission's DO_GRIPPER released no seed: {texts}")
-    print("ok: the gripper released the seed on the way", flush=True)
+    await flown_with_a_release(drone, texts, 3, wps[2])
 
     await drone.action.return_to_launch()
     await first(drone.telemetry.flight_mode(), lambda m: m == FlightMode.RETURN_TO_LAUNCH, "Return", 10)

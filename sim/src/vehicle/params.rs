@@ -34,15 +34,7 @@ const fn p(
     integer: bool,
     doc: &'static str,
 ) -> Param {
-    Param {
-        name,
-        value,
-        min,
-        max,
-        integer,
-        doc,
-        setting: None,
-    }
+    px(name, value, (min, max), integer, None, doc)
 }
 
 /// A PX4 parameter that is the flight stack's setting `setting` times `factor`.

@@ -15,7 +15,7 @@ use serde::Serialize;
 use crate::fleet::Fleet;
 use crate::world::env::{DropRecord, Env};
 use crate::world::radio;
-use crate::world::reward::reforestation_value;
+use crate::world::reward::DROP_BASE_REWARD;
 
 /// One drone as the view shows it.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -67,7 +67,7 @@ pub struct ViewDrop {
     pub y: f32,
     /// Decision step.
     pub step: u64,
-    /// The reforestation value `f(d)` of the spot (0: paid nothing).
+    /// The reforestation value `f(d)` the drop was paid for (0: it paid nothing).
     pub value: f32,
     /// The drop's reward.
     pub reward: f32,
@@ -80,7 +80,8 @@ impl ViewDrop {
             x: d.pos_enu_m.x as f32,
             y: d.pos_enu_m.y as f32,
             step: d.step,
-            value: reforestation_value(d.tree_distance_m) as f32,
+            // As paid (no planting near the station), not recomputed from the spot.
+            value: (d.reward.proximity / DROP_BASE_REWARD) as f32,
             reward: d.reward.total() as f32,
         }
     }

@@ -80,10 +80,10 @@ enum Command {
     /// Policy files: check one against the ML-Agents interface (`inspect`), or write a
     /// reference model to try the runtime with (`reference`).
     Model(model_cmd::ModelArgs),
-    /// Show a generated world in the browser: the live view's page (terrain, forest,
-    /// reforestation heat map, height map) with a seed box and a difficulty slider that
-    /// generate it again. A running swarm has the same page: `reforest sim --view` or
-    /// `reforest sitl --view`.
+    /// Watch in the browser: `reforest view RUN_DIR` plays a finished `reforest sitl` run back
+    /// from its run.tlog (play, pause, seek, speed); `reforest view --seed S --difficulty D`
+    /// shows a generated world with a seed box and a difficulty slider. A running swarm has
+    /// the same page: `reforest sim --view` or `reforest sitl --view`.
     View(view::ViewCmdArgs),
 }
 

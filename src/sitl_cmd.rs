@@ -97,14 +97,9 @@ pub fn run(args: &SitlArgs) -> Result<()> {
     ports_free(args)?;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating run folder {}", args.out.display()))?;
-    let mut scenario = reforest_sim::ScenarioConfig::default();
-    scenario.world.seed = args.seed;
-    scenario.world.difficulty = args.difficulty;
-    scenario.drones.count = args.drones as usize;
     // An MA policy flies as it was trained (`--comms`): no radio, the medium silent.
     let comms = args.policy.communicates()?;
-    scenario.radio.enabled = comms;
-    scenario.validate()?;
+    let scenario = scenario(args.seed, args.difficulty, args.drones as usize, comms)?;
     let n = args.drones as usize;
     let clock = if args.lockstep {
         Clock::Lockstep {
@@ -317,6 +312,23 @@ pub fn run(args: &SitlArgs) -> Result<()> {
 const SUPERVISE_EVERY: Duration = Duration::from_millis(200);
 
 /// Fails, naming the port and the flag that sets it, when a port this run must bind is taken.
+/// The scenario a `sitl` run flies (and `reforest view RUN_DIR` regenerates from its
+/// `metrics.json`): the defaults with the run's seed, difficulty, drones and radio.
+pub fn scenario(
+    seed: u64,
+    difficulty: u8,
+    drones: usize,
+    comms: bool,
+) -> Result<reforest_sim::ScenarioConfig> {
+    let mut scenario = reforest_sim::ScenarioConfig::default();
+    scenario.world.seed = seed;
+    scenario.world.difficulty = difficulty;
+    scenario.drones.count = drones;
+    scenario.radio.enabled = comms;
+    scenario.validate()?;
+    Ok(scenario)
+}
+
 fn ports_free(args: &SitlArgs) -> Result<()> {
     let taken = |port: u32| {
         u16::try_from(port)

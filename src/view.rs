@@ -8,11 +8,13 @@
 //! | `/static.json` | the world's static description ([`ViewStatic`]), sent once |
 //! | `/layer/terrain.png`, `/layer/value.png`, `/layer/height.png` | the map layers, bare |
 //! | `/ws` | a WebSocket: `hello` (static + controls), then a `frame` at most every 100 ms, `end` when the run ends |
-//! | `/control` | POST JSON `{"speedup": 4}` or `{"paused": true}`: the time scale and pause |
+//! | `/control` | POST JSON `{"speedup": 4}`, `{"paused": true}` or, replaying, `{"seek": 1200}`: the time scale, pause and playhead |
 //! | `/world` | POST JSON `{"seed": 3, "difficulty": 7}`: a new world (`reforest view` only) |
 //!
 //! `reforest view --seed S --difficulty D` serves the page for a generated world alone, with a
 //! seed box and a difficulty slider that generate it again, as the paper's app does.
+//! `reforest view RUN_DIR` plays a finished `reforest sitl` run back from its run folder
+//! ([`replay`]): `/control` also takes `{"seek": STEP}` there.
 //!
 //! The simulation publishes its latest frame into a `watch` channel (at most 10 Hz of wall
 //! time) and never waits on a viewer: each WebSocket task sends the newest frame when its
@@ -37,6 +39,8 @@ use reforest_sim::world::env::Env;
 use serde::Deserialize;
 use tokio::net::TcpListener;
 use tokio::sync::watch;
+
+mod replay;
 
 const INDEX: &str = include_str!("view/index.html");
 const SCRIPT: &str = include_str!("view/view.js");
@@ -143,6 +147,20 @@ struct Shared {
     lockstep: bool,
     /// A world alone (`reforest view`): no run, and `/world` makes another.
     standalone: bool,
+    /// A recorded run played back (`reforest view RUN_DIR`).
+    replay: Option<Replaying>,
+}
+
+/// The page's side of a replay.
+struct Replaying {
+    /// The run, for `hello`.
+    about: serde_json::Value,
+    /// Decision steps recorded.
+    steps: std::ops::RangeInclusive<u64>,
+    /// Where `/control` sends a seek.
+    seek: watch::Sender<Option<u64>>,
+    /// The playhead.
+    head: watch::Receiver<replay::Head>,
 }
 
 impl Shared {
@@ -154,16 +172,45 @@ impl Shared {
 impl Listening {
     /// Renders the map layers of `env`'s world and serves the page until the process ends.
     pub fn serve(self, env: &Env) -> Result<SocketAddr> {
-        self.serve_as(env, false)
+        self.serve_as(env, false, None)
     }
 
-    fn serve_as(self, env: &Env, standalone: bool) -> Result<SocketAddr> {
+    /// Serves the recorded run `rec`, playing it from its first step.
+    fn serve_replay(self, rec: replay::Recorded) -> Result<SocketAddr> {
+        let (seek_tx, seek_rx) = watch::channel(None);
+        let (head_tx, head_rx) = watch::channel(replay::Head { frame: 0, seeks: 0 });
+        let first = rec.frames.first().map_or(0, |f| f.step);
+        let last = rec.frames.last().map_or(0, |f| f.step);
+        let replaying = Replaying {
+            about: rec.about,
+            steps: first..=last,
+            seek: seek_tx,
+            head: head_rx,
+        };
+        tokio::spawn(replay::play(
+            rec.frames,
+            Arc::clone(&self.tap.frames),
+            Arc::clone(&self.control),
+            seek_rx,
+            Arc::new(head_tx),
+            rec.env.config().drones.decision_dt_s,
+        ));
+        self.serve_as(&rec.env, false, Some(replaying))
+    }
+
+    fn serve_as(
+        self,
+        env: &Env,
+        standalone: bool,
+        replay: Option<Replaying>,
+    ) -> Result<SocketAddr> {
         let shared = Arc::new(Shared {
             shown: std::sync::RwLock::new(Arc::new(Shown::of(env, 0)?)),
             frames: self.frames,
             control: self.control,
             lockstep: self.lockstep,
             standalone,
+            replay,
         });
         let app = Router::new()
             .route("/", get(|| async { Html(INDEX) }))
@@ -269,10 +316,14 @@ fn standalone_env(seed: u64, difficulty: u8) -> Result<Env> {
 /// Arguments of `reforest view`.
 #[derive(Debug, clap::Args)]
 pub struct ViewCmdArgs {
-    /// Scenario seed of the world shown.
+    /// A run folder of `reforest sitl` (its run.tlog and metrics.json) to play back, with
+    /// play / pause, seek and speed; without one, a generated world is shown alone
+    #[arg(value_name = "RUN_DIR", conflicts_with_all = ["seed", "difficulty"])]
+    run: Option<std::path::PathBuf>,
+    /// Scenario seed of the world shown (no RUN_DIR).
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Terrain difficulty, 1 to 10.
+    /// Terrain difficulty, 1 to 10 (no RUN_DIR).
     #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u8).range(1..=10))]
     difficulty: u8,
     /// Address to serve the page at (loopback unless told otherwise).
@@ -280,16 +331,36 @@ pub struct ViewCmdArgs {
     addr: SocketAddr,
 }
 
-/// Runs `reforest view`: a generated world on the page, its seed and difficulty changeable
-/// there, until Ctrl-C.
+/// Runs `reforest view`: a recorded run played back, or a generated world on the page, its
+/// seed and difficulty changeable there, until Ctrl-C.
 pub fn run(args: &ViewCmdArgs) -> Result<()> {
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()?;
+    if let Some(dir) = &args.run {
+        // The folder is read whole (what is missing named) before the address is bound.
+        let rec = replay::read(dir)?;
+        return rt.block_on(async {
+            let listening = listen(args.addr, replay::START_SPEEDUP, false).await?;
+            let (steps, lasts) = (
+                rec.frames.last().map_or(0, |f| f.step),
+                replay::duration_at(&rec.frames, replay::START_SPEEDUP),
+            );
+            let addr = listening.serve_replay(rec)?;
+            say!(
+                "reforest view: replaying {} ({steps} steps, {:.0} s at x{}) at http://{addr}/ (play, pause, seek and speed on the page); Ctrl-C stops.",
+                dir.display(),
+                lasts.as_secs_f64(),
+                replay::START_SPEEDUP
+            );
+            crate::sim_cmd::shutdown_signal().await;
+            Ok(())
+        });
+    }
     rt.block_on(async {
         let listening = listen(args.addr, 1.0, false).await?;
         let env = standalone_env(args.seed, args.difficulty)?;
-        let addr = listening.serve_as(&env, true)?;
+        let addr = listening.serve_as(&env, true, None)?;
         say!(
             "reforest view: seed {}, difficulty {} at http://{addr}/ (the page changes both); Ctrl-C stops.",
             args.seed,
@@ -305,6 +376,8 @@ pub fn run(args: &ViewCmdArgs) -> Result<()> {
 struct ControlBody {
     speedup: Option<f64>,
     paused: Option<bool>,
+    /// A replay's playhead, a decision step.
+    seek: Option<u64>,
 }
 
 async fn control(State(s): State<Arc<Shared>>, body: axum::Json<ControlBody>) -> Response {
@@ -324,6 +397,27 @@ async fn control(State(s): State<Arc<Shared>>, body: axum::Json<ControlBody>) ->
                 .into_response();
         }
     }
+    if let Some(step) = body.seek {
+        let Some(r) = &s.replay else {
+            return (
+                StatusCode::CONFLICT,
+                "only a replay (`reforest view RUN_DIR`) seeks",
+            )
+                .into_response();
+        };
+        if !r.steps.contains(&step) {
+            return (
+                StatusCode::BAD_REQUEST,
+                format!(
+                    "seek {step}: the run holds steps {} to {}",
+                    r.steps.start(),
+                    r.steps.end()
+                ),
+            )
+                .into_response();
+        }
+        r.seek.send_replace(Some(step));
+    }
     s.control.send_modify(|c| {
         if let Some(x) = body.speedup {
             c.speedup = x;
@@ -337,16 +431,20 @@ async fn control(State(s): State<Arc<Shared>>, body: axum::Json<ControlBody>) ->
 
 fn control_json(s: &Shared) -> serde_json::Value {
     let c = *s.control.borrow();
-    serde_json::json!({"speedup": c.speedup, "paused": c.paused, "lockstep": s.lockstep})
+    let seeks = s.replay.as_ref().map(|r| r.head.borrow().seeks);
+    serde_json::json!({"speedup": c.speedup, "paused": c.paused, "lockstep": s.lockstep, "seeks": seeks})
 }
 
 /// The `hello` message: the world shown, its version, the controls and the mode.
 fn hello_json(s: &Shared, shown: &Shown) -> String {
     format!(
-        r#"{{"type":"hello","static":{},"version":{},"standalone":{},"control":{}}}"#,
+        r#"{{"type":"hello","static":{},"version":{},"standalone":{},"replay":{},"control":{}}}"#,
         shown.static_json,
         shown.version,
         s.standalone,
+        s.replay
+            .as_ref()
+            .map_or(serde_json::Value::Null, |r| r.about.clone()),
         control_json(s)
     )
 }

@@ -5,7 +5,9 @@
 //! map draws, the drones move between two screenshots, every layer toggle changes what is
 //! drawn, the time-scale slider changes the simulation's speed, pause holds it, the page says
 //! when the run ends and picks up a new one on the same address, and a taken address is named
-//! before anything starts. Loopback only; every wait is bounded.
+//! before anything starts. `reforest view RUN_DIR` replays a finished `reforest sitl` run with
+//! play, pause, seek and speed, its drops as the run counted them. Loopback only; every wait
+//! is bounded.
 
 mod common;
 
@@ -558,16 +560,7 @@ fn reforest_view_shows_a_world_and_its_seed_box_and_difficulty_slider_make_anoth
         eprintln!("SKIPPED: no Chromium here (see the test above)");
         return;
     };
-    let port = free_tcp_port();
-    let _view = Proc(
-        reforest()
-            .args(["view", "--seed", "3", "--difficulty", "2"])
-            .arg(format!("--addr=127.0.0.1:{port}"))
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .expect("reforest view starts"),
-    );
+    let (_view, port) = reforest_view(&["--seed", "3", "--difficulty", "2"]);
     let mut b = Browser::start(&chrome);
     // The server may still be drawing the layers: load the page once it answers.
     b.open(
@@ -607,4 +600,167 @@ fn reforest_view_shows_a_world_and_its_seed_box_and_difficulty_slider_make_anoth
     let status = b.eval("fetch('/world', {method: 'POST', headers: {'content-type': 'application/json'}, body: JSON.stringify({seed: 1, difficulty: 11})}).then(r => r.status)");
     assert_eq!(status, json!(400));
     assert_eq!(b.eval("view.static.seed"), json!(4));
+}
+
+/// `reforest view ARGS` on a free loopback port.
+fn reforest_view(args: &[impl AsRef<std::ffi::OsStr>]) -> (Proc, u16) {
+    let port = free_tcp_port();
+    let child = reforest()
+        .arg("view")
+        .args(args)
+        .arg(format!("--addr=127.0.0.1:{port}"))
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("reforest view starts");
+    (Proc(child), port)
+}
+
+/// A finished `reforest sitl` run (3 drones, scripted pilots, lockstep) and its run folder.
+fn recorded_run(dir: &Path, steps: u32) -> Value {
+    let out = common::output(
+        reforest()
+            .args(["sitl", "--drones", "3", "--model", "scripted", "--lockstep"])
+            .args(["--steps", &steps.to_string(), "--gcs", "none"])
+            .arg(format!("--agent-port={}", free_base(3)))
+            .arg(format!("--radio-port={}", free_udp_port()))
+            .arg("--out")
+            .arg(dir),
+    );
+    assert!(
+        out.status.success(),
+        "sitl: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = std::fs::read_to_string(dir.join("metrics.json")).expect("metrics.json");
+    serde_json::from_str(&text).expect("metrics JSON")
+}
+
+#[test]
+fn reforest_view_replays_a_run_folder_with_play_pause_seek_and_speed() {
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("view-replay");
+    let _ = std::fs::remove_dir_all(&dir);
+    let run = dir.join("run");
+    let metrics = recorded_run(&run, 1500);
+
+    // A folder without its tlog (or metrics) says what is missing, and serves nothing.
+    let bare = dir.join("bare");
+    std::fs::create_dir_all(&bare).expect("dir");
+    std::fs::copy(run.join("metrics.json"), bare.join("metrics.json")).expect("copy");
+    let err = fails(reforest().arg("view").arg(&bare));
+    assert!(err.contains("no run.tlog"), "{err}");
+    std::fs::remove_file(bare.join("metrics.json")).expect("rm");
+    let err = fails(reforest().arg("view").arg(&bare));
+    assert!(err.contains("no run.tlog and no metrics.json"), "{err}");
+
+    let Some(chrome) = chromium() else {
+        eprintln!("SKIPPED: no Chromium here (see the first test)");
+        return;
+    };
+    let (_view, port) = reforest_view(&[run.as_os_str()]);
+    let mut b = Browser::start(&chrome);
+    b.open(
+        port,
+        "view.replay && view.frames > 2 && view.layersLoaded === 3",
+    );
+    assert_eq!(b.eval("view.replay.last_step"), metrics["steps"]);
+    let title = b.eval("document.getElementById('title').textContent");
+    assert!(
+        title.as_str().is_some_and(|t| t.contains("replay of run")),
+        "{title}"
+    );
+    assert_eq!(
+        b.eval("document.getElementById('seekbox').hidden"),
+        json!(false)
+    );
+
+    // It plays: the drones move between two screenshots, at the speed the slider says.
+    b.set_speed(2.0);
+    b.wait_for(
+        "view.frame.drones.some(d => d.speed > 2)",
+        Duration::from_secs(60),
+    );
+    let a = b.screenshot();
+    std::thread::sleep(Duration::from_secs(2));
+    let c = b.screenshot();
+    assert!(
+        a.diff(&c) > 100,
+        "two screenshots 2 s apart differ in {} px",
+        a.diff(&c)
+    );
+    let slow = b.rate_at_speed(2.0);
+    let fast = b.rate_at_speed(8.0);
+    assert!(
+        fast > 3.0 * slow && slow > 1.0,
+        "replayed s per wall s: x2 {slow:.2}, x8 {fast:.2}"
+    );
+
+    // Pause holds the playhead.
+    b.eval("document.getElementById('pause').click()");
+    b.wait_for("view.control.paused === true", Duration::from_secs(5));
+    std::thread::sleep(Duration::from_millis(300));
+    let step = b.eval("view.frame.step");
+    std::thread::sleep(Duration::from_secs(1));
+    assert_eq!(b.eval("view.frame.step"), step, "paused, the playhead held");
+    assert_eq!(
+        b.eval("document.getElementById('pause').textContent"),
+        json!("Play")
+    );
+
+    // Seek near the end (the slider), play: it stops at the last step and says so.
+    let last = metrics["steps"].as_u64().expect("steps");
+    b.eval(&format!(
+        "(() => {{ const s = document.getElementById('seek'); s.value = {}; s.dispatchEvent(new Event('change')); }})()",
+        last - 20
+    ));
+    b.wait_for(
+        &format!("view.frame.step >= {}", last - 20),
+        Duration::from_secs(10),
+    );
+    b.eval("document.getElementById('pause').click()");
+    b.wait_for(
+        &format!("view.frame.step === {last} && view.control.paused && document.getElementById('banner').textContent.includes('end')"),
+        Duration::from_secs(20),
+    );
+    // What the tlog says of the drops is what the run counted and paid.
+    let t = &metrics["totals"];
+    assert_eq!(
+        b.eval("view.frame.totals.drops"),
+        t["drops"],
+        "{}",
+        b.state()
+    );
+    assert_eq!(b.eval("view.drops.length"), t["drops"]);
+    let paid = t["drop_proximity_reward"].as_f64().expect("proximity")
+        + t["distance_bonus_reward"].as_f64().expect("bonus");
+    let replayed = b.eval("view.frame.totals.reward").as_f64().expect("reward");
+    assert!(
+        (replayed - paid).abs() < 0.05 * paid.max(1.0),
+        "the drops paid {paid:.3} in the run, {replayed:.3} replayed"
+    );
+    assert_eq!(
+        b.eval("view.frame.totals.recharges"),
+        t["recharges"],
+        "station services"
+    );
+    b.save_screenshot(&dir.join("replay-end.jpg"));
+    // The drops toggle changes the picture of the end.
+    let before = b.screenshot();
+    b.eval("document.getElementById('t-drops').click()");
+    let toggled = b.screenshot();
+    b.eval("document.getElementById('t-drops').click()");
+    assert!(
+        before.diff(&toggled) > 50,
+        "drops toggle: {} px",
+        before.diff(&toggled)
+    );
+
+    // Seeking back starts the trails again; Play at the end plays from the start.
+    b.eval("document.getElementById('pause').click()");
+    b.wait_for(
+        "view.control.paused === false && view.frame.step < 200 && view.trails.every(t => t.length < 400)",
+        Duration::from_secs(10),
+    );
+    let bad = b.eval(&format!("fetch('/control', {{method: 'POST', headers: {{'content-type': 'application/json'}}, body: JSON.stringify({{seek: {}}})}}).then(r => r.status)", last + 1));
+    assert_eq!(bad, json!(400));
 }

@@ -378,6 +378,20 @@ fn is_known(id: u32) -> bool {
     MavMessage::all_ids().binary_search(&id).is_ok()
 }
 
+/// The whole length of the frame whose first bytes are `head` (its start marker, length and,
+/// for MAVLink 2, flags: 3 bytes are enough), signature included; `None` if `head` does not
+/// start a frame.
+pub fn frame_len(head: &[u8]) -> Option<usize> {
+    match *head {
+        [STX_V2, len, incompat, ..] if incompat & !IFLAG_SIGNED == 0 => {
+            let signed = incompat & IFLAG_SIGNED != 0;
+            Some(V2_HEADER + usize::from(len) + CHECKSUM + if signed { SIGNATURE } else { 0 })
+        }
+        [STX_V1, len, ..] => Some(V1_HEADER + usize::from(len) + CHECKSUM),
+        _ => None,
+    }
+}
+
 /// Looks at the candidate starting at `buf[0]` (a start marker), in O(1).
 fn scan(buf: &[u8]) -> Scan {
     if buf[0] == STX_V2 {

@@ -35,6 +35,7 @@
 //! - [`medium`] — the radio medium's messages.
 //! - [`geo`] — ENU / NED / WGS84 conversions.
 //! - [`seed`] — sub-seeds of the scenario seed, one per random stream.
+//! - [`tlog`] — reading a recorded `.tlog`.
 
 pub mod frame;
 pub mod geo;
@@ -44,6 +45,7 @@ pub mod seed;
 pub mod signing;
 pub mod telemetry;
 pub mod time;
+pub mod tlog;
 pub mod vocab;
 
 pub use mavlink;

@@ -10,12 +10,16 @@
 
 use std::sync::Arc;
 
+use nalgebra::Vector3;
 use serde::Serialize;
 
 use crate::fleet::Fleet;
+use crate::world::config::RadioConfig;
 use crate::world::env::{DropRecord, Env};
 use crate::world::radio;
 use crate::world::reward::DROP_BASE_REWARD;
+
+pub mod replay;
 
 /// One drone as the view shows it.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -167,6 +171,27 @@ impl ViewStatic {
     }
 }
 
+/// The radio's links among drones at `positions` (none with the radio off): (from, to,
+/// carries a message) for each drone `to` that hears `from` by the radio's rule, the link
+/// carrying a message when `holds(from)` (the sender holds a saved location).
+pub fn radio_edges(
+    cfg: &RadioConfig,
+    positions: &[Vector3<f64>],
+    holds: impl Fn(usize) -> bool,
+) -> Vec<(u16, u16, bool)> {
+    let mut edges = Vec::new();
+    if !cfg.enabled {
+        return edges;
+    }
+    let mut heard = Vec::new();
+    for i in 0..positions.len() {
+        radio::nearest_neighbours(positions, i, cfg.range_m, cfg.neighbours, &mut heard);
+        // i hears j: the message goes from j to i.
+        edges.extend(heard.iter().map(|&j| (j as u16, i as u16, holds(j))));
+    }
+    edges
+}
+
 impl ViewFrame {
     /// A frame of nothing (before the first).
     pub fn empty() -> ViewFrame {
@@ -223,20 +248,10 @@ impl ViewFrame {
                 }
             })
             .collect();
-        let cfg = &env.config().radio;
-        let mut edges = Vec::new();
-        if cfg.enabled {
-            let positions: Vec<_> = env.drones().iter().map(|d| d.flight.pos_enu_m).collect();
-            let mut heard = Vec::new();
-            for i in 0..positions.len() {
-                radio::nearest_neighbours(&positions, i, cfg.range_m, cfg.neighbours, &mut heard);
-                // i hears j: the message goes from j to i.
-                for &j in &heard {
-                    let msg = env.drones()[j].memory_enu_m.is_some();
-                    edges.push((j as u16, i as u16, msg));
-                }
-            }
-        }
+        let positions: Vec<_> = env.drones().iter().map(|d| d.flight.pos_enu_m).collect();
+        let edges = radio_edges(&env.config().radio, &positions, |j| {
+            env.drones()[j].memory_enu_m.is_some()
+        });
         let totals = ViewTotals {
             drops: drops.len() as u64,
             paying: drops.iter().filter(|d| d.value > 0.0).count() as u64,
@@ -260,7 +275,6 @@ impl ViewFrame {
 mod tests {
     use super::*;
     use crate::world::config::{ScenarioConfig, WorldConfig};
-    use nalgebra::Vector3;
 
     fn fleet(drones: usize) -> Fleet {
         let cfg = ScenarioConfig::of(WorldConfig::new(4, 3, 2.0), drones);

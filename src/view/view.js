@@ -1,5 +1,6 @@
-// The live view of a Reforest swarm: the map (layers from /layer/*.png), the drones, their
-// radio links, trails, tags and seed drops from the /ws frames, the time scale and plots.
+// The view of a Reforest swarm, live or replayed: the map (layers from /layer/*.png), the
+// drones, their radio links, trails, tags and seed drops from the /ws frames, the time scale
+// (and, replaying, the playhead) and plots.
 // Plain browser JavaScript, no libraries; `window.view` exposes the state for tests.
 "use strict";
 
@@ -72,6 +73,14 @@ $("speed").addEventListener("input", () => {
   speedTimer = setTimeout(() => post({ speedup: +s.toFixed(3) }), 120);
 });
 $("pause").onclick = () => post({ paused: !(view.control && view.control.paused) });
+let seeking = false;
+$("seek").addEventListener("pointerdown", () => { seeking = true; });
+$("seek").addEventListener("change", () => { seeking = false; post({ seek: +$("seek").value }); });
+$("seek").addEventListener("input", () => showStep(+$("seek").value));
+function showStep(step) {
+  const r = view.replay;
+  if (r) $("seek-label").textContent = `step ${step} of ${r.last_step}`;
+}
 let worldTimer = null;
 function newWorld() {
   const seed = Math.max(0, Math.floor(+$("seed").value || 0)), difficulty = +$("difficulty").value;
@@ -93,7 +102,7 @@ async function post(body) {
 }
 function showControl(c) {
   view.control = c;
-  $("pause").textContent = c.paused ? "Resume" : "Pause";
+  $("pause").textContent = c.paused ? (view.replay ? "Play" : "Resume") : "Pause";
   $("speed").disabled = c.lockstep;
   if (c.lockstep) $("speed-label").textContent = "lockstep (agents set the pace)";
   else if (document.activeElement !== $("speed")) {
@@ -129,7 +138,7 @@ function banner(text, ended) {
 function hello(m) {
   const first = !view.static;
   if (view.ended) { view.ended = false; banner(null); } // a new run on the same address
-  view.static = m.static; view.standalone = m.standalone;
+  view.static = m.static; view.standalone = m.standalone; view.replay = m.replay;
   loadLayers(m.version);
   showControl(m.control);
   $("world").hidden = !m.standalone; $("time").hidden = m.standalone;
@@ -140,7 +149,12 @@ function hello(m) {
     $("perftext").textContent = "A generated world, no swarm flying: `reforest sim --view` or `reforest sitl --view` shows one.";
     return;
   }
-  $("title").textContent = `· seed ${m.static.seed} · difficulty ${m.static.difficulty} · ${m.static.drones} drones`;
+  $("title").textContent = `${m.replay ? `· replay of ${m.replay.name} ` : ""}· seed ${m.static.seed} · difficulty ${m.static.difficulty} · ${m.static.drones} drones`;
+  $("seekbox").hidden = !m.replay;
+  if (m.replay) {
+    $("seek").min = m.replay.first_step; $("seek").max = m.replay.last_step;
+    $("cap-reward").textContent = "reward paid for drops (swarm; the tlog carries no other term)";
+  }
   if (first) {
     const f = $("follow");
     for (let i = 0; i < m.static.drones; i++) f.add(new Option(`drone ${i + 1}`, String(i)));
@@ -151,9 +165,11 @@ function frame(m) {
   if (view.standalone) return;
   const f = m.frame;
   if (!f.drones.length) return;
-  if (view.frame && f.step < view.frame.step) { // a new run behind the same page
-    view.drops = []; view.trails = []; for (const k in view.series) view.series[k] = [];
+  const sought = view.replay && m.control.seeks !== view.seeks;
+  if (sought || (view.frame && f.step < view.frame.step)) { // a seek, or a new run behind the page
+    view.trails = []; for (const k in view.series) view.series[k] = [];
   }
+  view.seeks = m.control.seeks;
   view.frame = f; view.frames += 1; showControl(m.control);
   if (m.drops_from === 0) view.drops = [];
   view.drops.push(...m.drops);
@@ -167,8 +183,16 @@ function frame(m) {
   s.t.push(f.t); s.drops.push(f.totals.drops); s.paying.push(f.totals.paying);
   s.reward.push(f.totals.reward); s.battery.push(f.drones.map((d) => d.battery));
   for (const k in s) if (s[k].length > PLOT_POINTS) s[k].shift();
-  const t = f.totals;
-  $("perftext").textContent = `t ${f.t.toFixed(0)} s · cumulative reward ${t.reward.toFixed(1)} · drops ${t.drops} (${t.paying} paying) · recharges ${t.recharges} · flat ${t.out_of_energy} · crashes ${t.crashes}`;
+  const t = f.totals, r = view.replay;
+  const reward = r ? `drop reward ${t.reward.toFixed(1)}` : `cumulative reward ${t.reward.toFixed(1)}`;
+  $("perftext").textContent = `t ${f.t.toFixed(0)} s · ${reward} · drops ${t.drops} (${t.paying} paying) · recharges ${t.recharges} · flat ${t.out_of_energy} · crashes ${t.crashes}`;
+  if (r) {
+    if (r.totals) $("perftext").textContent += ` — the whole run (metrics.json): cumulative reward ${r.totals.cumulative_reward.toFixed(1)}, drops ${r.totals.drops}`;
+    if (!seeking) { $("seek").value = f.step; showStep(f.step); }
+    const atEnd = f.step >= r.last_step && m.control.paused;
+    if (atEnd) banner(`Replay at its end: step ${f.step} — press Play to watch it again`, true);
+    else if (view.connected) banner(null);
+  }
   view.perfScale = Math.max(view.perfScale || 50, t.reward * 1.25);
   $("perffill").style.width = `${Math.max(0, Math.min(100, 100 * t.reward / view.perfScale))}%`;
 }

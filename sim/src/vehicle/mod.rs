@@ -82,6 +82,8 @@ mod px4;
 mod services;
 mod telemetry;
 
+pub use telemetry::{TEXT_BATTERY_DEPLETED, TEXT_CRASHED, TEXT_SEED_RELEASED, TEXT_SERVICED};
+
 /// Component id of the autopilot.
 pub use reforest_bridge::AUTOPILOT_COMPONENT_ID;
 /// Position-hold gain, 1/s (ArduPilot PSC_POSXY_P is 1).
@@ -331,6 +333,17 @@ impl Vehicle {
         match self.autopilot {
             Autopilot::ArduPilot => self.mode.name(),
             Autopilot::Px4 => self.px4_mode_name(),
+        }
+    }
+
+    /// The name of the flight mode `custom_mode` of `autopilot` (a HEARTBEAT's), as the
+    /// autopilot names it: what [`Vehicle::mode_name`] says of a vehicle in that mode.
+    pub fn mode_name_of(autopilot: Autopilot, custom_mode: u32) -> &'static str {
+        match autopilot {
+            Autopilot::ArduPilot => {
+                CopterMode::settable(custom_mode).map_or("Unknown", CopterMode::name)
+            }
+            Autopilot::Px4 => px4::px4_mode_name_of(custom_mode),
         }
     }
 

@@ -93,19 +93,36 @@ fn encode(mode: CopterMode, taking_off: bool) -> (u32, u32) {
     }
 }
 
-/// PX4's name of an internal mode (`mode_util::nav_state_names`).
-fn name(mode: CopterMode, taking_off: bool) -> &'static str {
-    match encode(mode, taking_off) {
+/// PX4's name (`mode_util::nav_state_names`) of a `custom_mode` (main mode in bits 16..24, sub in 24..32), as a HEARTBEAT
+/// carries it: what a ground station shows.
+pub fn px4_mode_name_of(custom_mode: u32) -> &'static str {
+    let (main, sub) = ((custom_mode >> 16) & 0xFF, custom_mode >> 24);
+    match decode(main, sub) {
+        Some(Px4Mode::NotHere(name)) => name,
+        Some(_) => name_of(main, sub),
+        None => "Unknown",
+    }
+}
+
+fn name_of(main: u32, sub: u32) -> &'static str {
+    match (main, sub) {
         (MAIN_STABILIZED, _) => "Stabilized",
         (MAIN_ALTCTL, _) => "Altitude",
         (MAIN_POSCTL, _) => "Position",
         (MAIN_OFFBOARD, _) => "Offboard",
         (_, SUB_TAKEOFF) => "Takeoff",
-        (_, SUB_MISSION) => "Mission",
+        // Sub mode 0 means MISSION (Commander's rule).
+        (MAIN_AUTO, 0) | (_, SUB_MISSION) => "Mission",
         (_, SUB_RTL) => "Return",
         (_, SUB_LAND) => "Land",
         _ => "Hold",
     }
+}
+
+/// PX4's name of an internal mode.
+fn name(mode: CopterMode, taking_off: bool) -> &'static str {
+    let (main, sub) = encode(mode, taking_off);
+    name_of(main, sub)
 }
 
 /// Modes that need manual control (RC), which this SITL has not.
@@ -444,5 +461,38 @@ impl Vehicle {
         } else {
             wire
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_heartbeats_custom_mode_names_the_mode_the_vehicle_names() {
+        use CopterMode::*;
+        for mode in [
+            Stabilize, AltHold, Auto, Guided, Loiter, Rtl, Land, PosHold, Brake,
+        ] {
+            for taking_off in [false, true] {
+                let (main, sub) = encode(mode, taking_off);
+                let custom = reforest_bridge::vocab::px4_custom_mode(main, sub);
+                assert_eq!(px4_mode_name_of(custom), name(mode, taking_off), "{mode:?}");
+                assert_eq!(
+                    Vehicle::mode_name_of(Autopilot::ArduPilot, mode.number()),
+                    mode.name()
+                );
+            }
+        }
+        assert_eq!(
+            px4_mode_name_of(reforest_bridge::vocab::px4_custom_mode(4, 0)),
+            "Mission"
+        );
+        assert_eq!(
+            px4_mode_name_of(reforest_bridge::vocab::px4_custom_mode(1, 0)),
+            "Manual"
+        );
+        assert_eq!(px4_mode_name_of(99 << 16), "Unknown");
+        assert_eq!(Vehicle::mode_name_of(Autopilot::ArduPilot, 1), "Unknown");
     }
 }

@@ -5,6 +5,15 @@
 // `vehicle/mod.rs`.
 use super::*;
 
+/// STATUSTEXT of a step whose drone released its seed.
+pub const TEXT_SEED_RELEASED: &str = "Seed released";
+/// STATUSTEXT of a step whose drone was serviced at the station.
+pub const TEXT_SERVICED: &str = "Serviced at station: battery full, seed loaded";
+/// STATUSTEXT of a step whose drone ran its battery flat.
+pub const TEXT_BATTERY_DEPLETED: &str = "Battery depleted: forced landing";
+/// STATUSTEXT of a step whose drone crashed.
+pub const TEXT_CRASHED: &str = "Crash: vehicle down";
+
 impl Vehicle {
     /// Telemetry and events after a step whose outcome for this drone was `step`, at the
     /// new time `now`; `frame` is the drone's camera frame.
@@ -17,22 +26,22 @@ impl Vehicle {
         out: &mut Vec<Outgoing>,
     ) {
         if step.dropped {
-            out.push(status_text(MavSeverity::MAV_SEVERITY_INFO, "Seed released"));
-        }
-        if step.serviced {
             out.push(status_text(
                 MavSeverity::MAV_SEVERITY_INFO,
-                "Serviced at station: battery full, seed loaded",
+                TEXT_SEED_RELEASED,
             ));
+        }
+        if step.serviced {
+            out.push(status_text(MavSeverity::MAV_SEVERITY_INFO, TEXT_SERVICED));
         }
         match step.terminal {
             Some(Terminal::OutOfEnergy) => out.push(status_text(
                 MavSeverity::MAV_SEVERITY_EMERGENCY,
-                "Battery depleted: forced landing",
+                TEXT_BATTERY_DEPLETED,
             )),
             Some(Terminal::Crashed) => out.push(status_text(
                 MavSeverity::MAV_SEVERITY_EMERGENCY,
-                "Crash: vehicle down",
+                TEXT_CRASHED,
             )),
             None => {}
         }

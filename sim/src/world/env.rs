@@ -154,6 +154,25 @@ pub struct DropRecord {
     pub reward: DropReward,
 }
 
+impl DropRecord {
+    /// A seed released by drone `drone` at decision step `step` from `from_enu_m`: where it
+    /// lands (the ground below) and what it pays there.
+    pub fn at(world: &World, step: u64, drone: usize, from_enu_m: Vector3<f64>) -> DropRecord {
+        let p = from_enu_m;
+        let ground = Vector3::new(p.x, p.y, world.terrain.height_at(p.x, p.y));
+        let tree_m = world.trees.nearest_distance_m(p.x, p.y);
+        let station_m = (ground.xy() - world.station.pos_enu_m.xy()).norm();
+        DropRecord {
+            step,
+            drone,
+            pos_enu_m: ground,
+            tree_distance_m: tree_m,
+            station_distance_m: station_m,
+            reward: drop_reward(tree_m, station_m),
+        }
+    }
+}
+
 /// The flight-path pictures' sampling of a track: every 10 decision steps (a second at the
 /// default `dt`).
 pub const TRACK_EVERY_STEPS: u64 = 10;
@@ -484,7 +503,6 @@ impl Env {
     fn decide(&mut self, i: usize) {
         let control = self.controls[i];
         let world = &*self.world;
-        let station = world.station.pos_enu_m;
         let d = &mut self.drones[i];
         let c = &mut self.counters[i];
         let mut out = DroneStep::default();
@@ -499,29 +517,19 @@ impl Env {
             out.saved = true;
         }
         if active && control.drop_seed && d.has_seed {
-            let p = d.flight.pos_enu_m;
-            let ground = Vector3::new(p.x, p.y, world.terrain.height_at(p.x, p.y));
-            let tree_m = world.trees.nearest_distance_m(p.x, p.y);
-            let station_m = (ground.xy() - station.xy()).norm();
-            let r = drop_reward(tree_m, station_m);
+            let drop = DropRecord::at(world, self.step, i, d.flight.pos_enu_m);
+            let r = drop.reward;
             d.has_seed = false;
             if r.total() > 0.0 {
-                d.ret.arm(station_m);
+                d.ret.arm(drop.station_distance_m);
             }
             out.reward += r.total();
             out.dropped = true;
             c.drops += 1;
             c.drop_proximity_reward += r.proximity;
             c.distance_bonus_reward += r.distance_bonus;
-            c.drop_tree_distances_m.push(tree_m);
-            self.drops.push(DropRecord {
-                step: self.step,
-                drone: i,
-                pos_enu_m: ground,
-                tree_distance_m: tree_m,
-                station_distance_m: station_m,
-                reward: r,
-            });
+            c.drop_tree_distances_m.push(drop.tree_distance_m);
+            self.drops.push(drop);
         }
         self.commands[i] = if d.depleted {
             Command {

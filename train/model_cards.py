@@ -155,6 +155,10 @@ def recipe(cfg) -> str:
                       f"{cfg.get('difficulty')}")
     if cfg.get("shaping", 0):
         extras.append(f"potential-based planting shaping K = {cfg['shaping']:g}")
+        for k, what in (("homing", "homing"), ("energy", "energy (battery charge)"),
+                        ("homeward", "homeward")):
+            if cfg.get(k, 0):
+                extras.append(f"plus {cfg[k]:g} x the {what} potential")
     if cfg.get("curiosity", 0):
         extras.append(f"curiosity (RND) {cfg['curiosity']:g}")
     tail = f"; {', '.join(extras)}" if extras else ""

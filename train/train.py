@@ -120,6 +120,18 @@ def main():
                          "1 on the station, falling to 0 at 300 m): points a drone that has "
                          "dropped its seed home for the next; 0 = off (tried at 1 on "
                          "2026-12-22: the policy dropped at once and hovered, train/runs/README.md)")
+    ap.add_argument("--homeward", type=float, default=0.0, metavar="W",
+                    help="add W times the homeward potential to phi (0 with a seed; without one "
+                         "-1 beyond 300 m rising to 0 on the station): a drop is charged by its "
+                         "distance from home and flying home gives it back, so nothing gains "
+                         "by dropping near the pad; 0 = off (tried at 20 on 2026-12-22: the "
+                         "policy dropped at once next to the pad and hovered, "
+                         "train/runs/README.md)")
+    ap.add_argument("--energy", type=float, default=0.0, metavar="E",
+                    help="add E times the battery's charge (0 to 1) to phi: flight is charged "
+                         "by its drain and a station service paid by the charge it restores, so "
+                         "coming home beats running flat; 0 = off (tried at 10 on 2026-12-22: "
+                         "the policy stopped flying, train/runs/README.md)")
     ap.add_argument("--checkpoint-every", type=int, default=0, metavar="STEPS",
                     help="also export the policy every this many agent-steps, as "
                          "OUT-STEM.STEPS.onnx beside OUT, and the state to go on from, as "
@@ -142,7 +154,7 @@ def main():
                      curriculum_clearance=args.curriculum_clearance,
                      curriculum_difficulty=args.curriculum_difficulty,
                      curriculum_until=args.curriculum_until, shaping=args.shaping,
-                     homing=args.homing, **EXPERIMENTS[args.experiment])
+                     homing=args.homing, energy=args.energy, homeward=args.homeward, **EXPERIMENTS[args.experiment])
     # The code this run trains with, taken before it starts: the trainer and the crates the
     # binding is built from. "-dirty" when those have uncommitted changes (documents aside).
     git = lambda *a: subprocess.run(["git", *a], capture_output=True, text=True,
@@ -176,6 +188,8 @@ def main():
         theirs = {k: v for k, v in saved["config"].items() if k != "total_steps"}
         theirs.setdefault("layout", "paper-v1")  # saved before there was a choice
         theirs.setdefault("homing", 0.0)  # saved before the homing potential
+        theirs.setdefault("energy", 0.0)  # saved before the energy potential
+        theirs.setdefault("homeward", 0.0)  # saved before the homeward potential
         if mine != theirs:
             diff = sorted(k for k in mine if mine[k] != theirs.get(k))
             sys.exit(f"train.py: {args.resume} was saved by a run with other settings ({', '.join(diff)})")

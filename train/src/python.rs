@@ -197,6 +197,18 @@ impl PyVecEnv {
         write(py, &into, &self.out.homing, "homing_potential")
     }
 
+    /// The energy potential of every agent's current state: writes N f32 (the battery's
+    /// charge, 0 to 1; `reforest_sim`'s `Env::energy_potential`).
+    fn energy_potential(&self, py: Python<'_>, into: PyBuffer<f32>) -> PyResult<()> {
+        write(py, &into, &self.out.energy, "energy_potential")
+    }
+
+    /// The homeward potential of every agent's current state: writes N f32 (0 with a seed;
+    /// without one from -1 far away to 0 on the station; `Env::homeward_potential`).
+    fn homeward_potential(&self, py: Python<'_>, into: PyBuffer<f32>) -> PyResult<()> {
+        write(py, &into, &self.out.homeward, "homeward_potential")
+    }
+
     /// The scripted baseline's actions for the current observations (the last `reset` or
     /// `step`): writes continuous (N*3 f32, -1..1) and discrete (N*2 i64). A teacher for
     /// behaviour cloning.

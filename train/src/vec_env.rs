@@ -139,6 +139,11 @@ pub struct Buffers {
     /// The homing potential of the same state (`reforest_sim::world::reward::homing_potential`:
     /// 0 with a seed, rising toward the station without one).
     pub homing: Vec<f32>,
+    /// The energy potential of the same state (`Env::energy_potential`: the battery's charge).
+    pub energy: Vec<f32>,
+    /// The homeward potential of the same state (`Env::homeward_potential`: 0 with a seed,
+    /// from -1 far away to 0 on the station without one).
+    pub homeward: Vec<f32>,
 }
 
 impl Buffers {
@@ -159,6 +164,8 @@ impl Buffers {
             truncated: vec![false; agents],
             potential: vec![0.0; agents],
             homing: vec![0.0; agents],
+            energy: vec![0.0; agents],
+            homeward: vec![0.0; agents],
         }
     }
 
@@ -203,10 +210,21 @@ impl Buffers {
             .zip(self.truncated.chunks_mut(drones))
             .zip(self.potential.chunks_mut(drones))
             .zip(self.homing.chunks_mut(drones))
+            .zip(self.energy.chunks_mut(drones))
+            .zip(self.homeward.chunks_mut(drones))
             .map(
                 move |(
-                    ((((((camera, vector), active), reward), terminated), truncated), potential),
-                    homing,
+                    (
+                        (
+                            (
+                                (((((camera, vector), active), reward), terminated), truncated),
+                                potential,
+                            ),
+                            homing,
+                        ),
+                        energy,
+                    ),
+                    homeward,
                 )| {
                     Out {
                         camera,
@@ -217,6 +235,8 @@ impl Buffers {
                         truncated,
                         potential,
                         homing,
+                        energy,
+                        homeward,
                         layout,
                     }
                 },
@@ -235,6 +255,8 @@ struct Out<'a> {
     truncated: &'a mut [bool],
     potential: &'a mut [f32],
     homing: &'a mut [f32],
+    energy: &'a mut [f32],
+    homeward: &'a mut [f32],
     layout: Layout,
 }
 
@@ -317,6 +339,8 @@ impl Slot {
             out.active[i] = o.is_some();
             out.potential[i] = self.stacks.env().planting_potential(i) as f32;
             out.homing[i] = self.stacks.env().homing_potential(i) as f32;
+            out.energy[i] = self.stacks.env().energy_potential(i) as f32;
+            out.homeward[i] = self.stacks.env().homeward_potential(i) as f32;
             write_obs(&o.unwrap_or_default(), i, out);
         }
     }
@@ -511,7 +535,9 @@ impl VecEnv {
                 .all(|b| b.len() == n)
                 && out.reward.len() == n
                 && out.potential.len() == n
-                && out.homing.len() == n,
+                && out.homing.len() == n
+                && out.energy.len() == n
+                && out.homeward.len() == n,
             "one flag and reward per agent"
         );
     }
@@ -1006,12 +1032,14 @@ mod tests {
         );
     }
 
+    /// The homing potential (and the homeward one, never above 0: the homing one less 1).
     #[test]
     fn the_homing_potential_points_a_seedless_drone_home() {
-        use reforest_sim::world::reward::homing_potential;
+        use reforest_sim::world::reward::{homeward_potential, homing_potential};
         let (mut env, mut b, mut cont, mut disc) = long_episode(4, Layout::PaperV1);
         // Every drone starts with a seed: no homing potential.
         assert!(b.homing.iter().all(|&h| h == 0.0), "{:?}", b.homing);
+        assert!(b.homeward.iter().all(|&h| h == 0.0), "{:?}", b.homeward);
         let (mut seedless, mut near_home) = (0, 0);
         for _ in 0..3000 {
             b.scripted_actions(&mut cont, &mut disc);
@@ -1019,19 +1047,49 @@ mod tests {
             let e = env.slots[0].stacks.env();
             let s = e.world().station.pos_enu_m;
             for (i, d) in e.drones().iter().enumerate() {
-                let want = if d.has_seed || d.depleted || d.wrecked {
-                    0.0
+                let far = (d.flight.pos_enu_m.xy() - s.xy()).norm();
+                let (want, homeward) = if d.has_seed || d.depleted || d.wrecked {
+                    (0.0, 0.0)
                 } else {
                     seedless += 1;
-                    homing_potential((d.flight.pos_enu_m.xy() - s.xy()).norm()) as f32
+                    (homing_potential(far) as f32, homeward_potential(far) as f32)
                 };
                 assert_eq!(b.homing[i], want, "drone {i}");
+                assert_eq!(b.homeward[i], homeward, "drone {i}");
                 near_home += usize::from(want > 0.9);
             }
         }
         assert!(
             seedless > 100 && near_home > 0,
             "the pilot never flew home without a seed: {seedless} seedless, {near_home} near home"
+        );
+    }
+
+    #[test]
+    fn the_energy_potential_is_the_charge_falling_in_flight_and_restored_by_a_service() {
+        let (mut env, mut b, mut cont, mut disc) = long_episode(4, Layout::PaperV1);
+        assert!(b.energy.iter().all(|&e| e == 1.0), "{:?}", b.energy);
+        let mut last = b.energy.clone();
+        let (mut fell, mut restored) = (0, 0);
+        for _ in 0..3000 {
+            b.scripted_actions(&mut cont, &mut disc);
+            b.step(&mut env, &cont, &disc);
+            let e = env.slots[0].stacks.env();
+            for (i, d) in e.drones().iter().enumerate() {
+                let want = if d.depleted || d.wrecked {
+                    0.0
+                } else {
+                    d.battery_frac() as f32
+                };
+                assert_eq!(b.energy[i], want, "drone {i}");
+                fell += usize::from(b.energy[i] < last[i]);
+                restored += usize::from(b.energy[i] == 1.0 && last[i] < 0.9);
+            }
+            last.clone_from(&b.energy);
+        }
+        assert!(
+            fell > 1000 && restored > 0,
+            "{fell} steps of drain, {restored} services that refilled a battery"
         );
     }
 

@@ -682,12 +682,34 @@ impl Env {
     /// Drone `i`'s homing potential ([`reward::homing_potential`]): 0 while it carries a seed
     /// or is down for good, else from its horizontal distance to the station.
     pub fn homing_potential(&self, i: usize) -> f64 {
+        self.seedless_station_distance_m(i)
+            .map_or(0.0, reward::homing_potential)
+    }
+
+    /// Drone `i`'s horizontal distance to the station while it flies without a seed (and is
+    /// not down for good).
+    fn seedless_station_distance_m(&self, i: usize) -> Option<f64> {
         let d = &self.drones[i];
-        if d.depleted || d.wrecked || d.has_seed {
+        (!(d.depleted || d.wrecked || d.has_seed))
+            .then(|| (d.flight.pos_enu_m.xy() - self.world.station.pos_enu_m.xy()).norm())
+    }
+
+    /// Drone `i`'s homeward potential ([`reward::homeward_potential`]): 0 while it carries a
+    /// seed or is down for good, else from -1 far away to 0 on the station.
+    pub fn homeward_potential(&self, i: usize) -> f64 {
+        self.seedless_station_distance_m(i)
+            .map_or(0.0, reward::homeward_potential)
+    }
+
+    /// Drone `i`'s energy potential: its battery's charge, 0 to 1 (0 when down for good). As
+    /// a shaping potential it charges every step of flight by its drain and pays a station
+    /// service by the charge it restores; only flying and being serviced change it.
+    pub fn energy_potential(&self, i: usize) -> f64 {
+        let d = &self.drones[i];
+        if d.depleted || d.wrecked {
             return 0.0;
         }
-        let s = (d.flight.pos_enu_m.xy() - self.world.station.pos_enu_m.xy()).norm();
-        reward::homing_potential(s)
+        d.battery_frac()
     }
 
     /// Drone `i`'s state, writable: for tools and tests that stage a scenario (put a drone

@@ -85,6 +85,15 @@ pub fn homing_potential(station_distance_m: f64) -> f64 {
     (1.0 - station_distance_m / HOMING_POTENTIAL_REACH_M).clamp(0.0, 1.0)
 }
 
+/// The homeward potential of a drone without a seed `station_distance_m` (horizontal) from
+/// the station: 0 on the station, falling to -1 at [`HOMING_POTENTIAL_REACH_M`] and beyond;
+/// 0 for a drone with a seed (the caller's rule). Unlike [`homing_potential`] it is never
+/// above a seeded drone's 0, so releasing a seed can only lower it (by the distance from home)
+/// and nothing gains by a drop near the pad; flying home gives the charge back.
+pub fn homeward_potential(station_distance_m: f64) -> f64 {
+    homing_potential(station_distance_m) - 1.0
+}
+
 /// A drop closer than this to the station (horizontally) plants nothing, metres: the paper's
 /// clearance between the station and the forest less the reach of `f`, so that in the
 /// paper's world the rule changes no reward.

@@ -59,6 +59,13 @@ class Config:
                                        # paper's reward units; 0 = off
     homing: float = 0.0                # weight of the homing potential (VecEnv.homing_potential)
                                        # added to phi: points a seedless drone home; 0 = off
+    homeward: float = 0.0              # weight of the homeward potential
+                                       # (VecEnv.homeward_potential, never above 0) added to
+                                       # phi: a drop far from home is charged, flying home
+                                       # gives it back; 0 = off
+    energy: float = 0.0                # weight of the energy potential (VecEnv.energy_potential,
+                                       # the battery's charge) added to phi: charges flight by
+                                       # its drain, pays a service by the charge; 0 = off
     curriculum_clearance: float | None = None  # the station's distance to the forest at the
                                        # start, m, rising to the paper's 100 ...
     curriculum_difficulty: int | None = None   # ... and the terrain difficulty at the start,
@@ -68,10 +75,15 @@ class Config:
 
 def shaping_potential(cfg: Config, env):
     """phi of every agent's state: the planting potential, plus `homing` times the homing
-    potential (0 with a seed)."""
+    potential (0 with a seed), `energy` times the battery's charge and `homeward` times the
+    homeward potential (0 with a seed, else -1 far away to 0 at the station)."""
     phi = env.potential()
     if cfg.homing:
         phi = phi + cfg.homing * env.homing_potential()
+    if cfg.energy:
+        phi = phi + cfg.energy * env.energy_potential()
+    if cfg.homeward:
+        phi = phi + cfg.homeward * env.homeward_potential()
     return phi
 
 

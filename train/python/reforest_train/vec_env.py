@@ -49,6 +49,8 @@ class VecEnv:
         self.truncated = np.zeros(n, np.uint8)
         self._potential = np.zeros(n, np.float32)
         self._homing = np.zeros(n, np.float32)
+        self._energy = np.zeros(n, np.float32)
+        self._homeward = np.zeros(n, np.float32)
 
     def reset(self):
         """Starts every world's next episode; returns (camera, vector) copies."""
@@ -85,6 +87,20 @@ class VecEnv:
         ``potential``; the env's reward never includes it."""
         self._env.homing_potential(self._homing)
         return self._homing.copy()
+
+    def energy_potential(self):
+        """The energy potential [N] of the same states: the battery's charge, 0 to 1 (0 for a
+        drone down for good; ``Env::energy_potential``). For shaping beside ``potential``; the
+        env's reward never includes it."""
+        self._env.energy_potential(self._energy)
+        return self._energy.copy()
+
+    def homeward_potential(self):
+        """The homeward potential [N] of the same states: 0 with a seed (or down for good);
+        without one -1 far away rising to 0 on the station (``Env::homeward_potential``).
+        For shaping beside ``potential``; the env's reward never includes it."""
+        self._env.homeward_potential(self._homeward)
+        return self._homeward.copy()
 
     def scripted_actions(self):
         """The scripted baseline's (continuous [N,3], discrete [N,2]) for the current observations."""

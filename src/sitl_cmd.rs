@@ -311,7 +311,6 @@ pub fn run(args: &SitlArgs) -> Result<()> {
 /// How often the agents are looked at.
 const SUPERVISE_EVERY: Duration = Duration::from_millis(200);
 
-/// Fails, naming the port and the flag that sets it, when a port this run must bind is taken.
 /// The scenario a `sitl` run flies (and `reforest view RUN_DIR` regenerates from its
 /// `metrics.json`): the defaults with the run's seed, difficulty, drones and radio.
 pub fn scenario(
@@ -329,6 +328,7 @@ pub fn scenario(
     Ok(scenario)
 }
 
+/// Fails, naming the port and the flag that sets it, when a port this run must bind is taken.
 fn ports_free(args: &SitlArgs) -> Result<()> {
     let taken = |port: u32| {
         u16::try_from(port)

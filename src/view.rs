@@ -159,8 +159,8 @@ struct Replaying {
     steps: std::ops::RangeInclusive<u64>,
     /// Where `/control` sends a seek.
     seek: watch::Sender<Option<u64>>,
-    /// The playhead.
-    head: watch::Receiver<replay::Head>,
+    /// The playhead's jumps so far (see [`replay::play`]).
+    seeks: watch::Receiver<u64>,
 }
 
 impl Shared {
@@ -178,21 +178,21 @@ impl Listening {
     /// Serves the recorded run `rec`, playing it from its first step.
     fn serve_replay(self, rec: replay::Recorded) -> Result<SocketAddr> {
         let (seek_tx, seek_rx) = watch::channel(None);
-        let (head_tx, head_rx) = watch::channel(replay::Head { frame: 0, seeks: 0 });
+        let (seeks_tx, seeks_rx) = watch::channel(0);
         let first = rec.frames.first().map_or(0, |f| f.step);
         let last = rec.frames.last().map_or(0, |f| f.step);
         let replaying = Replaying {
             about: rec.about,
             steps: first..=last,
             seek: seek_tx,
-            head: head_rx,
+            seeks: seeks_rx,
         };
         tokio::spawn(replay::play(
             rec.frames,
             Arc::clone(&self.tap.frames),
             Arc::clone(&self.control),
             seek_rx,
-            Arc::new(head_tx),
+            seeks_tx,
             rec.env.config().drones.decision_dt_s,
         ));
         self.serve_as(&rec.env, false, Some(replaying))
@@ -431,7 +431,7 @@ async fn control(State(s): State<Arc<Shared>>, body: axum::Json<ControlBody>) ->
 
 fn control_json(s: &Shared) -> serde_json::Value {
     let c = *s.control.borrow();
-    let seeks = s.replay.as_ref().map(|r| r.head.borrow().seeks);
+    let seeks = s.replay.as_ref().map(|r| *r.seeks.borrow());
     serde_json::json!({"speedup": c.speedup, "paused": c.paused, "lockstep": s.lockstep, "seeks": seeks})
 }
 

@@ -113,23 +113,16 @@ pub fn read(dir: &Path) -> Result<Recorded> {
     Ok(Recorded { env, frames, about })
 }
 
-/// The playhead, shared between the player and `/control`.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Head {
-    /// Frame index shown.
-    pub frame: usize,
-    /// Seeks so far: the page starts its trails and plots again on each.
-    pub seeks: u64,
-}
-
 /// Plays `frames` into `out` at the controls' speed, pausing at the end; a step sent on
-/// `seek` moves the playhead there. Ends when every sender of `seek` is gone.
+/// `seek` moves the playhead there, and each jump of the playhead (a seek, Play from the end)
+/// is counted in `seeks`: the page starts its trails and plots again on each. Ends when every
+/// sender of `seek` is gone.
 pub async fn play(
     frames: Vec<Arc<ViewFrame>>,
     out: Arc<watch::Sender<Arc<ViewFrame>>>,
     control: Arc<watch::Sender<ViewControl>>,
     mut seek: watch::Receiver<Option<u64>>,
-    head: Arc<watch::Sender<Head>>,
+    seeks: watch::Sender<u64>,
     dt_s: f64,
 ) {
     let last = frames.len() - 1;
@@ -147,14 +140,14 @@ pub async fn play(
                 }
                 if let Some(step) = *seek.borrow_and_update() {
                     pos = frames.partition_point(|f| f.step < step).min(last) as f64;
-                    head.send_modify(|h| h.seeks += 1);
+                    seeks.send_modify(|n| *n += 1);
                 }
             }
         }
         let c = *control.borrow();
         if was_paused && !c.paused && pos as usize >= last {
             pos = 0.0; // Play at the end: from the start again.
-            head.send_modify(|h| h.seeks += 1);
+            seeks.send_modify(|n| *n += 1);
         }
         was_paused = c.paused;
         if !c.paused && shown != usize::MAX {
@@ -167,7 +160,6 @@ pub async fn play(
         }
         if i != shown {
             shown = i;
-            head.send_modify(|h| h.frame = i);
             let _ = out.send(Arc::clone(&frames[i]));
         }
     }

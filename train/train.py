@@ -109,6 +109,11 @@ def main():
     ap.add_argument("--curriculum-difficulty", type=int, default=None, metavar="D",
                     help="curriculum: terrain difficulty D at the start, rising to the "
                          "experiment's by --curriculum-until")
+    ap.add_argument("--curriculum-service", type=float, default=None, metavar="M",
+                    help="curriculum: a seedless drone within 10 m of the pad is serviced up to "
+                         "M m above it at the start (the paper's world: 3 m), falling to 3 m by "
+                         "--curriculum-until, so that a drone that comes home is serviced "
+                         "before it has learnt to descend onto the pad")
     ap.add_argument("--curriculum-until", type=float, default=0.5,
                     help="fraction of the run at which the curriculum reaches the paper's world")
     ap.add_argument("--shaping", type=float, default=10.0, metavar="K",
@@ -141,6 +146,11 @@ def main():
                          "at the end) up to --steps: same experiment and settings; the worlds "
                          "start afresh, so it is not bit for bit the run that was not stopped")
     args = ap.parse_args()
+    from reforest_train.vec_env import BUILD_PROFILE
+    if BUILD_PROFILE != "release":
+        print(f"train.py: warning: the Rust binding is a {BUILD_PROFILE} build, so the env steps "
+              "two to three times slower; for training, rebuild it: "
+              "(cd train && maturin develop --release)", file=sys.stderr)
 
     cfg = ppo.Config(total_steps=args.steps, seed=args.seed, worlds=args.worlds, rollout=args.rollout,
                      minibatch=args.minibatch, epochs=args.epochs, hidden=args.hidden,
@@ -153,6 +163,7 @@ def main():
                      pixel_ramps=args.pixel_ramps, layout=args.layout,
                      curriculum_clearance=args.curriculum_clearance,
                      curriculum_difficulty=args.curriculum_difficulty,
+                     curriculum_service=args.curriculum_service,
                      curriculum_until=args.curriculum_until, shaping=args.shaping,
                      homing=args.homing, energy=args.energy, homeward=args.homeward, **EXPERIMENTS[args.experiment])
     # The code this run trains with, taken before it starts: the trainer and the crates the
@@ -190,6 +201,7 @@ def main():
         theirs.setdefault("homing", 0.0)  # saved before the homing potential
         theirs.setdefault("energy", 0.0)  # saved before the energy potential
         theirs.setdefault("homeward", 0.0)  # saved before the homeward potential
+        theirs.setdefault("curriculum_service", None)  # saved before the service curriculum
         if mine != theirs:
             diff = sorted(k for k in mine if mine[k] != theirs.get(k))
             sys.exit(f"train.py: {args.resume} was saved by a run with other settings ({', '.join(diff)})")
@@ -232,6 +244,7 @@ def main():
         # learnt the teacher's drops as the mode (its yes-weighted loss).
         "actions": "deterministic" if cfg.bc_steps > 0 or cfg.kickstart > 0 else "sampled",
         "commit": commit,
+        "binding": BUILD_PROFILE,  # the Rust module's build: "release" (or a slow "debug")
         "config": {k: v for k, v in asdict(cfg).items() if k != "seeds"},
         "final": rows[-1],
     }

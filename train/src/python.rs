@@ -122,10 +122,17 @@ impl PyVecEnv {
 
     /// The seed world `w` currently flies.
     /// The world of every episode that starts from now on (terrain difficulty 1..10, the
-    /// station's least distance to any tree in m, 0..300; the paper's 100).
-    fn set_curriculum(&mut self, difficulty: u8, station_clearance_m: f64) -> PyResult<()> {
+    /// station's least distance to any tree in m, 0..300, the paper's 100; the height above
+    /// the pad a seedless drone is serviced from, m, 0..100, the paper's 3).
+    #[pyo3(signature = (difficulty, station_clearance_m, service_max_agl_m=reforest_sim::world::STATION_SERVICE_MAX_AGL_M))]
+    fn set_curriculum(
+        &mut self,
+        difficulty: u8,
+        station_clearance_m: f64,
+        service_max_agl_m: f64,
+    ) -> PyResult<()> {
         self.inner
-            .set_curriculum(difficulty, station_clearance_m)
+            .set_curriculum(difficulty, station_clearance_m, service_max_agl_m)
             .map_err(value_error)
     }
 
@@ -294,6 +301,22 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add(
         "STATION_TREE_CLEARANCE_M",
         reforest_sim::world::STATION_TREE_CLEARANCE_M,
+    )?;
+    // The paper's service ceiling above the pad, where a service curriculum ends.
+    m.add(
+        "STATION_SERVICE_MAX_AGL_M",
+        reforest_sim::world::STATION_SERVICE_MAX_AGL_M,
+    )?;
+    // How this module was compiled: `maturin develop` without `--release` builds the
+    // workspace's own crates (agent, bridge, this one) unoptimised, and the env steps two to
+    // three times slower. The trainer warns and says so in the model card.
+    m.add(
+        "BUILD_PROFILE",
+        if cfg!(debug_assertions) {
+            "debug"
+        } else {
+            "release"
+        },
     )?;
     add_layout(m)
 }

@@ -55,6 +55,9 @@ pub struct VecEnvConfig {
     /// The station's least distance to any tree, m (the paper's world: 100); a curriculum
     /// changes it between episodes with [`VecEnv::set_curriculum`].
     pub station_clearance_m: f64,
+    /// How high above the pad a seedless drone is serviced, m (the paper's world: 3); a
+    /// curriculum changes it between episodes with [`VecEnv::set_curriculum`].
+    pub service_max_agl_m: f64,
     /// A drone that runs out of energy or crashes is replaced by a fresh one on the pad,
     /// which its agent brings up and takes off again (as a spare drone would be). Off, it
     /// stays down until the episode ends, as in SITL, and its agent sits the episode out.
@@ -73,6 +76,7 @@ impl Default for VecEnvConfig {
             communication: true,
             episode_steps: 5000,
             station_clearance_m: reforest_sim::world::STATION_TREE_CLEARANCE_M,
+            service_max_agl_m: reforest_sim::world::STATION_SERVICE_MAX_AGL_M,
             respawn: true,
             layout: Layout::PaperV1,
         }
@@ -271,6 +275,7 @@ impl Slot {
         sc.radio.enabled = cfg.communication;
         sc.episode.steps = cfg.episode_steps;
         sc.episode.respawn = cfg.respawn;
+        sc.episode.service_max_agl_m = cfg.service_max_agl_m;
         sc.validate()?;
         Ok(sc)
     }
@@ -317,6 +322,7 @@ impl Slot {
                 world: std::thread::spawn(move || cache.get(&of)),
             });
         }
+        env.set_service_max_agl_m(cfg.service_max_agl_m)?;
         self.stacks.power_up();
         self.episodes += 1;
         Ok(())
@@ -449,20 +455,24 @@ impl VecEnv {
         &self.cfg
     }
 
-    /// The world of every episode that starts from now on: terrain `difficulty` (1..10) and
-    /// the station's least distance to any tree (0..300 m; the paper's 100). A trainer's
+    /// The world of every episode that starts from now on: terrain `difficulty` (1..10), the
+    /// station's least distance to any tree (0..300 m; the paper's 100) and how high above
+    /// the pad a seedless drone is serviced (0..100 m; the paper's world 3). A trainer's
     /// curriculum calls it as the run progresses; the episodes under way fly on.
     pub fn set_curriculum(
         &mut self,
         difficulty: u8,
         station_clearance_m: f64,
+        service_max_agl_m: f64,
     ) -> Result<(), ConfigError> {
         let mut check = ScenarioConfig::default();
         check.world.difficulty = difficulty;
         check.world.station_clearance_m = station_clearance_m;
+        check.episode.service_max_agl_m = service_max_agl_m;
         check.validate()?;
         self.cfg.difficulty = difficulty;
         self.cfg.station_clearance_m = station_clearance_m;
+        self.cfg.service_max_agl_m = service_max_agl_m;
         Ok(())
     }
 
@@ -815,8 +825,9 @@ mod tests {
             far >= 100.0,
             "the paper's station: {far} m from the nearest tree"
         );
-        assert!(env.set_curriculum(3, 301.0).is_err(), "out of range");
-        env.set_curriculum(3, 20.0).expect("in range");
+        let paper = reforest_sim::world::STATION_SERVICE_MAX_AGL_M;
+        assert!(env.set_curriculum(3, 301.0, paper).is_err(), "out of range");
+        env.set_curriculum(3, 20.0, paper).expect("in range");
         run(&mut env, &mut b, 10, [0.0; 3]);
         assert_eq!(clearance(&env), far, "the episode under way flies on");
         run(&mut env, &mut b, 10, [0.0; 3]);
@@ -830,6 +841,48 @@ mod tests {
             (counts.generated, counts.moved),
             (1, 1),
             "the land is generated once; the curriculum moves its station"
+        );
+    }
+
+    /// A seedless drone hovering over the pad is serviced once the curriculum's ceiling is
+    /// above it, from the next episode on; at the paper's 3 m it is not.
+    #[test]
+    fn the_curriculum_services_a_drone_hovering_above_the_pad_from_the_next_episode() {
+        let (mut env, mut b) = one_world(vec![3], 200);
+        assert!(env.set_curriculum(5, 100.0, 100.5).is_err(), "out of range");
+        // One episode: bring-up (the take-off to 20 m), then each drone with a seed drops it
+        // where it hovers, over the pad. Returns the seeds released.
+        let episode = |env: &mut VecEnv, b: &mut Buffers| {
+            let n = env.num_agents();
+            let (c, mut d) = (vec![0.0f32; 3 * n], vec![0i64; 2 * n]);
+            let before = env.drops_total();
+            for _ in 0..200 {
+                for i in 0..n {
+                    d[2 * i] = i64::from(b.active[i] && now(b, i, feature::HAS_SEED) > 0.5);
+                }
+                env.step(&c, &d, b).expect("steps");
+                if b.truncated[0] {
+                    break;
+                }
+            }
+            env.drops_total() - before
+        };
+        let n = env.num_agents() as u64;
+        assert_eq!(
+            episode(&mut env, &mut b),
+            n,
+            "one drop each: never serviced 20 m up"
+        );
+        env.set_curriculum(5, 100.0, 30.0).expect("in range");
+        assert_eq!(
+            episode(&mut env, &mut b),
+            n,
+            "the episode under way flies on"
+        );
+        let drops = episode(&mut env, &mut b);
+        assert!(
+            drops > 10 * n,
+            "serviced 20 m up under a 30 m ceiling, so dropping again: {drops} drops"
         );
     }
 

@@ -170,9 +170,10 @@ def test_steps_between_decisions_add_their_discounted_rewards_and_an_open_one_ca
 
 def test_the_curriculum_moves_from_its_start_to_the_papers_world():
     cfg = ppo.Config(difficulty=5, total_steps=1000, curriculum_clearance=20.0,
-                     curriculum_difficulty=2, curriculum_until=0.5)
-    assert ppo.curriculum(cfg, 0) == (2, 20.0)
-    assert ppo.curriculum(cfg, 250) == (4, 60.0)   # half way: 3.5 rounds to 4, 20 + 40 m
-    assert ppo.curriculum(cfg, 260) == (4, 60.0)   # 61.6 m: in 5 m steps
-    assert ppo.curriculum(cfg, 500) == ppo.curriculum(cfg, 900) == (5, 100.0)
-    assert ppo.curriculum(ppo.Config(difficulty=5), 0) == (5, 100.0), "no curriculum"
+                     curriculum_difficulty=2, curriculum_service=23.0, curriculum_until=0.5)
+    assert ppo.curriculum(cfg, 0) == (2, 20.0, 23.0)
+    # Half way: 3.5 rounds to 4, 20 + 40 m, 23 - 10 m.
+    assert ppo.curriculum(cfg, 250) == (4, 60.0, 13.0)
+    assert ppo.curriculum(cfg, 260) == (4, 60.0, 12.5)   # 61.6 m in 5 m steps, 12.6 in 0.5 m
+    assert ppo.curriculum(cfg, 500) == ppo.curriculum(cfg, 900) == (5, 100.0, 3.0)
+    assert ppo.curriculum(ppo.Config(difficulty=5), 0) == (5, 100.0, 3.0), "no curriculum"

@@ -161,6 +161,11 @@ pub struct EpisodeConfig {
     /// default, for clients that fly a drone flat; off in evaluation and `reforest sitl`,
     /// where flat is out for good).
     pub recharge_flat: bool,
+    /// A seedless drone within the station's service radius is serviced at most this high
+    /// above the pad, m (the paper's world: [`crate::world::STATION_SERVICE_MAX_AGL_M`], 3).
+    /// Higher only in a training curriculum (`train.py --curriculum-service`), where a drone
+    /// that has come home is serviced before it has learnt to descend onto the pad.
+    pub service_max_agl_m: f64,
 }
 
 impl Default for EpisodeConfig {
@@ -169,6 +174,7 @@ impl Default for EpisodeConfig {
             steps: 5000,
             respawn: true,
             recharge_flat: false,
+            service_max_agl_m: crate::world::STATION_SERVICE_MAX_AGL_M,
         }
     }
 }
@@ -322,6 +328,13 @@ impl ScenarioConfig {
             1,
             100_000_000,
             "from 1 to 1e8 steps",
+        )?;
+        check(
+            "episode.service_max_agl_m",
+            self.episode.service_max_agl_m,
+            0.0,
+            100.0,
+            "from 0 to 100 m",
         )?;
         Ok(())
     }

@@ -20,7 +20,7 @@ use crate::world::flight::{self, Command, FlightLimits, FlightOutcome, FlightSta
 use crate::world::hash::{Fnv1a, sub_seed};
 use crate::world::radio::{Message, RadioMedium};
 use crate::world::reward::{self, DropReward, ReturnTracker, drop_reward};
-use crate::world::{STATION_SERVICE_MAX_AGL_M, STATION_SERVICE_RADIUS_M, World};
+use crate::world::{STATION_SERVICE_RADIUS_M, World};
 
 /// Battery charge in integer units so that lifetimes are exact: full = 2000 units, a step
 /// costs 2 units with a seed (0.001) and 1 without (0.0005).
@@ -353,6 +353,17 @@ impl Env {
         self.render_frames();
     }
 
+    /// How high above the pad a seedless drone is serviced from the next step on, m (the
+    /// paper's world: [`crate::world::STATION_SERVICE_MAX_AGL_M`]); a training curriculum's
+    /// between episodes. Checked as `episode.service_max_agl_m`.
+    pub fn set_service_max_agl_m(&mut self, agl_m: f64) -> Result<(), ConfigError> {
+        let mut check = self.cfg.clone();
+        check.episode.service_max_agl_m = agl_m;
+        check.validate()?;
+        self.cfg = check;
+        Ok(())
+    }
+
     /// Starts a new episode on the world of `(seed, difficulty)`, generating it if it is not
     /// the current one.
     pub fn reset(&mut self, seed: u64, difficulty: u8) -> Result<(), ConfigError> {
@@ -583,7 +594,7 @@ impl Env {
         // Return progress and station service.
         let station_m = (p.xy() - station.xy()).norm();
         let at_station =
-            station_m <= STATION_SERVICE_RADIUS_M && d.agl_m <= STATION_SERVICE_MAX_AGL_M;
+            station_m <= STATION_SERVICE_RADIUS_M && d.agl_m <= self.cfg.episode.service_max_agl_m;
         if d.depleted
             && self.cfg.episode.recharge_flat
             && at_station

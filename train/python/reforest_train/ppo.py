@@ -70,6 +70,9 @@ class Config:
                                        # start, m, rising to the paper's 100 ...
     curriculum_difficulty: int | None = None   # ... and the terrain difficulty at the start,
                                        # rising to `difficulty` ...
+    curriculum_service: float | None = None    # ... and how high above the pad a seedless
+                                       # drone is serviced at the start, m, falling to the
+                                       # paper's world's 3 ...
     curriculum_until: float = 0.5      # ... by this fraction of the run; None: the paper's world
 
 
@@ -88,9 +91,11 @@ def shaping_potential(cfg: Config, env):
 
 
 def curriculum(cfg: Config, steps: int):
-    """The world at `steps` agent-steps into the run: (difficulty, station clearance in m),
-    moving linearly from the curriculum's start to the paper's world by `curriculum_until`
-    of the run, the clearance in 5 m steps (each change regenerates the worlds)."""
+    """The world at `steps` agent-steps into the run: (difficulty, station clearance in m,
+    service ceiling above the pad in m), moving linearly from the curriculum's start to the
+    paper's world by `curriculum_until` of the run, the clearance in 5 m steps (each change
+    regenerates the worlds), the ceiling in 0.5 m steps."""
+    from .vec_env import STATION_SERVICE_MAX_AGL_M as paper_ceiling
     from .vec_env import STATION_TREE_CLEARANCE_M as paper
     done = min(1.0, steps / max(cfg.curriculum_until * cfg.total_steps, 1.0))
     diff = cfg.difficulty
@@ -101,7 +106,11 @@ def curriculum(cfg: Config, steps: int):
     if cfg.curriculum_clearance is not None:
         start = cfg.curriculum_clearance
         clear = min(paper, 5.0 * round((start + (paper - start) * done) / 5.0))
-    return diff, clear
+    ceiling = paper_ceiling
+    if cfg.curriculum_service is not None:
+        start = cfg.curriculum_service
+        ceiling = max(paper_ceiling, 0.5 * round((start + (paper_ceiling - start) * done) / 0.5))
+    return diff, clear, ceiling
 
 
 def _log_prob(params, mu, logits, u, d):
@@ -125,14 +134,17 @@ def _entropy(params, logits):
 
 @jax.jit
 def act(params, key, camera, vector):
-    """Samples actions; also returns the camera features the update trains on."""
+    """Samples actions with a key split from `key`; returns the next key first, and the
+    camera features the update trains on last. (The split is here because outside a jitted
+    function it costs a quarter of a millisecond on the CPU, a sixth of a rollout step.)"""
+    key, k = jax.random.split(key)
     feat = network.camera_features(params, camera)
     mu, logits, value = network.forward_features(params, feat, vector)
-    k1, k2, k3 = jax.random.split(key, 3)
+    k1, k2, k3 = jax.random.split(k, 3)
     u = mu + jnp.exp(params["log_std"]) * jax.random.normal(k1, mu.shape)
     d = jnp.stack([jax.random.categorical(k2, logits[:, 0:2]),
                    jax.random.categorical(k3, logits[:, 2:4])], axis=1)
-    return u, d, _log_prob(params, mu, logits, u, d), value, feat
+    return key, u, d, _log_prob(params, mu, logits, u, d), value, feat
 
 
 def kickstart_loss(mu, logits, b, kick_coef, w_yes):
@@ -334,8 +346,7 @@ def train(cfg: Config, log=print, checkpoint=None, checkpoint_every=0, resume=No
         buf["reward"][0], buf["discount"][0] = carried["reward"], carried["discount"]
         buf["active"][0], buf["done"][0] = carried["active"], 0.0
         for t in range(1, R):
-            key, k = jax.random.split(key)
-            u, d, logp, value, feat = act(params, k, camera, vector)
+            key, u, d, logp, value, feat = act(params, key, camera, vector)
             u, d = np.asarray(u), np.asarray(d)
             buf["feat"][t], buf["vector"][t] = np.asarray(feat), vector
             buf["u"][t], buf["d"][t], buf["active"][t] = u, d, active
@@ -416,6 +427,7 @@ def train(cfg: Config, log=print, checkpoint=None, checkpoint_every=0, resume=No
             "drops_per_1000": 1000.0 * (env.drops_total() - drops_before) / (T * n),
             "decisions": m,
             "difficulty": world[0], "station_clearance_m": world[1],
+            "service_max_agl_m": world[2],
             "policy_loss": float(pg), "value_loss": float(v), "entropy": float(ent),
             "intrinsic": intrinsic, "kickstart": kick_coef, "kickstart_homing": kick_home,
             "kickstart_inbox": kick_inbox,

@@ -10,6 +10,12 @@ from .observation import CAMERA_SHAPE, HAS_SEED, INBOX, LAYOUT, VECTOR_LEN, vect
 
 #: The paper's world: the station at least this far from any tree, m (where a curriculum ends).
 STATION_TREE_CLEARANCE_M: float = _native.STATION_TREE_CLEARANCE_M
+#: The paper's world: a seedless drone is serviced at most this high above the pad, m.
+STATION_SERVICE_MAX_AGL_M: float = _native.STATION_SERVICE_MAX_AGL_M
+
+#: How the Rust module was compiled, "release" or "debug" (`maturin develop` without
+#: `--release`: the env steps two to three times slower).
+BUILD_PROFILE: str = _native.BUILD_PROFILE
 
 
 class VecEnv:
@@ -109,10 +115,13 @@ class VecEnv:
         self._env.scripted_actions(c, d)
         return c, d
 
-    def set_curriculum(self, difficulty, station_clearance_m):
-        """The world of every episode that starts from now on: terrain difficulty (1..10) and
-        the station's least distance to any tree (0..300 m; the paper's world: 100)."""
-        self._env.set_curriculum(int(difficulty), float(station_clearance_m))
+    def set_curriculum(self, difficulty, station_clearance_m,
+                       service_max_agl_m=STATION_SERVICE_MAX_AGL_M):
+        """The world of every episode that starts from now on: terrain difficulty (1..10), the
+        station's least distance to any tree (0..300 m; the paper's world: 100) and how high
+        above the pad a seedless drone is serviced (0..100 m; the paper's world: 3)."""
+        self._env.set_curriculum(int(difficulty), float(station_clearance_m),
+                                 float(service_max_agl_m))
 
     def drops_total(self):
         """Seeds released in every world since the env was made, over all episodes."""

@@ -114,6 +114,11 @@ def main():
                          "M m above it at the start (the paper's world: 3 m), falling to 3 m by "
                          "--curriculum-until, so that a drone that comes home is serviced "
                          "before it has learnt to descend onto the pad")
+    ap.add_argument("--curriculum-service-window", type=float, nargs=2, default=None,
+                    metavar=("FROM", "UNTIL"),
+                    help="the service curriculum alone runs over these fractions of the run: "
+                         "the paper's 3 m before FROM, M at FROM, falling to 3 m by UNTIL "
+                         "(default: 0 and --curriculum-until)")
     ap.add_argument("--curriculum-until", type=float, default=0.5,
                     help="fraction of the run at which the curriculum reaches the paper's world")
     ap.add_argument("--shaping", type=float, default=10.0, metavar="K",
@@ -164,6 +169,8 @@ def main():
                      curriculum_clearance=args.curriculum_clearance,
                      curriculum_difficulty=args.curriculum_difficulty,
                      curriculum_service=args.curriculum_service,
+                     curriculum_service_window=(tuple(args.curriculum_service_window)
+                                                if args.curriculum_service_window else None),
                      curriculum_until=args.curriculum_until, shaping=args.shaping,
                      homing=args.homing, energy=args.energy, homeward=args.homeward, **EXPERIMENTS[args.experiment])
     # The code this run trains with, taken before it starts: the trainer and the crates the
@@ -202,6 +209,7 @@ def main():
         theirs.setdefault("energy", 0.0)  # saved before the energy potential
         theirs.setdefault("homeward", 0.0)  # saved before the homeward potential
         theirs.setdefault("curriculum_service", None)  # saved before the service curriculum
+        theirs.setdefault("curriculum_service_window", None)
         if mine != theirs:
             diff = sorted(k for k in mine if mine[k] != theirs.get(k))
             sys.exit(f"train.py: {args.resume} was saved by a run with other settings ({', '.join(diff)})")

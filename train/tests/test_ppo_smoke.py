@@ -177,3 +177,9 @@ def test_the_curriculum_moves_from_its_start_to_the_papers_world():
     assert ppo.curriculum(cfg, 260) == (4, 60.0, 12.5)   # 61.6 m in 5 m steps, 12.6 in 0.5 m
     assert ppo.curriculum(cfg, 500) == ppo.curriculum(cfg, 900) == (5, 100.0, 3.0)
     assert ppo.curriculum(ppo.Config(difficulty=5), 0) == (5, 100.0, 3.0), "no curriculum"
+    # The service ceiling on a window of its own: 3 m before it, 23 m at its start, 13 m
+    # half way, 3 m from its end on.
+    late = ppo.Config(difficulty=5, total_steps=1000, curriculum_service=23.0,
+                      curriculum_service_window=(0.5, 0.9))
+    assert [ppo.curriculum(late, s)[2] for s in (0, 499, 500, 700, 900, 1000)] == \
+        [3.0, 3.0, 23.0, 13.0, 3.0, 3.0]

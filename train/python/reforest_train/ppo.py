@@ -74,6 +74,10 @@ class Config:
                                        # drone is serviced at the start, m, falling to the
                                        # paper's world's 3 ...
     curriculum_until: float = 0.5      # ... by this fraction of the run; None: the paper's world
+    curriculum_service_window: tuple | None = None  # (from, until) fractions of the run for
+                                       # the service ceiling alone: the paper's 3 m before
+                                       # `from`, `curriculum_service` at it, falling to 3 m
+                                       # by `until`; None: (0, curriculum_until)
 
 
 def shaping_potential(cfg: Config, env):
@@ -108,8 +112,12 @@ def curriculum(cfg: Config, steps: int):
         clear = min(paper, 5.0 * round((start + (paper - start) * done) / 5.0))
     ceiling = paper_ceiling
     if cfg.curriculum_service is not None:
-        start = cfg.curriculum_service
-        ceiling = max(paper_ceiling, 0.5 * round((start + (paper_ceiling - start) * done) / 0.5))
+        begin, end = cfg.curriculum_service_window or (0.0, cfg.curriculum_until)
+        at = steps / max(cfg.total_steps, 1.0)
+        if at >= begin:
+            down = min(1.0, (at - begin) / max(end - begin, 1e-9))
+            start = cfg.curriculum_service
+            ceiling = max(paper_ceiling, 0.5 * round((start + (paper_ceiling - start) * down) / 0.5))
     return diff, clear, ceiling
 
 

@@ -163,8 +163,8 @@ pub struct EpisodeConfig {
     pub recharge_flat: bool,
     /// A seedless drone within the station's service radius is serviced at most this high
     /// above the pad, m (the paper's world: [`crate::world::STATION_SERVICE_MAX_AGL_M`], 3).
-    /// Higher only in a training curriculum (`train.py --curriculum-service`), where a drone
-    /// that has come home is serviced before it has learnt to descend onto the pad.
+    /// A training curriculum (`train.py --curriculum-service`) may start it higher, so that a
+    /// drone that has come home is serviced before it has learnt to descend onto the pad.
     pub service_max_agl_m: f64,
 }
 

@@ -124,7 +124,6 @@ impl PyVecEnv {
     /// The world of every episode that starts from now on (terrain difficulty 1..10, the
     /// station's least distance to any tree in m, 0..300, the paper's 100; the height above
     /// the pad a seedless drone is serviced from, m, 0..100, the paper's 3).
-    #[pyo3(signature = (difficulty, station_clearance_m, service_max_agl_m=reforest_sim::world::STATION_SERVICE_MAX_AGL_M))]
     fn set_curriculum(
         &mut self,
         difficulty: u8,

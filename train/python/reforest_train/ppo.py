@@ -94,30 +94,32 @@ def shaping_potential(cfg: Config, env):
     return phi
 
 
+def _toward(start, end, done, step):
+    """`done` (0..1) of the way from `start` to `end`, in multiples of `step`."""
+    return step * round((start + (end - start) * done) / step)
+
+
 def curriculum(cfg: Config, steps: int):
     """The world at `steps` agent-steps into the run: (difficulty, station clearance in m,
     service ceiling above the pad in m), moving linearly from the curriculum's start to the
-    paper's world by `curriculum_until` of the run, the clearance in 5 m steps (each change
-    regenerates the worlds), the ceiling in 0.5 m steps."""
+    paper's world by `curriculum_until` of the run (the ceiling over its own window), the
+    clearance in 5 m steps (each change regenerates the worlds), the ceiling in 0.5 m steps."""
     from .vec_env import STATION_SERVICE_MAX_AGL_M as paper_ceiling
     from .vec_env import STATION_TREE_CLEARANCE_M as paper
     done = min(1.0, steps / max(cfg.curriculum_until * cfg.total_steps, 1.0))
     diff = cfg.difficulty
     if cfg.curriculum_difficulty is not None:
-        start = cfg.curriculum_difficulty
-        diff = int(round(start + (cfg.difficulty - start) * done))
+        diff = int(_toward(cfg.curriculum_difficulty, cfg.difficulty, done, 1))
     clear = paper
     if cfg.curriculum_clearance is not None:
-        start = cfg.curriculum_clearance
-        clear = min(paper, 5.0 * round((start + (paper - start) * done) / 5.0))
+        clear = min(paper, _toward(cfg.curriculum_clearance, paper, done, 5.0))
     ceiling = paper_ceiling
     if cfg.curriculum_service is not None:
         begin, end = cfg.curriculum_service_window or (0.0, cfg.curriculum_until)
         at = steps / max(cfg.total_steps, 1.0)
         if at >= begin:
             down = min(1.0, (at - begin) / max(end - begin, 1e-9))
-            start = cfg.curriculum_service
-            ceiling = max(paper_ceiling, 0.5 * round((start + (paper_ceiling - start) * down) / 0.5))
+            ceiling = max(paper_ceiling, _toward(cfg.curriculum_service, paper_ceiling, down, 0.5))
     return diff, clear, ceiling
 
 

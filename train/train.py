@@ -137,6 +137,11 @@ def main():
                          "by dropping near the pad; 0 = off (tried at 20 on 2026-12-22: the "
                          "policy dropped at once next to the pad and hovered, "
                          "train/runs/README.md)")
+    ap.add_argument("--pad", type=float, default=0.0, metavar="P",
+                    help="add P times the pad potential to phi (1 in the station's service zone, "
+                         "falling to 0 at 30 m out or 20 m up, with or without a seed): pays the "
+                         "descent onto the pad that the return reward (horizontal progress) "
+                         "does not; neither a drop nor a service changes it; 0 = off")
     ap.add_argument("--energy", type=float, default=0.0, metavar="E",
                     help="add E times the battery's charge (0 to 1) to phi: flight is charged "
                          "by its drain and a station service paid by the charge it restores, so "
@@ -172,7 +177,8 @@ def main():
                      curriculum_service_window=(tuple(args.curriculum_service_window)
                                                 if args.curriculum_service_window else None),
                      curriculum_until=args.curriculum_until, shaping=args.shaping,
-                     homing=args.homing, energy=args.energy, homeward=args.homeward, **EXPERIMENTS[args.experiment])
+                     homing=args.homing, energy=args.energy, homeward=args.homeward,
+                     pad=args.pad, **EXPERIMENTS[args.experiment])
     # The code this run trains with, taken before it starts: the trainer and the crates the
     # binding is built from. "-dirty" when those have uncommitted changes (documents aside).
     git = lambda *a: subprocess.run(["git", *a], capture_output=True, text=True,
@@ -208,6 +214,7 @@ def main():
         theirs.setdefault("homing", 0.0)  # saved before the homing potential
         theirs.setdefault("energy", 0.0)  # saved before the energy potential
         theirs.setdefault("homeward", 0.0)  # saved before the homeward potential
+        theirs.setdefault("pad", 0.0)  # saved before the pad potential
         theirs.setdefault("curriculum_service", None)  # saved before the service curriculum
         theirs.setdefault("curriculum_service_window", None)
         if mine != theirs:

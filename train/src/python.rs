@@ -6,7 +6,7 @@ use pyo3::buffer::PyBuffer;
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 
-use crate::vec_env::{Buffers, VecEnv, VecEnvConfig};
+use crate::vec_env::{Buffers, Potential, VecEnv, VecEnvConfig};
 use reforest_agent::mlagents::{CONTINUOUS_ACTIONS, DISCRETE_BRANCHES};
 use reforest_agent::observation::{Layout, VECTOR_LEN};
 use reforest_bridge::image::IMAGE_BYTES;
@@ -191,28 +191,11 @@ impl PyVecEnv {
         write(py, &truncated, &bytes(&self.out.truncated), "truncated")
     }
 
-    /// The planting potential of every agent's current state (the last `reset` or `step`):
-    /// writes N f32, for potential-based shaping (`reforest_sim`'s `planting_potential`).
-    fn potential(&self, py: Python<'_>, into: PyBuffer<f32>) -> PyResult<()> {
-        write(py, &into, &self.out.potential, "potential")
-    }
-
-    /// The homing potential of every agent's current state: writes N f32 (0 with a seed,
-    /// rising toward the station without one; `reforest_sim`'s `homing_potential`).
-    fn homing_potential(&self, py: Python<'_>, into: PyBuffer<f32>) -> PyResult<()> {
-        write(py, &into, &self.out.homing, "homing_potential")
-    }
-
-    /// The energy potential of every agent's current state: writes N f32 (the battery's
-    /// charge, 0 to 1; `reforest_sim`'s `Env::energy_potential`).
-    fn energy_potential(&self, py: Python<'_>, into: PyBuffer<f32>) -> PyResult<()> {
-        write(py, &into, &self.out.energy, "energy_potential")
-    }
-
-    /// The homeward potential of every agent's current state: writes N f32 (0 with a seed;
-    /// without one from -1 far away to 0 on the station; `Env::homeward_potential`).
-    fn homeward_potential(&self, py: Python<'_>, into: PyBuffer<f32>) -> PyResult<()> {
-        write(py, &into, &self.out.homeward, "homeward_potential")
+    /// The shaping potentials of every agent's current state (the last `reset` or `step`):
+    /// writes N x len(POTENTIALS) f32, agent-major, in the order of `POTENTIALS`
+    /// (`reforest_sim`'s `Env::*_potential`), for potential-based shaping.
+    fn potentials(&self, py: Python<'_>, into: PyBuffer<f32>) -> PyResult<()> {
+        write(py, &into, &self.out.potentials, "potentials")
     }
 
     /// The scripted baseline's actions for the current observations (the last `reset` or
@@ -296,6 +279,8 @@ fn add_layout(m: &Bound<'_, PyModule>) -> PyResult<()> {
 #[pymodule]
 fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyVecEnv>()?;
+    let potentials: Vec<&str> = Potential::ALL.iter().map(|p| p.name()).collect();
+    m.add("POTENTIALS", potentials)?;
     // The paper's station clearance, where a curriculum ends.
     m.add(
         "STATION_TREE_CLEARANCE_M",

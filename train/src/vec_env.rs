@@ -137,17 +137,58 @@ pub struct Buffers {
     pub terminated: Vec<bool>,
     /// The world's episode ended on this step (the observation is the next one's first).
     pub truncated: Vec<bool>,
-    /// The planting potential of the state the observation describes
-    /// (`reforest_sim::world::reward::planting_potential`), for potential-based shaping.
-    pub potential: Vec<f32>,
-    /// The homing potential of the same state (`reforest_sim::world::reward::homing_potential`:
-    /// 0 with a seed, rising toward the station without one).
-    pub homing: Vec<f32>,
-    /// The energy potential of the same state (`Env::energy_potential`: the battery's charge).
-    pub energy: Vec<f32>,
-    /// The homeward potential of the same state (`Env::homeward_potential`: 0 with a seed,
-    /// from -1 far away to 0 on the station without one).
-    pub homeward: Vec<f32>,
+    /// The shaping potentials of the state the observation describes, agents x
+    /// [`Potential::ALL`] (agent-major), for potential-based shaping; the reward never
+    /// includes them.
+    pub potentials: Vec<f32>,
+}
+
+/// The shaping potentials the env reports for every agent, in the order of
+/// [`Potential::ALL`] (`reforest_sim`'s `Env::*_potential`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Potential {
+    /// `planting_potential`: 1 next to a tree, falling to 0 at 200 m.
+    Planting,
+    /// `homing_potential`: 0 with a seed, rising toward the station without one.
+    Homing,
+    /// `energy_potential`: the battery's charge.
+    Energy,
+    /// `homeward_potential`: 0 with a seed, from -1 far away to 0 on the station without one.
+    Homeward,
+    /// `pad_potential`: 1 in the service zone, falling to 0 away from and above the pad.
+    Pad,
+}
+
+impl Potential {
+    /// Every potential, in the order of [`Buffers::potentials`]'s columns.
+    pub const ALL: [Potential; 5] = [
+        Potential::Planting,
+        Potential::Homing,
+        Potential::Energy,
+        Potential::Homeward,
+        Potential::Pad,
+    ];
+
+    /// The column's name, as the Python binding lists it.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Potential::Planting => "planting",
+            Potential::Homing => "homing",
+            Potential::Energy => "energy",
+            Potential::Homeward => "homeward",
+            Potential::Pad => "pad",
+        }
+    }
+
+    fn of(self, env: &Env, i: usize) -> f64 {
+        match self {
+            Potential::Planting => env.planting_potential(i),
+            Potential::Homing => env.homing_potential(i),
+            Potential::Energy => env.energy_potential(i),
+            Potential::Homeward => env.homeward_potential(i),
+            Potential::Pad => env.pad_potential(i),
+        }
+    }
 }
 
 impl Buffers {
@@ -166,11 +207,16 @@ impl Buffers {
             reward: vec![0.0; agents],
             terminated: vec![false; agents],
             truncated: vec![false; agents],
-            potential: vec![0.0; agents],
-            homing: vec![0.0; agents],
-            energy: vec![0.0; agents],
-            homeward: vec![0.0; agents],
+            potentials: vec![0.0; agents * Potential::ALL.len()],
         }
+    }
+
+    /// One potential of every agent (a column of [`Buffers::potentials`]).
+    pub fn potential(&self, kind: Potential) -> Vec<f32> {
+        self.potentials
+            .chunks(Potential::ALL.len())
+            .map(|p| p[kind as usize])
+            .collect()
     }
 
     /// The scripted baseline's actions for these observations, into `continuous` (agents x 3,
@@ -212,37 +258,20 @@ impl Buffers {
             .zip(self.reward.chunks_mut(drones))
             .zip(self.terminated.chunks_mut(drones))
             .zip(self.truncated.chunks_mut(drones))
-            .zip(self.potential.chunks_mut(drones))
-            .zip(self.homing.chunks_mut(drones))
-            .zip(self.energy.chunks_mut(drones))
-            .zip(self.homeward.chunks_mut(drones))
+            .zip(self.potentials.chunks_mut(drones * Potential::ALL.len()))
             .map(
                 move |(
-                    (
-                        (
-                            (
-                                (((((camera, vector), active), reward), terminated), truncated),
-                                potential,
-                            ),
-                            homing,
-                        ),
-                        energy,
-                    ),
-                    homeward,
-                )| {
-                    Out {
-                        camera,
-                        vector,
-                        active,
-                        reward,
-                        terminated,
-                        truncated,
-                        potential,
-                        homing,
-                        energy,
-                        homeward,
-                        layout,
-                    }
+                    (((((camera, vector), active), reward), terminated), truncated),
+                    potentials,
+                )| Out {
+                    camera,
+                    vector,
+                    active,
+                    reward,
+                    terminated,
+                    truncated,
+                    potentials,
+                    layout,
                 },
             )
     }
@@ -257,10 +286,7 @@ struct Out<'a> {
     reward: &'a mut [f32],
     terminated: &'a mut [bool],
     truncated: &'a mut [bool],
-    potential: &'a mut [f32],
-    homing: &'a mut [f32],
-    energy: &'a mut [f32],
-    homeward: &'a mut [f32],
+    potentials: &'a mut [f32],
     layout: Layout,
 }
 
@@ -343,10 +369,10 @@ impl Slot {
             };
             self.asked[i] = o.is_some();
             out.active[i] = o.is_some();
-            out.potential[i] = self.stacks.env().planting_potential(i) as f32;
-            out.homing[i] = self.stacks.env().homing_potential(i) as f32;
-            out.energy[i] = self.stacks.env().energy_potential(i) as f32;
-            out.homeward[i] = self.stacks.env().homeward_potential(i) as f32;
+            let row = &mut out.potentials[i * Potential::ALL.len()..][..Potential::ALL.len()];
+            for (p, kind) in row.iter_mut().zip(Potential::ALL) {
+                *p = kind.of(self.stacks.env(), i) as f32;
+            }
             write_obs(&o.unwrap_or_default(), i, out);
         }
     }
@@ -544,11 +570,8 @@ impl VecEnv {
                 .iter()
                 .all(|b| b.len() == n)
                 && out.reward.len() == n
-                && out.potential.len() == n
-                && out.homing.len() == n
-                && out.energy.len() == n
-                && out.homeward.len() == n,
-            "one flag and reward per agent"
+                && out.potentials.len() == n * Potential::ALL.len(),
+            "one flag, reward and row of potentials per agent"
         );
     }
 
@@ -1062,7 +1085,7 @@ mod tests {
             at_pad > 0.0 && at_pad < 1.0,
             "potential on the pad {at_pad}"
         );
-        for &phi in &b.potential {
+        for phi in b.potential(Potential::Planting) {
             assert!(
                 (phi - at_pad).abs() < 0.05,
                 "{phi} on the pad, expected {at_pad}"
@@ -1072,11 +1095,12 @@ mod tests {
         for _ in 0..3000 {
             b.scripted_actions(&mut cont, &mut disc);
             b.step(&mut env, &cont, &disc);
+            let got = b.potential(Potential::Planting);
             for (i, d) in env.slots[0].stacks.env().drones().iter().enumerate() {
                 let p = d.flight.pos_enu_m;
                 let want = planting_potential(world.trees.nearest_distance_m(p.x, p.y)) as f32;
-                assert_eq!(b.potential[i], want, "drone {i}");
-                best = best.max(b.potential[i]);
+                assert_eq!(got[i], want, "drone {i}");
+                best = best.max(got[i]);
             }
         }
         assert!(
@@ -1091,12 +1115,18 @@ mod tests {
         use reforest_sim::world::reward::{homeward_potential, homing_potential};
         let (mut env, mut b, mut cont, mut disc) = long_episode(4, Layout::PaperV1);
         // Every drone starts with a seed: no homing potential.
-        assert!(b.homing.iter().all(|&h| h == 0.0), "{:?}", b.homing);
-        assert!(b.homeward.iter().all(|&h| h == 0.0), "{:?}", b.homeward);
+        for kind in [Potential::Homing, Potential::Homeward] {
+            let got = b.potential(kind);
+            assert!(got.iter().all(|&h| h == 0.0), "{kind:?} {got:?}");
+        }
         let (mut seedless, mut near_home) = (0, 0);
         for _ in 0..3000 {
             b.scripted_actions(&mut cont, &mut disc);
             b.step(&mut env, &cont, &disc);
+            let (homing, homeward_got) = (
+                b.potential(Potential::Homing),
+                b.potential(Potential::Homeward),
+            );
             let e = env.slots[0].stacks.env();
             let s = e.world().station.pos_enu_m;
             for (i, d) in e.drones().iter().enumerate() {
@@ -1107,8 +1137,8 @@ mod tests {
                     seedless += 1;
                     (homing_potential(far) as f32, homeward_potential(far) as f32)
                 };
-                assert_eq!(b.homing[i], want, "drone {i}");
-                assert_eq!(b.homeward[i], homeward, "drone {i}");
+                assert_eq!(homing[i], want, "drone {i}");
+                assert_eq!(homeward_got[i], homeward, "drone {i}");
                 near_home += usize::from(want > 0.9);
             }
         }
@@ -1121,12 +1151,13 @@ mod tests {
     #[test]
     fn the_energy_potential_is_the_charge_falling_in_flight_and_restored_by_a_service() {
         let (mut env, mut b, mut cont, mut disc) = long_episode(4, Layout::PaperV1);
-        assert!(b.energy.iter().all(|&e| e == 1.0), "{:?}", b.energy);
-        let mut last = b.energy.clone();
+        let mut last = b.potential(Potential::Energy);
+        assert!(last.iter().all(|&e| e == 1.0), "{last:?}");
         let (mut fell, mut restored) = (0, 0);
         for _ in 0..3000 {
             b.scripted_actions(&mut cont, &mut disc);
             b.step(&mut env, &cont, &disc);
+            let energy = b.potential(Potential::Energy);
             let e = env.slots[0].stacks.env();
             for (i, d) in e.drones().iter().enumerate() {
                 let want = if d.depleted || d.wrecked {
@@ -1134,15 +1165,50 @@ mod tests {
                 } else {
                     d.battery_frac() as f32
                 };
-                assert_eq!(b.energy[i], want, "drone {i}");
-                fell += usize::from(b.energy[i] < last[i]);
-                restored += usize::from(b.energy[i] == 1.0 && last[i] < 0.9);
+                assert_eq!(energy[i], want, "drone {i}");
+                fell += usize::from(energy[i] < last[i]);
+                restored += usize::from(energy[i] == 1.0 && last[i] < 0.9);
             }
-            last.clone_from(&b.energy);
+            last = energy;
         }
         assert!(
             fell > 1000 && restored > 0,
             "{fell} steps of drain, {restored} services that refilled a battery"
+        );
+    }
+
+    /// The pad potential: 1 in the service zone, with or without a seed, and 0 out at the
+    /// forest; the scripted pilot leaves it with a seed and comes back into it without one.
+    #[test]
+    fn the_pad_potential_is_one_in_the_service_zone_and_falls_away_from_the_pad() {
+        use reforest_sim::world::STATION_SERVICE_RADIUS_M;
+        use reforest_sim::world::reward::pad_potential;
+        let (mut env, mut b, mut cont, mut disc) = long_episode(4, Layout::PaperV1);
+        // Every drone starts on the pad, with a seed.
+        let first = b.potential(Potential::Pad);
+        assert!(first.iter().all(|&p| p == 1.0), "{first:?}");
+        let (mut away, mut home_seedless) = (0, 0);
+        for _ in 0..3000 {
+            b.scripted_actions(&mut cont, &mut disc);
+            b.step(&mut env, &cont, &disc);
+            let pad = b.potential(Potential::Pad);
+            let e = env.slots[0].stacks.env();
+            let s = e.world().station.pos_enu_m;
+            for (i, d) in e.drones().iter().enumerate() {
+                let want = if d.depleted || d.wrecked {
+                    0.0
+                } else {
+                    let far = (d.flight.pos_enu_m.xy() - s.xy()).norm();
+                    pad_potential(far, d.agl_m, STATION_SERVICE_RADIUS_M, 3.0) as f32
+                };
+                assert_eq!(pad[i], want, "drone {i}");
+                away += usize::from(d.has_seed && want == 0.0);
+                home_seedless += usize::from(!d.has_seed && want > 0.5);
+            }
+        }
+        assert!(
+            away > 100 && home_seedless > 0,
+            "{away} seeded steps away from the pad, {home_seedless} seedless ones low over it"
         );
     }
 

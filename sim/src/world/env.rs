@@ -712,6 +712,23 @@ impl Env {
             .map_or(0.0, reward::homeward_potential)
     }
 
+    /// Drone `i`'s pad potential ([`reward::pad_potential`] with this scenario's service
+    /// zone): 1 in the zone where a seedless drone is serviced, falling to 0 away from and
+    /// above the pad, with or without a seed; 0 when down for good.
+    pub fn pad_potential(&self, i: usize) -> f64 {
+        let d = &self.drones[i];
+        if d.depleted || d.wrecked {
+            return 0.0;
+        }
+        let station_m = (d.flight.pos_enu_m.xy() - self.world.station.pos_enu_m.xy()).norm();
+        reward::pad_potential(
+            station_m,
+            d.agl_m,
+            STATION_SERVICE_RADIUS_M,
+            self.cfg.episode.service_max_agl_m,
+        )
+    }
+
     /// Drone `i`'s energy potential: its battery's charge, 0 to 1 (0 when down for good). As
     /// a shaping potential it charges every step of flight by its drain and pays a station
     /// service by the charge it restores; only flying and being serviced change it.

@@ -94,6 +94,44 @@ pub fn homeward_potential(station_distance_m: f64) -> f64 {
     homing_potential(station_distance_m) - 1.0
 }
 
+/// How far the pad potential reaches from the station horizontally, metres: 1 within the
+/// service radius, falling linearly to 0 here.
+pub const PAD_POTENTIAL_REACH_M: f64 = 30.0;
+/// How high the pad potential reaches above the ground, metres: 1 at the service ceiling,
+/// falling linearly to 0 here (the autopilot's take-off height).
+pub const PAD_POTENTIAL_CEILING_M: f64 = 20.0;
+
+/// The pad potential of a drone `station_distance_m` (horizontal) from the station and
+/// `agl_m` above the ground, for training's potential-based shaping: 1 in the station's
+/// service zone (within `service_radius_m`, at most `service_max_agl_m` up), falling
+/// linearly to 0 at [`PAD_POTENTIAL_REACH_M`] out or [`PAD_POTENTIAL_CEILING_M`] up. It
+/// pays the descent onto the pad, which the return reward (horizontal progress) does not.
+/// It does not depend on the seed, so neither a drop nor the service that loads the next
+/// seed changes it (the homing and homeward potentials, held only without a seed, taught
+/// the policy to drop at once); a seeded drone gives it back as it climbs away. Evaluation
+/// never sees it.
+pub fn pad_potential(
+    station_distance_m: f64,
+    agl_m: f64,
+    service_radius_m: f64,
+    service_max_agl_m: f64,
+) -> f64 {
+    let ramp = |x: f64, full: f64, zero: f64| {
+        if x <= full {
+            1.0
+        } else if x >= zero {
+            0.0
+        } else {
+            (zero - x) / (zero - full)
+        }
+    };
+    if station_distance_m.is_nan() || agl_m.is_nan() {
+        return 0.0;
+    }
+    ramp(station_distance_m, service_radius_m, PAD_POTENTIAL_REACH_M)
+        * ramp(agl_m, service_max_agl_m, PAD_POTENTIAL_CEILING_M)
+}
+
 /// A drop closer than this to the station (horizontally) plants nothing, metres: the paper's
 /// clearance between the station and the forest less the reach of `f`, so that in the
 /// paper's world the rule changes no reward.
@@ -237,6 +275,47 @@ mod tests {
             let phi = planting_potential(f64::from(d));
             assert!(phi >= last, "phi falls toward the forest at {d} m");
             last = phi;
+        }
+    }
+
+    #[test]
+    fn pad_potential_table() {
+        // (horizontal distance m, height above ground m, phi), the paper's service zone
+        let table = [
+            (0.0, 0.0, 1.0),
+            (10.0, 3.0, 1.0),
+            (20.0, 0.0, 0.5),
+            (0.0, 11.5, 0.5),
+            (20.0, 11.5, 0.25),
+            (30.0, 0.0, 0.0),
+            (0.0, 20.0, 0.0),
+            (500.0, 50.0, 0.0),
+            (f64::NAN, 0.0, 0.0),
+            (0.0, f64::NAN, 0.0),
+        ];
+        for (d, agl, want) in table {
+            let got = pad_potential(d, agl, 10.0, 3.0);
+            assert!(
+                (got - want).abs() < 1e-12,
+                "phi({d}, {agl}) = {got}, want {want}"
+            );
+        }
+        // A higher service ceiling is still 1 up to it.
+        assert_eq!(pad_potential(0.0, 10.0, 10.0, 10.0), 1.0);
+        // Lower and nearer is never worth less: it points down onto the pad.
+        for d in 0..40 {
+            for h in 0..25 {
+                let (x, z) = (f64::from(d), f64::from(h));
+                let here = pad_potential(x, z, 10.0, 3.0);
+                assert!(
+                    pad_potential(x, z + 1.0, 10.0, 3.0) <= here,
+                    "at {d} m, {h} m up"
+                );
+                assert!(
+                    pad_potential(x + 1.0, z, 10.0, 3.0) <= here,
+                    "at {d} m, {h} m up"
+                );
+            }
         }
     }
 

@@ -55,15 +55,18 @@ class Config:
                                        # (the teacher ignores the inbox); None: the same
     extrinsic: float = 0.9             # the paper's extrinsic strength
     shaping: float = 0.0               # potential-based shaping k * (gamma phi(s') - phi(s)) with
-                                       # the planting potential phi (VecEnv.potential), in the
+                                       # the planting potential phi (VecEnv.potentials()), in the
                                        # paper's reward units; 0 = off
-    homing: float = 0.0                # weight of the homing potential (VecEnv.homing_potential)
+    homing: float = 0.0                # weight of the homing potential (VecEnv.potentials())
                                        # added to phi: points a seedless drone home; 0 = off
     homeward: float = 0.0              # weight of the homeward potential
-                                       # (VecEnv.homeward_potential, never above 0) added to
+                                       # (VecEnv.potentials(), never above 0) added to
                                        # phi: a drop far from home is charged, flying home
                                        # gives it back; 0 = off
-    energy: float = 0.0                # weight of the energy potential (VecEnv.energy_potential,
+    pad: float = 0.0                   # weight of the pad potential (VecEnv.potentials(): 1 in
+                                       # the service zone, with or without a seed) added
+                                       # to phi: pays the descent onto the pad; 0 = off
+    energy: float = 0.0                # weight of the energy potential (VecEnv.potentials(),
                                        # the battery's charge) added to phi: charges flight by
                                        # its drain, pays a service by the charge; 0 = off
     curriculum_clearance: float | None = None  # the station's distance to the forest at the
@@ -81,16 +84,14 @@ class Config:
 
 
 def shaping_potential(cfg: Config, env):
-    """phi of every agent's state: the planting potential, plus `homing` times the homing
-    potential (0 with a seed), `energy` times the battery's charge and `homeward` times the
-    homeward potential (0 with a seed, else -1 far away to 0 at the station)."""
-    phi = env.potential()
-    if cfg.homing:
-        phi = phi + cfg.homing * env.homing_potential()
-    if cfg.energy:
-        phi = phi + cfg.energy * env.energy_potential()
-    if cfg.homeward:
-        phi = phi + cfg.homeward * env.homeward_potential()
+    """phi of every agent's state: the planting potential plus `homing`, `energy`,
+    `homeward` and `pad` times theirs (``vec_env.POTENTIALS``)."""
+    p = env.potentials()
+    phi = p["planting"]
+    for name in ("homing", "energy", "homeward", "pad"):
+        weight = getattr(cfg, name)
+        if weight:
+            phi = phi + weight * p[name]
     return phi
 
 

@@ -17,6 +17,14 @@ STATION_SERVICE_MAX_AGL_M: float = _native.STATION_SERVICE_MAX_AGL_M
 #: `--release`: the env steps two to three times slower).
 BUILD_PROFILE: str = _native.BUILD_PROFILE
 
+#: The shaping potentials ``VecEnv.potentials`` reports, in its columns' order (the Rust
+#: ``Env::*_potential``): ``planting`` 1 next to a tree falling to 0 at 200 m; ``homing`` 0
+#: with a seed, else 1 on the station falling to 0 at 300 m; ``energy`` the battery's charge;
+#: ``homeward`` 0 with a seed, else -1 far away rising to 0 on the station; ``pad`` 1 in the
+#: station's service zone falling to 0 at 30 m out or 20 m up, with or without a seed. All
+#: are 0 for a drone down for good.
+POTENTIALS: tuple[str, ...] = tuple(_native.POTENTIALS)
+
 
 class VecEnv:
     """Many worlds of many drones, stepped in one call.
@@ -53,10 +61,7 @@ class VecEnv:
         self.reward = np.zeros(n, np.float32)
         self.terminated = np.zeros(n, np.uint8)
         self.truncated = np.zeros(n, np.uint8)
-        self._potential = np.zeros(n, np.float32)
-        self._homing = np.zeros(n, np.float32)
-        self._energy = np.zeros(n, np.float32)
-        self._homeward = np.zeros(n, np.float32)
+        self._potentials = np.zeros((n, len(POTENTIALS)), np.float32)
 
     def reset(self):
         """Starts every world's next episode; returns (camera, vector) copies."""
@@ -78,35 +83,12 @@ class VecEnv:
         return (self.camera.copy(), self.vector.copy(), self.reward.copy(),
                 self.terminated.astype(bool), self.truncated.astype(bool))
 
-    def potential(self):
-        """The planting potential [N] of the states the last ``reset`` or ``step`` returned:
-        1 for a drone next to a tree, falling linearly to 0 at 200 m
-        (``reforest_sim::world::reward::planting_potential``). For
-        potential-based shaping; the env's reward never includes it."""
-        self._env.potential(self._potential)
-        return self._potential.copy()
-
-    def homing_potential(self):
-        """The homing potential [N] of the same states: 0 for a drone with a seed, else 1 on
-        the station falling linearly to 0 at 300 m
-        (``reforest_sim::world::reward::homing_potential``). For shaping beside
-        ``potential``; the env's reward never includes it."""
-        self._env.homing_potential(self._homing)
-        return self._homing.copy()
-
-    def energy_potential(self):
-        """The energy potential [N] of the same states: the battery's charge, 0 to 1 (0 for a
-        drone down for good; ``Env::energy_potential``). For shaping beside ``potential``; the
-        env's reward never includes it."""
-        self._env.energy_potential(self._energy)
-        return self._energy.copy()
-
-    def homeward_potential(self):
-        """The homeward potential [N] of the same states: 0 with a seed (or down for good);
-        without one -1 far away rising to 0 on the station (``Env::homeward_potential``).
-        For shaping beside ``potential``; the env's reward never includes it."""
-        self._env.homeward_potential(self._homeward)
-        return self._homeward.copy()
+    def potentials(self):
+        """The shaping potentials of the states the last ``reset`` or ``step`` returned, as
+        {name: float32 [N]} (``POTENTIALS``). For potential-based shaping; the env's reward
+        never includes them."""
+        self._env.potentials(self._potentials)
+        return {name: self._potentials[:, j].copy() for j, name in enumerate(POTENTIALS)}
 
     def scripted_actions(self):
         """The scripted baseline's (continuous [N,3], discrete [N,2]) for the current observations."""

@@ -98,6 +98,10 @@ def main():
     ap.add_argument("--pixel-ramps", action=argparse.BooleanOptionalAction, default=True,
                     help="the fixed per-pixel camera layer before pooling (--no-pixel-ramps pools "
                          "the raw greys, as the first bundled models did)")
+    ap.add_argument("--normalize", action=argparse.BooleanOptionalAction, default=False,
+                    help="standardise the own vector features by running statistics before the "
+                         "trunk (ML-Agents' network_settings.normalize), folded into the exported "
+                         "model's first layer")
     ap.add_argument("--layout", choices=["paper-v1", "paper-v2"], default="paper-v2",
                     help="the vector observation: paper-v1 (the inbox's mean, as ML-Agents "
                          "exports) or paper-v2 (each of 3 neighbour messages apart, in the body "
@@ -170,7 +174,7 @@ def main():
                      kickstart_floor_homing=args.kickstart_floor_homing,
                      kickstart_floor_inbox=args.kickstart_floor_inbox,
                      critic_warmup=args.critic_warmup, lr=args.lr, gamma=args.gamma,
-                     pixel_ramps=args.pixel_ramps, layout=args.layout,
+                     pixel_ramps=args.pixel_ramps, layout=args.layout, normalize=args.normalize,
                      curriculum_clearance=args.curriculum_clearance,
                      curriculum_difficulty=args.curriculum_difficulty,
                      curriculum_service=args.curriculum_service,
@@ -215,6 +219,7 @@ def main():
         theirs.setdefault("energy", 0.0)  # saved before the energy potential
         theirs.setdefault("homeward", 0.0)  # saved before the homeward potential
         theirs.setdefault("pad", 0.0)  # saved before the pad potential
+        theirs.setdefault("normalize", False)  # saved before the normaliser
         theirs.setdefault("curriculum_service", None)  # saved before the service curriculum
         theirs.setdefault("curriculum_service_window", None)
         if mine != theirs:

@@ -40,11 +40,17 @@ def inspect_inputs(layout=ob.LAYOUT):
 
 
 @pytest.mark.parametrize("layout", LAYOUTS)
-def test_exported_policy_matches_jax_in_the_rust_runtime(tmp_path, layout):
-    params = network.init(jax.random.PRNGKey(7), hidden=128, layout=layout)
+@pytest.mark.parametrize("normalize", [False, True])
+def test_exported_policy_matches_jax_in_the_rust_runtime(tmp_path, layout, normalize):
+    params = network.init(jax.random.PRNGKey(7), hidden=128, layout=layout, normalize=normalize)
     # Random, not tiny, heads: the comparison must see real numbers.
     params["mu"]["w"] = jax.random.normal(jax.random.PRNGKey(8), params["mu"]["w"].shape) * 0.3
     params["logits"]["w"] = jax.random.normal(jax.random.PRNGKey(9), params["logits"]["w"].shape)
+    if normalize:
+        # A standardisation far from the identity, which the export folds into h1.
+        n = network.own_len(layout)
+        params["norm"] = {"mean": jax.random.normal(jax.random.PRNGKey(10), (n,)) * 0.3,
+                          "std": jnp.exp(jax.random.normal(jax.random.PRNGKey(11), (n,)))}
     path = export.to_onnx(params, tmp_path / "policy.onnx")
     out = subprocess.run([str(reforest_binary()), "model", "inspect", "--json", str(path)],
                          capture_output=True, text=True, check=True)
@@ -118,3 +124,31 @@ def test_paper_v2_messages_are_pooled_over_slots_and_absent_ones_are_ignored():
     assert np.abs(mu(silent) - mu(v)).max() > 1e-4, "a message changes the action"
     assert network.layout(params) == ob.V2_LAYOUT and network.vector_len(params) == 48
     assert network.layout(network.init(jax.random.PRNGKey(0))) == ob.LAYOUT
+
+
+def test_the_normaliser_standardises_the_own_features_and_folds_exactly():
+    """`fold_norm` is the same function without the "norm" layer, and PPO's running statistics
+    give each feature the mean and std of what it has seen."""
+    from reforest_train.ppo import observe_norm
+    rng = np.random.default_rng(3)
+    for layout in LAYOUTS:
+        n = network.own_len(layout)
+        own = rng.normal(2.0, 0.5, (300, n)).astype(np.float32) * np.arange(1, n + 1)
+        stats = {"count": 0, "mean": np.zeros(n), "m2": np.zeros(n)}
+        for part in np.array_split(own, 3):
+            stats, norm = observe_norm(stats, part)
+        assert np.allclose(norm["mean"], own.mean(0), rtol=1e-5)
+        assert np.allclose(norm["std"], np.sqrt(own.var(0) + 1e-4), rtol=1e-5)
+        params = network.init(jax.random.PRNGKey(1), hidden=32, layout=layout, normalize=True)
+        params["norm"] = norm
+        camera = jnp.asarray(rng.random((4, *CAMERA_SHAPE)), jnp.float32)
+        vector = jnp.asarray(rng.normal(2.0, 1.0, (4, ob.vector_len(layout))), jnp.float32)
+        mu, logits, value = network.forward(params, camera, vector)
+        folded = network.fold_norm(params)
+        assert "norm" not in folded
+        mu2, logits2, value2 = network.forward(folded, camera, vector)
+        for a, b in ((mu, mu2), (logits, logits2), (value, value2)):
+            assert np.abs(np.asarray(a) - np.asarray(b)).max() < 1e-4
+        # The standardisation does change the function (the test would pass on an identity).
+        plain = {k: v for k, v in params.items() if k != "norm"}
+        assert np.abs(np.asarray(network.forward(plain, camera, vector)[0]) - np.asarray(mu)).max() > 1e-3

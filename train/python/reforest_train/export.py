@@ -52,6 +52,7 @@ def trunk_vector(p, const, node):
 
 
 def to_onnx(params, path, producer="reforest-train"):
+    params = network.fold_norm(params)  # a normaliser is folded into the first trunk layer
     p = {k: (np.asarray(v) if not isinstance(v, dict) else {kk: np.asarray(vv) for kk, vv in v.items()})
          for k, v in params.items()}
     inits, nodes = [], []

@@ -13,6 +13,12 @@ who is nearest does not matter, what they say does), [B, 2 frames x 16]. Paramet
 heads: continuous mean mu [B,3] with a learned log-std [3]; discrete logits [B,4] (two
 branches of two); value [B].
 
+Optionally (``init(normalize=True)``, ML-Agents' ``network_settings.normalize``) the own
+features (`paper-v1`'s whole vector, `paper-v2`'s 24 own features) are standardised by
+running statistics before the trunk: ``(x - mean) / std``, the "norm" parameters, which PPO
+sets from what the rollouts saw (ppo.py) and no gradient moves. Not clipped, so that the
+export folds them into the first trunk layer's weights exactly (``fold_norm``).
+
 ML-Agents' action convention: a continuous sample u ~ N(mu, std) is sent as clip(u,-3,3)/3,
 the deterministic action as clip(mu,-3,3)/3. The ONNX export (export.py) writes the same graph.
 """
@@ -94,10 +100,17 @@ def trunk_vector_len(layout):
     return ob.vector_len(layout)
 
 
-def init(key, hidden=128, camera_pool=2, pixel_ramps=True, layout=ob.LAYOUT):
+def own_len(layout):
+    """How many of the vector's features reach the trunk as they are (the ones a normaliser
+    standardises): `paper-v1`'s all, `paper-v2`'s own features of both frames."""
+    return ob.FRAME_STACK * ob.V2_OWN_FEATURES if layout == V2_LAYOUT else ob.vector_len(layout)
+
+
+def init(key, hidden=128, camera_pool=2, pixel_ramps=True, layout=ob.LAYOUT, normalize=False):
     """camera_pool: 2 averages 2x2 blocks of the per-pixel features; 1 keeps every pixel.
     pixel_ramps: the fixed per-pixel layer first (False: the raw greys are pooled, as the
-    first bundled models did). layout: the vector observation's, `paper-v1` or `paper-v2`."""
+    first bundled models did). layout: the vector observation's, `paper-v1` or `paper-v2`.
+    normalize: standardise the own features first (mean 0, std 1 until PPO sets them)."""
     ks = jax.random.split(key, 7)
     per_pixel = len(RAMP_KNOTS) if pixel_ramps else 1
     params = {
@@ -113,7 +126,25 @@ def init(key, hidden=128, camera_pool=2, pixel_ramps=True, layout=ob.LAYOUT):
         params["pix"] = _pixel_ramps()
     if layout == V2_LAYOUT:
         params["msg"] = _dense(ks[6], ob.V2_MESSAGE_FEATURES, MESSAGE_ENCODING, jnp.sqrt(2.0))
+    if normalize:
+        n = own_len(layout)
+        params["norm"] = {"mean": jnp.zeros((n,), jnp.float32), "std": jnp.ones((n,), jnp.float32)}
     return params
+
+
+def fold_norm(params):
+    """The same function without "norm": the standardisation folded into the first trunk
+    layer, whose rows after the camera's 64 read the own features (W' = W / std,
+    b' = b - (mean / std) W). What the export writes."""
+    if "norm" not in params:
+        return params
+    mean, std = params["norm"]["mean"], params["norm"]["std"]
+    w, b = params["h1"]["w"], params["h1"]["b"]
+    rows = slice(64, 64 + mean.shape[0])
+    own = w[rows] / std[:, None]
+    folded = {k: v for k, v in params.items() if k != "norm"}
+    folded["h1"] = {"w": w.at[rows].set(own), "b": b - (mean @ own)}
+    return folded
 
 
 def layout(params):
@@ -138,10 +169,14 @@ def messages(params, vector):
 
 def trunk_vector(params, vector):
     """What the trunk reads of the vector: `paper-v1`'s as it is; `paper-v2`'s own features and
-    its pooled messages."""
+    its pooled messages. The own features standardised first when the model normalises."""
+    own = vector if "msg" not in params else vector[:, ob.V2_OWN]
+    if "norm" in params:
+        norm = jax.lax.stop_gradient(params["norm"])
+        own = (own - norm["mean"]) / norm["std"]
     if "msg" not in params:
-        return vector
-    return jnp.concatenate([vector[:, ob.V2_OWN], messages(params, vector)], axis=1)
+        return own
+    return jnp.concatenate([own, messages(params, vector)], axis=1)
 
 
 def pixel_channels(params):

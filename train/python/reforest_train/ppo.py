@@ -38,6 +38,8 @@ class Config:
     reward_scale: float = 0.1
     hidden: int = 128                  # the paper's hidden_units, 2 layers
     pixel_ramps: bool = True           # the fixed per-pixel camera layer (network.RAMP_KNOTS)
+    normalize: bool = False            # standardise the own features by running statistics
+                                       # (ML-Agents' network_settings.normalize; network.py)
     layout: str = "paper-v1"           # the vector observation: "paper-v1", or "paper-v2" (each
                                        # neighbour message apart, read by message passing)
     seed: int = 1
@@ -93,6 +95,26 @@ def shaping_potential(cfg: Config, env):
         if weight:
             phi = phi + weight * p[name]
     return phi
+
+
+def observe_norm(stats, own):
+    """The running statistics {count, mean, m2} with the rows of `own` [B,L] merged in
+    (Chan et al.'s parallel update); returns (stats, the "norm" parameters they give). A
+    feature's std has a floor of 0.01 (its variance plus 1e-4), so one that has not moved yet
+    is not blown up when it first does."""
+    count, mean, m2 = stats["count"], stats["mean"], stats["m2"]
+    n = own.shape[0]
+    if n == 0:
+        return stats, None
+    b_mean = own.mean(axis=0, dtype=np.float64)
+    b_m2 = ((own - b_mean) ** 2).sum(axis=0, dtype=np.float64)
+    total = count + n
+    delta = b_mean - mean
+    mean = mean + delta * (n / total)
+    m2 = m2 + b_m2 + delta ** 2 * (count * n / total)
+    stats = {"count": total, "mean": mean, "m2": m2}
+    std = np.sqrt(m2 / total + 1e-4)
+    return stats, {"mean": jnp.asarray(mean, jnp.float32), "std": jnp.asarray(std, jnp.float32)}
 
 
 def _toward(start, end, done, step):
@@ -260,6 +282,7 @@ def train(cfg: Config, log=print, checkpoint=None, checkpoint_every=0, resume=No
     episodes (an env cannot be saved), so it is not bit for bit the run that was not stopped;
     cloning is not repeated."""
     from .observation import CAMERA_SHAPE, LAYOUT, vector_len
+    from .observation import V2_OWN as ob_v2_own
     from .vec_env import VecEnv
 
     width = vector_len(cfg.layout)
@@ -275,7 +298,10 @@ def train(cfg: Config, log=print, checkpoint=None, checkpoint_every=0, resume=No
     n = env.num_agents
     key = jax.random.PRNGKey(cfg.seed)
     key, k = jax.random.split(key)
-    params = network.init(k, cfg.hidden, pixel_ramps=cfg.pixel_ramps, layout=cfg.layout)
+    params = network.init(k, cfg.hidden, pixel_ramps=cfg.pixel_ramps, layout=cfg.layout,
+                          normalize=cfg.normalize)
+    own_len = network.own_len(cfg.layout)
+    norm_stats = {"count": 0, "mean": np.zeros(own_len), "m2": np.zeros(own_len)}
     w_yes = jnp.ones(2)
     if resume is not None:
         params = jax.tree_util.tree_map(jnp.asarray, resume["params"])
@@ -338,13 +364,16 @@ def train(cfg: Config, log=print, checkpoint=None, checkpoint_every=0, resume=No
         rows, steps = list(resume["rows"]), int(resume["steps"])
         rng.bit_generator.state = resume["rng"]
         done_before = steps
+        if resume.get("norm") is not None:
+            norm_stats = resume["norm"]
         log(f"resumed at {steps:,} agent-steps")
 
     def state():
         as_np = lambda tree: jax.tree_util.tree_map(np.asarray, tree)
         return {"params": as_np(params), "opt_state": as_np(opt_state), "key": np.asarray(key),
                 "rng": rng.bit_generator.state, "w_yes": np.asarray(w_yes), "steps": steps,
-                "rows": list(rows), "curiosity": cur.state() if cur is not None else None}
+                "rows": list(rows), "curiosity": cur.state() if cur is not None else None,
+                "norm": norm_stats if cfg.normalize else None}
     active = env.active
     while steps < cfg.total_steps:
         if curriculum(cfg, steps) != world:
@@ -430,6 +459,14 @@ def train(cfg: Config, log=print, checkpoint=None, checkpoint_every=0, resume=No
                 params, opt_state, loss, (pg, v, ent) = update(
                     params, opt_state, data, idx[s:s + cfg.minibatch], 0.0 if warm else 1.0,
                     kick, w_yes)
+        if cfg.normalize:
+            # This rollout's decisions move the standardisation for the next one (after the
+            # update, which read them as the rollout's policy did).
+            seen = buf["vector"][1:][buf["active"][1:]]
+            own = seen if cfg.layout == LAYOUT else seen[:, ob_v2_own]
+            norm_stats, norm = observe_norm(norm_stats, own)
+            if norm is not None:
+                params = {**params, "norm": norm}
         steps += T * n
         elapsed = time.time() - t0
         row = {

@@ -116,15 +116,8 @@ pub fn pad_potential(
     service_radius_m: f64,
     service_max_agl_m: f64,
 ) -> f64 {
-    let ramp = |x: f64, full: f64, zero: f64| {
-        if x <= full {
-            1.0
-        } else if x >= zero {
-            0.0
-        } else {
-            (zero - x) / (zero - full)
-        }
-    };
+    // 1 up to `full`, 0 from `zero` on, linear between.
+    let ramp = |x: f64, full: f64, zero: f64| ((zero - x) / (zero - full)).clamp(0.0, 1.0);
     if station_distance_m.is_nan() || agl_m.is_nan() {
         return 0.0;
     }

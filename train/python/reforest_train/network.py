@@ -103,7 +103,12 @@ def trunk_vector_len(layout):
 def own_len(layout):
     """How many of the vector's features reach the trunk as they are (the ones a normaliser
     standardises): `paper-v1`'s all, `paper-v2`'s own features of both frames."""
-    return ob.FRAME_STACK * ob.V2_OWN_FEATURES if layout == V2_LAYOUT else ob.vector_len(layout)
+    return len(ob.V2_OWN) if layout == V2_LAYOUT else ob.vector_len(layout)
+
+
+def own_features(vector, layout):
+    """The features of `vector` [B,L] that reach the trunk as they are (``own_len`` of them)."""
+    return vector[:, ob.V2_OWN] if layout == V2_LAYOUT else vector
 
 
 def init(key, hidden=128, camera_pool=2, pixel_ramps=True, layout=ob.LAYOUT, normalize=False):
@@ -134,13 +139,14 @@ def init(key, hidden=128, camera_pool=2, pixel_ramps=True, layout=ob.LAYOUT, nor
 
 def fold_norm(params):
     """The same function without "norm": the standardisation folded into the first trunk
-    layer, whose rows after the camera's 64 read the own features (W' = W / std,
+    layer, whose rows after the camera's features read the own features (W' = W / std,
     b' = b - (mean / std) W). What the export writes."""
     if "norm" not in params:
         return params
     mean, std = params["norm"]["mean"], params["norm"]["std"]
     w, b = params["h1"]["w"], params["h1"]["b"]
-    rows = slice(64, 64 + mean.shape[0])
+    cam = params["cam"]["w"].shape[1]  # the camera features come first
+    rows = slice(cam, cam + mean.shape[0])
     own = w[rows] / std[:, None]
     folded = {k: v for k, v in params.items() if k != "norm"}
     folded["h1"] = {"w": w.at[rows].set(own), "b": b - (mean @ own)}
@@ -170,7 +176,7 @@ def messages(params, vector):
 def trunk_vector(params, vector):
     """What the trunk reads of the vector: `paper-v1`'s as it is; `paper-v2`'s own features and
     its pooled messages. The own features standardised first when the model normalises."""
-    own = vector if "msg" not in params else vector[:, ob.V2_OWN]
+    own = own_features(vector, layout(params))
     if "norm" in params:
         norm = jax.lax.stop_gradient(params["norm"])
         own = (own - norm["mean"]) / norm["std"]

@@ -282,7 +282,6 @@ def train(cfg: Config, log=print, checkpoint=None, checkpoint_every=0, resume=No
     episodes (an env cannot be saved), so it is not bit for bit the run that was not stopped;
     cloning is not repeated."""
     from .observation import CAMERA_SHAPE, LAYOUT, vector_len
-    from .observation import V2_OWN as ob_v2_own
     from .vec_env import VecEnv
 
     width = vector_len(cfg.layout)
@@ -463,8 +462,7 @@ def train(cfg: Config, log=print, checkpoint=None, checkpoint_every=0, resume=No
             # This rollout's decisions move the standardisation for the next one (after the
             # update, which read them as the rollout's policy did).
             seen = buf["vector"][1:][buf["active"][1:]]
-            own = seen if cfg.layout == LAYOUT else seen[:, ob_v2_own]
-            norm_stats, norm = observe_norm(norm_stats, own)
+            norm_stats, norm = observe_norm(norm_stats, network.own_features(seen, cfg.layout))
             if norm is not None:
                 params = {**params, "norm": norm}
         steps += T * n

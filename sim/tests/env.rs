@@ -4,7 +4,7 @@
 use nalgebra::Vector3;
 use reforest_sim::world::config::{RadioConfig, ScenarioConfig, WorldConfig};
 use reforest_sim::world::env::{Action, BATTERY_FULL_UNITS, Env, Terminal, Tracks, steer_towards};
-use reforest_sim::world::reward::{RETURN_REWARD_TOTAL, drop_reward};
+use reforest_sim::world::reward::{RETURN_REWARD_TOTAL, drop_reward, return_distance_m};
 use reforest_sim::world::{STATION_SERVICE_RADIUS_M, World};
 
 fn cfg(seed: u64, drones: usize) -> ScenarioConfig {
@@ -174,6 +174,70 @@ fn a_planting_pays_the_drop_reward_then_exactly_twenty_for_the_return() {
 }
 
 #[test]
+fn the_return_pays_progress_along_the_straight_line_to_the_pad_so_the_descent_counts() {
+    let mut env = Env::new(cfg(23, 1)).expect("env");
+    let world = env.world().clone();
+    let (x, y) = spot_near_trees(&world, 5.0, 20.0, 200.0);
+    park(&mut env, 0, x, y);
+    let st = world.station.pos_enu_m;
+    let start = return_distance_m(env.drones()[0].flight.pos_enu_m, st);
+    env.step(&[Action {
+        drop_seed: true,
+        ..Action::default()
+    }]);
+    assert!(env.counters()[0].drops == 1 && start > 200.0);
+
+    // Home high: 60 m over the pad, where a horizontal measure would have paid nearly all.
+    let mut best = start;
+    for _ in 0..3000 {
+        let d = &env.drones()[0];
+        if (d.flight.pos_enu_m.xy() - st.xy()).norm() < 2.0 && (d.agl_m - 60.0).abs() < 1.0 {
+            break;
+        }
+        let r = env.step(&[steer_towards(d, st, 60.0)]);
+        assert!(r.drones[0].terminal.is_none() && !r.drones[0].serviced);
+        best = best.min(return_distance_m(env.drones()[0].flight.pos_enu_m, st));
+    }
+    let d = &env.drones()[0];
+    assert!(
+        (d.flight.pos_enu_m.xy() - st.xy()).norm() < 2.0,
+        "over the pad"
+    );
+    let paid = env.counters()[0].return_reward;
+    assert!(
+        (paid - RETURN_REWARD_TOTAL * (1.0 - best / start)).abs() < 1e-9,
+        "paid {paid} for the closest approach {best} m of {start} m"
+    );
+    assert!(
+        best > 55.0 && paid < RETURN_REWARD_TOTAL * (1.0 - 50.0 / start),
+        "60 m up is not home: {paid} of {start} m"
+    );
+
+    // Straight down onto the pad: the descent pays, the service only the last metres.
+    let mut before_service = paid;
+    for _ in 0..2000 {
+        let d = &env.drones()[0];
+        let a = Action {
+            climb: if d.agl_m > 4.0 { -0.6 } else { -0.15 },
+            ..Action::default()
+        };
+        if env.step(&[a]).drones[0].serviced {
+            break;
+        }
+        before_service = env.counters()[0].return_reward;
+    }
+    let c = &env.counters()[0];
+    assert_eq!(c.recharges, 1, "serviced on the pad");
+    assert!((c.return_reward - RETURN_REWARD_TOTAL).abs() < 1e-9);
+    let left = RETURN_REWARD_TOTAL - paid;
+    assert!(
+        before_service - paid > 0.8 * left,
+        "the descent paid {} of the {left} left",
+        before_service - paid
+    );
+}
+
+#[test]
 fn a_worthless_drop_arms_no_return_reward() {
     let mut env = Env::new(cfg(23, 1)).expect("env");
     // Dropping on the pad: f(d) = 0 (no tree within 100 m), serviced at once, nothing paid.
@@ -290,7 +354,7 @@ fn pinned_fingerprints_catch_silent_changes() {
         "world hash of (23, 5) at 2 m"
     );
     assert_eq!(
-        rollout, 7_491_661_247_440_591_511,
+        rollout, 3_294_964_487_213_675_947,
         "rollout hash of (23, 5), 300 steps"
     );
 }

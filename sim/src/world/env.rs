@@ -532,7 +532,10 @@ impl Env {
             let r = drop.reward;
             d.has_seed = false;
             if r.total() > 0.0 {
-                d.ret.arm(drop.station_distance_m);
+                d.ret.arm(reward::return_distance_m(
+                    d.flight.pos_enu_m,
+                    world.station.pos_enu_m,
+                ));
             }
             out.reward += r.total();
             out.dropped = true;
@@ -608,7 +611,7 @@ impl Env {
             out.serviced = true;
             c.recharges += 1;
         }
-        let mut ret = d.ret.progress(station_m);
+        let mut ret = d.ret.progress(reward::return_distance_m(p, station));
         if terminal.is_none() && !d.has_seed && at_station {
             ret += d.ret.arrive();
             d.battery_units = BATTERY_FULL_UNITS;

@@ -4,7 +4,7 @@
 //! |---|---|---|
 //! | battery | every step | minus that step's drain (0.001 with a seed, 0.0005 without) |
 //! | drop | seed released | `f(d) * (20 + 10 * min(s / 600 m, 1))`: proximity part + distance bonus |
-//! | return | after a planting, per step | progress toward the station; exactly +20 in all on arrival |
+//! | return | after a planting, per step | progress toward the station (the straight line to its pad, [`return_distance_m`]); exactly +20 in all on arrival |
 //!
 //! One deliberate refinement where DESIGN.md and the paper are silent: the return term is
 //! armed only by a drop with `f(d) > 0` (a real planting). Otherwise dropping the seed on the
@@ -18,6 +18,8 @@
 //! curriculum's nearer worlds, where the forest may come within 75 m of the pad: there a
 //! drone serviced on the pad could otherwise drop its new seed where it stands, be serviced
 //! again and earn the drop and the +20 every few steps.
+
+use nalgebra::Vector3;
 
 /// Value is 1 at this distance from the nearest tree, metres (closer is too crowded: 0).
 pub const VALUE_NEAR_M: f64 = 2.5;
@@ -162,21 +164,33 @@ pub fn drop_reward(tree_distance_m: f64, station_distance_m: f64) -> DropReward 
     }
 }
 
+/// The distance the return term measures, metres: the straight line from the drone to the
+/// centre of the station's pad on the ground (the paper's "getting closer to the drone
+/// station"). The descent onto the pad is progress as much as the flight home, so a drone
+/// hovering high over the pad has neither arrived nor been paid as if it had: only the last
+/// increment is left for the service itself. (A horizontal distance paid all but the last
+/// few metres of a return to a drone that never came down; policies trained on it learnt to
+/// hover at the 120 m ceiling until flat.)
+pub fn return_distance_m(drone_enu_m: Vector3<f64>, station_enu_m: Vector3<f64>) -> f64 {
+    (drone_enu_m - station_enu_m).norm()
+}
+
 /// Pays the return term: armed by a planting, it pays the progress toward the station as
 /// increments of one telescoping sum, and the remainder on arrival, so the total is +20
 /// whatever the distance and however the drone wanders.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct ReturnTracker {
-    /// Horizontal distance to the station at the drop; `None` when not armed.
+    /// [`return_distance_m`] at the drop; `None` when not armed.
     start_m: Option<f64>,
-    /// Closest horizontal distance to the station reached since the drop.
+    /// Closest [`return_distance_m`] reached since the drop.
     best_m: f64,
     /// Reward paid so far for this return.
     paid: f64,
 }
 
 impl ReturnTracker {
-    /// Arms the tracker at a planting `station_distance_m` from the station.
+    /// Arms the tracker at a planting `station_distance_m` ([`return_distance_m`]) from the
+    /// station.
     pub fn arm(&mut self, station_distance_m: f64) {
         *self = ReturnTracker {
             start_m: Some(station_distance_m.max(1e-6)),

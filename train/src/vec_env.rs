@@ -1073,36 +1073,50 @@ mod tests {
         );
     }
 
+    /// A long episode of 4 drones on world 111 (`paper-v1`), the scripted pilot flying it for
+    /// 3000 steps: `check(k, buffers, env)` sees the state after `k` steps, from the reset
+    /// state (`k = 0`) on. For the potentials' tests: each compares a column of the
+    /// binding's buffers with the world's function of the drones it reads.
+    fn fly_the_scripted_pilot(mut check: impl FnMut(usize, &Bufs, &Env)) {
+        let (mut env, mut b, mut cont, mut disc) = long_episode(4, Layout::PaperV1);
+        check(0, &b, env.slots[0].stacks.env());
+        for k in 1..=3000 {
+            b.scripted_actions(&mut cont, &mut disc);
+            b.step(&mut env, &cont, &disc);
+            check(k, &b, env.slots[0].stacks.env());
+        }
+    }
+
     #[test]
     fn the_planting_potential_rises_toward_the_forest() {
         use reforest_sim::world::reward::planting_potential;
-        let (mut env, mut b, mut cont, mut disc) = long_episode(4, Layout::PaperV1);
-        // Every drone waits on the pad: the potential of the station's spot.
-        let world = env.slots[0].stacks.env().world().clone();
-        let s = world.station.pos_enu_m;
-        let at_pad = planting_potential(world.trees.nearest_distance_m(s.x, s.y)) as f32;
-        assert!(
-            at_pad > 0.0 && at_pad < 1.0,
-            "potential on the pad {at_pad}"
-        );
-        for phi in b.potential(Potential::Planting) {
-            assert!(
-                (phi - at_pad).abs() < 0.05,
-                "{phi} on the pad, expected {at_pad}"
-            );
-        }
-        let mut best = 0.0f32;
-        for _ in 0..3000 {
-            b.scripted_actions(&mut cont, &mut disc);
-            b.step(&mut env, &cont, &disc);
+        let (mut at_pad, mut best) = (0.0f32, 0.0f32);
+        fly_the_scripted_pilot(|k, b, e| {
             let got = b.potential(Potential::Planting);
-            for (i, d) in env.slots[0].stacks.env().drones().iter().enumerate() {
+            let world = e.world();
+            if k == 0 {
+                // Every drone waits on the pad: the potential of the station's spot.
+                let s = world.station.pos_enu_m;
+                at_pad = planting_potential(world.trees.nearest_distance_m(s.x, s.y)) as f32;
+                assert!(
+                    at_pad > 0.0 && at_pad < 1.0,
+                    "potential on the pad {at_pad}"
+                );
+                for phi in got {
+                    assert!(
+                        (phi - at_pad).abs() < 0.05,
+                        "{phi} on the pad, expected {at_pad}"
+                    );
+                }
+                return;
+            }
+            for (i, d) in e.drones().iter().enumerate() {
                 let p = d.flight.pos_enu_m;
                 let want = planting_potential(world.trees.nearest_distance_m(p.x, p.y)) as f32;
                 assert_eq!(got[i], want, "drone {i}");
                 best = best.max(got[i]);
             }
-        }
+        });
         assert!(
             best > at_pad + 0.3,
             "the pilot never neared the forest: {best}"
@@ -1113,21 +1127,12 @@ mod tests {
     #[test]
     fn the_homing_potential_points_a_seedless_drone_home() {
         use reforest_sim::world::reward::{homeward_potential, homing_potential};
-        let (mut env, mut b, mut cont, mut disc) = long_episode(4, Layout::PaperV1);
-        // Every drone starts with a seed: no homing potential.
-        for kind in [Potential::Homing, Potential::Homeward] {
-            let got = b.potential(kind);
-            assert!(got.iter().all(|&h| h == 0.0), "{kind:?} {got:?}");
-        }
         let (mut seedless, mut near_home) = (0, 0);
-        for _ in 0..3000 {
-            b.scripted_actions(&mut cont, &mut disc);
-            b.step(&mut env, &cont, &disc);
+        fly_the_scripted_pilot(|k, b, e| {
             let (homing, homeward_got) = (
                 b.potential(Potential::Homing),
                 b.potential(Potential::Homeward),
             );
-            let e = env.slots[0].stacks.env();
             let s = e.world().station.pos_enu_m;
             for (i, d) in e.drones().iter().enumerate() {
                 let far = (d.flight.pos_enu_m.xy() - s.xy()).norm();
@@ -1137,11 +1142,13 @@ mod tests {
                     seedless += 1;
                     (homing_potential(far) as f32, homeward_potential(far) as f32)
                 };
+                // Every drone starts with a seed: no homing potential.
+                assert!(k > 0 || want == 0.0, "drone {i} starts seedless");
                 assert_eq!(homing[i], want, "drone {i}");
                 assert_eq!(homeward_got[i], homeward, "drone {i}");
                 near_home += usize::from(want > 0.9);
             }
-        }
+        });
         assert!(
             seedless > 100 && near_home > 0,
             "the pilot never flew home without a seed: {seedless} seedless, {near_home} near home"
@@ -1150,15 +1157,15 @@ mod tests {
 
     #[test]
     fn the_energy_potential_is_the_charge_falling_in_flight_and_restored_by_a_service() {
-        let (mut env, mut b, mut cont, mut disc) = long_episode(4, Layout::PaperV1);
-        let mut last = b.potential(Potential::Energy);
-        assert!(last.iter().all(|&e| e == 1.0), "{last:?}");
+        let mut last = Vec::new();
         let (mut fell, mut restored) = (0, 0);
-        for _ in 0..3000 {
-            b.scripted_actions(&mut cont, &mut disc);
-            b.step(&mut env, &cont, &disc);
+        fly_the_scripted_pilot(|k, b, e| {
             let energy = b.potential(Potential::Energy);
-            let e = env.slots[0].stacks.env();
+            if k == 0 {
+                assert!(energy.iter().all(|&x| x == 1.0), "{energy:?}");
+                last = energy;
+                return;
+            }
             for (i, d) in e.drones().iter().enumerate() {
                 let want = if d.depleted || d.wrecked {
                     0.0
@@ -1170,7 +1177,7 @@ mod tests {
                 restored += usize::from(energy[i] == 1.0 && last[i] < 0.9);
             }
             last = energy;
-        }
+        });
         assert!(
             fell > 1000 && restored > 0,
             "{fell} steps of drain, {restored} services that refilled a battery"
@@ -1183,16 +1190,14 @@ mod tests {
     fn the_pad_potential_is_one_in_the_service_zone_and_falls_away_from_the_pad() {
         use reforest_sim::world::STATION_SERVICE_RADIUS_M;
         use reforest_sim::world::reward::pad_potential;
-        let (mut env, mut b, mut cont, mut disc) = long_episode(4, Layout::PaperV1);
-        // Every drone starts on the pad, with a seed.
-        let first = b.potential(Potential::Pad);
-        assert!(first.iter().all(|&p| p == 1.0), "{first:?}");
         let (mut away, mut home_seedless) = (0, 0);
-        for _ in 0..3000 {
-            b.scripted_actions(&mut cont, &mut disc);
-            b.step(&mut env, &cont, &disc);
+        fly_the_scripted_pilot(|k, b, e| {
             let pad = b.potential(Potential::Pad);
-            let e = env.slots[0].stacks.env();
+            if k == 0 {
+                // Every drone starts on the pad, with a seed.
+                assert!(pad.iter().all(|&p| p == 1.0), "{pad:?}");
+                return;
+            }
             let s = e.world().station.pos_enu_m;
             for (i, d) in e.drones().iter().enumerate() {
                 let want = if d.depleted || d.wrecked {
@@ -1205,7 +1210,7 @@ mod tests {
                 away += usize::from(d.has_seed && want == 0.0);
                 home_seedless += usize::from(!d.has_seed && want > 0.5);
             }
-        }
+        });
         assert!(
             away > 100 && home_seedless > 0,
             "{away} seeded steps away from the pad, {home_seedless} seedless ones low over it"

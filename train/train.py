@@ -93,8 +93,10 @@ def main():
                     help="discount (the paper's: 0.99, which sees only about 10 s ahead at 10 "
                          "decisions a second)")
     ap.add_argument("--curiosity", type=float, default=0.0,
-                    help="strength of the curiosity (RND) reward beside 0.9 extrinsic (the "
-                         "paper's: 0.1); 0 = off")
+                    help="strength of the curiosity (RND) reward beside 0.9 extrinsic; 0 = off. "
+                         "The paper's 0.1 outweighs the extrinsic reward some twenty times here "
+                         "(the RND reward is about 1 a step); 0.01 and 0.002 were tried "
+                         "(train/runs/README.md, 2026-12-24 (2))")
     ap.add_argument("--pixel-ramps", action=argparse.BooleanOptionalAction, default=True,
                     help="the fixed per-pixel camera layer before pooling (--no-pixel-ramps pools "
                          "the raw greys, as the first bundled models did)")

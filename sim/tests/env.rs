@@ -108,12 +108,19 @@ fn spot_near_trees(world: &World, lo: f64, hi: f64, far: f64) -> (f64, f64) {
     panic!("no spot {lo}..{hi} m from trees");
 }
 
-#[test]
-fn a_planting_pays_the_drop_reward_then_exactly_twenty_for_the_return() {
+/// One drone on world 23, parked on the ground 5-20 m from trees and at least 200 m from
+/// the station, where a drop plants; with its world and spot.
+fn parked_where_a_drop_plants() -> (Env, std::sync::Arc<World>, f64, f64) {
     let mut env = Env::new(cfg(23, 1)).expect("env");
     let world = env.world().clone();
     let (x, y) = spot_near_trees(&world, 5.0, 20.0, 200.0);
     park(&mut env, 0, x, y);
+    (env, world, x, y)
+}
+
+#[test]
+fn a_planting_pays_the_drop_reward_then_exactly_twenty_for_the_return() {
+    let (mut env, world, x, y) = parked_where_a_drop_plants();
     let st = world.station.pos_enu_m;
     let r = env.step(&[Action {
         drop_seed: true,
@@ -175,10 +182,7 @@ fn a_planting_pays_the_drop_reward_then_exactly_twenty_for_the_return() {
 
 #[test]
 fn the_return_pays_progress_along_the_straight_line_to_the_pad_so_the_descent_counts() {
-    let mut env = Env::new(cfg(23, 1)).expect("env");
-    let world = env.world().clone();
-    let (x, y) = spot_near_trees(&world, 5.0, 20.0, 200.0);
-    park(&mut env, 0, x, y);
+    let (mut env, world, _, _) = parked_where_a_drop_plants();
     let st = world.station.pos_enu_m;
     let start = return_distance_m(env.drones()[0].flight.pos_enu_m, st);
     env.step(&[Action {

@@ -189,12 +189,11 @@ pub struct ReturnTracker {
 }
 
 impl ReturnTracker {
-    /// Arms the tracker at a planting `station_distance_m` ([`return_distance_m`]) from the
-    /// station.
-    pub fn arm(&mut self, station_distance_m: f64) {
+    /// Arms the tracker at a planting `distance_m` ([`return_distance_m`]) from the station.
+    pub fn arm(&mut self, distance_m: f64) {
         *self = ReturnTracker {
-            start_m: Some(station_distance_m.max(1e-6)),
-            best_m: station_distance_m,
+            start_m: Some(distance_m.max(1e-6)),
+            best_m: distance_m,
             paid: 0.0,
         };
     }
@@ -204,15 +203,16 @@ impl ReturnTracker {
         self.start_m.is_some()
     }
 
-    /// Progress reward of one step at `station_distance_m`; zero unless closer than ever.
-    pub fn progress(&mut self, station_distance_m: f64) -> f64 {
+    /// Progress reward of one step at `distance_m` ([`return_distance_m`]); zero unless
+    /// closer than ever.
+    pub fn progress(&mut self, distance_m: f64) -> f64 {
         let Some(start) = self.start_m else {
             return 0.0;
         };
-        if station_distance_m >= self.best_m {
+        if distance_m >= self.best_m {
             return 0.0;
         }
-        self.best_m = station_distance_m;
+        self.best_m = distance_m;
         let target = RETURN_REWARD_TOTAL * (1.0 - self.best_m / start).clamp(0.0, 1.0);
         let inc = (target - self.paid).max(0.0);
         self.paid += inc;

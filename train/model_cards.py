@@ -161,6 +161,8 @@ def recipe(cfg) -> str:
                 extras.append(f"plus {cfg[k]:g} x the {what} potential")
     if cfg.get("curiosity", 0):
         extras.append(f"curiosity (RND) {cfg['curiosity']:g}")
+    if cfg.get("truncation_bootstrap", False):
+        extras.append("the value bootstrapped where an episode's time limit cut a drone off")
     tail = f"; {', '.join(extras)}" if extras else ""
     return f"{ppo} from the reward alone (no cloning, no kickstarting){tail}"
 

@@ -153,6 +153,11 @@ def main():
                          "by its drain and a station service paid by the charge it restores, so "
                          "coming home beats running flat; 0 = off (tried at 10 on 2026-12-22: "
                          "the policy stopped flying, train/runs/README.md)")
+    ap.add_argument("--truncation-bootstrap", action=argparse.BooleanOptionalAction, default=True,
+                    help="a world's episode end is a time limit: bootstrap the critic's value of "
+                         "the state each deciding drone was cut off in, instead of taking it as "
+                         "the end of everything it could still earn (--no-truncation-bootstrap: "
+                         "as every run before 2026-12-24)")
     ap.add_argument("--checkpoint-every", type=int, default=0, metavar="STEPS",
                     help="also export the policy every this many agent-steps, as "
                          "OUT-STEM.STEPS.onnx beside OUT, and the state to go on from, as "
@@ -184,7 +189,8 @@ def main():
                                                 if args.curriculum_service_window else None),
                      curriculum_until=args.curriculum_until, shaping=args.shaping,
                      homing=args.homing, energy=args.energy, homeward=args.homeward,
-                     pad=args.pad, **EXPERIMENTS[args.experiment])
+                     pad=args.pad, truncation_bootstrap=args.truncation_bootstrap,
+                     **EXPERIMENTS[args.experiment])
     # The code this run trains with, taken before it starts: the trainer and the crates the
     # binding is built from. "-dirty" when those have uncommitted changes (documents aside).
     git = lambda *a: subprocess.run(["git", *a], capture_output=True, text=True,
@@ -224,6 +230,7 @@ def main():
         theirs.setdefault("normalize", False)  # saved before the normaliser
         theirs.setdefault("curriculum_service", None)  # saved before the service curriculum
         theirs.setdefault("curriculum_service_window", None)
+        theirs.setdefault("truncation_bootstrap", False)  # saved before the bootstrap
         if mine != theirs:
             diff = sorted(k for k in mine if mine[k] != theirs.get(k))
             sys.exit(f"train.py: {args.resume} was saved by a run with other settings ({', '.join(diff)})")

@@ -191,6 +191,24 @@ impl PyVecEnv {
         write(py, &truncated, &bytes(&self.out.truncated), "truncated")
     }
 
+    /// The last observations of the episodes the last `step` truncated, as that step would
+    /// have returned them had the episodes gone on: writes camera, vector, active and the
+    /// potentials (N x len(POTENTIALS)) as `step` and `potentials` do; zeros and inactive
+    /// for the agents of every other world. For a bootstrap at truncation.
+    fn final_observations(
+        &self,
+        py: Python<'_>,
+        camera: PyBuffer<f32>,
+        vector: PyBuffer<f32>,
+        active: PyBuffer<u8>,
+        potentials: PyBuffer<f32>,
+    ) -> PyResult<()> {
+        write(py, &camera, &self.out.final_camera, "camera")?;
+        write(py, &vector, &self.out.final_vector, "vector")?;
+        write(py, &active, &bytes(&self.out.final_active), "active")?;
+        write(py, &potentials, &self.out.final_potentials, "potentials")
+    }
+
     /// The shaping potentials of every agent's current state (the last `reset` or `step`):
     /// writes N x len(POTENTIALS) f32, agent-major, in the order of `POTENTIALS`
     /// (`reforest_sim`'s `Env::*_potential`), for potential-based shaping.

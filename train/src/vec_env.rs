@@ -21,7 +21,8 @@
 //! `respawn` (the default) a fresh drone takes its place on the pad and its agent brings it
 //! up again; without, it stays down until the world's episode ends, as in SITL. The end of a
 //! world's episode truncates all its drones (`truncated`). The observation returned with a
-//! truncated flag is already the first of the next episode.
+//! truncated flag is already the first of the next episode; the one the episode ended on is
+//! in [`Buffers::final_camera`] and its siblings, so a trainer can bootstrap from it.
 
 use std::sync::Arc;
 use std::thread::JoinHandle;
@@ -99,6 +100,8 @@ struct Slot {
     /// generate, and with 16 worlds on 100 seeds it would otherwise stall the rollout for 7 s
     /// every episode of the first lap.
     next: Option<Prefetch>,
+    /// Its share of the `final_*` buffers holds an ended episode's last observations.
+    wrote_last: bool,
 }
 
 #[derive(Debug)]
@@ -135,12 +138,25 @@ pub struct Buffers {
     pub reward: Vec<f32>,
     /// The drone ran out of energy or crashed on this step.
     pub terminated: Vec<bool>,
-    /// The world's episode ended on this step (the observation is the next one's first).
+    /// The world's episode ended on this step (the observation is the next one's first;
+    /// the episode's last is in the `final_*` buffers).
     pub truncated: Vec<bool>,
     /// The shaping potentials of the state the observation describes, agents x
     /// [`Potential::ALL`] (agent-major), for potential-based shaping; the reward never
     /// includes them.
     pub potentials: Vec<f32>,
+    /// For the agents of a world whose episode the last step truncated: the episode's last
+    /// camera frame, vector, decision flag and potentials, as `camera`, `vector`, `active`
+    /// and `potentials` would have held them had the episode gone on (a trainer bootstraps
+    /// the value of the state it did not reach the end of). Zeros and `false` for every other
+    /// agent.
+    pub final_camera: Vec<f32>,
+    /// See [`Buffers::final_camera`].
+    pub final_vector: Vec<f32>,
+    /// See [`Buffers::final_camera`].
+    pub final_active: Vec<bool>,
+    /// See [`Buffers::final_camera`].
+    pub final_potentials: Vec<f32>,
 }
 
 /// The shaping potentials the env reports for every agent, in the order of
@@ -208,6 +224,10 @@ impl Buffers {
             terminated: vec![false; agents],
             truncated: vec![false; agents],
             potentials: vec![0.0; agents * Potential::ALL.len()],
+            final_camera: vec![0.0; agents * IMAGE_BYTES],
+            final_vector: vec![0.0; agents * layout.vector_len()],
+            final_active: vec![false; agents],
+            final_potentials: vec![0.0; agents * Potential::ALL.len()],
         }
     }
 
@@ -251,43 +271,73 @@ impl Buffers {
     /// Each world's share, `drones` agents each.
     fn per_world(&mut self, drones: usize) -> impl Iterator<Item = Out<'_>> {
         let layout = self.layout;
-        self.camera
-            .chunks_mut(drones * IMAGE_BYTES)
-            .zip(self.vector.chunks_mut(drones * layout.vector_len()))
+        let (cam, vec, pot) = (
+            drones * IMAGE_BYTES,
+            drones * layout.vector_len(),
+            drones * Potential::ALL.len(),
+        );
+        let now = self
+            .camera
+            .chunks_mut(cam)
+            .zip(self.vector.chunks_mut(vec))
             .zip(self.active.chunks_mut(drones))
+            .zip(self.potentials.chunks_mut(pot));
+        let last = self
+            .final_camera
+            .chunks_mut(cam)
+            .zip(self.final_vector.chunks_mut(vec))
+            .zip(self.final_active.chunks_mut(drones))
+            .zip(self.final_potentials.chunks_mut(pot));
+        let frame = move |(((camera, vector), active), potentials)| Frame {
+            camera,
+            vector,
+            active,
+            potentials,
+            layout,
+        };
+        now.map(frame)
+            .zip(last.map(frame))
             .zip(self.reward.chunks_mut(drones))
             .zip(self.terminated.chunks_mut(drones))
             .zip(self.truncated.chunks_mut(drones))
-            .zip(self.potentials.chunks_mut(drones * Potential::ALL.len()))
-            .map(
-                move |(
-                    (((((camera, vector), active), reward), terminated), truncated),
-                    potentials,
-                )| Out {
-                    camera,
-                    vector,
-                    active,
-                    reward,
-                    terminated,
-                    truncated,
-                    potentials,
-                    layout,
-                },
-            )
+            .map(|((((now, last), reward), terminated), truncated)| Out {
+                now,
+                last,
+                reward,
+                terminated,
+                truncated,
+            })
     }
 }
 
-/// One world's share of the caller's buffers: drone `i`'s values at index `i` (times the
-/// per-agent length).
-struct Out<'a> {
+/// What one world's agents observe: drone `i`'s values at index `i` (times the per-agent
+/// length).
+struct Frame<'a> {
     camera: &'a mut [f32],
     vector: &'a mut [f32],
     active: &'a mut [bool],
+    potentials: &'a mut [f32],
+    layout: Layout,
+}
+
+impl Frame<'_> {
+    /// Zeros, no one deciding.
+    fn clear(&mut self) {
+        self.camera.fill(0.0);
+        self.vector.fill(0.0);
+        self.active.fill(false);
+        self.potentials.fill(0.0);
+    }
+}
+
+/// One world's share of the caller's buffers: the observations the step returns (`now`),
+/// the last of an episode it truncated (`last`), and the step's reward and flags.
+struct Out<'a> {
+    now: Frame<'a>,
+    last: Frame<'a>,
     reward: &'a mut [f32],
     terminated: &'a mut [bool],
     truncated: &'a mut [bool],
-    potentials: &'a mut [f32],
-    layout: Layout,
 }
 
 impl Slot {
@@ -317,6 +367,7 @@ impl Slot {
             ended_drops: 0,
             asked: vec![false; cfg.drones],
             next: None,
+            wrote_last: false,
         })
     }
 
@@ -360,7 +411,7 @@ impl Slot {
 
     /// The vehicles report the last step to their agents; each agent that lets the policy fly
     /// writes its observation and is marked active, the others write zeros.
-    fn observe(&mut self, out: &mut Out<'_>) {
+    fn observe(&mut self, out: &mut Frame<'_>) {
         self.stacks.sense();
         for i in 0..self.asked.len() {
             let o = match self.stacks.observe(i) {
@@ -379,7 +430,8 @@ impl Slot {
 
     /// One decision step: the agents the last call asked fly `continuous` / `discrete`
     /// (this world's share), the others their own bring-up; the fleet steps; the next
-    /// observations, rewards and flags go to `out`.
+    /// observations, rewards and flags go to `out`, and when the episode ends, its last
+    /// observations to `out.last` before the next episode's first go to `out.now`.
     fn step(
         &mut self,
         cfg: &VecEnvConfig,
@@ -414,10 +466,18 @@ impl Slot {
         }
         let episode_done = self.stacks.env().episode_done();
         out.truncated.fill(episode_done);
+        if self.wrote_last {
+            out.last.clear();
+            self.wrote_last = false;
+        }
         if episode_done {
+            // The stacks are replaced by the restart, so sensing the last step once more
+            // here changes nothing the next episode flies.
+            self.observe(&mut out.last);
+            self.wrote_last = true;
             self.restart(cfg, worlds)?;
         }
-        self.observe(out);
+        self.observe(&mut out.now);
         Ok(())
     }
 }
@@ -547,30 +607,40 @@ impl VecEnv {
     pub fn reset(&mut self, out: &mut Buffers) -> Result<(), ConfigError> {
         self.check(out);
         for (slot, mut share) in self.slots.iter_mut().zip(out.per_world(self.cfg.drones)) {
+            share.last.clear();
+            slot.wrote_last = false;
             slot.restart(&self.cfg, &self.worlds)?;
-            slot.observe(&mut share);
+            slot.observe(&mut share.now);
         }
         Ok(())
     }
 
     fn check(&self, out: &Buffers) {
         let n = self.num_agents();
-        assert_eq!(
-            out.camera.len(),
-            n * IMAGE_BYTES,
-            "camera buffer: agents x 256"
-        );
-        assert_eq!(
-            (out.layout, out.vector.len()),
-            (self.cfg.layout, n * self.cfg.layout.vector_len()),
-            "vector buffer: agents x the layout's length"
-        );
         assert!(
-            [&out.active, &out.terminated, &out.truncated]
-                .iter()
-                .all(|b| b.len() == n)
+            out.camera.len() == n * IMAGE_BYTES && out.final_camera.len() == n * IMAGE_BYTES,
+            "camera buffers: agents x 256"
+        );
+        let len = self.cfg.layout.vector_len();
+        assert!(
+            out.layout == self.cfg.layout
+                && out.vector.len() == n * len
+                && out.final_vector.len() == n * len,
+            "vector buffers: agents x the layout's length"
+        );
+        let pot = n * Potential::ALL.len();
+        assert!(
+            [
+                &out.active,
+                &out.final_active,
+                &out.terminated,
+                &out.truncated
+            ]
+            .iter()
+            .all(|b| b.len() == n)
                 && out.reward.len() == n
-                && out.potentials.len() == n * Potential::ALL.len(),
+                && out.potentials.len() == pot
+                && out.final_potentials.len() == pot,
             "one flag, reward and row of potentials per agent"
         );
     }
@@ -632,7 +702,7 @@ struct Job<'a> {
     out: Out<'a>,
 }
 
-fn write_obs(o: &Observation, k: usize, out: &mut Out<'_>) {
+fn write_obs(o: &Observation, k: usize, out: &mut Frame<'_>) {
     out.camera[k * IMAGE_BYTES..(k + 1) * IMAGE_BYTES].copy_from_slice(&o.camera);
     let len = out.layout.vector_len();
     o.write_vector(out.layout, &mut out.vector[k * len..(k + 1) * len]);
@@ -797,6 +867,56 @@ mod tests {
             (a.seed_of(0), a.seed_of(1)),
             (5, 3),
             "episode 2 of world 0 takes the third seed, world 1 wraps to the first"
+        );
+    }
+
+    /// A truncated episode's last observations are what the env would have returned had it
+    /// gone on: the same world with longer episodes returns them on that step. They are there
+    /// for that step only.
+    #[test]
+    fn a_truncation_hands_back_the_ended_episodes_last_observations() {
+        let (mut short, mut bs) = one_world(vec![3, 4], 150);
+        let (mut long, mut bl) = one_world(vec![3, 4], 400);
+        let action = [0.6, 0.2, 0.3];
+        let (hs, hl) = (
+            run(&mut short, &mut bs, 149, action),
+            run(&mut long, &mut bl, 149, action),
+        );
+        assert_eq!(hs, hl, "the same flight until the short episode ends");
+        assert!(bs.final_active.iter().all(|&a| !a) && bs.final_camera.iter().all(|&v| v == 0.0));
+        run(&mut short, &mut bs, 1, action);
+        run(&mut long, &mut bl, 1, action);
+        assert!(bs.truncated.iter().all(|&t| t) && bl.truncated.iter().all(|&t| !t));
+        assert!(
+            bl.active.iter().all(|&a| a),
+            "every agent flying at step 150"
+        );
+        assert_eq!(
+            (&bs.final_camera, &bs.final_vector),
+            (&bl.camera, &bl.vector)
+        );
+        assert_eq!(
+            (&bs.final_active, &bs.final_potentials),
+            (&bl.active, &bl.potentials)
+        );
+        assert_ne!(
+            bs.vector, bl.vector,
+            "the returned observation is the next episode's"
+        );
+        assert!(
+            bs.active.iter().all(|&a| !a),
+            "its agents bring their vehicles up first"
+        );
+        run(&mut short, &mut bs, 1, action);
+        assert!(
+            bs.final_active.iter().all(|&a| !a)
+                && bs
+                    .final_camera
+                    .iter()
+                    .chain(&bs.final_vector)
+                    .all(|&v| v == 0.0)
+                && bs.final_potentials.iter().all(|&v| v == 0.0),
+            "cleared on the step after"
         );
     }
 

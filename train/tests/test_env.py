@@ -45,3 +45,24 @@ def test_bad_action_shapes_are_refused():
         assert "expected (2, 3)" in str(e)
     else:
         raise AssertionError("a wrong shape was accepted")
+
+
+def test_a_truncated_episode_hands_back_the_observation_it_ended_on():
+    def env_of(episode_steps):
+        env = VecEnv(seeds=[3, 4], worlds=1, drones=2, difficulty=3, episode_steps=episode_steps)
+        env.reset()
+        return env
+
+    short, long = env_of(150), env_of(400)
+    action = (np.tile([[0.6, 0.2, 0.3]], (2, 1)).astype(np.float32), np.zeros((2, 2), np.int64))
+    for _ in range(150):
+        _, _, _, _, trunc = short.step(*action)
+        camera, vector, _, _, _ = long.step(*action)
+    assert trunc.all()
+    f_camera, f_vector, f_active, f_pots = short.final_observations()
+    assert f_active.all() and np.array_equal(f_active, long.active)
+    assert np.array_equal(f_camera, camera) and np.array_equal(f_vector, vector)
+    assert np.array_equal(f_pots["planting"], long.potentials()["planting"])
+    short.step(*action)
+    f_camera, f_vector, f_active, _ = short.final_observations()
+    assert not f_active.any() and not f_vector.any() and not f_camera.any()

@@ -168,6 +168,32 @@ def test_steps_between_decisions_add_their_discounted_rewards_and_an_open_one_ca
     assert np.isclose(adv2[0, 0], open_r[0] + g ** 3 * 0.4 - 0.7 + g ** 3 * lam * adv2[1, 0])
 
 
+def test_an_episode_cut_off_by_its_time_limit_goes_on_in_its_bootstrap_value():
+    g, lam = 0.9, 0.5
+    # One agent: decisions at 0 and 2 (1 under the autopilot); the episode ends after step 2;
+    # the next episode's first decision at 3.
+    active = np.array([1, 0, 1, 1], bool)[:, None]
+    r = np.array([1.0, 2.0, 3.0, 4.0], np.float32)[:, None]
+    v = np.array([0.1, 9.0, 0.3, 0.4], np.float32)[:, None]
+    done = np.array([0, 0, 1, 0], np.float32)[:, None]
+    boot = np.array([0, 0, 5.0, 0], np.float32)[:, None]
+    run = lambda b: ppo.decision_gae(r, np.full_like(r, g), v, active, done,
+                                     np.array([0.6], np.float32), np.ones(1, bool), lam, b)[0]
+    cut, terminal = run(boot), run(None)
+    assert np.isclose(cut[2, 0], 3.0 + g * 5.0 - 0.3), "cut off: its value goes on"
+    assert np.isclose(terminal[2, 0], 3.0 - 0.3), "terminal: nothing after"
+    d0 = 1.0 + g * 2.0 + g * g * 0.3 - 0.1
+    assert np.isclose(cut[0, 0], d0 + g * g * lam * cut[2, 0])
+    assert np.isclose(cut[3, 0], terminal[3, 0]) and np.isclose(cut[3, 0], 4.0 + g * 0.6 - 0.4), \
+        "the next episode owes nothing to the last"
+    # Cut off while the autopilot flew (after step 1): the bootstrap is discounted from there.
+    done1 = np.array([0, 1, 0, 0], np.float32)[:, None]
+    boot1 = np.array([0, 5.0, 0, 0], np.float32)[:, None]
+    adv = ppo.decision_gae(r, np.full_like(r, g), v, active, done1, np.array([0.6], np.float32),
+                           np.ones(1, bool), lam, boot1)[0]
+    assert np.isclose(adv[0, 0], 1.0 + g * 2.0 + g * g * 5.0 - 0.1)
+
+
 def test_the_curriculum_moves_from_its_start_to_the_papers_world():
     cfg = ppo.Config(difficulty=5, total_steps=1000, curriculum_clearance=20.0,
                      curriculum_difficulty=2, curriculum_service=23.0, curriculum_until=0.5)

@@ -36,6 +36,9 @@ class Config:
     value_coef: float = 0.5
     max_grad_norm: float = 0.5
     reward_scale: float = 0.1
+    truncation_bootstrap: bool = True  # a world's episode end is a time limit, not the end of
+                                       # the task: bootstrap the value of the state it ended on
+                                       # (False: taken as terminal, as before 2026-12-24)
     hidden: int = 128                  # the paper's hidden_units, 2 layers
     pixel_ramps: bool = True           # the fixed per-pixel camera layer (network.RAMP_KNOTS)
     normalize: bool = False            # standardise the own features by running statistics
@@ -85,10 +88,10 @@ class Config:
                                        # by `until`; None: (0, curriculum_until)
 
 
-def shaping_potential(cfg: Config, env):
-    """phi of every agent's state: the planting potential plus `homing`, `energy`,
+def shaping_potential(cfg: Config, p):
+    """phi of every agent's state from its potentials `p` ({name: [N]}, as
+    ``VecEnv.potentials`` gives them): the planting potential plus `homing`, `energy`,
     `homeward` and `pad` times theirs (``vec_env.POTENTIALS``)."""
-    p = env.potentials()
     phi = p["planting"]
     for name in ("homing", "energy", "homeward", "pad"):
         weight = getattr(cfg, name)
@@ -224,7 +227,8 @@ def make_update(cfg: Config, tx):
     return update
 
 
-def decision_gae(rewards, discounts, values, active, dones, last_value, last_active, lam):
+def decision_gae(rewards, discounts, values, active, dones, last_value, last_active, lam,
+                 boot=None):
     """Generalised advantage estimation over decisions only, for agents that do not decide on
     every step (bring-up, the autopilot's RTL and landing): the rewards of the steps between
     two decisions are summed, discounted, into the first one's, and the discount to the next
@@ -232,7 +236,10 @@ def decision_gae(rewards, discounts, values, active, dones, last_value, last_act
 
     Arrays [T,N]: rewards[t] earned on step t; discounts[t] from step t to t+1 (gamma, or for
     a carried row the discount accumulated in the last rollout); values[t] the critic's at
-    the decision; active[t] the agent decided at t; dones[t] its episode ended after step t.
+    the decision; active[t] the agent decided at t; dones[t] its episode ended after step t;
+    boot[t] (None: zeros) the value of the state an episode that ended after step t was cut
+    off in (a time limit: the critic's value of its last observation; 0 for a terminal
+    state), discounted by discounts[t] like a next decision's.
     last_value, last_active [N]: the observation after the last row.
 
     Returns (adv, ret, pending): adv and ret [T,N], meaningful where `active`; pending [N]
@@ -249,10 +256,12 @@ def decision_gae(rewards, discounts, values, active, dones, last_value, last_act
     open_row = np.full(n, -1)
     open_r = np.zeros(n, np.float32)
     open_g = np.zeros(n, np.float32)
+    if boot is None:
+        boot = np.zeros((t_max, n), np.float32)
     for t in reversed(range(t_max)):
         nonterm = 1.0 - dones[t]
         closed |= dones[t] > 0
-        acc_r = rewards[t] + discounts[t] * nonterm * acc_r
+        acc_r = rewards[t] + discounts[t] * (nonterm * acc_r + boot[t])
         acc_g = discounts[t] * nonterm * acc_g
         a = active[t]
         delta = acc_r + acc_g * next_v - values[t]
@@ -323,7 +332,7 @@ def train(cfg: Config, log=print, checkpoint=None, checkpoint_every=0, resume=No
     world = curriculum(cfg, 0 if resume is None else int(resume["steps"]))
     env.set_curriculum(*world)
     camera, vector = env.reset()
-    phi = shaping_potential(cfg, env)
+    phi = shaping_potential(cfg, env.potentials())
     from .curiosity import Curiosity
     from .curiosity import features as curiosity_features
     key, k = jax.random.split(key)
@@ -350,6 +359,7 @@ def train(cfg: Config, log=print, checkpoint=None, checkpoint_every=0, resume=No
         "discount": np.full((R, n), cfg.gamma, np.float32),
         "active": np.zeros((R, n), bool),
         "done": np.zeros((R, n), np.float32),
+        "boot": np.zeros((R, n), np.float32),
         "next_camera": np.zeros((T, n, *CAMERA_SHAPE), np.float32),
         "next_vector": np.zeros((T, n, width), np.float32),
         "next_active": np.zeros((T, n), bool),
@@ -396,11 +406,25 @@ def train(cfg: Config, log=print, checkpoint=None, checkpoint_every=0, resume=No
             active = env.active
             raw_reward += float(reward.sum())
             done = (term | trunc).astype(np.float32)
+            # An agent whose world's episode ran out while it was deciding (not one that ran
+            # flat or crashed on this step) is cut off, not finished: its value goes on from
+            # the state the episode ended in, which the env hands back apart.
+            cut = np.zeros(n, bool)
+            if cfg.truncation_bootstrap and trunc.any():
+                f_camera, f_vector, f_active, f_pots = env.final_observations()
+                cut = trunc & ~term & f_active
+                _, _, f_value = network.forward(params, f_camera, f_vector)
+                buf["boot"][t] = np.where(cut, np.asarray(f_value), 0.0)
+            else:
+                buf["boot"][t] = 0.0
             if cfg.shaping > 0:
                 # Potential-based shaping (Ng et al., 1999): k (gamma phi(s') - phi(s)), with
-                # phi of an ended episode's last state 0, so it telescopes over every episode.
-                phi_next = shaping_potential(cfg, env)
-                reward = reward + cfg.shaping * (cfg.gamma * (1.0 - done) * phi_next - phi)
+                # phi of a terminal state 0, so it telescopes over every episode; a cut-off
+                # agent's s' is the state its episode ended in.
+                phi_next = shaping_potential(cfg, env.potentials())
+                phi_end = shaping_potential(cfg, f_pots) if cut.any() else phi_next
+                phi_after = np.where(cut, phi_end, (1.0 - done) * phi_next)
+                reward = reward + cfg.shaping * (cfg.gamma * phi_after - phi)
                 phi = phi_next
             buf["reward"][t] = reward * cfg.reward_scale
             buf["done"][t] = done
@@ -426,7 +450,7 @@ def train(cfg: Config, log=print, checkpoint=None, checkpoint_every=0, resume=No
         _, _, last_value = network.forward(params, camera, vector)
         adv, ret, (open_r, open_g, open_row) = decision_gae(
             rewards, buf["discount"], buf["value"], buf["active"], buf["done"],
-            np.asarray(last_value), active, cfg.lam)
+            np.asarray(last_value), active, cfg.lam, buf["boot"])
         # A decision is trained on once its segment has closed.
         use = buf["active"] & ~(np.arange(R)[:, None] == open_row[None, :])
         trained = np.flatnonzero(use.reshape(-1)).astype(np.int32)

@@ -43,7 +43,7 @@ class VecEnv:
     replaced by a fresh drone on the pad that its agent brings up again (``respawn=False``:
     it stays down until the world's episode ends, as in SITL); a truncated world has already
     started its next episode on the next seed: the observation returned is the new episode's
-    first.
+    first, and ``final_observations`` has the one it ended on.
     """
 
     def __init__(self, seeds=(0,), worlds=1, drones=10, difficulty=5, communication=True,
@@ -89,6 +89,20 @@ class VecEnv:
         never includes them."""
         self._env.potentials(self._potentials)
         return {name: self._potentials[:, j].copy() for j, name in enumerate(POTENTIALS)}
+
+    def final_observations(self):
+        """The last observations of the episodes the last ``step`` truncated, as it would have
+        returned them had those episodes gone on: (camera, vector, active, potentials as in
+        ``potentials``), copies; zeros and inactive for the agents of the other worlds. A
+        trainer bootstraps the value of a truncated episode's last state from them."""
+        n = self.num_agents
+        camera = np.zeros((n, *CAMERA_SHAPE), np.float32)
+        vector = np.zeros((n, vector_len(self.layout)), np.float32)
+        active = np.zeros(n, np.uint8)
+        pots = np.zeros((n, len(POTENTIALS)), np.float32)
+        self._env.final_observations(camera, vector, active, pots)
+        return camera, vector, active.astype(bool), {
+            name: pots[:, j].copy() for j, name in enumerate(POTENTIALS)}
 
     def scripted_actions(self):
         """The scripted baseline's (continuous [N,3], discrete [N,2]) for the current observations."""

@@ -183,6 +183,13 @@ def act(params, key, camera, vector):
     return key, u, d, _log_prob(params, mu, logits, u, d), value, feat
 
 
+@jax.jit
+def critic(params, camera, vector):
+    """The critic's value of each observation (jitted: op by op it costs some 5 ms a call on
+    the CPU, a fiftieth of a PPO iteration)."""
+    return network.forward(params, camera, vector)[2]
+
+
 def kickstart_loss(mu, logits, b, kick_coef, w_yes):
     """Kickstarting (Schmitt et al., 2018): imitation of the scripted teacher on the states this
     policy visits. kick_coef: the weights of (the continuous actions of drones with a seed on
@@ -413,7 +420,7 @@ def train(cfg: Config, log=print, checkpoint=None, checkpoint_every=0, resume=No
             if cfg.truncation_bootstrap and trunc.any():
                 f_camera, f_vector, f_active, f_pots = env.final_observations()
                 cut = trunc & ~term & f_active
-                _, _, f_value = network.forward(params, f_camera, f_vector)
+                f_value = critic(params, f_camera, f_vector)
                 buf["boot"][t] = np.where(cut, np.asarray(f_value), 0.0)
             else:
                 buf["boot"][t] = 0.0
@@ -447,7 +454,7 @@ def train(cfg: Config, log=print, checkpoint=None, checkpoint_every=0, resume=No
                 if len(nv) >= cfg.minibatch:
                     cur.train(nc, nv, rng, cfg.minibatch)
             rewards[1:] = cfg.extrinsic * rewards[1:] + cfg.curiosity * r_int.reshape(T, n)
-        _, _, last_value = network.forward(params, camera, vector)
+        last_value = critic(params, camera, vector)
         adv, ret, (open_r, open_g, open_row) = decision_gae(
             rewards, buf["discount"], buf["value"], buf["active"], buf["done"],
             np.asarray(last_value), active, cfg.lam, buf["boot"])

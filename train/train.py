@@ -12,7 +12,10 @@ alone on the paper-v2 observation, the paper's settings but gamma 0.999, a curri
 starts the station 30 m from the forest and moves it to the paper's 100 m by half the run,
 potential-based planting shaping 10, 2000-step episodes, 16 worlds of 64 steps a rollout,
 1.6e7 agent-steps (6-13 min on 2 cores); the bundled runs stopped at 8M and went on with
---resume. The former bundled recipe, a clone of the scripted pilot refined by kickstarted PPO
+--resume. Since 2026-12-24 an episode's time limit is bootstrapped (--truncation-bootstrap);
+the bundled models were trained before, so --no-truncation-bootstrap repeats them.
+
+The former bundled recipe, a clone of the scripted pilot refined by kickstarted PPO
 (train/runs/README.md, 2026-12-15):
 --layout paper-v1 --bc-steps 5000 --kickstart 1 --critic-warmup 10 --lr 1e-4 --shaping 0
 --curriculum-clearance none --episode-steps 5000 --steps 10000000

@@ -11,7 +11,9 @@
 //! battery RTL happen in training as they do in evaluation. The policy decides only while the
 //! agent lets it fly: `active[k]` says whether agent `k`'s observation asks for a decision.
 //! An inactive agent's observation is zeros and its action is ignored; its rewards still
-//! count (the way home and the station service pay). Observations come from the agent's own
+//! count (the way home and the station service pay). An agent whose vehicle flies the
+//! battery RTL is still asked, as in SITL: the vehicle ignores its setpoints in RTL, but a
+//! drop or a save still goes out. Observations come from the agent's own
 //! builder, fed the telemetry its vehicle reports.
 //!
 //! Episodes: every world runs `episode_steps` steps, then starts the next episode on the next

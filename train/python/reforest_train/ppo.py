@@ -237,7 +237,7 @@ def make_update(cfg: Config, tx):
 def decision_gae(rewards, discounts, values, active, dones, last_value, last_active, lam,
                  boot=None):
     """Generalised advantage estimation over decisions only, for agents that do not decide on
-    every step (bring-up, the autopilot's RTL and landing): the rewards of the steps between
+    every step (bring-up, the take-off after a service): the rewards of the steps between
     two decisions are summed, discounted, into the first one's, and the discount to the next
     decision is gamma to the number of steps between them.
 

@@ -37,9 +37,11 @@ class VecEnv:
     The flight path is SITL's: each action is the agent's GUIDED setpoint to its simulated
     ArduCopter. ``active`` bool [N], set by every ``reset`` and ``step``, says which agents
     decide on the observations just returned: an agent is inactive while it brings its vehicle
-    up (streams, GUIDED, arm, take-off to 20 m), while the autopilot flies it home on a low
-    battery and lands, and once it is down for good; its observation is zeros, its action is
-    ignored, and its rewards still count. A terminated agent (out of energy, crashed) is
+    up (streams, GUIDED, arm, take-off to 20 m), once it has landed (a station service, or the
+    end of the autopilot's battery RTL) and once it is down for good; its observation is zeros,
+    its action is ignored, and its rewards still count. While the autopilot flies it home on a
+    low battery it still decides, as in SITL: the vehicle in RTL ignores its setpoints, but a
+    drop or a save still goes out. A terminated agent (out of energy, crashed) is
     replaced by a fresh drone on the pad that its agent brings up again (``respawn=False``:
     it stays down until the world's episode ends, as in SITL); a truncated world has already
     started its next episode on the next seed: the observation returned is the new episode's

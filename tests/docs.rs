@@ -969,7 +969,7 @@ fn training_throughput_is_the_model_cards() {
         "docs/training.md",
         &training,
         &format!(
-            "{}-{} agent-steps/s over the second half of each 16M-step run",
+            "{}-{} agent-steps/s over the invocation each card records",
             hundreds(lo),
             hundreds(hi)
         ),

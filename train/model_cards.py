@@ -44,9 +44,11 @@ actions (their card says `"actions": "sampled"`; `--deterministic` takes the mea
 mode, which never drops a seed). `reforest eval --compare` puts all four beside the scripted
 baseline and the random policy; the README has that table beside the paper's.
 
-The former bundled models, clones of the scripted pilot refined by kickstarted PPO (scoring
-above the pilot), are kept as ablations in `train/runs/2026-12-15_NAME_cloned.onnx`; fly one
-with `--model train/runs/2026-12-15_mac_0-99_cloned.onnx`.
+The former bundled models are kept in `train/runs/`: the clones of the scripted pilot refined
+by kickstarted PPO (scoring above the pilot), as ablations, `2026-12-15_NAME_cloned.onnx`
+(fly one with `--model train/runs/2026-12-15_mac_0-99_cloned.onnx`), and the first bundle
+learnt from the reward alone (2026-12-20 to 2026-12-24: 2000-step training episodes, no
+difficulty curriculum), `2026-12-20_{mac_0-99_s2,ma_0-99_s1,mac_0_s2,ma_0_s1}.onnx`.
 
 This file is written by `python3 train/model_cards.py` from the `NAME.card.json` files that
 `train/train.py` leaves beside each model; the tests check every card and model here.

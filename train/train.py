@@ -9,11 +9,11 @@ Writes the model, its learning curve (CSV and PNG) and a JSON card beside it.
 
 The defaults are the recipe of the bundled models (train/README.md): PPO from the reward
 alone on the paper-v2 observation, the paper's settings but gamma 0.999, a curriculum that
-starts the station 30 m from the forest and moves it to the paper's 100 m by half the run,
-potential-based planting shaping 10, 2000-step episodes, 16 worlds of 64 steps a rollout,
-1.6e7 agent-steps (6-13 min on 2 cores); the bundled runs stopped at 8M and went on with
---resume. Since 2026-12-24 an episode's time limit is bootstrapped (--truncation-bootstrap);
-the bundled models were trained before, so --no-truncation-bootstrap repeats them.
+starts the station 30 m from the forest and the terrain at difficulty 1 and moves both to
+the paper's world (100 m, difficulty 5) by half the run, potential-based planting shaping 10,
+5000-step episodes whose time limit is bootstrapped, 16 worlds of 64 steps a rollout, 1.6e7
+agent-steps (10-20 min on 2 cores). The bundle until 2026-12-24 (train/runs/2026-12-20_*):
+--curriculum-difficulty 5 --episode-steps 2000 --no-truncation-bootstrap.
 
 The former bundled recipe, a clone of the scripted pilot refined by kickstarted PPO
 (train/runs/README.md, 2026-12-15):
@@ -68,8 +68,9 @@ def main():
     ap.add_argument("--minibatch", type=int, default=1024, help="samples per gradient step")
     ap.add_argument("--epochs", type=int, default=3, help="passes over each rollout")
     ap.add_argument("--hidden", type=int, default=128, help="units of each of the 2 trunk layers")
-    ap.add_argument("--episode-steps", type=int, default=2000,
-                    help="decision steps per episode (evaluation flies 5000)")
+    ap.add_argument("--episode-steps", type=int, default=5000,
+                    help="decision steps per training episode (evaluation flies 5000; the "
+                         "bundle until 2026-12-24 trained on 2000)")
     ap.add_argument("--bc-steps", type=int, default=0,
                     help="warm start: clone the scripted baseline over this many env steps first "
                          "(0 = from scratch)")
@@ -115,9 +116,9 @@ def main():
                     help="curriculum: the station only M m from the forest at the start (a drop "
                          "near the pad pays), rising to the paper's 100 m by --curriculum-until; "
                          "`none`: the paper's world throughout")
-    ap.add_argument("--curriculum-difficulty", type=int, default=None, metavar="D",
+    ap.add_argument("--curriculum-difficulty", type=int, default=1, metavar="D",
                     help="curriculum: terrain difficulty D at the start, rising to the "
-                         "experiment's by --curriculum-until")
+                         "experiment's (5) by --curriculum-until; 5: none")
     ap.add_argument("--curriculum-service", type=float, default=None, metavar="M",
                     help="curriculum: a seedless drone within 10 m of the pad is serviced up to "
                          "M m above it at the start (the paper's world: 3 m), falling to 3 m by "

@@ -273,32 +273,23 @@ impl Buffers {
     /// Each world's share, `drones` agents each.
     fn per_world(&mut self, drones: usize) -> impl Iterator<Item = Out<'_>> {
         let layout = self.layout;
-        let (cam, vec, pot) = (
-            drones * IMAGE_BYTES,
-            drones * layout.vector_len(),
-            drones * Potential::ALL.len(),
-        );
-        let now = self
-            .camera
-            .chunks_mut(cam)
-            .zip(self.vector.chunks_mut(vec))
-            .zip(self.active.chunks_mut(drones))
-            .zip(self.potentials.chunks_mut(pot));
-        let last = self
-            .final_camera
-            .chunks_mut(cam)
-            .zip(self.final_vector.chunks_mut(vec))
-            .zip(self.final_active.chunks_mut(drones))
-            .zip(self.final_potentials.chunks_mut(pot));
-        let frame = move |(((camera, vector), active), potentials)| Frame {
-            camera,
-            vector,
-            active,
-            potentials,
+        let now = frames(
+            [&mut self.camera, &mut self.vector, &mut self.potentials],
+            &mut self.active,
+            drones,
             layout,
-        };
-        now.map(frame)
-            .zip(last.map(frame))
+        );
+        let last = frames(
+            [
+                &mut self.final_camera,
+                &mut self.final_vector,
+                &mut self.final_potentials,
+            ],
+            &mut self.final_active,
+            drones,
+            layout,
+        );
+        now.zip(last)
             .zip(self.reward.chunks_mut(drones))
             .zip(self.terminated.chunks_mut(drones))
             .zip(self.truncated.chunks_mut(drones))
@@ -310,6 +301,28 @@ impl Buffers {
                 truncated,
             })
     }
+}
+
+/// Each world's [`Frame`] of one set of observation buffers ([camera, vector, potentials]
+/// and the decision flags), `drones` agents each.
+fn frames<'a>(
+    [camera, vector, potentials]: [&'a mut Vec<f32>; 3],
+    active: &'a mut [bool],
+    drones: usize,
+    layout: Layout,
+) -> impl Iterator<Item = Frame<'a>> {
+    camera
+        .chunks_mut(drones * IMAGE_BYTES)
+        .zip(vector.chunks_mut(drones * layout.vector_len()))
+        .zip(active.chunks_mut(drones))
+        .zip(potentials.chunks_mut(drones * Potential::ALL.len()))
+        .map(move |(((camera, vector), active), potentials)| Frame {
+            camera,
+            vector,
+            active,
+            potentials,
+            layout,
+        })
 }
 
 /// What one world's agents observe: drone `i`'s values at index `i` (times the per-agent

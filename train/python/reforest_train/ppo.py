@@ -391,6 +391,7 @@ def train(cfg: Config, log=print, checkpoint=None, checkpoint_every=0, resume=No
                 "rows": list(rows), "curiosity": cur.state() if cur is not None else None,
                 "norm": norm_stats if cfg.normalize else None}
     active = env.active
+    no_cut = np.zeros(n, bool)
     while steps < cfg.total_steps:
         if curriculum(cfg, steps) != world:
             world = curriculum(cfg, steps)
@@ -401,6 +402,7 @@ def train(cfg: Config, log=print, checkpoint=None, checkpoint_every=0, resume=No
         # The carried row: the open decisions of the last rollout, their rewards so far.
         buf["reward"][0], buf["discount"][0] = carried["reward"], carried["discount"]
         buf["active"][0], buf["done"][0] = carried["active"], 0.0
+        buf["boot"][:] = 0.0  # a truncation's step writes its row
         for t in range(1, R):
             key, u, d, logp, value, feat = act(params, key, camera, vector)
             u, d = np.asarray(u), np.asarray(d)
@@ -416,14 +418,12 @@ def train(cfg: Config, log=print, checkpoint=None, checkpoint_every=0, resume=No
             # An agent whose world's episode ran out while it was deciding (not one that ran
             # flat or crashed on this step) is cut off, not finished: its value goes on from
             # the state the episode ended in, which the env hands back apart.
-            cut = np.zeros(n, bool)
+            cut = no_cut
             if cfg.truncation_bootstrap and trunc.any():
                 f_camera, f_vector, f_active, f_pots = env.final_observations()
                 cut = trunc & ~term & f_active
                 f_value = critic(params, f_camera, f_vector)
                 buf["boot"][t] = np.where(cut, np.asarray(f_value), 0.0)
-            else:
-                buf["boot"][t] = 0.0
             if cfg.shaping > 0:
                 # Potential-based shaping (Ng et al., 1999): k (gamma phi(s') - phi(s)), with
                 # phi of a terminal state 0, so it telescopes over every episode; a cut-off

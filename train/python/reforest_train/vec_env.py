@@ -26,6 +26,11 @@ BUILD_PROFILE: str = _native.BUILD_PROFILE
 POTENTIALS: tuple[str, ...] = tuple(_native.POTENTIALS)
 
 
+def _by_name(potentials):
+    """[N, len(POTENTIALS)] -> {name: float32 [N]} (copies)."""
+    return {name: potentials[:, j].copy() for j, name in enumerate(POTENTIALS)}
+
+
 class VecEnv:
     """Many worlds of many drones, stepped in one call.
 
@@ -90,7 +95,7 @@ class VecEnv:
         {name: float32 [N]} (``POTENTIALS``). For potential-based shaping; the env's reward
         never includes them."""
         self._env.potentials(self._potentials)
-        return {name: self._potentials[:, j].copy() for j, name in enumerate(POTENTIALS)}
+        return _by_name(self._potentials)
 
     def final_observations(self):
         """The last observations of the episodes the last ``step`` truncated, as it would have
@@ -103,8 +108,7 @@ class VecEnv:
         active = np.zeros(n, np.uint8)
         pots = np.zeros((n, len(POTENTIALS)), np.float32)
         self._env.final_observations(camera, vector, active, pots)
-        return camera, vector, active.astype(bool), {
-            name: pots[:, j].copy() for j, name in enumerate(POTENTIALS)}
+        return camera, vector, active.astype(bool), _by_name(pots)
 
     def scripted_actions(self):
         """The scripted baseline's (continuous [N,3], discrete [N,2]) for the current observations."""
